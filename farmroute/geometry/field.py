@@ -1,0 +1,176 @@
+"""The field model: plots → headlands, working areas, working lines and the drivable network."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry import LinearRing, MultiPolygon, Polygon
+
+from farmroute.errors import InputError
+from farmroute.geometry.lines import SweepLines, best_direction, polygon_pieces, sweep
+from farmroute.geometry.network import Network, build_network
+from farmroute.geometry.paths import NetworkPaths
+from farmroute.geometry.projection import FarmFrame
+from farmroute.io.fields import FieldInput, PlotInput
+
+log = logging.getLogger("farmroute")
+
+MAX_REPAIR_AREA_CHANGE = 0.01
+MIN_PIECE_AREA_M2 = 1.0
+
+
+@dataclass(frozen=True)
+class PlotGeometry:
+    id: str
+    polygon: Polygon | MultiPolygon  # UTM
+    headland_m: float
+    pieces: tuple[Polygon, ...]  # working-area pieces (UTM)
+    bearing_grid_deg: float | None
+    bearing_true_deg: float | None
+    lines: SweepLines | None
+    skipped: str | None = None  # why the plot has no lines
+
+    @property
+    def area_ha(self) -> float:
+        return self.polygon.area / 1e4
+
+    @property
+    def working_area_ha(self) -> float:
+        return sum(p.area for p in self.pieces) / 1e4
+
+
+@dataclass
+class FieldModel:
+    """Everything the geometry produced for one field file and operation."""
+
+    frame: FarmFrame
+    source: str
+    working_width_m: float
+    turning_radius_m: float
+    plots: list[PlotGeometry]
+    roads: list  # UTM LineStrings
+    points_xy: np.ndarray  # (P, 2) depot / start / end points
+    points_lonlat: list[tuple[float, float]]
+    depot_index: int | None  # index into points of the depot
+    network: Network
+    paths: NetworkPaths
+    timings_s: dict = field(default_factory=dict)
+
+    @property
+    def active_plots(self) -> list[PlotGeometry]:
+        return [p for p in self.plots if p.skipped is None]
+
+
+def _check_holes(plot: PlotInput, path: str) -> None:
+    for k, poly in enumerate(polygon_pieces(plot.polygon)):
+        ext = LinearRing(poly.exterior.coords)
+        for h, ring in enumerate(poly.interiors):
+            if LinearRing(ring.coords).intersects(ext):
+                raise InputError(
+                    f"hole {h + 1} touches the outer boundary", path=path, item=f"{plot.feature}",
+                    fix="draw the obstacle as a notch in the outline, or keep the hole strictly inside")
+
+
+def _repair(plot: PlotInput, poly_utm, path: str):
+    if poly_utm.is_valid:
+        return poly_utm
+    reason = shapely.is_valid_reason(poly_utm)
+    fixed = shapely.make_valid(poly_utm)
+    fixed = shapely.union_all([g for g in shapely.get_parts(fixed) if isinstance(g, (Polygon, MultiPolygon))])
+    change = abs(fixed.area - poly_utm.area) / max(poly_utm.area, 1e-9) if poly_utm.area > 0 else 1.0
+    # a bow-tie's signed area can be ~0; compare against the repaired area too
+    if fixed.is_empty or change > MAX_REPAIR_AREA_CHANGE:
+        raise InputError(
+            f"invalid polygon ({reason}); repairing it would change its area by more than "
+            f"{MAX_REPAIR_AREA_CHANGE:.0%}", path=path, item=plot.feature,
+            fix="redraw the boundary without self-intersections")
+    log.warning("%s: %s was invalid (%s); repaired (area change %.2f%%)", path, plot.feature, reason,
+                100 * change)
+    return fixed
+
+
+def build_field_model(field: FieldInput, working_width_m: float, headland_width_m: float | None,
+                      turning_radius_m: float, min_line_length_m: float | None,
+                      points_lonlat: list[tuple[float, float]], depot_index: int | None,
+                      tolerance_m: float = 0.5) -> FieldModel:
+    """Run the geometry: working areas, lines per plot, the network and its shortest paths.
+
+    ``points_lonlat`` are the depot and every vehicle start/end point (deduplicated).
+    """
+    if working_width_m <= 0:
+        raise InputError(f"working width {working_width_m} m must be > 0", item="--width",
+                         fix="give a positive working width in metres")
+    t0 = time.perf_counter()
+    all_lonlat = shapely.union_all([p.polygon for p in field.plots])
+    c = all_lonlat.centroid
+    frame = FarmFrame.for_lonlat(c.x, c.y)
+    min_len = working_width_m if min_line_length_m is None else min_line_length_m
+
+    plots: list[PlotGeometry] = []
+    for plot in field.plots:
+        _check_holes(plot, field.path)
+        poly = _repair(plot, frame.project(plot.polygon), field.path)
+        h = plot.headland_width_m or headland_width_m or 2.0 * working_width_m
+        wa = poly.buffer(-h, join_style="mitre")
+        pieces = tuple(p for p in polygon_pieces(wa) if p.area >= MIN_PIECE_AREA_M2)
+        if not pieces:
+            plots.append(PlotGeometry(plot.id, poly, h, (), None, None, None,
+                                      skipped=f"too small for its {h:g} m headland"))
+            continue
+        pc = plot.polygon.centroid
+        if plot.swath_angle_deg is not None:
+            grid = frame.true_to_grid_bearing(plot.swath_angle_deg, pc.x, pc.y) % 180.0
+            lines = sweep(list(pieces), grid, working_width_m, min_len)
+        else:
+            lines = best_direction(list(pieces), working_width_m, min_len)
+            grid = lines.bearing_deg
+        true = frame.grid_to_true_bearing(grid, pc.x, pc.y) % 180.0
+        skipped = None if lines.count else "no working line is longer than the minimum"
+        plots.append(PlotGeometry(plot.id, poly, h, pieces, grid, true, lines, skipped=skipped))
+    for p in plots:
+        if p.skipped:
+            log.warning("%s: plot %s (%.2f ha) %s; skipped", field.path, p.id, p.area_ha, p.skipped)
+    active = [p for p in plots if p.skipped is None]
+    if not active:
+        raise InputError("no plot has any working line left after the headland", path=field.path,
+                         fix="use a narrower --headland or --width, or check the plot outlines")
+    t1 = time.perf_counter()
+
+    pieces, piece_plot, ends, line_piece = [], [], [], []
+    for pi, p in enumerate(active):
+        base = len(pieces)
+        pieces.extend(p.pieces)
+        piece_plot.extend([pi] * len(p.pieces))
+        ends.append(p.lines.ends_xy)
+        line_piece.append(p.lines.piece + base)
+    ends_xy = np.concatenate(ends)
+    points_xy = frame.xy(points_lonlat)
+    _check_points(points_xy, points_lonlat, active, depot_index, field.path, tolerance_m)
+    roads = [frame.project(r) for r in field.roads]
+    net = build_network(pieces, piece_plot, [p.polygon for p in active], [p.headland_m for p in active],
+                        ends_xy, np.concatenate(line_piece), points_xy, roads, tolerance_m=tolerance_m)
+    t2 = time.perf_counter()
+    paths = NetworkPaths.compute(net)
+    t3 = time.perf_counter()
+    return FieldModel(frame=frame, source=field.path, working_width_m=working_width_m,
+                      turning_radius_m=turning_radius_m, plots=plots, roads=roads,
+                      points_xy=points_xy, points_lonlat=list(points_lonlat), depot_index=depot_index,
+                      network=net, paths=paths,
+                      timings_s={"geometry": t1 - t0, "network": t2 - t1, "shortest_paths": t3 - t2})
+
+
+def _check_points(points_xy, points_lonlat, plots, depot_index, path, tolerance_m) -> None:
+    pts = shapely.points(points_xy)
+    for p in plots:
+        for piece in p.pieces:
+            inside = shapely.contains(piece.buffer(-tolerance_m), pts)
+            for q in np.flatnonzero(inside):
+                what = "the depot" if q == depot_index else "a vehicle start/end point"
+                lon, lat = points_lonlat[q]
+                raise InputError(
+                    f"{what} at [{lon:.6f}, {lat:.6f}] lies inside the working area of plot {p.id}",
+                    path=path, fix="move it to the yard, a road or a headland")

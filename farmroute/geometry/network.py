@@ -1,0 +1,368 @@
+"""The drivable network between entrances, in metric coordinates.
+
+Two models (see the README, "Field model"):
+
+- **roads given**: headland centre-line rings of every plot (at half the headland width inside
+  the boundary, around holes too), the farm roads (noded where they cross), straight
+  connectors from every entrance out to its headland ring, connectors between headland rings
+  and roads wherever a road runs along or ends near a plot, and the depot/start/end points
+  snapped onto the nearest road or ring;
+- **no roads**: free travel in the plane around the working areas (a visibility graph over
+  their convex corners, entrances and the depot/start/end points).
+
+In both, a vehicle may drive along the edge of a working area (the inner edge of the
+headland) between neighbouring entrances. Straight edges are tested against the working
+areas shrunk by ``tolerance_m`` (0.5 m): no transfer cuts through a working area by more
+than that. Every working line is also a *corridor* edge (driven without working); corridors
+are used only to reach what is otherwise unreachable, e.g. the island around a hole
+(see :mod:`farmroute.geometry.paths`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, MultiLineString, Polygon
+from shapely.ops import substring
+
+EDGE_CHAIN, EDGE_STRAIGHT, EDGE_CORRIDOR, EDGE_VISIBILITY = 0, 1, 2, 3
+
+
+@dataclass
+class Network:
+    """Undirected graph; edges keep enough to redraw their geometry."""
+
+    node_xy: np.ndarray  # (V, 2)
+    edge_u: np.ndarray  # (E,)
+    edge_v: np.ndarray
+    edge_length_m: np.ndarray
+    edge_kind: np.ndarray  # EDGE_CHAIN / EDGE_STRAIGHT / EDGE_CORRIDOR
+    edge_chain: np.ndarray  # chain index for chain edges, else -1
+    edge_s0: np.ndarray  # position along the chain of u
+    edge_s1: np.ndarray  # position along the chain of v (may be < s0 on a ring: wraps)
+    chains: list[LineString]
+    chain_closed: list[bool]
+    entrance_node: np.ndarray  # (N, 2)
+    point_node: np.ndarray  # (P,)
+    mode: str  # "roads" | "free"
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.node_xy)
+
+    def edge_geometry(self, e: int, reverse: bool = False) -> np.ndarray:
+        """Coordinates (k, 2) of edge ``e`` from u to v (or v to u with ``reverse``)."""
+        c = int(self.edge_chain[e])
+        if c < 0:
+            xy = self.node_xy[[self.edge_u[e], self.edge_v[e]]]
+        else:
+            ring = self.chains[c]
+            s0, s1 = float(self.edge_s0[e]), float(self.edge_s1[e])
+            if s1 >= s0:
+                xy = np.asarray(substring(ring, s0, s1).coords)
+            else:  # wraps around the closed ring
+                a = np.asarray(substring(ring, s0, ring.length).coords)
+                b = np.asarray(substring(ring, 0.0, s1).coords)
+                xy = np.vstack([a, b[1:]])
+            xy = xy.reshape(-1, 2)
+            if len(xy) < 2:  # zero-length edge between two nodes at one place
+                xy = np.vstack([xy, xy])
+        return xy[::-1] if reverse else xy
+
+
+@dataclass
+class _Builder:
+    node_xy: list = field(default_factory=list)
+    edges: list = field(default_factory=list)  # (u, v, length, kind, chain, s0, s1)
+    chains: list = field(default_factory=list)
+    chain_closed: list = field(default_factory=list)
+
+    def add_nodes(self, xy: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        start = len(self.node_xy)
+        self.node_xy.extend(map(tuple, xy))
+        return np.arange(start, start + len(xy))
+
+    def add_straight(self, u: int, v: int, kind: int = EDGE_STRAIGHT) -> None:
+        if u == v:
+            return
+        a, b = np.asarray(self.node_xy[u]), np.asarray(self.node_xy[v])
+        self.edges.append((u, v, float(np.hypot(*(b - a))), kind, -1, 0.0, 0.0))
+
+    def add_chain(self, geom: LineString, closed: bool, pos: np.ndarray, nodes: np.ndarray) -> None:
+        """Edges between consecutive nodes at positions ``pos`` along ``geom``."""
+        if len(nodes) == 0:
+            return
+        c = len(self.chains)
+        self.chains.append(geom)
+        self.chain_closed.append(closed)
+        order = np.argsort(pos, kind="stable")
+        pos, nodes = np.asarray(pos)[order], np.asarray(nodes)[order]
+        for k in range(len(nodes) - 1):
+            if nodes[k] != nodes[k + 1]:
+                self.edges.append((int(nodes[k]), int(nodes[k + 1]), float(pos[k + 1] - pos[k]),
+                                   EDGE_CHAIN, c, float(pos[k]), float(pos[k + 1])))
+        if closed and len(nodes) > 1 and nodes[-1] != nodes[0]:
+            gap = geom.length - pos[-1] + pos[0]
+            self.edges.append((int(nodes[-1]), int(nodes[0]), float(gap), EDGE_CHAIN, c,
+                               float(pos[-1]), float(pos[0])))
+
+    def build(self, entrance_node, point_node, mode) -> Network:
+        e = np.array(self.edges, dtype=float).reshape(-1, 7)
+        return Network(
+            node_xy=np.asarray(self.node_xy, dtype=float).reshape(-1, 2),
+            edge_u=e[:, 0].astype(np.int64), edge_v=e[:, 1].astype(np.int64),
+            edge_length_m=e[:, 2], edge_kind=e[:, 3].astype(np.int8),
+            edge_chain=e[:, 4].astype(np.int64), edge_s0=e[:, 5], edge_s1=e[:, 6],
+            chains=self.chains, chain_closed=self.chain_closed,
+            entrance_node=np.asarray(entrance_node, dtype=np.int64).reshape(-1, 2),
+            point_node=np.asarray(point_node, dtype=np.int64), mode=mode,
+        )
+
+
+def oriented_rings(piece: Polygon) -> list[LineString]:
+    """Rings of a polygon with its interior on the left (exterior CCW, holes CW)."""
+    p = shapely.geometry.polygon.orient(piece, 1.0)
+    return [LineString(p.exterior.coords)] + [LineString(r.coords) for r in p.interiors]
+
+
+def _convex_positions(ring: LineString, tolerance_m: float) -> np.ndarray:
+    """Positions along ``ring`` of its corners that are convex for the polygon on its left."""
+    simple = shapely.simplify(ring, tolerance_m, preserve_topology=True)
+    c = np.asarray(simple.coords)[:-1]
+    if len(c) < 3:
+        return np.zeros(0)
+    prev, nxt = np.roll(c, 1, axis=0), np.roll(c, -1, axis=0)
+    d1, d2 = c - prev, nxt - c
+    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    convex = c[cross > 1e-9]
+    return shapely.line_locate_point(ring, shapely.points(convex)) if len(convex) else np.zeros(0)
+
+
+class Blocker:
+    """Tests whether straight segments cut into any working area (shrunk by a tolerance)."""
+
+    def __init__(self, pieces: list[Polygon], tolerance_m: float):
+        shrunk = [p.buffer(-tolerance_m, join_style="mitre") for p in pieces]
+        self.shrunk = np.array([s for s in shrunk if not s.is_empty], dtype=object)
+        for s in self.shrunk:
+            shapely.prepare(s)
+
+    def blocked(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Boolean mask: segment a[k]→b[k] intersects a working area's interior."""
+        n = len(a)
+        out = np.zeros(n, dtype=bool)
+        if n == 0 or len(self.shrunk) == 0:
+            return out
+        segs = shapely.linestrings(np.stack([a, b], axis=1))
+        tree = shapely.STRtree(segs)
+        hit = tree.query(self.shrunk, predicate="intersects")
+        out[hit[1]] = True
+        return out
+
+
+def _ring_of(points: np.ndarray, rings: list[LineString]) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the nearest ring for each point and the point's position along it."""
+    pts = shapely.points(points)
+    dist = np.stack([shapely.distance(pts, r) for r in rings], axis=1)
+    which = np.argmin(dist, axis=1)
+    pos = np.empty(len(points))
+    for r in np.unique(which):
+        m = which == r
+        pos[m] = shapely.line_locate_point(rings[r], pts[m])
+    return which, pos
+
+
+def build_network(pieces: list[Polygon], piece_plot: list[int], plot_polygons: list[Polygon],
+                  plot_headland_m: list[float], ends_xy: np.ndarray, line_piece: np.ndarray,
+                  points_xy: np.ndarray, roads: list[LineString], tolerance_m: float = 0.5,
+                  road_snap_m: float = 25.0) -> Network:
+    """Build the drivable network.
+
+    ``ends_xy`` (N, 2, 2) are the line entrances, ``line_piece`` the working-area piece of each
+    line, ``points_xy`` (P, 2) the depot and vehicle start/end points.
+    """
+    b = _Builder()
+    n_lines = len(ends_xy)
+    entrance_node = b.add_nodes(ends_xy.reshape(-1, 2)).reshape(n_lines, 2)
+    point_node = b.add_nodes(points_xy)
+    blocker = Blocker(pieces, tolerance_m)
+    flat_piece = np.repeat(line_piece, 2)
+    flat_nodes = entrance_node.reshape(-1)
+    flat_xy = ends_xy.reshape(-1, 2)
+
+    # Working-area edges: chains through the entrances (and, for free travel, convex corners).
+    free_nodes, free_normals = [], []
+    for k, piece in enumerate(pieces):
+        rings = oriented_rings(piece)
+        m = flat_piece == k
+        which, pos = _ring_of(flat_xy[m], rings) if m.any() else (np.zeros(0, int), np.zeros(0))
+        for r, ring in enumerate(rings):
+            sel = which == r
+            nodes, at = flat_nodes[m][sel], pos[sel]
+            if not roads:
+                cpos = _convex_positions(ring, tolerance_m)
+                corner_nodes = b.add_nodes(np.asarray(shapely.get_coordinates(
+                    shapely.line_interpolate_point(ring, cpos))).reshape(-1, 2))
+                free_nodes.append(corner_nodes)
+                free_normals.append(np.full((len(corner_nodes), 2), np.nan))
+                nodes, at = np.concatenate([nodes, corner_nodes]), np.concatenate([at, cpos])
+                if len(flat_nodes[m][sel]):
+                    free_nodes.append(flat_nodes[m][sel])
+                    free_normals.append(_outward_normals(ring, pos[sel]))
+            b.add_chain(ring, True, at, nodes)
+
+    if roads:
+        _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, line_piece,
+                   entrance_node, point_node, points_xy, roads, blocker, road_snap_m, tolerance_m)
+        mode = "roads"
+    else:
+        free_nodes.append(point_node)
+        free_normals.append(np.full((len(point_node), 2), np.nan))
+        _add_visibility(b, np.concatenate(free_nodes), np.concatenate(free_normals), blocker)
+        mode = "free"
+
+    for i in range(n_lines):
+        b.add_straight(int(entrance_node[i, 0]), int(entrance_node[i, 1]), kind=EDGE_CORRIDOR)
+    return b.build(entrance_node, point_node, mode)
+
+
+def _outward_normals(ring: LineString, pos: np.ndarray) -> np.ndarray:
+    """Unit normals pointing away from the polygon (which lies left of the ring)."""
+    length = ring.length
+    p0 = shapely.get_coordinates(shapely.line_interpolate_point(ring, (pos - 0.5) % length))
+    p1 = shapely.get_coordinates(shapely.line_interpolate_point(ring, (pos + 0.5) % length))
+    t = p1 - p0
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    return np.column_stack([t[:, 1], -t[:, 0]])
+
+
+def _add_visibility(b: _Builder, nodes: np.ndarray, normals: np.ndarray, blocker: Blocker) -> None:
+    """Straight edges between every pair of nodes that see each other."""
+    xy = np.asarray(b.node_xy, dtype=float)[nodes]
+    n = len(nodes)
+    iu, ju = np.triu_indices(n, k=1)
+    d = xy[ju] - xy[iu]
+    keep = np.ones(len(iu), dtype=bool)
+    # a segment leaving an entrance must leave its working area's edge outward
+    for idx, sign in ((iu, 1.0), (ju, -1.0)):
+        nrm = normals[idx]
+        has = ~np.isnan(nrm[:, 0])
+        keep[has] &= sign * np.einsum("ij,ij->i", d[has], nrm[has]) > 1e-9
+    iu, ju = iu[keep], ju[keep]
+    blocked = blocker.blocked(xy[iu], xy[ju])
+    for a, c in zip(nodes[iu[~blocked]], nodes[ju[~blocked]]):
+        b.add_straight(int(a), int(c), kind=EDGE_VISIBILITY)
+
+
+def _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, line_piece,
+               entrance_node, point_node, points_xy, roads, blocker, road_snap_m, tolerance_m):
+    # headland centre-line rings per plot
+    head_rings: list[LineString] = []
+    ring_plot: list[int] = []
+    for p, (poly, h) in enumerate(zip(plot_polygons, plot_headland_m)):
+        inner = poly.buffer(-h / 2.0, join_style="mitre")
+        for part in shapely.get_parts(inner):
+            if isinstance(part, Polygon) and not part.is_empty:
+                for r in oriented_rings(part):
+                    head_rings.append(r)
+                    ring_plot.append(p)
+    ring_plot_arr = np.asarray(ring_plot)
+    ring_nodes: list[list] = [[] for _ in head_rings]  # (pos, node)
+
+    # entrances -> their plot's nearest headland ring, straight across the headland
+    n_lines = len(ends_xy)
+    line_plot = np.asarray(piece_plot)[line_piece]
+    for p in np.unique(line_plot):
+        rids = np.flatnonzero(ring_plot_arr == p)
+        if len(rids) == 0:
+            continue
+        lines_p = np.flatnonzero(line_plot == p)
+        pts = ends_xy[lines_p].reshape(-1, 2)
+        which, pos = _ring_of(pts, [head_rings[r] for r in rids])
+        foot = shapely.get_coordinates(
+            [shapely.line_interpolate_point(head_rings[rids[w]], s) for w, s in zip(which, pos)])
+        ok = ~blocker.blocked(pts, foot)
+        feet = b.add_nodes(foot)
+        for q in np.flatnonzero(ok):
+            line, ent = divmod(q, 2)
+            ring_nodes[rids[which[q]]].append((pos[q], feet[q]))
+            b.add_straight(int(entrance_node[lines_p[line], ent]), int(feet[q]))
+
+    # roads: noded where they cross, merged between junctions
+    noded = shapely.line_merge(shapely.node(MultiLineString([r for r in roads])))
+    road_chains = [g for g in shapely.get_parts(noded) if g.length > 0]
+    key_node: dict[tuple, int] = {}
+    road_nodes: list[list] = [[] for _ in road_chains]
+    for c, g in enumerate(road_chains):
+        for s, xy in ((0.0, g.coords[0]), (g.length, g.coords[-1])):
+            key = (round(xy[0], 2), round(xy[1], 2))
+            if key not in key_node:
+                key_node[key] = int(b.add_nodes(xy)[0])
+            road_nodes[c].append((s, key_node[key]))
+    road_tree = shapely.STRtree(road_chains)
+
+    # ring <-> road connectors: from ring corners and entrance feet to the nearest road
+    for r, ring in enumerate(head_rings):
+        h = plot_headland_m[ring_plot[r]]
+        corners = np.asarray(shapely.simplify(ring, tolerance_m).coords)[:-1]
+        cand_pos = np.concatenate([shapely.line_locate_point(ring, shapely.points(corners)),
+                                   np.array([s for s, _ in ring_nodes[r]])])
+        cand_xy = shapely.get_coordinates(shapely.line_interpolate_point(ring, cand_pos))
+        idx, dist = road_tree.query_nearest(shapely.points(cand_xy), return_distance=True, all_matches=False)
+        pt_i, road_i = idx
+        near = dist <= h / 2.0 + road_snap_m
+        pt_i, road_i = pt_i[near], road_i[near]
+        if len(pt_i) == 0:
+            continue
+        rs = np.array([shapely.line_locate_point(road_chains[c], shapely.Point(cand_xy[q]))
+                       for q, c in zip(pt_i, road_i)])
+        rxy = shapely.get_coordinates([shapely.line_interpolate_point(road_chains[c], s)
+                                       for c, s in zip(road_i, rs)])
+        ok = ~blocker.blocked(cand_xy[pt_i], rxy)
+        ring_side = b.add_nodes(cand_xy[pt_i])
+        road_side = b.add_nodes(rxy)
+        for q in np.flatnonzero(ok):
+            ring_nodes[r].append((cand_pos[pt_i[q]], ring_side[q]))
+            road_nodes[road_i[q]].append((rs[q], road_side[q]))
+            b.add_straight(int(ring_side[q]), int(road_side[q]))
+
+    # road ends near a headland ring (a track leading to a field gate)
+    if head_rings:
+        ring_tree = shapely.STRtree(head_rings)
+        for c, g in enumerate(road_chains):
+            for s, xy in ((0.0, g.coords[0]), (g.length, g.coords[-1])):
+                r, dist = ring_tree.query_nearest(shapely.Point(xy), return_distance=True, all_matches=False)
+                r, dist = int(r[0]), float(dist[0])
+                if dist > plot_headland_m[ring_plot[r]] / 2.0 + road_snap_m:
+                    continue
+                rp = shapely.line_locate_point(head_rings[r], shapely.Point(xy))
+                foot = shapely.get_coordinates(shapely.line_interpolate_point(head_rings[r], rp))
+                if blocker.blocked(np.asarray([xy]), foot)[0]:
+                    continue
+                fn = int(b.add_nodes(foot)[0])
+                ring_nodes[r].append((rp, fn))
+                end_node = key_node[(round(xy[0], 2), round(xy[1], 2))]
+                b.add_straight(end_node, fn)
+
+    # depot / start / end points onto the nearest road or headland ring
+    targets = road_chains + head_rings
+    t_tree = shapely.STRtree(targets)
+    for q, xy in enumerate(points_xy):
+        t = int(t_tree.query_nearest(shapely.Point(xy), all_matches=False)[0])
+        s = shapely.line_locate_point(targets[t], shapely.Point(xy))
+        foot = shapely.get_coordinates(shapely.line_interpolate_point(targets[t], s))
+        fn = int(b.add_nodes(foot)[0])
+        (road_nodes[t] if t < len(road_chains) else ring_nodes[t - len(road_chains)]).append((s, fn))
+        b.add_straight(int(point_node[q]), fn)
+
+    for c, g in enumerate(road_chains):
+        if road_nodes[c]:
+            s, nds = zip(*road_nodes[c])
+            b.add_chain(g, False, np.asarray(s), np.asarray(nds))
+    for r, ring in enumerate(head_rings):
+        if ring_nodes[r]:
+            s, nds = zip(*ring_nodes[r])
+            b.add_chain(ring, True, np.asarray(s), np.asarray(nds))

@@ -1,0 +1,225 @@
+"""Field files: plots (polygons with holes), farm roads and the depot, in WGS84 lon/lat.
+
+GeoJSON is read directly (so that every message can name the feature); KML/KMZ, zipped
+shapefiles and GeoPackages go through geopandas/pyogrio and then through the same validation.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from pyproj import CRS, Transformer
+from shapely.geometry import LineString, MultiLineString, MultiPolygon, Point, Polygon, shape
+
+from farmroute.errors import InputError
+
+log = logging.getLogger("farmroute")
+
+OGR_SUFFIXES = {".kml", ".kmz", ".zip", ".gpkg", ".shp", ".fgb"}
+ID_KEYS = ("field_id", "id", "name", "Name")
+
+
+@dataclass(frozen=True)
+class PlotInput:
+    """One plot as read: polygon in lon/lat (may be MultiPolygon), and its overrides."""
+
+    id: str
+    polygon: Polygon | MultiPolygon
+    feature: str  # how to name the feature in messages, e.g. "feature 3 (F07)"
+    swath_angle_deg: float | None = None
+    headland_width_m: float | None = None
+
+
+@dataclass(frozen=True)
+class FieldInput:
+    path: str
+    plots: tuple[PlotInput, ...]
+    roads: tuple[LineString, ...]
+    depot_lonlat: tuple[float, float] | None
+
+
+def _looks_projected(geom) -> bool:
+    xmin, ymin, xmax, ymax = geom.bounds
+    return max(abs(xmin), abs(xmax)) > 180.0 or max(abs(ymin), abs(ymax)) > 90.0
+
+
+def _legacy_crs(doc: dict, path: Path) -> CRS | None:
+    crs = doc.get("crs")
+    if not crs:
+        return None
+    try:
+        name = crs["properties"]["name"]
+        return CRS.from_user_input(name)
+    except Exception:
+        raise InputError(f"the 'crs' member {crs!r} is not understood", path=path, item="crs",
+                         fix="remove it (RFC 7946 GeoJSON is WGS84 lon/lat) or name an EPSG code") from None
+
+
+def _number(props: dict, key: str, where: str, path: Path, positive: bool) -> float | None:
+    if key not in props or props[key] is None:
+        return None
+    try:
+        val = float(props[key])
+    except (TypeError, ValueError):
+        raise InputError(f"property {key}={props[key]!r} is not a number", path=path, item=where,
+                         fix=f"give {key} in {'metres' if key.endswith('_m') else 'degrees'}") from None
+    if positive and val <= 0:
+        raise InputError(f"property {key}={val} must be > 0", path=path, item=where,
+                         fix=f"give a positive {key} or remove it")
+    return val
+
+
+def _read_geojson(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read the field file ({exc.strerror})", path=path,
+                         fix="check the path") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not JSON ({exc.msg} at line {exc.lineno})", path=path,
+                         fix="give a GeoJSON FeatureCollection (or KML/KMZ, zipped shapefile, GeoPackage)") from None
+    if not isinstance(doc, dict) or doc.get("type") not in ("FeatureCollection", "Feature"):
+        raise InputError("JSON but not GeoJSON: expected a FeatureCollection", path=path,
+                         fix='the top level must be {"type": "FeatureCollection", "features": [...]}')
+    feats = doc["features"] if doc["type"] == "FeatureCollection" else [doc]
+    if not isinstance(feats, list):
+        raise InputError("'features' is not a list", path=path, fix="give a list of GeoJSON features")
+    out = []
+    for i, f in enumerate(feats):
+        props = (f or {}).get("properties") or {}
+        geom = (f or {}).get("geometry")
+        if geom is None:
+            out.append((None, props))
+            continue
+        try:
+            g = shape(geom)
+        except Exception as exc:
+            raise InputError(f"geometry is malformed ({exc})", path=path, item=f"feature {i}",
+                             fix="correct its coordinates") from None
+        out.append((g, props))
+    return out, _legacy_crs(doc, path)
+
+
+def _read_ogr(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
+    import geopandas as gpd
+    import pandas as pd
+
+    target = str(path)
+    if path.suffix.lower() == ".kmz":
+        target = f"/vsizip/{path}"
+    try:
+        if path.suffix.lower() in (".kml", ".kmz"):
+            import pyogrio
+
+            layers = [name for name, _ in pyogrio.list_layers(target)]
+            frames = [gpd.read_file(target, layer=name) for name in layers]
+            if not frames:
+                raise ValueError("no layers")
+            gdf = gpd.GeoDataFrame(pd.concat(frames, ignore_index=True), crs=frames[0].crs)
+        else:
+            gdf = gpd.read_file(target)
+    except Exception as exc:
+        raise InputError(f"cannot read as a vector file ({exc})", path=path,
+                         fix="give GeoJSON, KML/KMZ, a zipped shapefile or a GeoPackage") from None
+    crs = gdf.crs
+    records = []
+    cols = [c for c in gdf.columns if c != "geometry"]
+    for _, row in gdf.iterrows():
+        props = {c: (None if _isna(row[c]) else row[c]) for c in cols}
+        props = {k: v for k, v in props.items() if v not in (None, "")}
+        records.append((row.geometry, props))
+    return records, (CRS.from_user_input(crs) if crs is not None else None)
+
+
+def _isna(v) -> bool:
+    try:
+        return bool(v != v)  # NaN
+    except Exception:
+        return False
+
+
+def read_field_file(path: str | Path, source_crs: str | None = None) -> FieldInput:
+    """Read a field file into plots, roads and an optional depot, all in WGS84 lon/lat.
+
+    ``source_crs`` names the CRS of the coordinates when the file does not declare one.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file", path=path, fix="check the path")
+    if path.suffix.lower() in OGR_SUFFIXES:
+        records, crs = _read_ogr(path)
+    else:
+        records, crs = _read_geojson(path)
+    if source_crs:
+        try:
+            crs = CRS.from_user_input(source_crs)
+        except Exception:
+            raise InputError(f"--crs {source_crs!r} is not a CRS", path=path,
+                             fix="name an EPSG code such as EPSG:25832") from None
+
+    to_wgs84 = None
+    if crs is not None and not crs.equals(CRS.from_epsg(4326)) and not crs.equals(CRS("OGC:CRS84")):
+        to_wgs84 = Transformer.from_crs(crs, 4326, always_xy=True)
+
+    plots: list[PlotInput] = []
+    roads: list[LineString] = []
+    depots: list[tuple[float, float]] = []
+    used_ids: set[str] = set()
+    for i, (geom, props) in enumerate(records):
+        if geom is None or geom.is_empty:
+            log.warning("%s: feature %d has no geometry; ignored", path, i)
+            continue
+        geom = shapely.force_2d(geom)
+        if to_wgs84 is not None:
+            geom = shapely.transform(
+                geom, lambda xy: np.column_stack(to_wgs84.transform(xy[:, 0], xy[:, 1])))
+        elif _looks_projected(geom):
+            raise InputError(
+                "coordinates look projected (|x| > 180 or |y| > 90) but the file declares no CRS",
+                path=path, item=f"feature {i}",
+                fix="export the file as WGS84 lon/lat, or name the source CRS with --crs EPSG:xxxx")
+        role = str(props.get("role", "")).lower()
+        fid = next((str(props[k]) for k in ID_KEYS if props.get(k) not in (None, "")), None)
+        where = f"feature {i}" + (f" ({fid})" if fid else "")
+        if isinstance(geom, (Polygon, MultiPolygon)):
+            if role and role not in ("plot", "field"):
+                log.warning("%s: %s is a polygon with role %r; ignored", path, where, role)
+                continue
+            pid = fid or f"P{len(plots) + 1:02d}"
+            if pid in used_ids:
+                raise InputError(f"plot id {pid!r} is used twice", path=path, item=where,
+                                 fix="give every plot a unique field_id")
+            used_ids.add(pid)
+            plots.append(PlotInput(
+                id=pid, polygon=geom, feature=where,
+                swath_angle_deg=_number(props, "swath_angle_deg", where, path, positive=False),
+                headland_width_m=_number(props, "headland_width_m", where, path, positive=True),
+            ))
+        elif isinstance(geom, (LineString, MultiLineString)):
+            if role != "road":
+                log.warning("%s: %s is a line without role 'road'; ignored", path, where)
+                continue
+            roads.extend(shapely.get_parts(geom).tolist())
+        elif isinstance(geom, Point):
+            if role == "depot":
+                depots.append((geom.x, geom.y))
+            else:
+                log.warning("%s: %s is a point without role 'depot'; ignored", path, where)
+        else:
+            log.warning("%s: %s has geometry %s; ignored", path, where, geom.geom_type)
+    if not plots:
+        raise InputError("no plot polygons found", path=path,
+                         fix="the file needs at least one Polygon or MultiPolygon feature (a plot)")
+    if len(depots) > 1:
+        raise InputError(f"{len(depots)} depot points found", path=path,
+                         fix="keep one Point with role 'depot' (or give per-vehicle start/end in the fleet file)")
+    return FieldInput(path=str(path), plots=tuple(plots), roads=tuple(roads),
+                      depot_lonlat=depots[0] if depots else None)

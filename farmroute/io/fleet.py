@@ -1,0 +1,199 @@
+"""Fleet file (YAML): the operation, the depot and the vehicles, validated with pydantic.
+
+Farmer units at the edge (km/h, L/h); every speed and rate is converted to SI (m/s, L/s) here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from farmroute.errors import InputError
+
+KMH_TO_MPS = 1000.0 / 3600.0
+LPH_TO_LPS = 1.0 / 3600.0
+
+LonLat = tuple[float, float]
+
+
+def _check_lonlat(value: LonLat) -> LonLat:
+    lon, lat = value
+    if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
+        raise ValueError(f"[{lon}, {lat}] is not a WGS84 [lon, lat] pair")
+    return value
+
+
+class OperationSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    working_width_m: float = Field(gt=0)
+    headland_width_m: float | None = Field(default=None, gt=0)
+    turning_radius_m: float = Field(default=0.0, ge=0)
+    min_line_length_m: float | None = Field(default=None, ge=0)
+
+
+class VehicleSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(min_length=1)
+    work_speed_kmh: float | None = Field(default=None, gt=0)
+    work_speed_mps: float | None = Field(default=None, gt=0)
+    transfer_speed_kmh: float | None = Field(default=None, gt=0)
+    transfer_speed_mps: float | None = Field(default=None, gt=0)
+    work_fuel_lph: float | None = Field(default=None, ge=0)
+    work_fuel_lps: float | None = Field(default=None, ge=0)
+    transfer_fuel_lph: float | None = Field(default=None, ge=0)
+    transfer_fuel_lps: float | None = Field(default=None, ge=0)
+    start: Literal["depot"] | LonLat = "depot"
+    end: Literal["depot"] | LonLat = "depot"
+
+    @field_validator("start", "end")
+    @classmethod
+    def _lonlat(cls, v):
+        return v if v == "depot" else _check_lonlat(v)
+
+    @model_validator(mode="after")
+    def _one_unit_each(self):
+        for base, farmer, si in (("work_speed", "kmh", "mps"), ("transfer_speed", "kmh", "mps"),
+                                 ("work_fuel", "lph", "lps"), ("transfer_fuel", "lph", "lps")):
+            a, b = getattr(self, f"{base}_{farmer}"), getattr(self, f"{base}_{si}")
+            if a is None and b is None:
+                raise ValueError(f"{base}_{farmer} is missing (or give {base}_{si})")
+            if a is not None and b is not None:
+                raise ValueError(f"give either {base}_{farmer} or {base}_{si}, not both")
+        if self.transfer_speed_mps_si < self.work_speed_mps_si:
+            raise ValueError(
+                f"transfer speed ({self.transfer_speed_mps_si / KMH_TO_MPS:.1f} km/h) is below the "
+                f"working speed ({self.work_speed_mps_si / KMH_TO_MPS:.1f} km/h); road travel is "
+                "never slower than working")
+        return self
+
+    @property
+    def work_speed_mps_si(self) -> float:
+        return self.work_speed_mps if self.work_speed_mps is not None else self.work_speed_kmh * KMH_TO_MPS
+
+    @property
+    def transfer_speed_mps_si(self) -> float:
+        return (self.transfer_speed_mps if self.transfer_speed_mps is not None
+                else self.transfer_speed_kmh * KMH_TO_MPS)
+
+    @property
+    def work_fuel_lps_si(self) -> float:
+        return self.work_fuel_lps if self.work_fuel_lps is not None else self.work_fuel_lph * LPH_TO_LPS
+
+    @property
+    def transfer_fuel_lps_si(self) -> float:
+        return (self.transfer_fuel_lps if self.transfer_fuel_lps is not None
+                else self.transfer_fuel_lph * LPH_TO_LPS)
+
+
+class FleetSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    operation: OperationSpec
+    depot: LonLat | None = None
+    vehicles: list[VehicleSpec] = Field(min_length=1)
+
+    @field_validator("depot")
+    @classmethod
+    def _depot(cls, v):
+        return None if v is None else _check_lonlat(v)
+
+    @model_validator(mode="after")
+    def _unique_names(self):
+        seen: set[str] = set()
+        for v in self.vehicles:
+            if v.name in seen:
+                raise ValueError(f"vehicle name {v.name!r} appears twice; names must be unique")
+            seen.add(v.name)
+        return self
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """One vehicle in SI units; start/end are WGS84 lon/lat (None = the depot)."""
+
+    name: str
+    work_speed_mps: float
+    transfer_speed_mps: float
+    work_fuel_lps: float
+    transfer_fuel_lps: float
+    start_lonlat: LonLat | None
+    end_lonlat: LonLat | None
+
+
+@dataclass(frozen=True)
+class Fleet:
+    working_width_m: float
+    headland_width_m: float | None
+    turning_radius_m: float
+    min_line_length_m: float | None
+    depot_lonlat: LonLat | None
+    vehicles: tuple[VehicleParams, ...]
+    path: str
+
+
+def _format_validation_error(err: ValidationError) -> tuple[str, str]:
+    first = err.errors()[0]
+    loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in first["loc"]).replace(".[", "[")
+    msg = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        msg = f"unknown key {first['loc'][-1]!r}"
+        loc = ".".join(str(p) for p in first["loc"][:-1]) or "top level"
+        fix = "remove it or correct its spelling (see the fleet file format in the README)"
+    elif first["type"] == "missing":
+        fix = "add it"
+        msg = "required key is missing"
+    else:
+        fix = "correct the value"
+    return f"{loc}: {msg}", fix
+
+
+def load_fleet(path: str | Path) -> Fleet:
+    """Read and validate a fleet YAML file. Raises InputError naming the key and the fix."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read the fleet file ({exc.strerror})", path=path,
+                         fix="check the path") from None
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise InputError(f"not valid YAML ({exc})", path=path, fix="correct the YAML syntax") from None
+    if not isinstance(raw, dict):
+        raise InputError("a fleet file is a YAML mapping with 'operation' and 'vehicles'", path=path,
+                         fix="see the fleet file format in the README")
+    if "vehicles" in raw and not raw["vehicles"]:
+        raise InputError("no vehicles", path=path, item="vehicles", fix="list at least one vehicle")
+    try:
+        spec = FleetSpec.model_validate(raw)
+    except ValidationError as exc:
+        item, fix = _format_validation_error(exc)
+        raise InputError(item, path=path, fix=fix) from None
+    op = spec.operation
+    vehicles = tuple(
+        VehicleParams(
+            name=v.name,
+            work_speed_mps=v.work_speed_mps_si,
+            transfer_speed_mps=v.transfer_speed_mps_si,
+            work_fuel_lps=v.work_fuel_lps_si,
+            transfer_fuel_lps=v.transfer_fuel_lps_si,
+            start_lonlat=None if v.start == "depot" else tuple(v.start),
+            end_lonlat=None if v.end == "depot" else tuple(v.end),
+        )
+        for v in spec.vehicles
+    )
+    return Fleet(
+        working_width_m=op.working_width_m,
+        headland_width_m=op.headland_width_m,
+        turning_radius_m=op.turning_radius_m,
+        min_line_length_m=op.min_line_length_m,
+        depot_lonlat=tuple(spec.depot) if spec.depot is not None else None,
+        vehicles=vehicles,
+        path=str(path),
+    )

@@ -1,0 +1,158 @@
+"""The task graph: the immutable EDVRP instance every solver reads.
+
+Lines ``0..N-1`` with two entrances each, vehicles ``0..M-1``, and the distance tables
+(metres, shortest drivable distance, turning correction included):
+
+- ``D[i, j, a, b]``: from entrance ``a`` of line ``i`` to entrance ``b`` of line ``j``;
+- ``O[k, i, e]``: from vehicle ``k``'s start to entrance ``e`` of line ``i``;
+- ``E[k, i, e]``: from entrance ``e`` of line ``i`` to vehicle ``k``'s end.
+
+A vehicle entering line ``i`` at entrance ``e`` works it and leaves at ``1 - e``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+SCHEMA = "farmroute.task_graph/1"
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    name: str
+    work_speed_mps: float
+    transfer_speed_mps: float
+    work_fuel_lps: float
+    transfer_fuel_lps: float
+    start_lonlat: tuple[float, float]
+    end_lonlat: tuple[float, float]
+
+
+def _frozen(a, dtype=float) -> np.ndarray:
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class TaskGraph:
+    crs: str
+    line_ids: tuple[str, ...]
+    line_plot: tuple[str, ...]
+    length_m: np.ndarray  # (N,)
+    heading_deg: np.ndarray  # (N,) true-north bearing of entrance 0 -> 1, [0, 360)
+    entrances_lonlat: np.ndarray  # (N, 2, 2)
+    vehicles: tuple[Vehicle, ...]
+    D: np.ndarray  # (N, N, 2, 2)
+    O: np.ndarray  # (M, N, 2)
+    E: np.ndarray  # (M, N, 2)
+    working_width_m: float
+    turning_radius_m: float
+    plots: tuple[dict, ...] = ()
+    # in-memory only: the network paths and node ids, for drawing routes along the network
+    paths: Any = field(default=None, repr=False, compare=False)
+    start_node: np.ndarray | None = field(default=None, repr=False, compare=False)
+    end_node: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        for name in ("length_m", "heading_deg", "entrances_lonlat", "D", "O", "E"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        n, m = len(self.line_ids), len(self.vehicles)
+        checks = {"line_plot": (len(self.line_plot), n), "length_m": (self.length_m.shape, (n,)),
+                  "D": (self.D.shape, (n, n, 2, 2)), "O": (self.O.shape, (m, n, 2)),
+                  "E": (self.E.shape, (m, n, 2))}
+        for name, (got, want) in checks.items():
+            if got != want:
+                raise ValueError(f"task graph: {name} has shape {got}, expected {want}")
+
+    @property
+    def n_lines(self) -> int:
+        return len(self.line_ids)
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.vehicles)
+
+    @property
+    def vehicle_names(self) -> tuple[str, ...]:
+        return tuple(v.name for v in self.vehicles)
+
+    def _vec(self, attr: str) -> np.ndarray:
+        return np.array([getattr(v, attr) for v in self.vehicles], dtype=float)
+
+    @property
+    def work_speed_mps(self) -> np.ndarray:
+        return self._vec("work_speed_mps")
+
+    @property
+    def transfer_speed_mps(self) -> np.ndarray:
+        return self._vec("transfer_speed_mps")
+
+    @property
+    def work_fuel_lps(self) -> np.ndarray:
+        return self._vec("work_fuel_lps")
+
+    @property
+    def transfer_fuel_lps(self) -> np.ndarray:
+        return self._vec("transfer_fuel_lps")
+
+    def line_index(self, line_id: str) -> int:
+        try:
+            return self.line_ids.index(line_id)
+        except ValueError:
+            raise KeyError(f"unknown line {line_id!r}") from None
+
+    # ---- JSON (schema farmroute.task_graph/1) ----
+    def to_json_dict(self) -> dict:
+        r = lambda a, d: np.round(np.asarray(a, dtype=float), d).tolist()  # noqa: E731
+        return {
+            "schema": SCHEMA,
+            "crs": self.crs,
+            "working_width_m": self.working_width_m,
+            "turning_radius_m": self.turning_radius_m,
+            "plots": list(self.plots),
+            "lines": [
+                {"id": lid, "plot": plot, "length_m": round(float(length), 3),
+                 "heading_deg": round(float(head), 3), "entrances_lonlat": r(ent, 7)}
+                for lid, plot, length, head, ent in zip(self.line_ids, self.line_plot, self.length_m,
+                                                        self.heading_deg, self.entrances_lonlat)
+            ],
+            "vehicles": [
+                {"name": v.name, "work_speed_mps": v.work_speed_mps,
+                 "transfer_speed_mps": v.transfer_speed_mps, "work_fuel_lps": v.work_fuel_lps,
+                 "transfer_fuel_lps": v.transfer_fuel_lps,
+                 "start_lonlat": [round(x, 7) for x in v.start_lonlat],
+                 "end_lonlat": [round(x, 7) for x in v.end_lonlat]}
+                for v in self.vehicles
+            ],
+            "D": r(self.D, 3),
+            "O": r(self.O, 3),
+            "E": r(self.E, 3),
+        }
+
+    @classmethod
+    def from_json_dict(cls, doc: dict) -> "TaskGraph":
+        if doc.get("schema") != SCHEMA:
+            raise ValueError(f"not a {SCHEMA} document (schema {doc.get('schema')!r})")
+        lines, vehicles = doc["lines"], doc["vehicles"]
+        n, m = len(lines), len(vehicles)
+        return cls(
+            crs=doc["crs"],
+            line_ids=tuple(x["id"] for x in lines),
+            line_plot=tuple(x["plot"] for x in lines),
+            length_m=[x["length_m"] for x in lines],
+            heading_deg=[x["heading_deg"] for x in lines],
+            entrances_lonlat=np.array([x["entrances_lonlat"] for x in lines], dtype=float).reshape(n, 2, 2),
+            vehicles=tuple(Vehicle(v["name"], v["work_speed_mps"], v["transfer_speed_mps"], v["work_fuel_lps"],
+                                   v["transfer_fuel_lps"], tuple(v["start_lonlat"]), tuple(v["end_lonlat"]))
+                           for v in vehicles),
+            D=np.array(doc["D"], dtype=float).reshape(n, n, 2, 2),
+            O=np.array(doc["O"], dtype=float).reshape(m, n, 2),
+            E=np.array(doc["E"], dtype=float).reshape(m, n, 2),
+            working_width_m=doc.get("working_width_m", 0.0),
+            turning_radius_m=doc.get("turning_radius_m", 0.0),
+            plots=tuple(doc.get("plots", ())),
+        )

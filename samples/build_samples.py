@@ -1,0 +1,60 @@
+"""Rebuild the bundled samples (run from the repository root: python samples/build_samples.py DATA_DIR).
+
+- dk_farm/: the northern cluster of the Danish 20-field farm (real boundaries, CC0) with a depot.
+- synthetic/: a small farm with farm roads along the plot borders, a concave plot and a pond.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from pyproj import Transformer
+
+HERE = Path(__file__).parent
+CLUSTER = ["F02", "F03", "F04", "F05", "F06", "F07", "F15"]
+DK_DEPOT = [9.934, 56.9962]  # a farm yard south of F02, outside every plot
+
+
+def dk_farm(data_dir: Path) -> None:
+    src = json.loads((data_dir / "dk_farm_b_20_fields.geojson").read_text())
+    feats = [f for f in src["features"] if f["properties"]["field_id"] in CLUSTER]
+    feats.append({"type": "Feature", "properties": {"role": "depot", "name": "yard"},
+                  "geometry": {"type": "Point", "coordinates": DK_DEPOT}})
+    doc = {"type": "FeatureCollection", "attribution": src.get("attribution"), "features": feats}
+    (HERE / "dk_farm" / "fields.geojson").write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")
+
+
+def synthetic() -> None:
+    to_ll = Transformer.from_crs(32632, 4326, always_xy=True)
+    x0, y0 = 560000.0, 6310000.0
+
+    def ll(points):
+        a = np.asarray(points, dtype=float)
+        lon, lat = to_ll.transform(a[:, 0] + x0, a[:, 1] + y0)
+        return [[round(float(x), 7), round(float(y), 7)] for x, y in zip(lon, lat)]
+
+    t = np.linspace(0, 2 * np.pi, 25)[:-1]
+    pond = np.column_stack([200 + 35 * np.cos(t), 150 + 25 * np.sin(t)])[::-1]  # clockwise hole
+    plots = {
+        "A": [ll([(0, 0), (400, 0), (400, 300), (0, 300), (0, 0)]), ll(np.vstack([pond, pond[:1]]))],
+        "B": [ll([(420, 0), (820, 0), (820, 150), (620, 150), (620, 300), (420, 300), (420, 0)])],
+        "C": [ll([(0, 320), (400, 320), (380, 560), (20, 540), (0, 320)])],
+    }
+    feats = [{"type": "Feature", "properties": {"field_id": k}, "geometry": {"type": "Polygon", "coordinates": v}}
+             for k, v in plots.items()]
+    roads = [[(-60, 310), (830, 310)], [(410, -10), (410, 570)]]
+    for r in roads:
+        feats.append({"type": "Feature", "properties": {"role": "road"},
+                      "geometry": {"type": "LineString", "coordinates": ll(r)}})
+    feats.append({"type": "Feature", "properties": {"role": "depot", "name": "yard"},
+                  "geometry": {"type": "Point", "coordinates": ll([(-60, 310)])[0]}})
+    doc = {"type": "FeatureCollection", "features": feats}
+    (HERE / "synthetic" / "fields.geojson").write_text(json.dumps(doc, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    dk_farm(Path(sys.argv[1]) if len(sys.argv) > 1 else HERE.parent.parent / "shared" / "data")
+    synthetic()

@@ -1,0 +1,85 @@
+"""Shared helpers: fields drawn in UTM metres (exact geometry), written as WGS84 GeoJSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from pyproj import Transformer
+from shapely.geometry import mapping
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "samples"
+ORIGIN = (560000.0, 6310000.0)  # UTM 32N, Denmark; local metres are added to it
+_TO_LL = Transformer.from_crs(32632, 4326, always_xy=True)
+_TO_UTM = Transformer.from_crs(4326, 32632, always_xy=True)
+
+
+def to_lonlat(xy) -> list:
+    a = np.asarray(xy, dtype=float).reshape(-1, 2)
+    lon, lat = _TO_LL.transform(a[:, 0] + ORIGIN[0], a[:, 1] + ORIGIN[1])
+    return [[float(x), float(y)] for x, y in zip(lon, lat)]
+
+
+def to_local(lonlat) -> np.ndarray:
+    a = np.asarray(lonlat, dtype=float).reshape(-1, 2)
+    x, y = _TO_UTM.transform(a[:, 0], a[:, 1])
+    return np.column_stack([x - ORIGIN[0], y - ORIGIN[1]])
+
+
+def _ll_geom(geom) -> dict:
+    m = mapping(geom)
+    def conv(c):
+        if isinstance(c[0], (int, float)):
+            return to_lonlat([c])[0]
+        return [conv(x) for x in c]
+    return {"type": m["type"], "coordinates": conv(m["coordinates"])}
+
+
+def write_field(path: Path, plots: dict, roads=(), depot=None, props=None) -> Path:
+    """Plots (shapely, local metres) -> GeoJSON file in lon/lat."""
+    feats = []
+    for pid, geom in plots.items():
+        p = {"field_id": pid, **((props or {}).get(pid, {}))}
+        feats.append({"type": "Feature", "properties": p, "geometry": _ll_geom(geom)})
+    for r in roads:
+        feats.append({"type": "Feature", "properties": {"role": "road"}, "geometry": _ll_geom(r)})
+    if depot is not None:
+        feats.append({"type": "Feature", "properties": {"role": "depot"},
+                      "geometry": {"type": "Point", "coordinates": to_lonlat([depot])[0]}})
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    return path
+
+
+def write_fleet(path: Path, width=12.0, headland=None, radius=0.0, vehicles=None, depot=None, **extra) -> Path:
+    op = {"working_width_m": width, "turning_radius_m": radius}
+    if headland is not None:
+        op["headland_width_m"] = headland
+    doc = {"operation": op, **extra}
+    if depot is not None:
+        doc["depot"] = to_lonlat([depot])[0]
+    doc["vehicles"] = vehicles if vehicles is not None else [
+        {"name": "T1", "work_speed_kmh": 8.0, "transfer_speed_kmh": 20.0, "work_fuel_lph": 30.0,
+         "transfer_fuel_lph": 20.0},
+        {"name": "T2", "work_speed_kmh": 10.0, "transfer_speed_kmh": 25.0, "work_fuel_lph": 36.0,
+         "transfer_fuel_lph": 22.0},
+    ]
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="session")
+def dk_problem():
+    from farmroute.problem.build import build_problem
+
+    return build_problem(SAMPLES / "dk_farm" / "fields.geojson", SAMPLES / "dk_farm" / "fleet.yaml")
+
+
+@pytest.fixture(scope="session")
+def synthetic_problem():
+    from farmroute.problem.build import build_problem
+
+    return build_problem(SAMPLES / "synthetic" / "fields.geojson", SAMPLES / "synthetic" / "fleet.yaml")
