@@ -30,7 +30,7 @@ class PlotGeometry:
     headland_m: float
     pieces: tuple[Polygon, ...]  # working-area pieces (UTM)
     bearing_grid_deg: float | None
-    bearing_true_deg: float | None
+    bearing_true_deg: float | None  # true bearing of entrance 0 -> 1 of its lines, [0, 360)
     lines: SweepLines | None
     skipped: str | None = None  # why the plot has no lines
 
@@ -105,9 +105,9 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
         raise InputError(f"working width {working_width_m} m must be > 0", item="--width",
                          fix="give a positive working width in metres")
     t0 = time.perf_counter()
-    all_lonlat = shapely.union_all([p.polygon for p in field.plots])
-    c = all_lonlat.centroid
-    frame = FarmFrame.for_lonlat(c.x, c.y)
+    coords = shapely.get_coordinates([p.polygon for p in field.plots])
+    lon0, lat0 = (coords.min(axis=0) + coords.max(axis=0)) / 2.0  # robust to invalid polygons
+    frame = FarmFrame.for_lonlat(float(lon0), float(lat0))
     min_len = working_width_m if min_line_length_m is None else min_line_length_m
 
     plots: list[PlotGeometry] = []
@@ -121,14 +121,15 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
             plots.append(PlotGeometry(plot.id, poly, h, (), None, None, None,
                                       skipped=f"too small for its {h:g} m headland"))
             continue
-        pc = plot.polygon.centroid
+        pc = poly.representative_point()
+        pc = shapely.Point(frame.lonlat([pc.x, pc.y])[0])
         if plot.swath_angle_deg is not None:
             grid = frame.true_to_grid_bearing(plot.swath_angle_deg, pc.x, pc.y) % 180.0
             lines = sweep(list(pieces), grid, working_width_m, min_len)
         else:
             lines = best_direction(list(pieces), working_width_m, min_len)
             grid = lines.bearing_deg
-        true = frame.grid_to_true_bearing(grid, pc.x, pc.y) % 180.0
+        true = frame.grid_to_true_bearing(grid, pc.x, pc.y)  # of entrance 0 -> 1, [0, 360)
         skipped = None if lines.count else "no working line is longer than the minimum"
         plots.append(PlotGeometry(plot.id, poly, h, pieces, grid, true, lines, skipped=skipped))
     for p in plots:

@@ -113,8 +113,18 @@ def _read_ogr(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
     import pandas as pd
 
     target = str(path)
-    if path.suffix.lower() == ".kmz":
-        target = f"/vsizip/{path}"
+    if path.suffix.lower() == ".kmz":  # a zip holding doc.kml (or another .kml)
+        import zipfile
+
+        try:
+            with zipfile.ZipFile(path) as z:
+                kml = next((n for n in z.namelist() if n.lower().endswith(".kml")), None)
+        except zipfile.BadZipFile:
+            kml = None
+        if kml is None:
+            raise InputError("not a KMZ file (a zip with a .kml inside)", path=path,
+                             fix="export the boundaries again as KMZ or KML")
+        target = f"/vsizip/{path}/{kml}"
     try:
         if path.suffix.lower() in (".kml", ".kmz"):
             import pyogrio

@@ -62,7 +62,7 @@ def plot_summary_rows(model: FieldModel) -> list[dict]:
         lines = p.lines
         rows.append({
             "plot": p.id, "area_ha": p.area_ha,
-            "heading_deg": p.bearing_true_deg,
+            "heading_deg": None if p.bearing_true_deg is None else p.bearing_true_deg % 180.0,
             "lines": 0 if lines is None else lines.count,
             "length_m": 0.0 if lines is None else float(np.sum(lines.length_m)),
             "dropped_m": 0.0 if lines is None else lines.dropped_length_m,

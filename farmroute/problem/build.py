@@ -85,7 +85,7 @@ def task_graph_from_model(model: FieldModel, fleet: Fleet, starts: list[int], en
     for p in model.plots:
         meta = {"id": p.id, "area_ha": round(p.area_ha, 4), "headland_width_m": p.headland_m,
                 "working_area_ha": round(p.working_area_ha, 4),
-                "heading_deg": None if p.bearing_true_deg is None else round(p.bearing_true_deg, 3),
+                "heading_deg": None if p.bearing_true_deg is None else round(p.bearing_true_deg % 180.0, 3),
                 "lines": 0 if p.lines is None else p.lines.count, "skipped": p.skipped}
         plots_meta.append(meta)
         if p.skipped:

@@ -1,0 +1,222 @@
+"""`farmroute lines` end to end, and every bad input: one clear message, exit 2, no files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon, box
+from typer.testing import CliRunner
+
+from farmroute import __version__
+from farmroute.cli import app
+from farmroute.problem.task_graph import SCHEMA, TaskGraph
+from tests.conftest import SAMPLES, to_lonlat, write_field, write_fleet
+
+runner = CliRunner()
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def test_version_and_help():
+    r = run("--version")
+    assert r.exit_code == 0 and __version__ in r.stdout
+    for cmd in ([], ["lines"]):
+        r = run(*cmd, "--help")
+        assert r.exit_code == 0 and "Usage" in r.stdout
+
+
+@pytest.mark.parametrize("sample", ["dk_farm", "synthetic"])
+def test_lines_end_to_end_on_samples(sample, tmp_path):
+    out = tmp_path / "out"
+    r = run("lines", SAMPLES / sample / "fields.geojson", SAMPLES / sample / "fleet.yaml", "--out", out)
+    assert r.exit_code == 0, r.stderr
+    assert {p.name for p in out.iterdir()} == {"lines.geojson", "task_graph.json", "lines.png"}
+    assert "total" in r.stdout  # the per-plot table goes to stdout
+    doc = json.loads((out / "task_graph.json").read_text())
+    assert doc["schema"] == SCHEMA
+    g = TaskGraph.from_json_dict(doc)
+    n, m = g.n_lines, g.n_vehicles
+    assert g.D.shape == (n, n, 2, 2) and g.O.shape == (m, n, 2) and g.E.shape == (m, n, 2)
+    assert np.isfinite(g.D).all()
+    lines = json.loads((out / "lines.geojson").read_text())
+    kinds = [f["properties"]["kind"] for f in lines["features"]]
+    assert kinds.count("working_line") == n
+    assert kinds.count("entrance") == 2 * n
+    assert {"working_area", "network", "depot", "plot"} <= set(kinds)
+    # every working line's length and ends agree with the task graph
+    wl = [f for f in lines["features"] if f["properties"]["kind"] == "working_line"]
+    for f, lid, ent in zip(wl, g.line_ids, g.entrances_lonlat):
+        assert f["properties"]["id"] == lid
+        np.testing.assert_allclose(f["geometry"]["coordinates"], ent, atol=2e-7)
+    # outer rings counter-clockwise (RFC 7946)
+    from shapely.geometry import shape
+    for f in lines["features"]:
+        if f["geometry"]["type"] == "Polygon":
+            assert shape(f["geometry"]).exterior.is_ccw
+    assert (out / "lines.png").stat().st_size > 20_000
+
+
+def test_console_script_runs(tmp_path):
+    out = tmp_path / "o"
+    exe = [sys.executable, "-m", "farmroute.cli"]
+    p = subprocess.run([*exe, "lines", str(SAMPLES / "synthetic" / "fields.geojson"),
+                        str(SAMPLES / "synthetic" / "fleet.yaml"), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "total" in p.stdout and "wrote" in p.stderr and "wrote" not in p.stdout
+
+
+# ---------------------------------------------------------------- bad input
+
+def assert_bad(result, *needles, out=None):
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr, result.exception)
+    msg = " ".join(result.stderr.split())
+    assert "Traceback" not in result.stderr
+    for n in needles:
+        assert n in msg, (n, msg)
+    if out is not None:
+        assert not out.exists()
+        assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
+
+
+@pytest.fixture()
+def fleet(tmp_path):
+    return write_fleet(tmp_path / "fleet.yaml", width=12, depot=(-50, -50))
+
+
+@pytest.fixture()
+def field(tmp_path):
+    return write_field(tmp_path / "field.geojson", {"A": box(0, 0, 400, 300)})
+
+
+def test_not_json(tmp_path, fleet):
+    f = tmp_path / "bad.geojson"
+    f.write_text("this is not json")
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "bad.geojson", "not JSON", out=tmp_path / "o")
+
+
+def test_not_geojson(tmp_path, fleet):
+    f = tmp_path / "bad.geojson"
+    f.write_text('{"hello": 1}')
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "bad.geojson", "not GeoJSON", "FeatureCollection")
+
+
+def test_no_polygon(tmp_path, fleet):
+    f = tmp_path / "pts.geojson"
+    f.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"role": "depot"},
+         "geometry": {"type": "Point", "coordinates": to_lonlat([(0, 0)])[0]}}]}))
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "pts.geojson", "no plot polygons")
+
+
+def test_projected_coordinates_without_crs(tmp_path, fleet):
+    f = tmp_path / "utm.geojson"
+    ring = [[560000, 6310000], [560400, 6310000], [560400, 6310300], [560000, 6310300], [560000, 6310000]]
+    f.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"field_id": "A"}, "geometry": {"type": "Polygon", "coordinates": [ring]}}]}))
+    out = tmp_path / "o"
+    assert_bad(run("lines", f, fleet, "--out", out), "utm.geojson", "feature 0", "look projected", "--crs", out=out)
+    r = run("lines", f, fleet, "--out", out, "--crs", "EPSG:32632")
+    assert r.exit_code == 0, r.stderr
+    assert json.loads((out / "task_graph.json").read_text())["plots"][0]["area_ha"] == pytest.approx(12.0, abs=0.01)
+
+
+def test_self_intersection_repaired_with_warning(tmp_path, fleet):
+    # a rectangle whose ring touches itself at (0, 10) through a tiny loop: repaired, warned
+    ring = Polygon([(0, 0), (400, 0), (400, 300), (0, 300), (0, 10), (-2, 12), (-2, 8), (0, 10)])
+    assert not ring.is_valid
+    f = write_field(tmp_path / "loop.geojson", {"A": ring})
+    r = run("lines", f, fleet, "--out", tmp_path / "o")
+    assert r.exit_code == 0, r.stderr
+    assert "repaired" in r.stderr
+
+
+def test_bow_tie_is_refused(tmp_path, fleet):
+    f = write_field(tmp_path / "bow.geojson", {"A": Polygon([(0, 0), (400, 300), (400, 0), (0, 300)])})
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "bow.geojson", "(A)", "invalid polygon",
+               "area", "redraw", out=tmp_path / "o")
+
+
+def test_small_plot_is_skipped_with_warning_and_error_if_nothing_left(tmp_path, fleet):
+    f = write_field(tmp_path / "two.geojson", {"BIG": box(0, 0, 400, 300), "TINY": box(500, 0, 540, 40)})
+    r = run("lines", f, fleet, "--out", tmp_path / "o")
+    assert r.exit_code == 0, r.stderr
+    assert "TINY" in r.stderr and "skipped" in " ".join(r.stderr.split())
+    assert "TINY" in r.stdout  # listed in the table
+    f = write_field(tmp_path / "tiny.geojson", {"TINY": box(500, 0, 540, 40)})
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o2"), "tiny.geojson", "no plot has any working line",
+               out=tmp_path / "o2")
+
+
+def test_hole_touching_boundary(tmp_path, fleet):
+    poly = Polygon(box(0, 0, 400, 300).exterior.coords, [[(0, 100), (100, 150), (100, 100), (0, 100)]])
+    f = write_field(tmp_path / "hole.geojson", {"A": poly})
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "hole.geojson", "(A)", "hole 1 touches")
+
+
+@pytest.mark.parametrize("change, needles", [
+    (lambda d: d["operation"].update(swath_width_m=3), ["operation", "unknown key 'swath_width_m'"]),
+    (lambda d: d["vehicles"][0].update(work_speed_kmh=0), ["vehicles[0].work_speed_kmh", "greater than 0"]),
+    (lambda d: d["vehicles"][1].update(transfer_fuel_lph=-3), ["vehicles[1].transfer_fuel_lph", "greater than or equal"]),
+    (lambda d: d["vehicles"][0].update(transfer_speed_kmh=5), ["vehicles[0]", "below the working speed"]),
+    (lambda d: d.update(vehicles=[]), ["vehicles", "no vehicles"]),
+    (lambda d: d["vehicles"][1].update(name="T1"), ["'T1' appears twice"]),
+    (lambda d: d.pop("depot"), ["no depot is given", "depot"]),
+    (lambda d: d["vehicles"][0].pop("work_speed_kmh"), ["vehicles[0]", "work_speed_kmh is missing"]),
+    (lambda d: d["operation"].update(working_width_m=-1), ["operation.working_width_m", "greater than 0"]),
+])
+def test_bad_fleet(tmp_path, field, change, needles):
+    import yaml
+    path = write_fleet(tmp_path / "fleet.yaml", width=12, depot=(-50, -50))
+    doc = yaml.safe_load(path.read_text())
+    change(doc)
+    path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "o"
+    assert_bad(run("lines", field, path, "--out", out), "fleet.yaml", *needles, out=out)
+
+
+def test_fleet_not_yaml(tmp_path, field):
+    path = tmp_path / "fleet.yaml"
+    path.write_text("operation: [unclosed")
+    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "fleet.yaml", "not valid YAML")
+
+
+def test_depot_inside_working_area(tmp_path, field):
+    fleet = write_fleet(tmp_path / "fleet.yaml", width=12, depot=(200, 150))
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o"), "depot", "inside the working area of plot A",
+               out=tmp_path / "o")
+
+
+def test_depot_from_field_file_is_used(tmp_path):
+    f = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300)}, depot=(-40, -40))
+    fleet = write_fleet(tmp_path / "fleet.yaml", width=12)
+    r = run("lines", f, fleet, "--out", tmp_path / "o")
+    assert r.exit_code == 0, r.stderr
+
+
+@pytest.mark.parametrize("flag", ["--width", "--headland"])
+@pytest.mark.parametrize("value", ["0", "-3"])
+def test_non_positive_widths(tmp_path, field, fleet, flag, value):
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", flag, value), flag, "must be > 0",
+               out=tmp_path / "o")
+
+
+def test_output_exists_needs_force(tmp_path, field, fleet):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep me")
+    assert_bad(run("lines", field, fleet, "--out", out), "output folder already exists", "--force")
+    assert (out / "mine.txt").read_text() == "keep me"
+    r = run("lines", field, fleet, "--out", out, "--force")
+    assert r.exit_code == 0, r.stderr
+    assert not (out / "mine.txt").exists() and (out / "lines.geojson").exists()
+
+
+def test_missing_file(tmp_path, fleet):
+    assert_bad(run("lines", tmp_path / "nope.geojson", fleet, "--out", tmp_path / "o"), "nope.geojson", "no such file")
