@@ -119,5 +119,120 @@ def _print_plot_table(rows: list[dict], model) -> None:
     out.print(t)
 
 
+@app.command()
+@handles_input_errors
+def plan(
+    field: FieldArg,
+    fleet: FleetArg,
+    objective: Annotated[str, typer.Option("--objective", "-o", help="distance (transfer m), time (makespan s) or fuel (L).")] = "time",
+    solver: Annotated[str, typer.Option("--solver", "-s", help="Solver name (see 'farmroute solvers').")] = "greedy",
+    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Output folder; default: FIELD's folder, named after it and the objective.")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed (same seed, same plan).")] = 0,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="Solver time limit in seconds.")] = None,
+    width: Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")] = None,
+    headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,
+    crs: Annotated[Optional[str], typer.Option("--crs", help="CRS of the field file's coordinates when it declares none.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print summary.json to stdout instead of the table.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it exists.")] = False,
+):
+    """Plan the fleet's routes: writes summary.json, task_graph.json, routes.geojson, plan.csv
+    and map.png, and prints a table per vehicle.
+
+    Example: farmroute plan samples/dk_farm/fields.geojson samples/dk_farm/fleet.yaml --objective fuel
+    """
+    import json
+
+    from farmroute.outputs.atomic import check_output_dir
+    from farmroute.pipeline import check_plan_options, default_plan_dir, plan_field, write_plan_dir
+
+    out_dir = out_dir or default_plan_dir(field, objective)
+    check_plan_options(objective, solver, time_limit)
+    check_output_dir(out_dir, force)
+    with err.status(f"planning with {solver}…"):
+        result = plan_field(field, fleet, objective, solver=solver, seed=seed, time_limit_s=time_limit,
+                            width_m=width, headland_m=headland, source_crs=crs)
+        summary = write_plan_dir(result, out_dir, force)
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+    else:
+        _print_vehicle_table(summary)
+    err.print(f"wrote {out_dir}/ summary.json, task_graph.json, routes.geojson, plan.csv, map.png "
+              f"({result.plan.solver}, {result.plan.runtime_s:.2f} s)", highlight=False)
+
+
+def _print_vehicle_table(summary: dict) -> None:
+    from farmroute.plan.timeline import format_duration
+
+    t = Table(title=f"Plan — objective {summary['objective']}, solver {summary['solver']}")
+    for col in ("vehicle", "lines", "work (km)", "transfer (km)", "time (h:mm)", "fuel (L)"):
+        t.add_column(col, justify="left" if col == "vehicle" else "right")
+    for v in summary["vehicles"]:
+        t.add_row(v["name"], str(v["lines"]), f"{v['work_distance_m'] / 1000:.2f}",
+                  f"{v['transfer_distance_m'] / 1000:.2f}", format_duration(v["time_s"]), f"{v['fuel_l']:.1f}")
+    tot = summary["totals"]
+    t.add_section()
+    t.add_row("total", str(sum(v["lines"] for v in summary["vehicles"])), f"{tot['work_distance_m'] / 1000:.2f}",
+              f"{tot['transfer_distance_m'] / 1000:.2f}", format_duration(tot["makespan_s"]) + " (makespan)",
+              f"{tot['fuel_l']:.1f}")
+    out.print(t)
+
+
+@app.command()
+@handles_input_errors
+def simulate(
+    plan_dir: Annotated[Path, typer.Argument(help="A plan folder written by 'farmroute plan'.")],
+    at: Annotated[str, typer.Option("--at", help="A moment: 50% (of the makespan), 1h30m, 90m, 5400s or 1:30:00.")] = "50%",
+    as_json: Annotated[bool, typer.Option("--json", help="Print the states as JSON.")] = False,
+):
+    """Where every vehicle is at a moment of the plan (on which line or transfer, how far along).
+
+    Example: farmroute simulate samples/dk_farm/fields-plan-fuel --at 1h30m
+    """
+    import json
+
+    from farmroute.outputs.plan_files import load_plan_dir
+    from farmroute.plan.timeline import format_duration, parse_time
+
+    pdir = load_plan_dir(plan_dir)
+    tl = pdir.timeline
+    try:
+        t = parse_time(at, tl.makespan_s)
+    except ValueError:
+        raise InputError(f"cannot read the moment {at!r}", item="--at",
+                         fix="give e.g. 50%, 1h30m, 90m, 5400s or 1:30:00") from None
+    if t < 0 or t > tl.makespan_s:
+        raise InputError(f"{at} is outside the plan (0 to {format_duration(tl.makespan_s)} h)", item="--at",
+                         fix="give a moment within the makespan, e.g. 50%")
+    from pyproj import Transformer
+
+    tr = Transformer.from_crs(pdir.graph.crs, 4326, always_xy=True)
+    states = tl.state_at(t)
+    rows = []
+    for s in states:
+        lon, lat = tr.transform(s.xy[0], s.xy[1])
+        rows.append({"vehicle": s.vehicle, "status": s.status, "line": s.line, "seq": s.seq,
+                     "along_m": round(s.along_m, 2), "segment_length_m": round(s.segment_length_m, 2),
+                     "lonlat": [round(lon, 7), round(lat, 7)]})
+    if as_json:
+        typer.echo(json.dumps({"t_s": t, "makespan_s": tl.makespan_s, "vehicles": rows}, indent=2))
+        return
+    table = Table(title=f"State at {format_duration(t)} h ({t:.0f} s of {tl.makespan_s:.0f} s)")
+    for col in ("vehicle", "status", "line", "along (m)", "of (m)", "lon", "lat"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r["vehicle"], r["status"], r["line"] or "–", f"{r['along_m']:.0f}",
+                      f"{r['segment_length_m']:.0f}", f"{r['lonlat'][0]:.6f}", f"{r['lonlat'][1]:.6f}")
+    out.print(table)
+
+
+@app.command()
+def solvers():
+    """List the available solvers."""
+    from farmroute.solvers import available
+
+    for name, info in sorted(available().items()):
+        typer.echo(f"{name:10s} {info.description}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

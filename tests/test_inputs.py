@@ -141,8 +141,8 @@ def test_entrance_index_is_explicit_on_every_table(synthetic_problem):
     for i in (0, g.n_lines // 2, g.n_lines - 1):
         for e in (0, 1):
             d = paths.distances([g.start_node[0]], [net.entrance_node[i, e]])[0, 0]
-            assert g.O[0, i, e] == pytest.approx(d)
-            assert g.E[0, i, e] == pytest.approx(paths.distances([g.end_node[0]], [net.entrance_node[i, e]])[0, 0])
+            assert g.O[0, i, e] == pytest.approx(d, abs=5e-4)  # kept at the millimetre
+            assert g.E[0, i, e] == pytest.approx(paths.distances([g.end_node[0]], [net.entrance_node[i, e]])[0, 0], abs=5e-4)
     assert not np.allclose(g.O[:, :, 0], g.O[:, :, 1])
 
 

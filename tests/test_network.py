@@ -101,7 +101,7 @@ def _check_metric(problem):
     main = paths.comp[problem.model.network.entrance_node.reshape(-1)] == paths.main
     flat = D.transpose(0, 2, 1, 3).reshape(2 * n, 2 * n)[np.ix_(main, main)]
     via = (flat[:, :, None] + flat[None, :, :]).min(axis=1)
-    assert (flat <= via + 1e-6).all()
+    assert (flat <= via + 2e-3).all()  # tables are kept at the millimetre
     assert np.isfinite(D).all() and np.isfinite(g.O).all() and np.isfinite(g.E).all()
 
 
@@ -187,7 +187,7 @@ def test_turning_radius_corrects_head_on_transfers_in_a_plot(tmp_path):
     assert flat.D[i, j, a, b] == pytest.approx(12.0, abs=TOL)
     assert turned.D[i, j, a, b] == pytest.approx(turn_length_m(12.0, 8.0), abs=TOL)  # Ω turn
     far, c = _by_y(ends, 24, 270)
-    assert turned.D[i, far, a, c] == pytest.approx(max(flat.D[i, far, a, c], turn_length_m(240.0, 8.0)))
+    assert turned.D[i, far, a, c] == pytest.approx(max(flat.D[i, far, a, c], turn_length_m(240.0, 8.0)), abs=TOL)
     # entering the other line at the other side (no head-on turn): unchanged
     assert turned.D[i, far, a, 1 - c] == pytest.approx(flat.D[i, far, a, 1 - c], abs=1e-9)
     np.testing.assert_allclose(turned.O, flat.O)

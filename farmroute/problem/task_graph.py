@@ -58,7 +58,11 @@ class TaskGraph:
     end_node: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
-        for name in ("length_m", "heading_deg", "entrances_lonlat", "D", "O", "E"):
+        # distances and lengths are kept at the millimetre, exactly as task_graph.json writes
+        # them, so that anyone can recompute a plan's figures from the file
+        for name in ("length_m", "D", "O", "E"):
+            object.__setattr__(self, name, _frozen(np.round(np.asarray(getattr(self, name), dtype=float), 3)))
+        for name in ("heading_deg", "entrances_lonlat"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         n, m = len(self.line_ids), len(self.vehicles)
         checks = {"line_plot": (len(self.line_plot), n), "length_m": (self.length_m.shape, (n,)),

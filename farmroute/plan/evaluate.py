@@ -1,0 +1,127 @@
+"""The one evaluator: transfer distance, work distance, time and fuel per vehicle and in total.
+
+For vehicle k with route (i_1, e_1) … (i_n, e_n) (EDVRP.md):
+
+- transfer ``s_k = O[k,i_1,e_1] + Σ D[i_j, i_{j+1}, 1-e_j, e_{j+1}] + E[k,i_n,1-e_n]``
+- time ``t_k = s_k / vf_k + Σ l_i / vw_k``
+- fuel ``c_k = cf_k · s_k / vf_k + cw_k · Σ l_i / vw_k`` (rate × time)
+
+Totals: distance = Σ s_k, time = max t_k (makespan), fuel = Σ c_k. An unused vehicle costs
+nothing. Whole populations are evaluated at once (numpy, no Python loop over plans).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from farmroute.plan.plan import OBJECTIVES, Plan
+from farmroute.problem.task_graph import TaskGraph
+
+
+@dataclass(frozen=True)
+class PopulationEvaluation:
+    transfer_m: np.ndarray  # (P, M)
+    work_m: np.ndarray  # (P, M)
+    time_s: np.ndarray  # (P, M)
+    fuel_l: np.ndarray  # (P, M)
+
+    @property
+    def distance(self) -> np.ndarray:
+        return self.transfer_m.sum(axis=1)
+
+    @property
+    def makespan(self) -> np.ndarray:
+        return self.time_s.max(axis=1)
+
+    @property
+    def fuel(self) -> np.ndarray:
+        return self.fuel_l.sum(axis=1)
+
+    def objective(self, name: str) -> np.ndarray:
+        """Values of objective ``name`` (distance m, time s, fuel L), one per plan."""
+        if name == "distance":
+            return self.distance
+        if name == "time":
+            return self.makespan
+        if name == "fuel":
+            return self.fuel
+        raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
+
+
+def evaluate_population(graph: TaskGraph, order: np.ndarray, entrance: np.ndarray,
+                        vehicle: np.ndarray) -> PopulationEvaluation:
+    """Evaluate P plans given as arrays (P, N): line at each position, its entrance, its vehicle.
+
+    A vehicle's route is its positions in increasing order (they need not be contiguous).
+    """
+    order = np.atleast_2d(np.asarray(order, dtype=np.int64))
+    entrance = np.atleast_2d(np.asarray(entrance, dtype=np.int64))
+    vehicle = np.atleast_2d(np.asarray(vehicle, dtype=np.int64))
+    p, n = order.shape
+    m = graph.n_vehicles
+    srt = np.argsort(vehicle, axis=1, kind="stable")
+    o = np.take_along_axis(order, srt, axis=1)
+    e = np.take_along_axis(entrance, srt, axis=1)
+    v = np.take_along_axis(vehicle, srt, axis=1)
+    same = v[:, 1:] == v[:, :-1]
+    legs = graph.D[o[:, :-1], o[:, 1:], 1 - e[:, :-1], e[:, 1:]] * same
+    first = np.ones((p, n), dtype=bool)
+    first[:, 1:] = ~same
+    last = np.ones((p, n), dtype=bool)
+    last[:, :-1] = ~same
+    per_pos = graph.O[v, o, e] * first + graph.E[v, o, 1 - e] * last
+    per_pos[:, :-1] += legs
+    idx = (np.arange(p)[:, None] * m + v).ravel()
+    transfer = np.bincount(idx, weights=per_pos.ravel(), minlength=p * m).reshape(p, m)
+    work = np.bincount(idx, weights=graph.length_m[o].ravel(), minlength=p * m).reshape(p, m)
+    vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
+    cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
+    t_transfer = transfer / vf
+    t_work = work / vw
+    return PopulationEvaluation(transfer_m=transfer, work_m=work, time_s=t_transfer + t_work,
+                                fuel_l=cf * t_transfer + cw * t_work)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One plan's figures; per-vehicle arrays are indexed like the task graph's vehicles."""
+
+    transfer_m: np.ndarray
+    work_m: np.ndarray
+    time_s: np.ndarray
+    fuel_l: np.ndarray
+
+    @property
+    def distance_m(self) -> float:
+        return float(self.transfer_m.sum())
+
+    @property
+    def work_distance_m(self) -> float:
+        return float(self.work_m.sum())
+
+    @property
+    def makespan_s(self) -> float:
+        return float(self.time_s.max())
+
+    @property
+    def total_fuel_l(self) -> float:
+        return float(self.fuel_l.sum())
+
+    def objective(self, name: str) -> float:
+        return {"distance": self.distance_m, "time": self.makespan_s, "fuel": self.total_fuel_l}[name]
+
+    def totals(self) -> dict:
+        return {"transfer_distance_m": self.distance_m, "work_distance_m": self.work_distance_m,
+                "makespan_s": self.makespan_s, "fuel_l": self.total_fuel_l}
+
+
+def evaluate(graph: TaskGraph, plan: Plan) -> Evaluation:
+    """The figures of one plan (the population evaluator on a population of one)."""
+    order, ent, veh = plan.to_arrays()
+    if len(order) == 0:
+        z = np.zeros(graph.n_vehicles)
+        return Evaluation(z, z, z, z)
+    pe = evaluate_population(graph, order[None], ent[None], veh[None])
+    return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0], pe.fuel_l[0])

@@ -1,0 +1,231 @@
+"""The execution timeline (the papers' "simulator"): who is where, when.
+
+Per vehicle a sequence of segments — transfer along the drivable network, work along a line —
+with start/end times and fuel; and the state of every vehicle at any time t. Lengths come from
+the task graph's tables (D/O/E include the turning model), geometry from the network paths.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from farmroute.plan.plan import Plan
+from farmroute.problem.task_graph import TaskGraph
+
+
+@dataclass(frozen=True)
+class Segment:
+    vehicle: int
+    seq: int
+    kind: str  # "transfer" | "work"
+    line: int | None  # line index for work segments (and the line a transfer leads to, if any)
+    entrance: int | None  # entrance the line is entered at (work segments)
+    xy: np.ndarray  # (k, 2) metres in the task graph's CRS, in driving direction
+    length_m: float
+    start_s: float
+    end_s: float
+    fuel_l: float
+
+    def point_at(self, t: float) -> tuple[np.ndarray, float]:
+        """Position at time t within the segment and the distance driven along it (m)."""
+        dur = self.end_s - self.start_s
+        frac = 0.0 if dur <= 0 else min(max((t - self.start_s) / dur, 0.0), 1.0)
+        along = frac * self.length_m
+        return _interpolate(self.xy, frac), along
+
+
+def _interpolate(xy: np.ndarray, frac: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    total = seg.sum()
+    if total <= 0:
+        return xy[0].copy()
+    target = frac * total
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    k = int(np.clip(np.searchsorted(cum, target, side="right") - 1, 0, len(seg) - 1))
+    r = 0.0 if seg[k] == 0 else (target - cum[k]) / seg[k]
+    return xy[k] + r * (xy[k + 1] - xy[k])
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    vehicle: str
+    status: str  # "at start" | "transfer" | "working" | "finished" | "unused"
+    xy: np.ndarray
+    line: str | None  # line being worked, or the line the transfer leads to
+    along_m: float  # distance driven along the current segment
+    segment_length_m: float
+    seq: int | None
+    entrance: int | None = None
+
+
+@dataclass(frozen=True)
+class Timeline:
+    vehicle_names: tuple[str, ...]
+    line_ids: tuple[str, ...]
+    segments: tuple[tuple[Segment, ...], ...]  # per vehicle
+    start_xy: np.ndarray  # (M, 2)
+    end_xy: np.ndarray
+
+    @property
+    def makespan_s(self) -> float:
+        ends = [s[-1].end_s for s in self.segments if s]
+        return max(ends) if ends else 0.0
+
+    def finish_s(self, k: int) -> float:
+        return self.segments[k][-1].end_s if self.segments[k] else 0.0
+
+    def totals(self) -> dict:
+        """Totals recomputed from the segments (must equal the evaluator's)."""
+        transfer = sum(s.length_m for v in self.segments for s in v if s.kind == "transfer")
+        work = sum(s.length_m for v in self.segments for s in v if s.kind == "work")
+        fuel = sum(s.fuel_l for v in self.segments for s in v)
+        return {"transfer_distance_m": transfer, "work_distance_m": work, "makespan_s": self.makespan_s,
+                "fuel_l": fuel}
+
+    def state_at(self, t: float) -> list[VehicleState]:
+        out = []
+        for k, segs in enumerate(self.segments):
+            name = self.vehicle_names[k]
+            if not segs:
+                out.append(VehicleState(name, "unused", self.start_xy[k], None, 0.0, 0.0, None))
+                continue
+            if t <= segs[0].start_s:
+                out.append(VehicleState(name, "at start", self.start_xy[k], None, 0.0, 0.0, None))
+                continue
+            if t >= segs[-1].end_s:
+                out.append(VehicleState(name, "finished", self.end_xy[k], None, 0.0, 0.0, None))
+                continue
+            # the segment running at t (zero-length segments are never "running")
+            seg = next(s for s in segs if s.start_s <= t < s.end_s)
+            xy, along = seg.point_at(t)
+            line = self.line_ids[seg.line] if seg.line is not None else None
+            status = "working" if seg.kind == "work" else "transfer"
+            out.append(VehicleState(name, status, xy, line, along, seg.length_m, seg.seq, seg.entrance))
+        return out
+
+
+def build_timeline(graph: TaskGraph, plan: Plan) -> Timeline:
+    """Segments of every vehicle; transfer geometry follows the network when the graph has it."""
+    vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
+    cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
+    ends_xy = _entrances_xy(graph)
+    start_xy, end_xy = _points_xy(graph)
+    net = graph.paths.net if graph.paths is not None else None
+    all_segs = []
+    for k, route in enumerate(plan.routes):
+        segs: list[Segment] = []
+        t = 0.0
+        prev = None  # (line, exit entrance)
+
+        def transfer(length, a_node, b_node, a_xy, b_xy, to_line):
+            nonlocal t
+            xy = graph.paths.path_xy(int(a_node), int(b_node)) if net is not None else np.vstack([a_xy, b_xy])
+            dur = length / vf[k]
+            segs.append(Segment(k, len(segs), "transfer", to_line, None, xy, float(length), t, t + dur,
+                                float(cf[k] * dur)))
+            t += dur
+
+        for i, e in route:
+            if prev is None:
+                transfer(graph.O[k, i, e], _start_node(graph, k), _ent_node(graph, i, e), start_xy[k],
+                         ends_xy[i, e], i)
+            else:
+                pi, pe = prev
+                transfer(graph.D[pi, i, pe, e], _ent_node(graph, pi, pe), _ent_node(graph, i, e),
+                         ends_xy[pi, pe], ends_xy[i, e], i)
+            dur = graph.length_m[i] / vw[k]
+            segs.append(Segment(k, len(segs), "work", i, e, np.vstack([ends_xy[i, e], ends_xy[i, 1 - e]]),
+                                float(graph.length_m[i]), t, t + dur, float(cw[k] * dur)))
+            t += dur
+            prev = (i, 1 - e)
+        if prev is not None:
+            pi, pe = prev
+            transfer(graph.E[k, pi, pe], _ent_node(graph, pi, pe), _end_node(graph, k), ends_xy[pi, pe],
+                     end_xy[k], None)
+        all_segs.append(tuple(segs))
+    return Timeline(graph.vehicle_names, graph.line_ids, tuple(all_segs), start_xy, end_xy)
+
+
+def _ent_node(graph, i, e):
+    return None if graph.paths is None else graph.paths.net.entrance_node[i, e]
+
+
+def _start_node(graph, k):
+    return None if graph.start_node is None else graph.start_node[k]
+
+
+def _end_node(graph, k):
+    return None if graph.end_node is None else graph.end_node[k]
+
+
+def _transformer(graph: TaskGraph):
+    from pyproj import Transformer
+
+    return Transformer.from_crs(4326, graph.crs, always_xy=True)
+
+
+def _entrances_xy(graph: TaskGraph) -> np.ndarray:
+    ll = graph.entrances_lonlat.reshape(-1, 2)
+    tr = _transformer(graph)
+    x, y = tr.transform(ll[:, 0], ll[:, 1])
+    return np.column_stack([x, y]).reshape(-1, 2, 2)
+
+
+def _points_xy(graph: TaskGraph):
+    tr = _transformer(graph)
+    s = np.array([v.start_lonlat for v in graph.vehicles], dtype=float)
+    e = np.array([v.end_lonlat for v in graph.vehicles], dtype=float)
+    return np.column_stack(tr.transform(s[:, 0], s[:, 1])), np.column_stack(tr.transform(e[:, 0], e[:, 1]))
+
+
+def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
+    """Rebuild the timeline from a written ``routes.geojson`` (the authoritative route)."""
+    tr = _transformer(graph)
+    index = {lid: i for i, lid in enumerate(graph.line_ids)}
+    names = graph.vehicle_names
+    per = [[] for _ in names]
+    for f in routes["features"]:
+        p = f["properties"]
+        k = names.index(p["vehicle"])
+        ll = np.asarray(f["geometry"]["coordinates"], dtype=float).reshape(-1, 2)
+        xy = np.column_stack(tr.transform(ll[:, 0], ll[:, 1]))
+        line = p.get("line") if p["kind"] == "work" else p.get("to_line")
+        per[k].append(Segment(k, int(p["seq"]), p["kind"], index.get(line) if line else None, p.get("entrance"),
+                              xy, float(p["length_m"]), float(p["start_s"]), float(p["end_s"]), float(p["fuel_l"])))
+    start_xy, end_xy = _points_xy(graph)
+    return Timeline(names, graph.line_ids, tuple(tuple(sorted(s, key=lambda x: x.seq)) for s in per),
+                    start_xy, end_xy)
+
+
+_DURATION = re.compile(r"^\s*(?:(?P<h>\d+(?:\.\d+)?)h)?\s*(?:(?P<m>\d+(?:\.\d+)?)m(?:in)?)?\s*(?:(?P<s>\d+(?:\.\d+)?)s)?\s*$")
+
+
+def parse_time(spec: str, makespan_s: float) -> float:
+    """``50%`` (of the makespan), ``1h30m``, ``90m``, ``5400s``, ``5400`` or ``1:30:00`` → seconds."""
+    s = spec.strip()
+    if s.endswith("%"):
+        return float(s[:-1]) / 100.0 * makespan_s
+    if ":" in s:
+        parts = [float(p) for p in s.split(":")]
+        if len(parts) not in (2, 3):
+            raise ValueError(spec)
+        parts = [0.0] * (3 - len(parts)) + parts
+        return parts[0] * 3600 + parts[1] * 60 + parts[2]
+    try:
+        return float(s)
+    except ValueError:
+        pass
+    m = _DURATION.match(s)
+    if not m or not any(m.groupdict().values()):
+        raise ValueError(spec)
+    h, mi, se = (float(m.group(g) or 0) for g in ("h", "m", "s"))
+    return h * 3600 + mi * 60 + se
+
+
+def format_duration(seconds: float) -> str:
+    seconds = max(0.0, float(seconds))
+    h, rem = divmod(int(round(seconds)), 3600)
+    return f"{h}:{rem // 60:02d}"

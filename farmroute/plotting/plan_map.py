@@ -1,0 +1,109 @@
+"""``map.png``: the field and each vehicle's route in its own colour, working direction arrows,
+the depot, and a legend with per-vehicle totals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import shapely  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+
+from farmroute.plan.evaluate import Evaluation  # noqa: E402
+from farmroute.plan.timeline import Timeline, format_duration  # noqa: E402
+
+COLOURS = plt.get_cmap("tab10").colors
+
+
+def vehicle_colour(k: int):
+    return COLOURS[k % len(COLOURS)]
+
+
+def draw_background(ax, plots) -> None:
+    """Plots (outline) and working areas (light fill), metres."""
+    for p in plots:
+        for poly in shapely.get_parts(p.polygon):
+            ext = np.asarray(poly.exterior.coords)
+            ax.fill(ext[:, 0], ext[:, 1], color="#efe6cf", zorder=1)
+            ax.plot(ext[:, 0], ext[:, 1], color="#a8976b", lw=0.7, zorder=2)
+            for r in poly.interiors:
+                h = np.asarray(r.coords)
+                ax.fill(h[:, 0], h[:, 1], color="white", zorder=2)
+                ax.plot(h[:, 0], h[:, 1], color="#a8976b", lw=0.7, zorder=2)
+        for piece in p.pieces:
+            for poly in shapely.get_parts(piece):
+                ext = np.asarray(poly.exterior.coords)
+                ax.fill(ext[:, 0], ext[:, 1], color="#dcebd0", zorder=2)
+                for r in poly.interiors:
+                    h = np.asarray(r.coords)
+                    ax.fill(h[:, 0], h[:, 1], color="#efe6cf", zorder=2)
+        c = p.polygon.representative_point()
+        ax.annotate(p.id, (c.x, c.y), fontsize=7, color="#555555", ha="center", zorder=3)
+
+
+def draw_routes(ax, timeline: Timeline, ev: Evaluation | None = None, colours=None, alpha: float = 1.0,
+                arrows: bool = True, label: bool = True) -> list:
+    """Each vehicle's segments: work solid with an arrow in the working direction, transfers dashed."""
+    handles = []
+    for k, segs in enumerate(timeline.segments):
+        c = colours[k] if colours is not None else vehicle_colour(k)
+        n_lines = sum(1 for s in segs if s.kind == "work")
+        for s in segs:
+            if s.kind == "work":
+                ax.plot(s.xy[:, 0], s.xy[:, 1], color=c, lw=1.1, alpha=alpha, zorder=5, solid_capstyle="butt")
+                if arrows and s.length_m > 0:
+                    a, b = s.xy[0], s.xy[-1]
+                    mid, d = (a + b) / 2, (b - a) / np.linalg.norm(b - a)
+                    size = min(0.18 * s.length_m, 25.0)
+                    ax.annotate("", xy=mid + d * size / 2, xytext=mid - d * size / 2, zorder=6,
+                                arrowprops=dict(arrowstyle="-|>", color=c, lw=0.8, alpha=alpha,
+                                                mutation_scale=7))
+            else:
+                ax.plot(s.xy[:, 0], s.xy[:, 1], color=c, lw=0.9, ls=(0, (3, 2)), alpha=alpha, zorder=4)
+        if not label:
+            continue
+        name = timeline.vehicle_names[k]
+        if ev is not None and n_lines:
+            text = (f"{name}: {n_lines} lines, work {ev.work_m[k] / 1000:.1f} km, transfer "
+                    f"{ev.transfer_m[k] / 1000:.1f} km, {format_duration(ev.time_s[k])} h, {ev.fuel_l[k]:.1f} L")
+        else:
+            text = f"{name}: " + ("unused" if not n_lines else f"{n_lines} lines")
+        handles.append(Line2D([], [], color=c, lw=2, label=text))
+    return handles
+
+
+def draw_points(ax, timeline: Timeline) -> list:
+    pts = np.vstack([timeline.start_xy, timeline.end_xy])
+    uniq = np.unique(np.round(pts, 2), axis=0)
+    ax.scatter(uniq[:, 0], uniq[:, 1], marker="*", s=240, color="black", zorder=10)
+    return [Line2D([], [], marker="*", color="black", ls="", markersize=12, label="depot / start / end")]
+
+
+def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: str) -> None:
+    xy = np.vstack([s.xy for segs in timeline.segments for s in segs] + [timeline.start_xy])
+    if plots:
+        b = shapely.union_all([p.polygon for p in plots]).bounds
+        xy = np.vstack([xy, [[b[0], b[1]], [b[2], b[3]]]])
+    w, h = np.ptp(xy[:, 0]), np.ptp(xy[:, 1])
+    aspect = min(max(h / max(w, 1.0), 0.45), 1.6)
+    fig, ax = plt.subplots(figsize=(12, 12 * aspect + 1.6), dpi=110)
+    if plots:
+        draw_background(ax, plots)
+    handles = draw_routes(ax, timeline, ev)
+    handles += draw_points(ax, timeline)
+    handles += [Line2D([], [], color="grey", lw=1.6, label="working line (arrow: direction)"),
+                Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer")]
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.set_xlabel("easting (m)")
+    ax.set_ylabel("northing (m)")
+    ax.set_title(title)
+    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.04 + 0.018 * ((len(handles) + 1) // 2), 1, 1))
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,58 @@
+"""The solver interface and registry."""
+
+from __future__ import annotations
+
+import importlib
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from farmroute.plan.plan import OBJECTIVES, Plan, validate
+from farmroute.problem.task_graph import TaskGraph
+from farmroute.solvers.stop import MaxRuntime, StoppingCriterion
+
+SolveFn = Callable[[TaskGraph, str, StoppingCriterion, int], Plan]
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    name: str
+    fn: SolveFn
+    description: str
+
+
+SOLVERS: dict[str, SolverInfo] = {}
+_MODULES = ("farmroute.solvers.random", "farmroute.solvers.greedy")
+
+
+class UnknownSolver(ValueError):
+    pass
+
+
+def register(name: str, description: str):
+    def deco(fn: SolveFn) -> SolveFn:
+        SOLVERS[name] = SolverInfo(name, fn, description)
+        return fn
+    return deco
+
+
+def available() -> dict[str, SolverInfo]:
+    for mod in _MODULES:
+        importlib.import_module(mod)
+    return SOLVERS
+
+
+def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = None, seed: int = 0,
+          solver: str = "greedy") -> Plan:
+    """Run solver ``solver`` on ``graph`` for ``objective``; the plan is validated before return."""
+    if objective not in OBJECTIVES:
+        raise ValueError(f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}")
+    solvers = available()
+    if solver not in solvers:
+        raise UnknownSolver(f"unknown solver {solver!r}; choose one of {', '.join(sorted(solvers))}")
+    stop = stop if stop is not None else MaxRuntime(10.0)
+    t0 = time.perf_counter()
+    plan = solvers[solver].fn(graph, objective, stop, seed)
+    runtime = time.perf_counter() - t0
+    validate(graph, plan)
+    return plan.with_meta(solver=solver, objective=objective, seed=seed, runtime_s=runtime)

@@ -1,0 +1,335 @@
+"""Evaluator against brute force, the population evaluator, the timeline and the plan files."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from farmroute.cli import app
+from farmroute.plan.evaluate import evaluate, evaluate_population
+from farmroute.plan.plan import Plan, PlanError, validate
+from farmroute.plan.timeline import build_timeline, parse_time
+from farmroute.problem.task_graph import TaskGraph, Vehicle
+from farmroute.solvers import solve
+from farmroute.solvers.random import random_arrays
+from farmroute.solvers.stop import MaxIterations, MaxRuntime, MultipleCriteria, NoImprovement
+from tests.conftest import SAMPLES
+
+runner = CliRunner()
+
+
+def random_graph(n: int, m: int, seed: int = 0) -> TaskGraph:
+    """A random EDVRP instance: entrances in the plane, straight-line distances, random fleet."""
+    rng = np.random.default_rng(seed)
+    ends = rng.uniform(0, 1000, size=(n, 2, 2))
+    starts = rng.uniform(0, 1000, size=(m, 2))
+    stops = rng.uniform(0, 1000, size=(m, 2))
+    flat = ends.reshape(-1, 2)
+    dd = np.linalg.norm(flat[:, None] - flat[None, :], axis=-1).reshape(n, 2, n, 2).transpose(0, 2, 1, 3)
+    O = np.linalg.norm(starts[:, None, None, :] - ends[None], axis=-1)
+    E = np.linalg.norm(stops[:, None, None, :] - ends[None], axis=-1)
+    vw = rng.uniform(1, 3.3, m)
+    vf = rng.uniform(np.maximum(2, vw), 6.94)
+    cf = rng.uniform(0.005, 0.008, m)
+    cw = rng.uniform(np.maximum(0.007, cf), 0.01)
+    vehicles = tuple(Vehicle(f"V{k}", vw[k], vf[k], cw[k], cf[k], (0.0, 0.0), (0.0, 0.0)) for k in range(m))
+    return TaskGraph(crs="EPSG:32632", line_ids=tuple(f"L{i}" for i in range(n)), line_plot=("P",) * n,
+                     length_m=np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1), heading_deg=np.zeros(n),
+                     entrances_lonlat=np.zeros((n, 2, 2)), vehicles=vehicles, D=dd, O=O, E=E,
+                     working_width_m=12.0, turning_radius_m=0.0)
+
+
+def by_hand(g: TaskGraph, routes) -> tuple[list, list, list, list]:
+    """The EDVRP.md formulas written out with plain loops (independent of the evaluator)."""
+    S, L, T, C = [], [], [], []
+    for k, r in enumerate(routes):
+        v = g.vehicles[k]
+        s = work = 0.0
+        for n, (i, e) in enumerate(r):
+            s += g.O[k, i, e] if n == 0 else g.D[r[n - 1][0], i, 1 - r[n - 1][1], e]
+            work += g.length_m[i]
+        if r:
+            s += g.E[k, r[-1][0], 1 - r[-1][1]]
+        t = s / v.transfer_speed_mps + work / v.work_speed_mps
+        c = v.transfer_fuel_lps * s / v.transfer_speed_mps + v.work_fuel_lps * work / v.work_speed_mps
+        S.append(s), L.append(work), T.append(t), C.append(c)
+    return S, L, T, C
+
+
+def all_plans(n: int, m: int):
+    """Every plan: each ordered sequence of lines with entrances, split among m vehicles."""
+    for perm in itertools.permutations(range(n)):
+        for ents in itertools.product((0, 1), repeat=n):
+            for cuts in itertools.combinations_with_replacement(range(n + 1), m - 1):
+                bounds = (0, *cuts, n)
+                yield [[(perm[p], ents[p]) for p in range(bounds[k], bounds[k + 1])] for k in range(m)]
+
+
+def test_evaluator_equals_brute_force_on_every_plan_of_3_lines_2_vehicles():
+    g = random_graph(3, 2, seed=3)
+    plans = list(all_plans(3, 2))
+    assert len(plans) == 6 * 8 * 4  # orders × entrances × split points (each plan once)
+    orders, ents, vehs = [], [], []
+    for routes in plans:
+        S, L, T, C = by_hand(g, routes)
+        ev = evaluate(g, Plan.from_lists(routes))
+        np.testing.assert_allclose(ev.transfer_m, S)
+        np.testing.assert_allclose(ev.work_m, L)
+        np.testing.assert_allclose(ev.time_s, T)
+        np.testing.assert_allclose(ev.fuel_l, C)
+        assert ev.distance_m == pytest.approx(sum(S))
+        assert ev.makespan_s == pytest.approx(max(T))
+        assert ev.total_fuel_l == pytest.approx(sum(C))
+        o, e, v = Plan.from_lists(routes).to_arrays()
+        orders.append(o), ents.append(e), vehs.append(v)
+    pe = evaluate_population(g, np.array(orders), np.array(ents), np.array(vehs))
+    want = np.array([by_hand(g, r)[2] for r in plans]).max(axis=1)
+    np.testing.assert_allclose(pe.makespan, want)
+
+
+def test_population_evaluator_equals_single_with_shuffled_vehicle_blocks():
+    g = random_graph(40, 5, seed=1)
+    rng = np.random.default_rng(0)
+    order, ent, veh = random_arrays(g, rng, 200)
+    veh = rng.permutation(5)[veh]  # blocks in any vehicle order
+    pe = evaluate_population(g, order, ent, veh)
+    for p in range(0, 200, 17):
+        plan = Plan.from_arrays(order[p], ent[p], veh[p], 5)
+        ev = evaluate(g, plan)
+        np.testing.assert_allclose(pe.transfer_m[p], ev.transfer_m)
+        np.testing.assert_allclose(pe.fuel_l[p], ev.fuel_l)
+        assert pe.objective("time")[p] == pytest.approx(ev.makespan_s)
+
+
+def test_unused_vehicle_costs_nothing():
+    g = random_graph(5, 3)
+    ev = evaluate(g, Plan.from_lists([[(i, 0) for i in range(5)], [], []]))
+    assert ev.transfer_m[1] == ev.time_s[2] == ev.fuel_l[1] == 0.0
+
+
+def test_validate():
+    g = random_graph(4, 2)
+    validate(g, Plan.from_lists([[(0, 0), (1, 1)], [(2, 0), (3, 1)]]))
+    with pytest.raises(PlanError, match="never worked"):
+        validate(g, Plan.from_lists([[(0, 0), (1, 1)], [(2, 0)]]))
+    with pytest.raises(PlanError, match="more than once"):
+        validate(g, Plan.from_lists([[(0, 0), (1, 1), (3, 0)], [(2, 0), (3, 1)]]))
+    with pytest.raises(PlanError, match="entrance 2"):
+        validate(g, Plan.from_lists([[(0, 2), (1, 1)], [(2, 0), (3, 1)]]))
+    with pytest.raises(PlanError, match="3 routes"):
+        validate(g, Plan.from_lists([[(0, 0)], [(1, 1)], [(2, 0), (3, 1)]]))
+
+
+@pytest.mark.parametrize("solver", ["random", "greedy"])
+@pytest.mark.parametrize("n, m", [(1, 1), (1, 4), (7, 3), (60, 6), (300, 2)])
+def test_solvers_return_valid_plans(solver, n, m):
+    g = random_graph(n, m, seed=n + m)
+    for objective in ("distance", "time", "fuel"):
+        plan = solve(g, objective, seed=5, solver=solver)
+        validate(g, plan)
+        assert plan.solver == solver and plan.objective == objective
+        assert plan.routes == solve(g, objective, seed=5, solver=solver).routes  # deterministic for a seed
+
+
+def test_greedy_beats_random_and_balances_time():
+    g = random_graph(60, 4, seed=9)
+    rnd = [evaluate(g, solve(g, "time", seed=s, solver="random")).makespan_s for s in range(20)]
+    gr = evaluate(g, solve(g, "time", solver="greedy"))
+    assert gr.makespan_s < min(rnd)
+    assert (gr.time_s > 0).sum() == 4  # every vehicle is used for the makespan
+    for obj in ("distance", "fuel"):
+        rnd = [evaluate(g, solve(g, obj, seed=s, solver="random")).objective(obj) for s in range(20)]
+        assert evaluate(g, solve(g, obj, solver="greedy")).objective(obj) < min(rnd)
+
+
+def test_stop_criteria():
+    it = MaxIterations(3)
+    assert [it(0.0) for _ in range(4)] == [False, False, False, True]
+    ni = NoImprovement(2)
+    assert [ni(v) for v in (5, 4, 4, 4, 4)] == [False, False, False, False, True]
+    rt = MaxRuntime(0.0)
+    assert rt(1.0)
+    both = MultipleCriteria([MaxIterations(10), NoImprovement(1)])
+    assert [both(1.0) for _ in range(3)] == [False, False, True]
+    with pytest.raises(ValueError):
+        MaxRuntime(-1)
+
+
+def test_parse_time():
+    assert parse_time("50%", 7200) == 3600
+    assert parse_time("1h30m", 0) == 5400
+    assert parse_time("90m", 0) == 5400
+    assert parse_time("5400s", 0) == 5400
+    assert parse_time("5400", 0) == 5400
+    assert parse_time("1:30:00", 0) == 5400
+    assert parse_time("2h", 0) == 7200
+    with pytest.raises(ValueError):
+        parse_time("soon", 0)
+
+
+# ------------------------------------------------------------ timeline on a real sample
+
+
+@pytest.fixture(scope="module")
+def dk_plan(dk_problem):
+    g = dk_problem.graph
+    plan = solve(g, "time", solver="greedy")
+    return g, plan, build_timeline(g, plan)
+
+
+def test_timeline_totals_equal_evaluator(dk_plan):
+    g, plan, tl = dk_plan
+    ev = evaluate(g, plan)
+    tot = tl.totals()
+    for k, v in ev.totals().items():
+        assert tot[k] == pytest.approx(v, rel=1e-9)
+    for k in range(g.n_vehicles):
+        assert tl.finish_s(k) == pytest.approx(ev.time_s[k])
+
+
+def test_positions_at_start_mid_line_and_end(dk_plan):
+    g, plan, tl = dk_plan
+    for s in tl.state_at(0.0):
+        assert s.status in ("at start", "unused")
+    k = next(k for k, r in enumerate(plan.routes) if r)
+    work = next(s for s in tl.segments[k] if s.kind == "work")
+    mid = (work.start_s + work.end_s) / 2
+    st = tl.state_at(mid)[k]
+    assert st.status == "working" and st.line == g.line_ids[work.line]
+    assert st.along_m == pytest.approx(work.length_m / 2)
+    np.testing.assert_allclose(st.xy, work.xy.mean(axis=0), atol=1e-6)
+    # working from the entrance it was entered at
+    assert st.entrance == plan.routes[k][0][1]
+    for s in tl.state_at(tl.makespan_s + 1):
+        assert s.status in ("finished", "unused")
+    np.testing.assert_allclose(tl.state_at(tl.makespan_s + 1)[k].xy, tl.end_xy[k])
+
+
+def test_transfer_paths_follow_the_network_and_join(dk_plan):
+    g, plan, tl = dk_plan
+    for segs in tl.segments:
+        for a, b in zip(segs[:-1], segs[1:]):
+            np.testing.assert_allclose(a.xy[-1], b.xy[0], atol=1e-6)
+            assert a.end_s == pytest.approx(b.start_s)
+
+
+# ------------------------------------------------------------ plan files, end to end
+
+
+@pytest.mark.parametrize("objective", ["distance", "time", "fuel"])
+def test_plan_cli_files_recomputed_independently(objective, tmp_path):
+    out = tmp_path / "plan"
+    r = runner.invoke(app, ["plan", str(SAMPLES / "dk_farm" / "fields.geojson"), str(SAMPLES / "dk_farm" / "fleet.yaml"),
+                            "--objective", objective, "--out", str(out)])
+    assert r.exit_code == 0, r.stderr
+    assert {p.name for p in out.iterdir()} == {"summary.json", "task_graph.json", "routes.geojson", "plan.csv", "map.png"}
+    summary = json.loads((out / "summary.json").read_text())
+    tg = json.loads((out / "task_graph.json").read_text())
+    assert summary["schema"] == "farmroute.plan/1" and summary["objective"] == objective
+    # recompute every figure from task_graph.json with plain Python (not the evaluator)
+    lines = {x["id"]: (k, x["length_m"]) for k, x in enumerate(tg["lines"])}
+    D, O, E = tg["D"], tg["O"], tg["E"]
+    seen = []
+    tot_s = tot_c = makespan = 0.0
+    for k, (v, vt) in enumerate(zip(summary["vehicles"], tg["vehicles"])):
+        assert v["name"] == vt["name"]
+        route = [(lines[s["line"]][0], s["entrance"]) for s in v["route"]]
+        seen += [i for i, _ in route]
+        s = work = 0.0
+        for n, (i, e) in enumerate(route):
+            s += O[k][i][e] if n == 0 else D[route[n - 1][0]][i][1 - route[n - 1][1]][e]
+            work += tg["lines"][i]["length_m"]
+        if route:
+            s += E[k][route[-1][0]][1 - route[-1][1]]
+        t = s / vt["transfer_speed_mps"] + work / vt["work_speed_mps"]
+        c = vt["transfer_fuel_lps"] * s / vt["transfer_speed_mps"] + vt["work_fuel_lps"] * work / vt["work_speed_mps"]
+        assert v["transfer_distance_m"] == pytest.approx(s, abs=1e-3)
+        assert v["work_distance_m"] == pytest.approx(work, abs=1e-3)
+        assert v["time_s"] == pytest.approx(t, abs=1e-3)
+        assert v["fuel_l"] == pytest.approx(c, abs=1e-4)
+        tot_s, tot_c, makespan = tot_s + s, tot_c + c, max(makespan, t)
+    assert sorted(seen) == list(range(len(tg["lines"])))
+    assert summary["totals"]["transfer_distance_m"] == pytest.approx(tot_s, abs=0.05)
+    assert summary["totals"]["makespan_s"] == pytest.approx(makespan, abs=0.05)
+    assert summary["totals"]["fuel_l"] == pytest.approx(tot_c, abs=1e-3)
+
+    # routes.geojson: consecutive segments join, work segments are their lines, transfers = D/O/E
+    routes = json.loads((out / "routes.geojson").read_text())["features"]
+    by_v = {}
+    for f in routes:
+        by_v.setdefault(f["properties"]["vehicle"], []).append(f)
+    ent = {x["id"]: np.array(x["entrances_lonlat"]) for x in tg["lines"]}
+    for k, v in enumerate(summary["vehicles"]):
+        feats = sorted(by_v.get(v["name"], []), key=lambda f: f["properties"]["seq"])
+        assert len(feats) == (2 * len(v["route"]) + 1 if v["route"] else 0)
+        for a, b in zip(feats[:-1], feats[1:]):
+            np.testing.assert_allclose(a["geometry"]["coordinates"][-1], b["geometry"]["coordinates"][0], atol=2e-7)
+            assert a["properties"]["end_s"] == pytest.approx(b["properties"]["start_s"], abs=2e-3)
+        route = [(s["line"], s["entrance"]) for s in v["route"]]
+        works = [f for f in feats if f["properties"]["kind"] == "work"]
+        transfers = [f for f in feats if f["properties"]["kind"] == "transfer"]
+        for f, (lid, e) in zip(works, route):
+            c = np.array(f["geometry"]["coordinates"])
+            np.testing.assert_allclose(c[0], ent[lid][e], atol=2e-7)
+            np.testing.assert_allclose(c[-1], ent[lid][1 - e], atol=2e-7)
+        idx = [(lines[lid][0], e) for lid, e in route]
+        want = [O[k][idx[0][0]][idx[0][1]]] + [D[a[0]][b[0]][1 - a[1]][b[1]] for a, b in zip(idx[:-1], idx[1:])] \
+            + [E[k][idx[-1][0]][1 - idx[-1][1]]] if idx else []
+        np.testing.assert_allclose([f["properties"]["length_m"] for f in transfers], want, atol=0.01)
+        if feats:
+            assert feats[-1]["properties"]["end_s"] == pytest.approx(v["time_s"], abs=0.01)
+    # plan.csv: one row per line in order
+    with open(out / "plan.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(tg["lines"])
+    assert (out / "map.png").stat().st_size > 30_000
+
+
+def test_simulate_cli(tmp_path):
+    out = tmp_path / "plan"
+    r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"),
+                            str(SAMPLES / "synthetic" / "fleet.yaml"), "--objective", "time", "--out", str(out)])
+    assert r.exit_code == 0, r.stderr
+    r = runner.invoke(app, ["simulate", str(out), "--at", "50%", "--json"])
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["t_s"] == pytest.approx(doc["makespan_s"] / 2)
+    assert {v["status"] for v in doc["vehicles"]} <= {"working", "transfer", "finished", "unused", "at start"}
+    r = runner.invoke(app, ["simulate", str(out), "--at", "0h20m"])
+    assert r.exit_code == 0 and "State at 0:20" in r.stdout
+    for bad in ("999h", "soon"):
+        r = runner.invoke(app, ["simulate", str(out), "--at", bad])
+        assert r.exit_code == 2 and "--at" in r.stderr
+    r = runner.invoke(app, ["simulate", str(tmp_path / "nothing")])
+    assert r.exit_code == 2 and "no such plan folder" in r.stderr
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--objective", "speed"], "choose one of distance, time, fuel"),
+    (["--solver", "magic"], "choose one of greedy, random"),
+    (["--time-limit", "-1"], "negative"),
+])
+def test_plan_bad_options(tmp_path, args, needle):
+    out = tmp_path / "p"
+    r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"),
+                            str(SAMPLES / "synthetic" / "fleet.yaml"), "--out", str(out), *args])
+    assert r.exit_code == 2 and needle in " ".join(r.stderr.split())
+    assert not out.exists()
+
+
+def test_plan_default_out_and_json(tmp_path):
+    import shutil
+    field = tmp_path / "farm.geojson"
+    shutil.copy(SAMPLES / "synthetic" / "fields.geojson", field)
+    args = ["plan", str(field), str(SAMPLES / "synthetic" / "fleet.yaml"), "--objective", "fuel", "--json"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.stderr
+    assert json.loads(r.stdout)["objective"] == "fuel"
+    assert (tmp_path / "farm-plan-fuel" / "summary.json").exists()
+    r = runner.invoke(app, args)
+    assert r.exit_code == 2 and "--force" in r.stderr
