@@ -39,6 +39,8 @@ def main() -> None:
     ap.add_argument("--width", type=float, default=12.0)
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
+    if not Path(args.field).exists():
+        ap.error(f"{args.field} not found: give the path of dk_farm_b_20_fields.geojson (shared/data)")
     logging.getLogger("farmroute").setLevel(logging.ERROR)
     tmp = tempfile.TemporaryDirectory()
     fleet_path = Path(tmp.name) / "fleet.yaml"

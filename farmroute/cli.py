@@ -14,21 +14,36 @@ import typer
 from rich.console import Console
 from rich.logging import RichHandler
 from rich.table import Table
+from rich.text import Text
 
 from farmroute import __version__
 from farmroute.errors import InputError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Plan multi-vehicle field work: working lines, entrances and routes from field maps.")
-out = Console()
-err = Console(stderr=True)
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+                  help="Plan multi-vehicle field work from field maps: working lines, entrances, routes.")
+out = Console(soft_wrap=True)
+if not out.is_terminal:  # piped: do not squeeze tables into 80 columns
+    out = Console(soft_wrap=True, width=160)
+err = Console(stderr=True, soft_wrap=True, highlight=False)
 log = logging.getLogger("farmroute")
 
 
+class _PlainFormatter(logging.Formatter):
+    def format(self, record):
+        level = "" if record.levelno == logging.INFO else record.levelname.lower() + ": "
+        return level + record.getMessage()
+
+
 def _setup_logging(verbose: bool) -> None:
-    if not log.handlers:
+    """Messages to stderr: Rich on a terminal, one plain line each when piped."""
+    for h in list(log.handlers):
+        log.removeHandler(h)
+    if err.is_terminal:
         handler = RichHandler(console=err, show_time=False, show_path=False, markup=False)
-        log.addHandler(handler)
+    else:
+        handler = logging.StreamHandler()  # resolves sys.stderr at emit time
+        handler.setFormatter(_PlainFormatter())
+    log.addHandler(handler)
     log.setLevel(logging.DEBUG if verbose else logging.INFO)
     log.propagate = False
 
@@ -40,7 +55,7 @@ def handles_input_errors(fn):
         try:
             return fn(*args, **kwargs)
         except InputError as exc:
-            err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            err.print(Text("error: ", style="bold red") + Text(str(exc)))
             raise typer.Exit(2) from None
     return wrapper
 
@@ -60,8 +75,10 @@ def main(
     _setup_logging(verbose)
 
 
-FieldArg = Annotated[Path, typer.Argument(help="Field file: GeoJSON, KML/KMZ, zipped shapefile or GeoPackage.")]
-FleetArg = Annotated[Path, typer.Argument(help="Fleet file (YAML): operation, depot, vehicles.")]
+FieldArg = Annotated[Path, typer.Argument(metavar="FIELD", show_default=False,
+                                          help="Field file: GeoJSON, KML/KMZ, zipped shapefile or GeoPackage.")]
+FleetArg = Annotated[Path, typer.Argument(metavar="FLEET", show_default=False,
+                                          help="Fleet file (YAML): operation, depot, vehicles.")]
 
 
 @app.command()
@@ -73,49 +90,63 @@ def lines(
     width: Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")] = None,
     headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,
     crs: Annotated[Optional[str], typer.Option("--crs", help="CRS of the field file's coordinates when it declares none, e.g. EPSG:25832.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it exists.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the per-plot rows as JSON instead of the table.")] = False,
 ):
-    """Working lines, entrances, network and task graph of a field: writes lines.geojson,
-    task_graph.json and lines.png, and prints a table per plot.
+    """Working lines, entrances, network and task graph of a field.
 
-    Example: farmroute lines samples/dk_farm/fields.geojson samples/dk_farm/fleet.yaml --out runs/lines
+    Writes lines.geojson, task_graph.json and lines.png into --out and prints a table per plot.
+
+    \b
+    Example:
+      farmroute lines samples/dk_farm/fields.geojson samples/dk_farm/fleet.yaml --out runs/lines
     """
     from farmroute.outputs.atomic import atomic_output_dir, check_output_dir, write_json
     from farmroute.outputs.lines_geojson import lines_feature_collection, plot_summary_rows
     from farmroute.plotting.field_map import save_field_map
     from farmroute.problem.build import build_problem
 
-    check_output_dir(out_dir, force)
+    check_output_dir(out_dir, force, (field, fleet))
     with err.status("building the field model…"):
         problem = build_problem(field, fleet, width_m=width, headland_m=headland, source_crs=crs)
     model, graph = problem.model, problem.graph
-    with atomic_output_dir(out_dir, force) as tmp:
+    log.debug("timings: %s", {k: round(v, 3) for k, v in model.timings_s.items()})
+    with atomic_output_dir(out_dir, force, (field, fleet)) as tmp:
         write_json(tmp / "lines.geojson", lines_feature_collection(model, graph))
         write_json(tmp / "task_graph.json", graph.to_json_dict(), compact=True)
         save_field_map(model, tmp / "lines.png")
-    _print_plot_table(plot_summary_rows(model), model)
-    err.print(f"wrote {out_dir}/lines.geojson, task_graph.json, lines.png "
-              f"({graph.n_lines} lines, network: {model.network.mode} travel)", highlight=False)
+    rows = plot_summary_rows(model)
+    if as_json:
+        import json
+        typer.echo(json.dumps({"working_width_m": model.working_width_m, "network": model.network.mode,
+                               "lines": graph.n_lines, "plots": rows}, indent=2))
+    else:
+        _print_plot_table(rows, model)
+    mode = "roads" if model.network.mode == "roads" else "free travel around the fields (no roads given)"
+    log.info("wrote %s: lines.geojson, task_graph.json, lines.png (%d lines; network: %s)",
+             out_dir, graph.n_lines, mode)
 
 
 def _print_plot_table(rows: list[dict], model) -> None:
     t = Table(title=f"Working lines (w = {model.working_width_m:g} m)")
-    for col, just in (("plot", "left"), ("area (ha)", "right"), ("direction (°)", "right"),
-                      ("lines", "right"), ("line length (m)", "right"), ("dropped (m)", "right"),
-                      ("note", "left")):
-        t.add_column(col, justify=just)
-    tot_area = tot_lines = tot_len = tot_drop = 0.0
+    cols = ("plot", "area ha", "headland m", "worked ha", "direction °", "lines", "length m", "dropped m",
+            "note")
+    for col in cols:
+        t.add_column(col, justify="left" if col in ("plot", "note") else "right")
+    tot = dict(area=0.0, worked=0.0, lines=0, length=0.0, dropped=0.0)
     for r in rows:
-        t.add_row(r["plot"], f"{r['area_ha']:.2f}",
+        t.add_row(Text(r["plot"]), f"{r['area_ha']:.2f}", f"{r['headland_m']:g}", f"{r['worked_ha']:.2f}",
                   "–" if r["heading_deg"] is None else f"{r['heading_deg']:.1f}",
                   str(r["lines"]), f"{r['length_m']:.0f}", f"{r['dropped_m']:.0f}",
                   "skipped" if r["skipped"] else "")
-        tot_area += r["area_ha"]
-        tot_lines += r["lines"]
-        tot_len += r["length_m"]
-        tot_drop += r["dropped_m"]
+        tot["area"] += r["area_ha"]
+        tot["worked"] += r["worked_ha"]
+        tot["lines"] += r["lines"]
+        tot["length"] += r["length_m"]
+        tot["dropped"] += r["dropped_m"]
     t.add_section()
-    t.add_row("total", f"{tot_area:.2f}", "", str(int(tot_lines)), f"{tot_len:.0f}", f"{tot_drop:.0f}", "")
+    t.add_row("total", f"{tot['area']:.2f}", "", f"{tot['worked']:.2f}", "", str(tot["lines"]),
+              f"{tot['length']:.0f}", f"{tot['dropped']:.0f}", "")
     out.print(t)
 
 
@@ -135,10 +166,14 @@ def plan(
     as_json: Annotated[bool, typer.Option("--json", help="Print summary.json to stdout instead of the table.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it exists.")] = False,
 ):
-    """Plan the fleet's routes: writes summary.json, task_graph.json, routes.geojson, plan.csv
-    and map.png, and prints a table per vehicle.
+    """Plan the fleet's routes for one objective.
 
-    Example: farmroute plan samples/dk_farm/fields.geojson samples/dk_farm/fleet.yaml --objective fuel
+    Writes summary.json, task_graph.json, routes.geojson, plan.csv and map.png and prints a table
+    per vehicle.
+
+    \b
+    Example:
+      farmroute plan samples/dk_farm/fields.geojson samples/dk_farm/fleet.yaml --objective fuel
     """
     import json
 
@@ -147,17 +182,17 @@ def plan(
 
     out_dir = out_dir or default_plan_dir(field, objective)
     check_plan_options(objective, solver, time_limit)
-    check_output_dir(out_dir, force)
+    check_output_dir(out_dir, force, (field, fleet))
     with err.status(f"planning with {solver}…"):
         result = plan_field(field, fleet, objective, solver=solver, seed=seed, time_limit_s=time_limit,
                             width_m=width, headland_m=headland, source_crs=crs)
-        summary = write_plan_dir(result, out_dir, force)
+        summary = write_plan_dir(result, out_dir, force, (field, fleet))
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
     else:
         _print_vehicle_table(summary)
-    err.print(f"wrote {out_dir}/ summary.json, task_graph.json, routes.geojson, plan.csv, map.png "
-              f"({result.plan.solver}, {result.plan.runtime_s:.2f} s)", highlight=False)
+    log.info("wrote %s: summary.json, task_graph.json, routes.geojson, plan.csv, map.png (%s, %.2f s)",
+             out_dir, result.plan.solver, result.plan.runtime_s)
 
 
 def _print_vehicle_table(summary: dict) -> None:
@@ -184,9 +219,11 @@ def simulate(
     at: Annotated[str, typer.Option("--at", help="A moment: 50% (of the makespan), 1h30m, 90m, 5400s or 1:30:00.")] = "50%",
     as_json: Annotated[bool, typer.Option("--json", help="Print the states as JSON.")] = False,
 ):
-    """Where every vehicle is at a moment of the plan (on which line or transfer, how far along).
+    """Where every vehicle is at a moment of a plan (on which line or transfer, how far along).
 
-    Example: farmroute simulate samples/dk_farm/fields-plan-fuel --at 1h30m
+    \b
+    Example:
+      farmroute simulate samples/dk_farm/fields-plan-fuel --at 1h30m
     """
     import json
 

@@ -17,9 +17,8 @@ class InputError(Exception):
         self.item = item
         self.fix = fix
         self.reason = message
-        parts = []
         where = ": ".join(p for p in (self.path, item) if p)
-        parts.append(f"{where}: {message}" if where else message)
+        text = f"{where}: {message}" if where else message
         if fix:
-            parts.append(f"Fix: {fix}")
-        super().__init__(" ".join(parts))
+            text = text.rstrip(".") + f". Fix: {fix}."
+        super().__init__(text)

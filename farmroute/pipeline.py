@@ -50,19 +50,20 @@ def plan_field(field: str | Path, fleet: str | Path, objective: str, solver: str
     return PlanResult(problem, plan, ev, build_timeline(problem.graph, plan))
 
 
-def write_plan_dir(result: PlanResult, out: str | Path, force: bool) -> dict:
+def write_plan_dir(result: PlanResult, out: str | Path, force: bool, inputs: tuple = ()) -> dict:
     """Write summary.json, task_graph.json, routes.geojson, plan.csv and map.png atomically."""
     from farmroute.plotting.plan_map import save_plan_map
 
     graph = result.problem.graph
     summary = summary_dict(graph, result.plan, result.evaluation)
-    with atomic_output_dir(out, force) as tmp:
+    with atomic_output_dir(out, force, inputs) as tmp:
         write_json(tmp / "summary.json", summary)
         write_json(tmp / "task_graph.json", graph.to_json_dict(), compact=True)
         write_json(tmp / "routes.geojson", routes_feature_collection(graph, result.timeline), compact=True)
         write_plan_csv(tmp / "plan.csv", graph, result.timeline)
         ev = result.evaluation
-        title = (f"{Path(result.problem.field.path).name}: {result.plan.solver}, objective {result.plan.objective} — "
+        src = Path(result.problem.field.path)
+        title = (f"{src.parent.name}/{src.name}: {result.plan.solver}, objective {result.plan.objective} — "
                  f"transfer {ev.distance_m / 1000:.2f} km, makespan {ev.makespan_s / 3600:.2f} h, "
                  f"fuel {ev.total_fuel_l:.1f} L")
         save_plan_map(tmp / "map.png", result.problem.model.active_plots, result.timeline, ev, title)

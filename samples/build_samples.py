@@ -56,5 +56,8 @@ def synthetic() -> None:
 
 
 if __name__ == "__main__":
-    dk_farm(Path(sys.argv[1]) if len(sys.argv) > 1 else HERE.parent.parent / "shared" / "data")
+    data = Path(sys.argv[1]) if len(sys.argv) > 1 else HERE.parent.parent / "shared" / "data"
+    if not (data / "dk_farm_b_20_fields.geojson").exists():
+        sys.exit(f"usage: python samples/build_samples.py DATA_DIR (no dk_farm_b_20_fields.geojson in {data})")
+    dk_farm(data)
     synthetic()

@@ -207,15 +207,24 @@ def test_non_positive_widths(tmp_path, field, fleet, flag, value):
                out=tmp_path / "o")
 
 
-def test_output_exists_needs_force(tmp_path, field, fleet):
+def test_output_exists_needs_force_and_force_never_deletes_foreign_files(tmp_path, field, fleet, monkeypatch):
     out = tmp_path / "o"
-    out.mkdir()
-    (out / "mine.txt").write_text("keep me")
+    assert run("lines", field, fleet, "--out", out).exit_code == 0
+    before = (out / "task_graph.json").stat().st_mtime_ns
     assert_bad(run("lines", field, fleet, "--out", out), "output folder already exists", "--force")
-    assert (out / "mine.txt").read_text() == "keep me"
-    r = run("lines", field, fleet, "--out", out, "--force")
+    assert (out / "task_graph.json").stat().st_mtime_ns == before
+    r = run("lines", field, fleet, "--out", out, "--force")  # a farmroute folder: replaced
     assert r.exit_code == 0, r.stderr
-    assert not (out / "mine.txt").exists() and (out / "lines.geojson").exists()
+    (out / "mine.txt").write_text("keep me")
+    assert_bad(run("lines", field, fleet, "--out", out, "--force"), "would delete files farmroute did not write",
+               "mine.txt")
+    assert (out / "mine.txt").read_text() == "keep me"
+    # the folder holding the inputs, and the current folder, are never replaced
+    assert_bad(run("lines", field, fleet, "--out", tmp_path, "--force"), "holds the input file field.geojson")
+    monkeypatch.chdir(out)
+    assert_bad(run("lines", field, fleet, "--out", ".", "--force"), "current folder")
+    assert (out / "mine.txt").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
 def test_missing_file(tmp_path, fleet):

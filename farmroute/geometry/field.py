@@ -96,14 +96,16 @@ def _repair(plot: PlotInput, poly_utm, path: str):
 def build_field_model(field: FieldInput, working_width_m: float, headland_width_m: float | None,
                       turning_radius_m: float, min_line_length_m: float | None,
                       points_lonlat: list[tuple[float, float]], depot_index: int | None,
-                      tolerance_m: float = 0.5) -> FieldModel:
+                      point_labels: list[tuple[str, str]] | None = None, tolerance_m: float = 0.5) -> FieldModel:
     """Run the geometry: working areas, lines per plot, the network and its shortest paths.
 
     ``points_lonlat`` are the depot and every vehicle start/end point (deduplicated).
     """
     if working_width_m <= 0:
-        raise InputError(f"working width {working_width_m} m must be > 0", item="--width",
+        raise InputError(f"must be > 0 (got {working_width_m:g})", item="working width",
                          fix="give a positive working width in metres")
+    labels = point_labels or [("the depot" if q == depot_index else "a vehicle start/end point", field.path)
+                              for q in range(len(points_lonlat))]
     t0 = time.perf_counter()
     coords = shapely.get_coordinates([p.polygon for p in field.plots])
     lon0, lat0 = (coords.min(axis=0) + coords.max(axis=0)) / 2.0  # robust to invalid polygons
@@ -132,13 +134,15 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
         true = frame.grid_to_true_bearing(grid, pc.x, pc.y)  # of entrance 0 -> 1, [0, 360)
         skipped = None if lines.count else "no working line is longer than the minimum"
         plots.append(PlotGeometry(plot.id, poly, h, pieces, grid, true, lines, skipped=skipped))
+    active = [p for p in plots if p.skipped is None]
+    if not active:
+        raise InputError(f"no plot has any working line left after the headland "
+                         f"({len(plots)} plot(s), e.g. {plots[0].id}: {plots[0].skipped})", path=field.path,
+                         fix="use a narrower --headland or --width, or check the plot outlines")
     for p in plots:
         if p.skipped:
             log.warning("%s: plot %s (%.2f ha) %s; skipped", field.path, p.id, p.area_ha, p.skipped)
-    active = [p for p in plots if p.skipped is None]
-    if not active:
-        raise InputError("no plot has any working line left after the headland", path=field.path,
-                         fix="use a narrower --headland or --width, or check the plot outlines")
+    _report_extent(frame, active, float(lon0), float(lat0), field.path)
     t1 = time.perf_counter()
 
     pieces, piece_plot, ends, line_piece = [], [], [], []
@@ -150,7 +154,7 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
         line_piece.append(p.lines.piece + base)
     ends_xy = np.concatenate(ends)
     points_xy = frame.xy(points_lonlat)
-    _check_points(points_xy, points_lonlat, active, depot_index, field.path, tolerance_m)
+    _check_points(points_xy, points_lonlat, active, labels, tolerance_m)
     roads = [frame.project(r) for r in field.roads]
     net = build_network(pieces, piece_plot, [p.polygon for p in active], [p.headland_m for p in active],
                         ends_xy, np.concatenate(line_piece), points_xy, roads, tolerance_m=tolerance_m)
@@ -164,14 +168,32 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
                       timings_s={"geometry": t1 - t0, "network": t2 - t1, "shortest_paths": t3 - t2})
 
 
-def _check_points(points_xy, points_lonlat, plots, depot_index, path, tolerance_m) -> None:
+MAX_POINT_DISTANCE_M = 50_000.0
+WIDE_FARM_M = 30_000.0
+
+
+def _check_points(points_xy, points_lonlat, plots, labels, tolerance_m) -> None:
+    """Depot and start/end points: outside every working area, and near the farm."""
     pts = shapely.points(points_xy)
-    for p in plots:
-        for piece in p.pieces:
-            inside = shapely.contains(piece.buffer(-tolerance_m), pts)
-            for q in np.flatnonzero(inside):
-                what = "the depot" if q == depot_index else "a vehicle start/end point"
-                lon, lat = points_lonlat[q]
-                raise InputError(
-                    f"{what} at [{lon:.6f}, {lat:.6f}] lies inside the working area of plot {p.id}",
-                    path=path, fix="move it to the yard, a road or a headland")
+    every = shapely.union_all([p.polygon for p in plots])
+    for q, pt in enumerate(pts):
+        what, path = labels[q]
+        lon, lat = points_lonlat[q]
+        dist = every.distance(pt)
+        if dist > MAX_POINT_DISTANCE_M:
+            raise InputError(f"{what} at [{lon:.6f}, {lat:.6f}] is {dist / 1000:,.0f} km from the nearest plot",
+                             path=path, fix="check it is [lon, lat] (longitude first) and belongs to this farm")
+        for p in plots:
+            if any(piece.buffer(-tolerance_m).contains(pt) for piece in p.pieces):
+                raise InputError(f"{what} at [{lon:.6f}, {lat:.6f}] lies inside the working area of plot {p.id}",
+                                 path=path, fix="move it to the yard, a road or a headland")
+
+
+def _report_extent(frame, plots, lon0, lat0, path) -> None:
+    xmin, ymin, xmax, ymax = shapely.union_all([p.polygon for p in plots]).bounds
+    span = max(xmax - xmin, ymax - ymin)
+    log.info("%s: %d plot(s) around %.4f°%s %.4f°%s, %s, spanning %.1f km", path, len(plots), abs(lat0),
+             "N" if lat0 >= 0 else "S", abs(lon0), "E" if lon0 >= 0 else "W", frame.epsg, span / 1000)
+    if span > WIDE_FARM_M:
+        log.warning("%s: the plots span %.0f km; they are planned as one farm, with travel between them "
+                    "on the network (straight lines around the fields when no roads are given)", path, span / 1000)

@@ -170,10 +170,18 @@ def read_field_file(path: str | Path, source_crs: str | None = None) -> FieldInp
         records, crs = _read_geojson(path)
     if source_crs:
         try:
-            crs = CRS.from_user_input(source_crs)
+            given = CRS.from_user_input(source_crs)
         except Exception:
             raise InputError(f"--crs {source_crs!r} is not a CRS", path=path,
                              fix="name an EPSG code such as EPSG:25832") from None
+        if crs is not None and not crs.equals(given):
+            raise InputError(f"the file declares its CRS ({crs.to_string()}); --crs {source_crs} disagrees",
+                             path=path, fix="leave --crs out")
+        geoms = [g for g, _ in records if g is not None and not g.is_empty]
+        if given.is_projected and geoms and not any(_looks_projected(g) for g in geoms):
+            raise InputError(f"the coordinates look like WGS84 lon/lat, not {source_crs} metres", path=path,
+                             item="--crs", fix="leave --crs out; it is for files with projected coordinates")
+        crs = given
 
     to_wgs84 = None
     if crs is not None and not crs.equals(CRS.from_epsg(4326)) and not crs.equals(CRS("OGC:CRS84")):
@@ -196,7 +204,8 @@ def read_field_file(path: str | Path, source_crs: str | None = None) -> FieldInp
                 "coordinates look projected (|x| > 180 or |y| > 90) but the file declares no CRS",
                 path=path, item=f"feature {i}",
                 fix="export the file as WGS84 lon/lat, or name the source CRS with --crs EPSG:xxxx")
-        role = str(props.get("role", "")).lower()
+        role = props.get("role")
+        role = "" if role is None or _isna(role) else str(role).strip().lower()
         fid = next((str(props[k]) for k in ID_KEYS if props.get(k) not in (None, "")), None)
         where = f"feature {i}" + (f" ({fid})" if fid else "")
         if isinstance(geom, (Polygon, MultiPolygon)):
@@ -208,9 +217,13 @@ def read_field_file(path: str | Path, source_crs: str | None = None) -> FieldInp
                 raise InputError(f"plot id {pid!r} is used twice", path=path, item=where,
                                  fix="give every plot a unique field_id")
             used_ids.add(pid)
+            swath = _number(props, "swath_angle_deg", where, path, positive=False)
+            if swath is not None and not 0.0 <= swath <= 360.0:
+                raise InputError(f"swath_angle_deg={swath:g} is not a bearing", path=path, item=where,
+                                 fix="give the working direction as a true-north bearing from 0 to 360 degrees")
             plots.append(PlotInput(
                 id=pid, polygon=geom, feature=where,
-                swath_angle_deg=_number(props, "swath_angle_deg", where, path, positive=False),
+                swath_angle_deg=swath,
                 headland_width_m=_number(props, "headland_width_m", where, path, positive=True),
             ))
         elif isinstance(geom, (LineString, MultiLineString)):

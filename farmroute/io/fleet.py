@@ -5,6 +5,7 @@ Farmer units at the edge (km/h, L/h); every speed and rate is converted to SI (m
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -137,20 +138,55 @@ class Fleet:
     path: str
 
 
+def _loc(parts) -> str:
+    out = ""
+    for p in parts:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        elif not str(p).startswith(("literal[", "tuple[")):  # pydantic's union branch names
+            out += ("." if out else "") + str(p)
+    return out
+
+
 def _format_validation_error(err: ValidationError) -> tuple[str, str]:
-    first = err.errors()[0]
-    loc = ".".join(f"[{p}]" if isinstance(p, int) else str(p) for p in first["loc"]).replace(".[", "[")
-    msg = first["msg"].removeprefix("Value error, ")
-    if first["type"] == "extra_forbidden":
-        msg = f"unknown key {first['loc'][-1]!r}"
-        loc = ".".join(str(p) for p in first["loc"][:-1]) or "top level"
-        fix = "remove it or correct its spelling (see the fleet file format in the README)"
-    elif first["type"] == "missing":
-        fix = "add it"
-        msg = "required key is missing"
+    """One message for the first problem; an unknown key is named before a missing one."""
+    errors = err.errors()
+    extra = [e for e in errors if e["type"] == "extra_forbidden"]
+    missing = [e for e in errors if e["type"] == "missing"]
+    if extra:
+        e = extra[0]
+        key, where = str(e["loc"][-1]), _loc(e["loc"][:-1]) or "top level"
+        known = _known_keys(e["loc"][:-1])
+        close = difflib.get_close_matches(key, known, n=1)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        return f"{where}: unknown key {key!r}", f"{hint}known keys here: {', '.join(known)}"
+    if missing:
+        e = missing[0]
+        return f"{_loc(e['loc'])}: required key is missing", "add it (see the fleet file format in the README)"
+    e = errors[0]
+    msg = e["msg"].removeprefix("Value error, ")
+    if any(str(p).startswith("literal[") for p in e["loc"]) or e["loc"][-1:] in (("start",), ("end",)):
+        msg, fix = "must be 'depot' or [lon, lat]", "write start: depot or start: [9.93, 56.99]"
+    elif e["type"] == "tuple_type" or "tuple" in e["type"]:
+        fix = "write it as [lon, lat]"
     else:
         fix = "correct the value"
-    return f"{loc}: {msg}", fix
+    return f"{_loc(e['loc']) or 'vehicles'}: {msg}", fix
+
+
+def _known_keys(loc) -> list[str]:
+    model = FleetSpec
+    for p in loc:
+        if isinstance(p, int):
+            continue
+        field = model.model_fields.get(str(p))
+        if field is None:
+            break
+        ann = field.annotation
+        inner = getattr(ann, "__args__", (ann,))[0] if getattr(ann, "__origin__", None) is list else ann
+        if isinstance(inner, type) and issubclass(inner, BaseModel):
+            model = inner
+    return list(model.model_fields)
 
 
 def load_fleet(path: str | Path) -> Fleet:
@@ -164,7 +200,10 @@ def load_fleet(path: str | Path) -> Fleet:
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise InputError(f"not valid YAML ({exc})", path=path, fix="correct the YAML syntax") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "syntax error"
+        raise InputError(f"not valid YAML: {problem}{where}", path=path, fix="correct the YAML syntax") from None
     if not isinstance(raw, dict):
         raise InputError("a fleet file is a YAML mapping with 'operation' and 'vehicles'", path=path,
                          fix="see the fleet file format in the README")

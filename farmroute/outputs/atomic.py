@@ -13,21 +13,48 @@ from typing import Iterator
 from farmroute.errors import InputError
 
 
-def check_output_dir(out: str | Path, force: bool) -> Path:
-    """Refuse an existing output folder unless ``force``; call before doing any work."""
+# Every file name any farmroute command writes into an output folder. ``--force`` replaces a
+# folder only if it holds nothing else, so that it never deletes a user's own files.
+OUTPUT_NAMES = frozenset({
+    "lines.geojson", "task_graph.json", "lines.png",
+    "summary.json", "routes.geojson", "plan.csv", "map.png",
+})
+
+
+def check_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Path:
+    """Refuse an existing output folder unless ``force``; call before doing any work.
+
+    Even with ``force``, a folder that holds files farmroute did not write (or the inputs, or the
+    current folder) is refused.
+    """
     out = Path(out)
-    if out.exists() and not force:
+    if not out.exists():
+        return out
+    if not out.is_dir():
+        raise InputError("output path exists and is not a folder", path=out, fix="choose another --out")
+    if not force:
         raise InputError("output folder already exists", path=out,
                          fix="choose another --out or add --force to replace it")
-    if out.exists() and not out.is_dir():
-        raise InputError("output path exists and is not a folder", path=out, fix="choose another --out")
+    resolved = out.resolve()
+    if resolved == Path.cwd().resolve() or resolved in Path.cwd().resolve().parents:
+        raise InputError("refusing to replace the current folder (or one above it)", path=out,
+                         fix="give --out a new folder")
+    for f in inputs:
+        if f is not None and resolved in Path(f).resolve().parents:
+            raise InputError(f"the output folder holds the input file {Path(f).name}", path=out,
+                             fix="give --out a folder of its own")
+    foreign = sorted(p.name for p in out.iterdir() if p.name not in OUTPUT_NAMES)
+    if foreign:
+        raise InputError(f"--force would delete files farmroute did not write ({', '.join(foreign[:3])}"
+                         f"{', …' if len(foreign) > 3 else ''})", path=out,
+                         fix="give --out a folder of its own")
     return out
 
 
 @contextmanager
-def atomic_output_dir(out: str | Path, force: bool) -> Iterator[Path]:
+def atomic_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Iterator[Path]:
     """Yield a temporary folder; on success it replaces ``out``, on failure it is removed."""
-    out = check_output_dir(out, force)
+    out = check_output_dir(out, force, inputs)
     parent = out.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
@@ -39,13 +66,21 @@ def atomic_output_dir(out: str | Path, force: bool) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
-        os.replace(out, old / "x")
+    old = None
+    try:
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
+            os.replace(out, old / "x")
         os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
+    except OSError as exc:
+        if old is not None and (old / "x").exists() and not out.exists():
+            os.replace(old / "x", out)  # put the previous folder back
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise InputError(f"cannot write the output folder ({exc.strerror})", path=out,
+                         fix="choose another --out") from None
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def write_json(path: Path, doc, compact: bool = False) -> None:

@@ -61,7 +61,7 @@ def plot_summary_rows(model: FieldModel) -> list[dict]:
     for p in model.plots:
         lines = p.lines
         rows.append({
-            "plot": p.id, "area_ha": p.area_ha,
+            "plot": p.id, "area_ha": p.area_ha, "headland_m": p.headland_m, "worked_ha": p.working_area_ha,
             "heading_deg": None if p.bearing_true_deg is None else p.bearing_true_deg % 180.0,
             "lines": 0 if lines is None else lines.count,
             "length_m": 0.0 if lines is None else float(np.sum(lines.length_m)),

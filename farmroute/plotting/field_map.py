@@ -11,9 +11,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
 from farmroute.geometry.field import FieldModel  # noqa: E402
-from farmroute.geometry.network import EDGE_CORRIDOR  # noqa: E402
+from farmroute.geometry.network import EDGE_CORRIDOR, EDGE_VISIBILITY  # noqa: E402
+from farmroute.plotting.common import map_frame  # noqa: E402
 
 
 def _rings(geom):
@@ -22,12 +25,12 @@ def _rings(geom):
 
 
 def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = True):
-    """Draw the field model in UTM metres on ``ax`` (a new figure if None)."""
+    """Draw the field model in UTM metres on ``ax`` (a new figure if None); returns legend handles."""
     if ax is None:
         _, ax = plt.subplots(figsize=(10, 10))
     for p in model.plots:
         for ext, holes in _rings(p.polygon):
-            ax.fill(ext[:, 0], ext[:, 1], color="#e8dcc0" if p.skipped is None else "#eeeeee", zorder=1)
+            ax.fill(ext[:, 0], ext[:, 1], color="#e8dcc0" if p.skipped is None else "#dddddd", zorder=1)
             ax.plot(ext[:, 0], ext[:, 1], color="#8a7a55", lw=0.8, zorder=2)
             for h in holes:
                 ax.fill(h[:, 0], h[:, 1], color="white", zorder=2)
@@ -39,46 +42,61 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
                     ax.fill(h[:, 0], h[:, 1], color="#e8dcc0", zorder=3)
         if labels:
             c = p.polygon.representative_point()
-            ax.annotate(p.id, (c.x, c.y), fontsize=8, ha="center", color="#333333", zorder=9)
+            ax.annotate(p.id, (c.x, c.y), fontsize=8, ha="center", va="center", color="#222222", zorder=9,
+                        bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
     for r in model.roads:
         xy = np.asarray(r.coords)
-        ax.plot(xy[:, 0], xy[:, 1], color="#666666", lw=2.0, zorder=4)
+        ax.plot(xy[:, 0], xy[:, 1], color="#555555", lw=2.2, zorder=4, solid_capstyle="round")
     net = model.network
     if network:
-        segs = [net.edge_geometry(int(e)) for e in model.paths.drawn_edges()
-                if net.edge_kind[e] != EDGE_CORRIDOR]
-        ax.add_collection(LineCollection(segs, colors="#7f7f7f", linewidths=0.5, alpha=0.7, zorder=5,
-                                         label="drivable network"))
+        # the straight free-travel legs are left out: with many entrances they hide the field
+        segs = [net.edge_geometry(int(e)) for e in range(len(net.edge_u))
+                if net.edge_kind[e] not in (EDGE_CORRIDOR, EDGE_VISIBILITY)]
+        ax.add_collection(LineCollection(segs, colors="#7f7f7f", linewidths=0.5, alpha=0.8, zorder=5))
     ends = [p.lines.ends_xy for p in model.active_plots]
     if ends:
         ends = np.concatenate(ends)
         ax.add_collection(LineCollection(ends, colors="#2f6b1f", linewidths=0.8, zorder=6))
-        ax.scatter(ends[:, 0, 0], ends[:, 0, 1], s=4, color="#1f4fb4", zorder=7, label="entrance 0")
-        ax.scatter(ends[:, 1, 0], ends[:, 1, 1], s=4, color="#c0392b", zorder=7, label="entrance 1")
+        ax.scatter(ends[:, 0, 0], ends[:, 0, 1], s=5, color="#1f4fb4", zorder=7)
+        ax.scatter(ends[:, 1, 0], ends[:, 1, 1], s=5, color="#c0392b", zorder=7)
     pts = model.points_xy
     if model.depot_index is not None:
         d = pts[model.depot_index]
-        ax.scatter([d[0]], [d[1]], marker="*", s=220, color="black", zorder=10, label="depot")
+        ax.scatter([d[0]], [d[1]], marker="*", s=260, color="black", zorder=10)
     others = [q for q in range(len(pts)) if q != model.depot_index]
     if others:
-        ax.scatter(pts[others, 0], pts[others, 1], marker="^", s=60, color="black", zorder=10,
-                   label="start/end")
-    ax.set_aspect("equal")
-    ax.autoscale_view()
-    ax.set_xlabel(f"easting (m, {model.frame.epsg})")
-    ax.set_ylabel("northing (m)")
-    ax.ticklabel_format(useOffset=False, style="plain")
-    ax.legend(loc="best", fontsize=8, framealpha=0.85)
-    return ax
+        ax.scatter(pts[others, 0], pts[others, 1], marker="^", s=60, color="black", zorder=10)
+
+    handles = [Patch(fc="#e8dcc0", ec="#8a7a55", label="headland"),
+               Patch(fc="#b9dca0", label="working area"),
+               Line2D([], [], color="#2f6b1f", lw=1.2, label="working line"),
+               Line2D([], [], marker="o", ls="", color="#1f4fb4", markersize=4, label="line start (entrance 0)"),
+               Line2D([], [], marker="o", ls="", color="#c0392b", markersize=4, label="line end (entrance 1)")]
+    if any(p.skipped for p in model.plots):
+        handles.append(Patch(fc="#dddddd", ec="#8a7a55", label="plot skipped (too small)"))
+    if model.roads:
+        handles.append(Line2D([], [], color="#555555", lw=2.2, label="farm road"))
+    if network:
+        what = "headland rings and connectors" if net.mode == "roads" else "along the working-area edges"
+        handles.append(Line2D([], [], color="#7f7f7f", lw=0.8, label=f"drivable: {what}"))
+    if model.depot_index is not None:
+        handles.append(Line2D([], [], marker="*", ls="", color="black", markersize=13, label="depot"))
+    if others:
+        handles.append(Line2D([], [], marker="^", ls="", color="black", markersize=7, label="vehicle start/end"))
+    return handles
 
 
 def save_field_map(model: FieldModel, path: Path, title: str = "") -> None:
     xmin, ymin, xmax, ymax = shapely.union_all([p.polygon for p in model.plots]).bounds
     aspect = min(max((ymax - ymin) / max(xmax - xmin, 1.0), 0.4), 1.6)
     fig, ax = plt.subplots(figsize=(12, 12 * aspect + 1.0), dpi=110)
-    draw_field(model, ax)
+    handles = draw_field(model, ax)
+    map_frame(ax)
     n = sum(p.lines.count for p in model.active_plots)
-    ax.set_title(title or f"{Path(model.source).name}: {n} working lines, w = {model.working_width_m:g} m")
-    fig.tight_layout()
-    fig.savefig(path)
+    src = Path(model.source)
+    travel = "roads" if model.network.mode == "roads" else "free travel (straight, around the working areas)"
+    ax.set_title(title or f"{src.parent.name}/{src.name}: {n} working lines, w = {model.working_width_m:g} m; "
+                          f"travel: {travel}", fontsize=10)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

@@ -15,6 +15,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from farmroute.plan.evaluate import Evaluation  # noqa: E402
 from farmroute.plan.timeline import Timeline, format_duration  # noqa: E402
+from farmroute.plotting.common import map_frame  # noqa: E402
 
 COLOURS = plt.get_cmap("tab10").colors
 
@@ -90,20 +91,15 @@ def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: 
         xy = np.vstack([xy, [[b[0], b[1]], [b[2], b[3]]]])
     w, h = np.ptp(xy[:, 0]), np.ptp(xy[:, 1])
     aspect = min(max(h / max(w, 1.0), 0.45), 1.6)
-    fig, ax = plt.subplots(figsize=(12, 12 * aspect + 1.6), dpi=110)
+    fig, ax = plt.subplots(figsize=(12, 12 * aspect), dpi=110)
     if plots:
         draw_background(ax, plots)
     handles = draw_routes(ax, timeline, ev)
     handles += draw_points(ax, timeline)
     handles += [Line2D([], [], color="grey", lw=1.6, label="working line (arrow: direction)"),
                 Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer")]
-    ax.set_aspect("equal")
-    ax.autoscale_view()
-    ax.ticklabel_format(useOffset=False, style="plain")
-    ax.set_xlabel("easting (m)")
-    ax.set_ylabel("northing (m)")
-    ax.set_title(title)
-    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.04 + 0.018 * ((len(handles) + 1) // 2), 1, 1))
-    fig.savefig(path)
+    map_frame(ax)
+    ax.set_title(title, fontsize=10)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=2, fontsize=8, frameon=False)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

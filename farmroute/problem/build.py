@@ -27,21 +27,29 @@ class Problem:
 
 
 def _resolve_points(field: FieldInput, fleet: Fleet):
-    depot = fleet.depot_lonlat or field.depot_lonlat
+    """Depot and start/end points, deduplicated, each with a label naming where it came from."""
     if fleet.depot_lonlat and field.depot_lonlat and fleet.depot_lonlat != field.depot_lonlat:
         log.warning("%s names a depot and so does %s; using the fleet file's", fleet.path, field.path)
+    if fleet.depot_lonlat:
+        depot, depot_label = fleet.depot_lonlat, (f"the depot (key 'depot')", fleet.path)
+    elif field.depot_lonlat:
+        depot, depot_label = field.depot_lonlat, ("the depot (the Point with role 'depot')", field.path)
+    else:
+        depot, depot_label = None, None
     points: list[tuple[float, float]] = []
+    labels: list[tuple[str, str]] = []
 
-    def index(p):
+    def index(p, label):
         p = (float(p[0]), float(p[1]))
         if p not in points:
             points.append(p)
+            labels.append(label)
         return points.index(p)
 
-    depot_index = index(depot) if depot is not None else None
+    depot_index = index(depot, depot_label) if depot is not None else None
     starts, ends = [], []
-    for v in fleet.vehicles:
-        for attr, out in (("start_lonlat", starts), ("end_lonlat", ends)):
+    for k, v in enumerate(fleet.vehicles):
+        for attr, key, out in (("start_lonlat", "start", starts), ("end_lonlat", "end", ends)):
             p = getattr(v, attr)
             if p is None:
                 if depot is None:
@@ -50,19 +58,20 @@ def _resolve_points(field: FieldInput, fleet: Fleet):
                         path=fleet.path, item="depot",
                         fix="add 'depot: [lon, lat]' to the fleet file or a Point with role 'depot' "
                             "to the field file")
-                p = depot
-            out.append(index(p))
-    return points, depot_index, starts, ends
+                out.append(depot_index)
+            else:
+                out.append(index(p, (f"vehicle {v.name!r}'s {key} (vehicles[{k}].{key})", fleet.path)))
+    return points, labels, depot_index, starts, ends
 
 
 def build_problem(field_path: str | Path, fleet_path: str | Path, width_m: float | None = None,
                   headland_m: float | None = None, source_crs: str | None = None) -> Problem:
     """Read both files and run the field model; ``width_m``/``headland_m`` override the fleet file."""
     if width_m is not None and width_m <= 0:
-        raise InputError(f"--width {width_m:g} must be > 0", item="--width",
+        raise InputError(f"must be > 0 (got {width_m:g})", item="--width",
                          fix="give the working width in metres, e.g. --width 12")
     if headland_m is not None and headland_m <= 0:
-        raise InputError(f"--headland {headland_m:g} must be > 0", item="--headland",
+        raise InputError(f"must be > 0 (got {headland_m:g})", item="--headland",
                          fix="give the headland width in metres, e.g. --headland 24")
     fleet = load_fleet(fleet_path)
     field = read_field_file(field_path, source_crs=source_crs)
@@ -73,9 +82,9 @@ def problem_from(field: FieldInput, fleet: Fleet, width_m: float | None = None,
                  headland_m: float | None = None) -> Problem:
     width = width_m if width_m is not None else fleet.working_width_m
     headland = headland_m if headland_m is not None else fleet.headland_width_m
-    points, depot_index, starts, ends = _resolve_points(field, fleet)
+    points, labels, depot_index, starts, ends = _resolve_points(field, fleet)
     model = build_field_model(field, width, headland, fleet.turning_radius_m, fleet.min_line_length_m,
-                              points, depot_index)
+                              points, depot_index, point_labels=labels)
     return Problem(field, fleet, model, task_graph_from_model(model, fleet, starts, ends))
 
 
