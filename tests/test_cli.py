@@ -229,3 +229,53 @@ def test_output_exists_needs_force_and_force_never_deletes_foreign_files(tmp_pat
 
 def test_missing_file(tmp_path, fleet):
     assert_bad(run("lines", tmp_path / "nope.geojson", fleet, "--out", tmp_path / "o"), "nope.geojson", "no such file")
+
+
+def test_null_role_polygon_is_a_plot(tmp_path, fleet):
+    f = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300)})
+    doc = json.loads(f.read_text())
+    doc["features"][0]["properties"]["role"] = None  # what QGIS/geopandas write for mixed layers
+    f.write_text(json.dumps(doc))
+    r = run("lines", f, fleet, "--out", tmp_path / "o")
+    assert r.exit_code == 0, r.stderr
+
+
+def test_swapped_lonlat_depot_is_refused(tmp_path, field):
+    fleet = write_fleet(tmp_path / "fleet.yaml", width=12)
+    doc = __import__("yaml").safe_load(fleet.read_text())
+    lon, lat = to_lonlat([(-50, -50)])[0]
+    doc["depot"] = [lat, lon]
+    fleet.write_text(__import__("yaml").safe_dump(doc))
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o"), "fleet.yaml", "the depot", "km from the nearest plot",
+               "longitude first")
+
+
+def test_vehicle_start_inside_a_field_names_the_vehicle(tmp_path, field):
+    vehicles = [{"name": "T9", "work_speed_kmh": 8, "transfer_speed_kmh": 20, "work_fuel_lph": 30,
+                 "transfer_fuel_lph": 20, "start": to_lonlat([(200, 150)])[0]}]
+    fleet = write_fleet(tmp_path / "fleet.yaml", width=12, depot=(-50, -50), vehicles=vehicles)
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o"), "fleet.yaml", "vehicle 'T9'", "vehicles[0].start",
+               "inside the working area of plot A")
+
+
+def test_crs_option_on_lonlat_data_is_refused(tmp_path, field, fleet):
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", "--crs", "EPSG:25832"), "--crs", "look like WGS84")
+
+
+def test_swath_angle_out_of_range(tmp_path, fleet):
+    f = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300)}, props={"A": {"swath_angle_deg": 400}})
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "swath_angle_deg=400", "bearing")
+
+
+def test_misspelled_required_key_is_named(tmp_path, field):
+    path = tmp_path / "fleet.yaml"
+    path.write_text("operation: {working_widht_m: 12}\ndepot: [9.9, 57.0]\nvehicles:\n"
+                    "  - {name: A, work_speed_kmh: 8, transfer_speed_kmh: 20, work_fuel_lph: 30, transfer_fuel_lph: 20}\n")
+    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "unknown key 'working_widht_m'",
+               "did you mean 'working_width_m'")
+
+
+def test_bracketed_plot_names_survive_the_table(tmp_path, fleet):
+    f = write_field(tmp_path / "f.geojson", {"Achter [oost]": box(0, 0, 400, 300)})
+    r = run("lines", f, fleet, "--out", tmp_path / "o")
+    assert r.exit_code == 0 and "Achter [oost]" in r.stdout
