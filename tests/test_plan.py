@@ -311,7 +311,7 @@ def test_simulate_cli(tmp_path):
 
 @pytest.mark.parametrize("args, needle", [
     (["--objective", "speed"], "choose one of distance, time, fuel"),
-    (["--solver", "magic"], "choose one of greedy, random"),
+    (["--solver", "magic"], "choose one of " + ", ".join(sorted(__import__("farmroute.solvers", fromlist=["x"]).available()))),
     (["--time-limit", "-1"], "negative"),
 ])
 def test_plan_bad_options(tmp_path, args, needle):

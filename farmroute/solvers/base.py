@@ -22,7 +22,8 @@ class SolverInfo:
 
 
 SOLVERS: dict[str, SolverInfo] = {}
-_MODULES = ("farmroute.solvers.random", "farmroute.solvers.greedy")
+_MODULES = ("farmroute.solvers.random", "farmroute.solvers.greedy", "farmroute.solvers.oga",
+            "farmroute.solvers.ls")
 
 
 class UnknownSolver(ValueError):
@@ -36,6 +37,11 @@ def register(name: str, description: str):
     return deco
 
 
+def _takes_progress(fn) -> bool:
+    import inspect
+    return "progress" in inspect.signature(fn).parameters
+
+
 def available() -> dict[str, SolverInfo]:
     for mod in _MODULES:
         importlib.import_module(mod)
@@ -43,8 +49,11 @@ def available() -> dict[str, SolverInfo]:
 
 
 def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = None, seed: int = 0,
-          solver: str = "greedy") -> Plan:
-    """Run solver ``solver`` on ``graph`` for ``objective``; the plan is validated before return."""
+          solver: str = "greedy", progress: Callable[[int, int, float], None] | None = None) -> Plan:
+    """Run solver ``solver`` on ``graph`` for ``objective``; the plan is validated before return.
+
+    ``progress(step, total, best)`` is called by iterative solvers after each iteration.
+    """
     if objective not in OBJECTIVES:
         raise ValueError(f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}")
     solvers = available()
@@ -52,7 +61,8 @@ def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = Non
         raise UnknownSolver(f"unknown solver {solver!r}; choose one of {', '.join(sorted(solvers))}")
     stop = stop if stop is not None else MaxRuntime(10.0)
     t0 = time.perf_counter()
-    plan = solvers[solver].fn(graph, objective, stop, seed)
+    fn = solvers[solver].fn
+    plan = fn(graph, objective, stop, seed, progress=progress) if _takes_progress(fn) else fn(graph, objective, stop, seed)
     runtime = time.perf_counter() - t0
     validate(graph, plan)
     return plan.with_meta(solver=solver, objective=objective, seed=seed, runtime_s=runtime)

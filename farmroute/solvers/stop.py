@@ -64,3 +64,14 @@ class MultipleCriteria(StoppingCriterion):
     def __call__(self, best: float) -> bool:
         stops = [c(best) for c in self.criteria]  # every criterion sees every call
         return any(stops)
+
+
+def deadline_of(stop) -> float | None:
+    """The ``time.perf_counter()`` moment a time limit in ``stop`` runs out (starting it now)."""
+    if isinstance(stop, MaxRuntime):
+        stop(float("inf"))  # starts its clock
+        return stop._start + stop.seconds
+    if isinstance(stop, MultipleCriteria):
+        times = [d for d in (deadline_of(c) for c in stop.criteria) if d is not None]
+        return min(times) if times else None
+    return None

@@ -1,0 +1,467 @@
+"""``ls``: greedy construction + local search inside an iterated local search (ILS).
+
+Neighbourhoods (every candidate of a neighbourhood is scored at once in numpy):
+
+- **2-opt with entrance flips** inside a route: reversing a stretch flips its entrances, so only
+  the two boundary legs change (D is symmetric: ``D[i,j,a,b] = D[j,i,b,a]``); a stretch of one
+  line is an entrance flip;
+- **or-opt / relocate**: a stretch of 1–3 lines moves to any position of any route (its own or
+  another vehicle's), forwards or reversed;
+- **exchange**: two lines of different vehicles swap places, each with its best entrance.
+
+The objective is the plan's (distance, time or fuel); for time the makespan with ties broken by
+the total transfer distance, so moves that shorten the longest route win and the others tidy up.
+The ILS perturbs by ruin and recreate (a random stretch or plot of lines is taken out and put
+back by cheapest insertion) and keeps the best plan until the stop criterion says stop.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from farmroute.plan.plan import Plan
+from farmroute.problem.task_graph import TaskGraph
+from farmroute.solvers.base import register
+from farmroute.solvers.greedy import greedy_routes
+from farmroute.solvers.stop import deadline_of
+
+EPS = 1e-9
+
+
+class RouteSearch:
+    """Mutable routes of one plan with their per-vehicle transfer (s) and work (W) lengths."""
+
+    def __init__(self, graph: TaskGraph, objective: str, routes, fixed_first: dict | None = None):
+        self.g, self.objective = graph, objective
+        self.m = graph.n_vehicles
+        self.D, self.O, self.E, self.length = graph.D, graph.O, graph.E, graph.length_m
+        vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
+        self.inv_vf, self.inv_vw = 1.0 / vf, 1.0 / vw
+        self.a = graph.transfer_fuel_lps / vf  # L per transfer metre
+        self.b = graph.work_fuel_lps / vw  # L per work metre
+        self.tie = 1e-4 / float(vf.min())  # time: ties broken by total transfer distance
+        self.fixed_first = fixed_first or {}  # vehicle -> line that must stay its first task
+        self.lines = [np.array([i for i, _ in r], dtype=np.int64) for r in routes]
+        self.ents = [np.array([e for _, e in r], dtype=np.int64) for r in routes]
+        self.s = np.array([self.route_transfer(k, self.lines[k], self.ents[k]) for k in range(self.m)])
+        self.W = np.array([self.length[li].sum() for li in self.lines])
+
+    # ---- costs ----
+    def route_transfer(self, k, li, en) -> float:
+        if len(li) == 0:
+            return 0.0
+        s = self.O[k, li[0], en[0]] + self.E[k, li[-1], 1 - en[-1]]
+        if len(li) > 1:
+            s += self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]].sum()
+        return float(s)
+
+    def cost(self, s=None, W=None) -> float:
+        s = self.s if s is None else s
+        W = self.W if W is None else W
+        if self.objective == "distance":
+            return float(s.sum())
+        if self.objective == "fuel":
+            return float((self.a * s + self.b * W).sum())
+        return float((s * self.inv_vf + W * self.inv_vw).max() + self.tie * s.sum())
+
+    def cost_two(self, k1, ds1, dw1, k2, ds2, dw2) -> np.ndarray:
+        """Objective after changing vehicle k1 by (ds1, dw1) and k2 by (ds2, dw2) (arrays);
+        k1 == k2 adds both changes to the one vehicle."""
+        if self.objective == "distance":
+            return self.s.sum() + ds1 + ds2 + 0.0 * (dw1 + dw2)
+        if self.objective == "fuel":
+            base = (self.a * self.s + self.b * self.W).sum()
+            return base + self.a[k1] * ds1 + self.b[k1] * dw1 + self.a[k2] * ds2 + self.b[k2] * dw2
+        t = self.s * self.inv_vf + self.W * self.inv_vw
+        if k1 == k2:  # one vehicle changes: add the two changes up
+            others = np.delete(t, [k1])
+            rest = others.max() if len(others) else 0.0
+            t1 = t[k1] + (ds1 + ds2) * self.inv_vf[k1] + (dw1 + dw2) * self.inv_vw[k1]
+            return np.maximum(t1, rest) + self.tie * (self.s.sum() + ds1 + ds2)
+        others = np.delete(t, [k1, k2])
+        rest = others.max() if len(others) else 0.0
+        t1 = t[k1] + ds1 * self.inv_vf[k1] + dw1 * self.inv_vw[k1]
+        t2 = t[k2] + ds2 * self.inv_vf[k2] + dw2 * self.inv_vw[k2]
+        return np.maximum(np.maximum(t1, t2), rest) + self.tie * (self.s.sum() + ds1 + ds2)
+
+    # ---- leg helpers on one route ----
+    def _in_old(self, k):
+        """Cost of the leg into each position of route k (from the start or the previous line)."""
+        li, en = self.lines[k], self.ents[k]
+        out = np.empty(len(li))
+        out[0] = self.O[k, li[0], en[0]]
+        out[1:] = self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]]
+        return out
+
+    def _out_old(self, k):
+        li, en = self.lines[k], self.ents[k]
+        out = np.empty(len(li))
+        out[-1] = self.E[k, li[-1], 1 - en[-1]]
+        out[:-1] = self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]]
+        return out
+
+    def insertion_deltas(self, k, li, en, entry_line, entry_ent, exit_line, exit_ent) -> np.ndarray:
+        """Transfer change of inserting a stretch (entered at entry, left at exit) at each
+        position 0..n of route (li, en) of vehicle k."""
+        n = len(li)
+        if n == 0:
+            return np.array([self.O[k, entry_line, entry_ent] + self.E[k, exit_line, exit_ent]])
+        into = np.empty(n + 1)
+        into[0] = self.O[k, entry_line, entry_ent]
+        into[1:] = self.D[li, entry_line, 1 - en, entry_ent]
+        outof = np.empty(n + 1)
+        outof[:n] = self.D[exit_line, li, exit_ent, en]
+        outof[n] = self.E[k, exit_line, exit_ent]
+        old = np.empty(n + 1)
+        old[0] = self.O[k, li[0], en[0]]
+        old[n] = self.E[k, li[-1], 1 - en[-1]]
+        old[1:n] = self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]]
+        return into + outof - old
+
+    def _lock(self, k) -> int:
+        """Positions before this index of route k may not change (a forced first task)."""
+        return 1 if k in self.fixed_first and len(self.lines[k]) and self.lines[k][0] == self.fixed_first[k] else 0
+
+    # ---- neighbourhoods: each returns True if it applied an improving move ----
+    def two_opt(self) -> bool:
+        best = (self.cost() - EPS, None)
+        for k in range(self.m):
+            li, en = self.lines[k], self.ents[k]
+            n = len(li)
+            lock = self._lock(k)
+            if n - lock < 1:
+                continue
+            inn, out = self._in_old(k), self._out_old(k)
+            p = np.arange(n)[:, None]
+            q = np.arange(n)[None, :]
+            # new leg into position p: from the exit before p to line q entered at 1 - e_q
+            prev_l = np.concatenate([[0], li[:-1]])
+            prev_x = np.concatenate([[0], 1 - en[:-1]])
+            into = self.D[prev_l[:, None], li[None, :], prev_x[:, None], (1 - en)[None, :]]
+            into[0, :] = self.O[k, li, 1 - en]
+            # new leg out of position q: from line p (now left at e_p) to the line after q
+            nxt_l = np.concatenate([li[1:], [0]])
+            nxt_e = np.concatenate([en[1:], [0]])
+            outof = self.D[li[:, None], nxt_l[None, :], en[:, None], nxt_e[None, :]]
+            outof[:, -1] = self.E[k, li, en]
+            delta = into + outof - inn[:, None] - out[None, :]
+            delta = np.where((q >= p) & (p >= lock), delta, np.inf)
+            cand = self.cost_two(k, delta, 0.0, k, 0.0, 0.0)
+            idx = np.unravel_index(int(np.argmin(cand)), cand.shape)
+            if cand[idx] < best[0]:
+                best = (float(cand[idx]), (k, int(idx[0]), int(idx[1]), float(delta[idx])))
+        if best[1] is None:
+            return False
+        k, p, q, d = best[1]
+        self.lines[k][p:q + 1] = self.lines[k][p:q + 1][::-1].copy()
+        self.ents[k][p:q + 1] = 1 - self.ents[k][p:q + 1][::-1]
+        self.s[k] += d
+        return True
+
+    def relocate(self, max_len: int = 3) -> bool:
+        """Move a stretch of 1..max_len lines to the best position of any route."""
+        base = self.cost()
+        best = (base - EPS, None)
+        for ka in range(self.m):
+            la, ea = self.lines[ka], self.ents[ka]
+            na = len(la)
+            lock = self._lock(ka)
+            for L in range(1, min(max_len, na - lock) + 1):
+                inn, out = self._in_old(ka), self._out_old(ka)
+                for p in range(lock, na - L + 1):
+                    seg_l, seg_e = la[p:p + L], ea[p:p + L]
+                    rest_l = np.concatenate([la[:p], la[p + L:]])
+                    rest_e = np.concatenate([ea[:p], ea[p + L:]])
+                    internal = (self.D[seg_l[:-1], seg_l[1:], 1 - seg_e[:-1], seg_e[1:]].sum() if L > 1 else 0.0)
+                    # removal: transfer of A without the stretch
+                    if len(rest_l):
+                        if p == 0:
+                            bridge = self.O[ka, rest_l[0], rest_e[0]] if p < len(rest_l) else 0.0
+                        else:
+                            bridge = (self.D[la[p - 1], rest_l[p], 1 - ea[p - 1], rest_e[p]] if p < len(rest_l)
+                                      else self.E[ka, la[p - 1], 1 - ea[p - 1]])
+                        rem = bridge - inn[p] - out[p + L - 1] - internal
+                    else:
+                        rem = -self.s[ka]
+                    w_seg = float(self.length[seg_l].sum())
+                    f_l, f_e, t_l, t_x = seg_l[0], seg_e[0], seg_l[-1], 1 - seg_e[-1]
+                    for kb in range(self.m):
+                        if kb == ka:
+                            tgt_l, tgt_e = rest_l, rest_e
+                        else:
+                            tgt_l, tgt_e = self.lines[kb], self.ents[kb]
+                        lock_b = self._lock(kb) if kb != ka else min(lock, p)
+                        fw = self.insertion_deltas(kb, tgt_l, tgt_e, f_l, f_e, t_l, t_x) + internal
+                        bw = self.insertion_deltas(kb, tgt_l, tgt_e, t_l, t_x, f_l, f_e) + internal  # reversed, flipped
+                        fw[:lock_b] = np.inf
+                        bw[:lock_b] = np.inf
+                        if kb == ka:
+                            cand = self.cost_two(ka, rem + np.minimum(fw, bw), 0.0, ka, 0.0, 0.0)
+                        else:
+                            cand = self.cost_two(ka, rem, -w_seg, kb, np.minimum(fw, bw), w_seg)
+                        u = int(np.argmin(cand))
+                        if cand[u] < best[0]:
+                            best = (float(cand[u]), (ka, p, L, kb, u, bool(bw[u] < fw[u])))
+        if best[1] is None:
+            return False
+        ka, p, L, kb, u, rev = best[1]
+        seg_l, seg_e = self.lines[ka][p:p + L].copy(), self.ents[ka][p:p + L].copy()
+        if rev:
+            seg_l, seg_e = seg_l[::-1].copy(), 1 - seg_e[::-1]
+        self.lines[ka] = np.concatenate([self.lines[ka][:p], self.lines[ka][p + L:]])
+        self.ents[ka] = np.concatenate([self.ents[ka][:p], self.ents[ka][p + L:]])
+        self.lines[kb] = np.concatenate([self.lines[kb][:u], seg_l, self.lines[kb][u:]])
+        self.ents[kb] = np.concatenate([self.ents[kb][:u], seg_e, self.ents[kb][u:]])
+        self._refresh(ka, kb)
+        return True
+
+    def exchange(self) -> bool:
+        """Swap one line of vehicle A with one of vehicle B, each with its best entrance."""
+        best = (self.cost() - EPS, None)
+        for ka in range(self.m):
+            for kb in range(ka + 1, self.m):
+                la, lb = self.lines[ka], self.lines[kb]
+                if len(la) == 0 or len(lb) == 0:
+                    continue
+                dA, eA = self._replace_deltas(ka, lb)  # (na, nb): line q of B at position p of A
+                dB, eB = self._replace_deltas(kb, la)  # (nb, na)
+                dw = self.length[lb][None, :] - self.length[la][:, None]
+                cand = self.cost_two(ka, dA, dw, kb, dB.T, -dw)
+                p, q = np.unravel_index(int(np.argmin(cand)), cand.shape)
+                if cand[p, q] < best[0]:
+                    best = (float(cand[p, q]), (ka, kb, int(p), int(q), int(eA[p, q]), int(eB[q, p])))
+        if best[1] is None:
+            return False
+        ka, kb, p, q, ea, eb = best[1]
+        xa, xb = self.lines[ka][p], self.lines[kb][q]
+        self.lines[ka][p], self.ents[ka][p] = xb, ea
+        self.lines[kb][q], self.ents[kb][q] = xa, eb
+        self._refresh(ka, kb)
+        return True
+
+    def cross(self) -> bool:
+        """2-opt* between two vehicles: A keeps a[:p] and takes b[q:], B keeps b[:q] and takes a[p:]
+        (p = 0 and q = 0 swap whole routes)."""
+        best = (self.cost() - EPS, None)
+        for ka in range(self.m):
+            for kb in range(ka + 1, self.m):
+                da, dwa, db, dwb = self._cross_deltas(ka, kb)
+                if da is None:
+                    continue
+                cand = self.cost_two(ka, da, dwa, kb, db, dwb)
+                p, q = np.unravel_index(int(np.argmin(cand)), cand.shape)
+                if cand[p, q] < best[0]:
+                    best = (float(cand[p, q]), (ka, kb, int(p), int(q)))
+        if best[1] is None:
+            return False
+        ka, kb, p, q = best[1]
+        la, ea, lb, eb = self.lines[ka], self.ents[ka], self.lines[kb], self.ents[kb]
+        self.lines[ka], self.lines[kb] = np.concatenate([la[:p], lb[q:]]), np.concatenate([lb[:q], la[p:]])
+        self.ents[ka], self.ents[kb] = np.concatenate([ea[:p], eb[q:]]), np.concatenate([eb[:q], ea[p:]])
+        self._refresh(ka, kb)
+        return True
+
+    def _head_tail(self, k):
+        """Per cut point c (0..n): transfer of the head r[:c] up to its last line (no return),
+        internal transfer of the tail r[c:], work lengths of both."""
+        li, en = self.lines[k], self.ents[k]
+        n = len(li)
+        legs = self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]] if n > 1 else np.zeros(0)
+        head = np.zeros(n + 1)
+        if n:
+            head[1:] = self.O[k, li[0], en[0]] + np.concatenate([[0.0], np.cumsum(legs)])
+        tail = np.zeros(n + 1)
+        if n > 1:
+            tail[:n - 1] = np.cumsum(legs[::-1])[::-1]
+        work = np.concatenate([[0.0], np.cumsum(self.length[li])])
+        return head, tail, work
+
+    def _cross_deltas(self, ka, kb):
+        la, ea, lb, eb = self.lines[ka], self.ents[ka], self.lines[kb], self.ents[kb]
+        na, nb = len(la), len(lb)
+        if na + nb == 0:
+            return None, None, None, None
+        lock_a, lock_b = self._lock(ka), self._lock(kb)
+        ha, ta, wa = self._head_tail(ka)
+        hb, tb, wb = self._head_tail(kb)
+
+        def new_cost(k, h, l_h, e_h, t, l_t, e_t, n_h, n_t):
+            """Transfer of vehicle k doing head (cut p of its own route) then tail (from q of the other)."""
+            p = np.arange(n_h + 1)[:, None]
+            q = np.arange(n_t + 1)[None, :]
+            total = np.broadcast_to(h[:, None], (n_h + 1, n_t + 1)).copy()
+            has_head, has_tail = p > 0, q < n_t
+            lh = np.concatenate([[0], l_h])[:, None]  # last head line l_h[p-1] (row p)
+            xh = np.concatenate([[0], 1 - e_h])[:, None]
+            lt = np.concatenate([l_t, [0]])[None, :]
+            et = np.concatenate([e_t, [0]])[None, :]
+            join = np.where(has_head, self.D[lh, lt, xh, et], self.O[k, lt, et])
+            total += np.where(has_tail, join + t[None, :], 0.0)
+            last_l = np.where(has_tail, l_t[-1] if n_t else 0, lh)  # the tail ends where its route ended
+            last_x = np.where(has_tail, (1 - e_t[-1]) if n_t else 0, xh)
+            back = self.E[k, last_l, last_x]
+            total += np.where(has_head | has_tail, back, 0.0)
+            return total
+
+        new_a = new_cost(ka, ha, la, ea, tb, lb, eb, na, nb)  # (na+1, nb+1)
+        new_b = new_cost(kb, hb, lb, eb, ta, la, ea, nb, na).T  # (na+1, nb+1)
+        da = new_a - self.s[ka]
+        db = new_b - self.s[kb]
+        dwa = (wa[:, None] + (wb[-1] - wb)[None, :]) - self.W[ka]
+        dwb = (wb[None, :] + (wa[-1] - wa)[:, None]) - self.W[kb]
+        if lock_a:
+            da[:lock_a, :] = np.inf
+        if lock_b:
+            da[:, :lock_b] = np.inf
+        return da, dwa, db, dwb
+
+    def _replace_deltas(self, k, new_lines):
+        """Transfer change of putting each of ``new_lines`` in place of each line of route k,
+        with the better entrance: (delta (n, c), entrance (n, c))."""
+        li, en = self.lines[k], self.ents[k]
+        inn, out = self._in_old(k), self._out_old(k)
+        y = new_lines[None, :, None]
+        b = np.arange(2)[None, None, :]
+        prev_l = np.concatenate([[0], li[:-1]])[:, None, None]
+        prev_x = np.concatenate([[0], 1 - en[:-1]])[:, None, None]
+        into = self.D[prev_l, y, prev_x, b]
+        into[0] = self.O[k, new_lines[:, None], np.arange(2)[None, :]]
+        nxt_l = np.concatenate([li[1:], [0]])[:, None, None]
+        nxt_e = np.concatenate([en[1:], [0]])[:, None, None]
+        outof = self.D[y, nxt_l, 1 - b, nxt_e]
+        outof[-1] = self.E[k, new_lines[:, None], 1 - np.arange(2)[None, :]]
+        total = into + outof - (inn + out)[:, None, None]
+        e_best = np.argmin(total, axis=2)
+        d = np.take_along_axis(total, e_best[..., None], axis=2)[..., 0]
+        d[:self._lock(k)] = np.inf
+        return d, e_best
+
+    def _refresh(self, *ks):
+        for k in set(ks):
+            self.s[k] = self.route_transfer(k, self.lines[k], self.ents[k])
+            self.W[k] = float(self.length[self.lines[k]].sum())
+
+    def descend(self, stop=None) -> None:
+        """Local search to a local optimum (or until ``stop``)."""
+        moves = ((self.two_opt, self.relocate, self.exchange, self.cross) if self.m > 1
+                 else (self.two_opt, self.relocate))
+        while True:
+            if stop is not None and stop():
+                return
+            before = self.cost()
+            for move in moves:
+                snap = self.snapshot()
+                if move():
+                    if self.cost() < before - EPS:
+                        break
+                    self.restore(snap)  # a move must really improve (guards against cycling)
+            else:
+                return
+
+    # ---- perturbation ----
+    def ruin_recreate(self, rng: np.random.Generator, fraction: float) -> None:
+        n = self.g.n_lines
+        count = max(1, int(round(fraction * n)))
+        removed: list[int] = []
+        if rng.random() < 0.5:  # a random stretch of one route
+            ks = [k for k in range(self.m) if len(self.lines[k]) > self._lock(k)]
+            if ks:
+                k = ks[int(rng.integers(len(ks)))]
+                lo = self._lock(k)
+                n_k = len(self.lines[k])
+                L = min(count, n_k - lo)
+                p = int(rng.integers(lo, n_k - L + 1))
+                removed = self.lines[k][p:p + L].tolist()
+        if not removed:  # random lines anywhere
+            movable = [int(x) for k in range(self.m) for x in self.lines[k][self._lock(k):]]
+            if not movable:
+                return
+            removed = rng.choice(movable, size=min(count, len(movable)), replace=False).tolist()
+        if self.m > 1 and rng.random() < 0.15:  # hand a whole route to another vehicle
+            self.swap_routes(rng)
+        gone = set(removed)
+        for k in range(self.m):
+            keep = np.array([x not in gone for x in self.lines[k]], dtype=bool)
+            self.lines[k], self.ents[k] = self.lines[k][keep], self.ents[k][keep]
+        self._refresh(*range(self.m))
+        for x in rng.permutation(removed):
+            self.insert_best(int(x))
+
+    def swap_routes(self, rng: np.random.Generator) -> None:
+        ka, kb = rng.choice(self.m, size=2, replace=False)
+        if self._lock(ka) or self._lock(kb):
+            return
+        self.lines[ka], self.lines[kb] = self.lines[kb], self.lines[ka]
+        self.ents[ka], self.ents[kb] = self.ents[kb], self.ents[ka]
+        for k in (ka, kb):
+            if rng.random() < 0.5:
+                self.lines[k], self.ents[k] = self.lines[k][::-1].copy(), 1 - self.ents[k][::-1]
+        self._refresh(ka, kb)
+
+    def insert_best(self, x: int) -> None:
+        best = (np.inf, None)
+        w = float(self.length[x])
+        for k in range(self.m):
+            d0 = self.insertion_deltas(k, self.lines[k], self.ents[k], x, 0, x, 1)
+            d1 = self.insertion_deltas(k, self.lines[k], self.ents[k], x, 1, x, 0)
+            lock = self._lock(k)
+            d0[:lock] = np.inf
+            d1[:lock] = np.inf
+            d = np.minimum(d0, d1)
+            cand = self.cost_two(k, d, w, k, 0.0, 0.0)
+            u = int(np.argmin(cand))
+            if cand[u] < best[0]:
+                best = (float(cand[u]), (k, u, 0 if d0[u] <= d1[u] else 1))
+        k, u, e = best[1]
+        self.lines[k] = np.concatenate([self.lines[k][:u], [x], self.lines[k][u:]]).astype(np.int64)
+        self.ents[k] = np.concatenate([self.ents[k][:u], [e], self.ents[k][u:]]).astype(np.int64)
+        self._refresh(k)
+
+    def snapshot(self):
+        return [li.copy() for li in self.lines], [en.copy() for en in self.ents], self.s.copy(), self.W.copy()
+
+    def restore(self, snap) -> None:
+        lines, ents, s, W = snap
+        self.lines, self.ents = [li.copy() for li in lines], [en.copy() for en in ents]
+        self.s, self.W = s.copy(), W.copy()
+
+    def routes(self):
+        return [list(zip(li.tolist(), en.tolist())) for li, en in zip(self.lines, self.ents)]
+
+
+def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: int, progress=None,
+                          fixed_first: dict | None = None):
+    rng = np.random.default_rng(seed)
+    rs = RouteSearch(graph, objective, routes, fixed_first)
+    deadline = deadline_of(stop)
+    rs.descend((lambda: time.perf_counter() > deadline) if deadline is not None else None)
+    best_cost, best = rs.cost(), rs.snapshot()
+    curve = [best_cost]
+    it = 0
+    while not stop(best_cost):
+        it += 1
+        rs.restore(best)
+        rs.ruin_recreate(rng, fraction=float(rng.uniform(0.05, 0.25)))
+        rs.descend()
+        c = rs.cost()
+        if c < best_cost - EPS:
+            best_cost, best = c, rs.snapshot()
+        curve.append(best_cost)
+        if progress is not None:
+            progress(it, 0, best_cost)
+    rs.restore(best)
+    return rs.routes(), {"iterations": it, "convergence": curve}
+
+
+@register("ls", "greedy construction + local search (2-opt, or-opt, relocate, exchange) in an ILS")
+def solve_ls(graph: TaskGraph, objective: str, stop, seed: int, progress=None) -> Plan:
+    routes, stats = iterated_local_search(graph, objective, greedy_routes(graph, objective), stop, seed, progress)
+    return Plan.from_lists(routes, stats=stats)
+
+
+def polish(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int = 0) -> Plan:
+    """Improve any plan with the same iterated local search (``--polish``)."""
+    routes, stats = iterated_local_search(graph, objective, [list(r) for r in plan.routes], stop, seed)
+    return Plan.from_lists(routes, stats={**plan.stats, "polish": stats})
