@@ -158,7 +158,7 @@ def plan(
     objective: Annotated[str, typer.Option("--objective", "-o", help="distance (transfer m), time (makespan s) or fuel (L).")] = "time",
     solver: Annotated[str, typer.Option("--solver", "-s", help="Solver name (see 'farmroute solvers').")] = "greedy",
     out_dir: Annotated[Optional[Path], typer.Option("--out", help="Output folder; default: FIELD's folder, named after it and the objective.")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed (same seed, same plan).")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0 (same seed, same plan).")] = 0,
     time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="Solver time limit in seconds.")] = None,
     width: Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")] = None,
     headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,7 +14,7 @@ from farmroute.plan.evaluate import Evaluation, evaluate
 from farmroute.plan.plan import OBJECTIVES, Plan
 from farmroute.plan.timeline import Timeline, build_timeline
 from farmroute.problem.build import Problem, build_problem
-from farmroute.solvers import UnknownSolver, available, solve
+from farmroute.solvers import available, solve
 from farmroute.solvers.stop import MaxRuntime
 
 
@@ -31,8 +33,8 @@ def check_plan_options(objective: str, solver: str, time_limit_s: float | None) 
     names = sorted(available())
     if solver not in names:
         raise InputError(f"unknown solver {solver!r}", item="--solver", fix=f"choose one of {', '.join(names)}")
-    if time_limit_s is not None and time_limit_s < 0:
-        raise InputError(f"time limit {time_limit_s:g} s is negative", item="--time-limit",
+    if time_limit_s is not None and not (time_limit_s >= 0 and math.isfinite(time_limit_s)):
+        raise InputError(f"time limit {time_limit_s:g} s is negative or not a number", item="--time-limit",
                          fix="give a time limit in seconds ≥ 0")
 
 
@@ -42,10 +44,7 @@ def plan_field(field: str | Path, fleet: str | Path, objective: str, solver: str
     check_plan_options(objective, solver, time_limit_s)
     problem = build_problem(field, fleet, width_m=width_m, headland_m=headland_m, source_crs=source_crs)
     stop = MaxRuntime(time_limit_s if time_limit_s is not None else 10.0)
-    try:
-        plan = solve(problem.graph, objective, stop=stop, seed=seed, solver=solver)
-    except UnknownSolver as exc:  # pragma: no cover - checked above
-        raise InputError(str(exc), item="--solver") from None
+    plan = solve(problem.graph, objective, stop=stop, seed=seed, solver=solver)
     ev = evaluate(problem.graph, plan)
     return PlanResult(problem, plan, ev, build_timeline(problem.graph, plan))
 

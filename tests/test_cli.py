@@ -279,3 +279,27 @@ def test_bracketed_plot_names_survive_the_table(tmp_path, fleet):
     f = write_field(tmp_path / "f.geojson", {"Achter [oost]": box(0, 0, 400, 300)})
     r = run("lines", f, fleet, "--out", tmp_path / "o")
     assert r.exit_code == 0 and "Achter [oost]" in r.stdout
+
+
+@pytest.mark.parametrize("doc", ['{"type": "FeatureCollection"}', '{"type": "FeatureCollection", "features": [1, 2]}',
+                                 '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": [1]}]}'])
+def test_malformed_feature_collections(tmp_path, fleet, doc):
+    f = tmp_path / "bad.geojson"
+    f.write_text(doc)
+    r = run("lines", f, fleet, "--out", tmp_path / "o")
+    assert r.exit_code == 2 and "Traceback" not in r.stderr and "bad.geojson" in r.stderr
+
+
+@pytest.mark.parametrize("key, value", [("turning_radius_m", ".inf"), ("working_width_m", ".nan"),
+                                        ("headland_width_m", ".inf")])
+def test_non_finite_fleet_numbers(tmp_path, field, key, value):
+    path = tmp_path / "fleet.yaml"
+    path.write_text(f"operation: {{working_width_m: 12, {key}: {value}}}\ndepot: {to_lonlat([(-50, -50)])[0]}\n"
+                    "vehicles:\n  - {name: A, work_speed_kmh: 8, transfer_speed_kmh: 20, work_fuel_lph: 30, "
+                    "transfer_fuel_lph: 20}\n")
+    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "fleet.yaml", key)
+
+
+@pytest.mark.parametrize("flag, value", [("--width", "nan"), ("--headland", "inf"), ("--width", "0.001")])
+def test_non_finite_or_absurd_widths(tmp_path, field, fleet, flag, value):
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", flag, value))

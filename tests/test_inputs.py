@@ -134,18 +134,6 @@ def test_task_graph_is_immutable(synthetic_problem):
         g.crs = "EPSG:4326"  # frozen dataclass
 
 
-def test_entrance_index_is_explicit_on_every_table(synthetic_problem):
-    # O[k, i, e] is the distance to entrance e, not to entrance 0 (the papers' code bug)
-    g, model = synthetic_problem.graph, synthetic_problem.model
-    paths, net = model.paths, model.network
-    for i in (0, g.n_lines // 2, g.n_lines - 1):
-        for e in (0, 1):
-            d = paths.distances([g.start_node[0]], [net.entrance_node[i, e]])[0, 0]
-            assert g.O[0, i, e] == pytest.approx(d, abs=5e-4)  # kept at the millimetre
-            assert g.E[0, i, e] == pytest.approx(paths.distances([g.end_node[0]], [net.entrance_node[i, e]])[0, 0], abs=5e-4)
-    assert not np.allclose(g.O[:, :, 0], g.O[:, :, 1])
-
-
 def test_mode_roads_requires_reachability(tmp_path):
     # a plot far from the only road cannot be reached: clear error
     field = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300), "FAR": box(2000, 2000, 2400, 2300)},

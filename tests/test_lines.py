@@ -148,7 +148,7 @@ def test_random_convex_quadrilaterals(case):
     k = (offs[:-1] - (across.min() + w / 2)) / w
     np.testing.assert_allclose(k, np.round(k), atol=1e-6)
     np.testing.assert_allclose(np.diff(offs)[:-1], w, atol=1e-6)
-    assert 0 < offs[-1] - offs[-2] <= w + 1e-6
+    assert 0.02 * w <= offs[-1] - offs[-2] <= w + 1e-6  # never a near-copy of its neighbour
     assert offs[-1] <= across.max() - w / 2 + 1e-6
     # coverage: passes w wide (flat ends) cover ≥ 98% of the working area
     cover = shapely.union_all(shapely.buffer(segs, w / 2, cap_style="flat"), grid_size=1e-3)
@@ -156,3 +156,21 @@ def test_random_convex_quadrilaterals(case):
     # the chosen direction is no worse than any whole-degree direction
     for b in (0.0, 45.0, 90.0, 135.0):
         assert lines.count <= sweep(pieces, b, w, w).count
+
+
+def test_no_near_copy_final_pass():
+    # 36.01 m across at w = 12: three passes cover all but 1 cm; no fourth pass 1 cm from the third
+    lines = sweep([box(0, 0, 300, 36.01)], 90.0, 12.0, 12.0)
+    assert lines.count == 3
+    lines = sweep([box(0, 0, 300, 37.0)], 90.0, 12.0, 12.0)  # a 1 m strip is worth a pass
+    assert lines.count == 4
+
+
+def test_direction_that_drops_everything_is_not_chosen():
+    # working area 152 x 8 (a 200 x 56 plot, headland 24): one long pass, not 13 stubs of 8 m
+    pieces = working_area(box(0, 0, 200, 56), 24)
+    lines = best_direction(pieces, 12.0, 12.0)
+    assert lines.count == 1 and lines.length_m[0] == pytest.approx(152.0)
+    # a minimum length the short way cannot meet
+    lines = best_direction([box(0, 0, 400, 100)], 12.0, 150.0)
+    assert lines.count == 9 and (lines.length_m == pytest.approx(400.0))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 from shapely.geometry import LineString, box
 
 from farmroute.geometry.network import EDGE_CORRIDOR
@@ -60,6 +61,20 @@ def test_free_travel_two_plots_hand_computed(two_plots_free):
     # to the west end of P1's bottom line: straight to the corner (24, 24), then 6 m up the edge
     assert g.O[0, m, e] == pytest.approx(np.hypot(250 - 24, 74) + 6, abs=TOL)
     assert g.E[0, m, e] == pytest.approx(g.O[0, m, e], abs=1e-9)
+
+
+def test_entrance_index_is_explicit_on_every_table(two_plots_free):
+    # O[k, i, e] / E[k, i, e] are to entrance e, not entrance 0 (the papers' code bug): the two
+    # ends of one line are at different, hand-computed distances from the depot (250, -50)
+    g = two_plots_free.graph
+    ends = _lines_local(g)
+    i, east = _by_y(ends, 176, 30)
+    j, west = _by_y(ends, 24, 30)
+    assert i == j and east == 1 - west
+    assert g.O[0, i, east] == pytest.approx(np.hypot(74, 80), abs=TOL)
+    assert g.O[0, i, west] == pytest.approx(np.hypot(226, 74) + 6, abs=TOL)
+    assert g.E[0, i, east] == pytest.approx(np.hypot(74, 80), abs=TOL)
+    assert g.E[0, i, west] == pytest.approx(np.hypot(226, 74) + 6, abs=TOL)
 
 
 @pytest.fixture(scope="module")
@@ -192,3 +207,39 @@ def test_turning_radius_corrects_head_on_transfers_in_a_plot(tmp_path):
     assert turned.D[i, far, a, 1 - c] == pytest.approx(flat.D[i, far, a, 1 - c], abs=1e-9)
     np.testing.assert_allclose(turned.O, flat.O)
     np.testing.assert_allclose(turned.D, turned.D.transpose(1, 0, 3, 2), atol=1e-9)
+
+
+@pytest.mark.parametrize("roads", [False, True])
+def test_no_transfer_crosses_a_hole(tmp_path, roads):
+    plot = shapely.Polygon(box(0, 0, 400, 300).exterior.coords, [box(150, 100, 250, 200).exterior.coords[::-1]])
+    road = [LineString([(-20, -10), (420, -10)])] if roads else []
+    field = write_field(tmp_path / "f.geojson", {"A": plot}, roads=road, depot=(200, -10 if roads else -40))
+    p = build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12, headland=24))
+    model, g = p.model, p.graph
+    hole = box(150, 100, 250, 200)
+    hole_utm = shapely.affinity.translate(hole, 560000.0, 6310000.0).buffer(-0.6)
+    inner = shapely.union_all([pc.buffer(-0.6) for pc in model.active_plots[0].pieces])
+    ent = model.network.entrance_node.reshape(-1)
+    main = model.paths.comp[ent] == model.paths.main
+    crossing = 0
+    for a in range(len(ent)):
+        for b in range(a + 1, len(ent), 7):
+            if not (main[a] and main[b]):
+                continue
+            line = LineString(model.paths.path_xy(int(ent[a]), int(ent[b])))
+            crossing += line.intersects(hole_utm) or line.intersects(inner)
+    assert crossing == 0
+    # an island around the hole: entrances on its ring reach the rest along working lines
+    assert np.isfinite(g.D).all()
+
+
+def test_road_across_a_field_is_not_a_shortcut(tmp_path):
+    field = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300)},
+                        roads=[LineString([(-20, -10), (420, -10)]), LineString([(200, -10), (200, 310)])],
+                        depot=(0, -10))
+    p = build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12, headland=24))
+    inner = shapely.union_all([pc.buffer(-0.6) for pc in p.model.active_plots[0].pieces])
+    ent = p.model.network.entrance_node.reshape(-1)
+    for a in range(0, len(ent), 3):
+        for b in range(a + 1, len(ent), 5):
+            assert not LineString(p.model.paths.path_xy(int(ent[a]), int(ent[b]))).intersects(inner)

@@ -313,6 +313,8 @@ def test_simulate_cli(tmp_path):
     (["--objective", "speed"], "choose one of distance, time, fuel"),
     (["--solver", "magic"], "choose one of " + ", ".join(sorted(__import__("farmroute.solvers", fromlist=["x"]).available()))),
     (["--time-limit", "-1"], "negative"),
+    (["--time-limit", "nan"], "not a number"),
+    (["--seed", "-1"], "seed"),
 ])
 def test_plan_bad_options(tmp_path, args, needle):
     out = tmp_path / "p"
@@ -333,3 +335,42 @@ def test_plan_default_out_and_json(tmp_path):
     assert (tmp_path / "farm-plan-fuel" / "summary.json").exists()
     r = runner.invoke(app, args)
     assert r.exit_code == 2 and "--force" in r.stderr
+
+
+def test_simulate_refuses_damaged_or_edited_plan_folders(tmp_path):
+    out = tmp_path / "plan"
+    r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"),
+                            str(SAMPLES / "synthetic" / "fleet.yaml"), "--objective", "time", "--out", str(out)])
+    assert r.exit_code == 0, r.stderr
+    routes = json.loads((out / "routes.geojson").read_text())
+    for bad in ("nan", "nan%", "inf"):
+        r = runner.invoke(app, ["simulate", str(out), "--at", bad])
+        assert r.exit_code == 2, (bad, r.stdout)
+    cut = dict(routes, features=routes["features"][:5])
+    (out / "routes.geojson").write_text(json.dumps(cut))
+    r = runner.invoke(app, ["simulate", str(out)])
+    assert r.exit_code == 2 and "does not match summary.json" in r.stderr
+    routes["features"][0]["properties"]["vehicle"] = "NOBODY"
+    (out / "routes.geojson").write_text(json.dumps(routes))
+    r = runner.invoke(app, ["simulate", str(out)])
+    assert r.exit_code == 2 and "NOBODY" in r.stderr
+    (out / "task_graph.json").write_text('{"schema": "farmroute.task_graph/1"}')
+    r = runner.invoke(app, ["simulate", str(out)])
+    assert r.exit_code == 2 and "damaged task graph" in r.stderr
+    (out / "task_graph.json").write_text('{"schema": "other/9"}')
+    r = runner.invoke(app, ["simulate", str(out)])
+    assert r.exit_code == 2 and "schema" in r.stderr
+
+
+def test_transfer_geometry_has_the_length_of_the_table(dk_problem):
+    # without turning correction a transfer's drawn path is as long as its D/O/E entry
+    import dataclasses
+    from farmroute.problem.build import problem_from
+    p = problem_from(dk_problem.field, dataclasses.replace(dk_problem.fleet, turning_radius_m=0.0))
+    g = p.graph
+    plan = solve(g, "time", solver="greedy")
+    tl = build_timeline(g, plan)
+    for segs in tl.segments:
+        for s in segs:
+            drawn = float(np.linalg.norm(np.diff(s.xy, axis=0), axis=1).sum())
+            assert drawn == pytest.approx(s.length_m, abs=2e-3), s

@@ -20,6 +20,7 @@ from farmroute.io.fields import FieldInput, PlotInput
 log = logging.getLogger("farmroute")
 
 MAX_REPAIR_AREA_CHANGE = 0.01
+MAX_LINES = 3000
 MIN_PIECE_AREA_M2 = 1.0
 
 
@@ -125,12 +126,16 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
             continue
         pc = poly.representative_point()
         pc = shapely.Point(frame.lonlat([pc.x, pc.y])[0])
-        if plot.swath_angle_deg is not None:
-            grid = frame.true_to_grid_bearing(plot.swath_angle_deg, pc.x, pc.y) % 180.0
-            lines = sweep(list(pieces), grid, working_width_m, min_len)
-        else:
-            lines = best_direction(list(pieces), working_width_m, min_len)
-            grid = lines.bearing_deg
+        try:
+            if plot.swath_angle_deg is not None:
+                grid = frame.true_to_grid_bearing(plot.swath_angle_deg, pc.x, pc.y) % 180.0
+                lines = sweep(list(pieces), grid, working_width_m, min_len)
+            else:
+                lines = best_direction(list(pieces), working_width_m, min_len)
+                grid = lines.bearing_deg
+        except ValueError as exc:  # absurdly many passes: a width in the wrong unit
+            raise InputError(f"a working width of {working_width_m:g} m gives {exc}", path=field.path,
+                             item=f"plot {plot.id}", fix="give the working width in metres") from None
         true = frame.grid_to_true_bearing(grid, pc.x, pc.y)  # of entrance 0 -> 1, [0, 360)
         skipped = None if lines.count else "no working line is longer than the minimum"
         plots.append(PlotGeometry(plot.id, poly, h, pieces, grid, true, lines, skipped=skipped))
@@ -153,11 +158,17 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
         ends.append(p.lines.ends_xy)
         line_piece.append(p.lines.piece + base)
     ends_xy = np.concatenate(ends)
+    if len(ends_xy) > MAX_LINES:
+        raise InputError(f"{len(ends_xy)} working lines at a width of {working_width_m:g} m: more than farmroute "
+                         f"plans at once ({MAX_LINES})", path=field.path,
+                         fix="check the working width (metres), or plan the farm in parts")
     points_xy = frame.xy(points_lonlat)
     _check_points(points_xy, points_lonlat, active, labels, tolerance_m)
-    roads = [frame.project(r) for r in field.roads]
+    roads = _clip_roads([frame.project(r) for r in field.roads], active, field.path)
+    holes = [Polygon(r) for p in active for poly in polygon_pieces(p.polygon) for r in poly.interiors]
     net = build_network(pieces, piece_plot, [p.polygon for p in active], [p.headland_m for p in active],
-                        ends_xy, np.concatenate(line_piece), points_xy, roads, tolerance_m=tolerance_m)
+                        ends_xy, np.concatenate(line_piece), points_xy, roads, tolerance_m=tolerance_m,
+                        holes=holes)
     t2 = time.perf_counter()
     paths = NetworkPaths.compute(net)
     t3 = time.perf_counter()
@@ -166,6 +177,24 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
                       points_xy=points_xy, points_lonlat=list(points_lonlat), depot_index=depot_index,
                       network=net, paths=paths,
                       timings_s={"geometry": t1 - t0, "network": t2 - t1, "shortest_paths": t3 - t2})
+
+
+def _clip_roads(roads, plots, path) -> list:
+    """Roads are used only outside the working areas (a road drawn across a field is not a
+    licence to drive through the crop)."""
+    if not roads:
+        return roads
+    out = []
+    for k, r in enumerate(roads):
+        crossing = [p.id for p in plots for piece in p.pieces if r.crosses(piece) or r.within(piece)]
+        if crossing:
+            log.warning("%s: road %d crosses the working area of plot %s; only its parts outside "
+                        "working areas are used", path, k + 1, ", ".join(sorted(set(crossing))))
+            outside = r.difference(shapely.union_all([piece for p in plots for piece in p.pieces]))
+            out.extend(g for g in shapely.get_parts(shapely.line_merge(outside)) if g.length > 0.5)
+        else:
+            out.append(r)
+    return out
 
 
 MAX_POINT_DISTANCE_M = 50_000.0

@@ -67,8 +67,17 @@ def crossing_estimate(pieces: list[Polygon], bearings_deg: np.ndarray) -> np.nda
     return np.abs(e @ normals.T).sum(axis=0)
 
 
-def sweep(pieces: list[Polygon], bearing_deg: float, width_m: float, min_length_m: float) -> SweepLines:
-    """Cut the working-area pieces into lines along ``bearing_deg`` spaced ``width_m``."""
+FINAL_PASS_MIN_STRIP = 0.02  # × width: a narrower uncovered strip gets no extra (near-copy) pass
+MAX_SWEEPS = 20_000
+
+
+def sweep(pieces: list[Polygon], bearing_deg: float, width_m: float, min_length_m: float,
+          final_pass_min_strip: float = FINAL_PASS_MIN_STRIP) -> SweepLines:
+    """Cut the working-area pieces into lines along ``bearing_deg`` spaced ``width_m``.
+
+    When the strip left after the last whole pass is wider than ``final_pass_min_strip`` × w,
+    one more pass is centred w/2 inside the far edge.
+    """
     u, n = axes(bearing_deg)
     ends, offsets, piece_idx = [], [], []
     dropped_len, dropped_n = 0.0, 0
@@ -79,12 +88,14 @@ def sweep(pieces: list[Polygon], bearing_deg: float, width_m: float, min_length_
         a0, a1 = along.min() - 1.0, along.max() + 1.0
         v0, v1 = across.min(), across.max()
         extent = v1 - v0
+        if extent / width_m > MAX_SWEEPS:
+            raise ValueError(f"{extent / width_m:.0f} passes across one working area")
         if extent <= width_m:
             vs = np.array([v0 + extent / 2.0])
         else:
             count = int(np.floor(extent / width_m + 1e-9))
             vs = v0 + width_m / 2.0 + width_m * np.arange(count)
-            if v1 - (vs[-1] + width_m / 2.0) > 1e-6 * width_m:
+            if v1 - (vs[-1] + width_m / 2.0) > final_pass_min_strip * width_m:
                 vs = np.append(vs, v1 - width_m / 2.0)
         starts = vs[:, None] * n + a0 * u
         stops = vs[:, None] * n + a1 * u
@@ -131,7 +142,9 @@ def best_direction(pieces: list[Polygon], width_m: float, min_length_m: float,
     """Direction with the fewest lines: estimate over all bearings, count the best few exactly.
 
     Candidates are the best local minima of the crossing estimate and the bearings of the
-    longest edges. Ties go to the longer total line length (less dropped), then the smaller bearing.
+    longest edges. A direction that drops much of the area as too-short pieces is no candidate:
+    only directions within 2% of the longest total line length compete on the number of lines;
+    ties go to the longer total, then the smaller bearing.
     """
     bearings = np.arange(0.0, 180.0, step_deg)
     est = crossing_estimate(pieces, bearings)
@@ -143,13 +156,12 @@ def best_direction(pieces: list[Polygon], width_m: float, min_length_m: float,
         lengths = np.linalg.norm(e, axis=1)
         for idx in np.argsort(-lengths)[:refine]:
             cands.append(float(np.degrees(np.arctan2(e[idx, 0], e[idx, 1])) % 180.0))
-    best, best_key = None, None
-    for b in dict.fromkeys(round(c, 6) for c in cands):
-        lines = sweep(pieces, b, width_m, min_length_m)
-        key = (lines.count, -float(lines.length_m.sum()), b)
-        if best_key is None or key < best_key:
-            best, best_key = lines, key
-    return best
+    tried = [sweep(pieces, b, width_m, min_length_m) for b in dict.fromkeys(round(c, 6) for c in cands)]
+    reference = sum(p.area for p in pieces) / width_m
+    least = min(t.dropped_length_m for t in tried)
+    fair = [(t.count == 0, t.count, t.dropped_length_m, t.bearing_deg, k) for k, t in enumerate(tried)
+            if t.dropped_length_m <= least + 0.02 * reference]
+    return tried[min(fair)[4]]
 
 
 def polygon_pieces(geom) -> list[Polygon]:

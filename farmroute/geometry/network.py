@@ -178,17 +178,18 @@ def _ring_of(points: np.ndarray, rings: list[LineString]) -> tuple[np.ndarray, n
 def build_network(pieces: list[Polygon], piece_plot: list[int], plot_polygons: list[Polygon],
                   plot_headland_m: list[float], ends_xy: np.ndarray, line_piece: np.ndarray,
                   points_xy: np.ndarray, roads: list[LineString], tolerance_m: float = 0.5,
-                  road_snap_m: float = 25.0) -> Network:
+                  road_snap_m: float = 25.0, holes: list[Polygon] = ()) -> Network:
     """Build the drivable network.
 
     ``ends_xy`` (N, 2, 2) are the line entrances, ``line_piece`` the working-area piece of each
-    line, ``points_xy`` (P, 2) the depot and vehicle start/end points.
+    line, ``points_xy`` (P, 2) the depot and vehicle start/end points, ``holes`` the plots'
+    obstacles (ponds, trees): no transfer crosses a working area or a hole.
     """
     b = _Builder()
     n_lines = len(ends_xy)
     entrance_node = b.add_nodes(ends_xy.reshape(-1, 2)).reshape(n_lines, 2)
     point_node = b.add_nodes(points_xy)
-    blocker = Blocker(pieces, tolerance_m)
+    blocker = Blocker(list(pieces) + list(holes), tolerance_m)
     flat_piece = np.repeat(line_piece, 2)
     flat_nodes = entrance_node.reshape(-1)
     flat_xy = ends_xy.reshape(-1, 2)
@@ -219,6 +220,14 @@ def build_network(pieces: list[Polygon], piece_plot: list[int], plot_polygons: l
                    entrance_node, point_node, points_xy, roads, blocker, road_snap_m, tolerance_m)
         mode = "roads"
     else:
+        for hole in holes:  # drive round an obstacle by its corners
+            ring = oriented_rings(hole)[0]
+            cpos = _convex_positions(ring, tolerance_m)
+            if len(cpos):
+                # corners lie on the obstacle's edge, outside the blocker (shrunk by the tolerance)
+                corner_nodes = b.add_nodes(shapely.get_coordinates(shapely.line_interpolate_point(ring, cpos)))
+                free_nodes.append(corner_nodes)
+                free_normals.append(np.full((len(corner_nodes), 2), np.nan))
         free_nodes.append(point_node)
         free_normals.append(np.full((len(point_node), 2), np.nan))
         _add_visibility(b, np.concatenate(free_nodes), np.concatenate(free_normals), blocker)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,6 +70,9 @@ def _number(props: dict, key: str, where: str, path: Path, positive: bool) -> fl
     except (TypeError, ValueError):
         raise InputError(f"property {key}={props[key]!r} is not a number", path=path, item=where,
                          fix=f"give {key} in {'metres' if key.endswith('_m') else 'degrees'}") from None
+    if not math.isfinite(val):
+        raise InputError(f"property {key}={props[key]!r} is not a finite number", path=path, item=where,
+                         fix=f"give a number or remove {key}")
     if positive and val <= 0:
         raise InputError(f"property {key}={val} must be > 0", path=path, item=where,
                          fix=f"give a positive {key} or remove it")
@@ -89,13 +93,16 @@ def _read_geojson(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
     if not isinstance(doc, dict) or doc.get("type") not in ("FeatureCollection", "Feature"):
         raise InputError("JSON but not GeoJSON: expected a FeatureCollection", path=path,
                          fix='the top level must be {"type": "FeatureCollection", "features": [...]}')
-    feats = doc["features"] if doc["type"] == "FeatureCollection" else [doc]
+    feats = doc.get("features") if doc["type"] == "FeatureCollection" else [doc]
     if not isinstance(feats, list):
-        raise InputError("'features' is not a list", path=path, fix="give a list of GeoJSON features")
+        raise InputError("'features' is missing or not a list", path=path, fix="give a list of GeoJSON features")
     out = []
     for i, f in enumerate(feats):
-        props = (f or {}).get("properties") or {}
-        geom = (f or {}).get("geometry")
+        if not isinstance(f, dict) or not isinstance(f.get("properties") or {}, dict):
+            raise InputError("is not a GeoJSON Feature (an object with 'geometry' and 'properties')",
+                             path=path, item=f"feature {i}", fix="correct or remove it")
+        props = f.get("properties") or {}
+        geom = f.get("geometry")
         if geom is None:
             out.append((None, props))
             continue

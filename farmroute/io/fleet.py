@@ -29,7 +29,7 @@ def _check_lonlat(value: LonLat) -> LonLat:
 
 
 class OperationSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     working_width_m: float = Field(gt=0)
     headland_width_m: float | None = Field(default=None, gt=0)
@@ -38,7 +38,7 @@ class OperationSpec(BaseModel):
 
 
 class VehicleSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     name: str = Field(min_length=1)
     work_speed_kmh: float | None = Field(default=None, gt=0)
@@ -93,7 +93,7 @@ class VehicleSpec(BaseModel):
 
 
 class FleetSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     operation: OperationSpec
     depot: LonLat | None = None

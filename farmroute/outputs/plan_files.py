@@ -138,7 +138,24 @@ def load_plan_dir(path: str | Path) -> PlanDir:
     if tg.get("schema") != TASK_GRAPH_SCHEMA:
         raise InputError(f"schema {tg.get('schema')!r} is not {TASK_GRAPH_SCHEMA}", path=path / "task_graph.json",
                          fix="plan again with this version of farmroute")
-    graph = TaskGraph.from_json_dict(tg)
-    plan = plan_from_summary(graph, docs["summary.json"], str(path / "summary.json"))
-    timeline = timeline_from_routes(graph, docs["routes.geojson"])
+    try:
+        graph = TaskGraph.from_json_dict(tg)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"damaged task graph ({type(exc).__name__}: {exc})", path=path / "task_graph.json",
+                         fix="plan again") from None
+    try:
+        plan = plan_from_summary(graph, docs["summary.json"], str(path / "summary.json"))
+        timeline = timeline_from_routes(graph, docs["routes.geojson"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"damaged plan files ({type(exc).__name__}: {exc})", path=path, fix="plan again") from None
+    _check_routes_match(plan, timeline, graph, path)
     return PlanDir(path, graph, plan, docs["summary.json"], timeline)
+
+
+def _check_routes_match(plan: Plan, timeline: Timeline, graph: TaskGraph, path: Path) -> None:
+    """routes.geojson must work the summary's lines in the summary's order and directions."""
+    for k, segs in enumerate(timeline.segments):
+        worked = [(s.line, s.entrance) for s in segs if s.kind == "work"]
+        if worked != list(plan.routes[k]) or (segs and len(segs) != 2 * len(worked) + 1):
+            raise InputError(f"routes.geojson does not match summary.json for vehicle {graph.vehicle_names[k]}",
+                             path=path, fix="the plan folder was edited or damaged; plan again")

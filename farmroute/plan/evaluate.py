@@ -41,13 +41,17 @@ class PopulationEvaluation:
 
     def objective(self, name: str) -> np.ndarray:
         """Values of objective ``name`` (distance m, time s, fuel L), one per plan."""
-        if name == "distance":
-            return self.distance
-        if name == "time":
-            return self.makespan
-        if name == "fuel":
-            return self.fuel
-        raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
+        return _pick(name, self.distance, self.makespan, self.fuel)
+
+
+def _pick(name: str, distance, makespan, fuel):
+    if name == "distance":
+        return distance
+    if name == "time":
+        return makespan
+    if name == "fuel":
+        return fuel
+    raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
 
 
 def evaluate_population(graph: TaskGraph, order: np.ndarray, entrance: np.ndarray,
@@ -110,7 +114,7 @@ class Evaluation:
         return float(self.fuel_l.sum())
 
     def objective(self, name: str) -> float:
-        return {"distance": self.distance_m, "time": self.makespan_s, "fuel": self.total_fuel_l}[name]
+        return _pick(name, self.distance_m, self.makespan_s, self.total_fuel_l)
 
     def totals(self) -> dict:
         return {"transfer_distance_m": self.distance_m, "work_distance_m": self.work_distance_m,

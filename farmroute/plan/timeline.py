@@ -189,6 +189,8 @@ def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
     per = [[] for _ in names]
     for f in routes["features"]:
         p = f["properties"]
+        if p["vehicle"] not in names:
+            raise ValueError(f"vehicle {p['vehicle']!r} of routes.geojson is not in the task graph")
         k = names.index(p["vehicle"])
         ll = np.asarray(f["geometry"]["coordinates"], dtype=float).reshape(-1, 2)
         xy = np.column_stack(tr.transform(ll[:, 0], ll[:, 1]))
@@ -205,13 +207,19 @@ _DURATION = re.compile(r"^\s*(?:(?P<h>\d+(?:\.\d+)?)h)?\s*(?:(?P<m>\d+(?:\.\d+)?
 
 def parse_time(spec: str, makespan_s: float) -> float:
     """``50%`` (of the makespan), ``1h30m``, ``90m``, ``5400s``, ``5400`` or ``1:30:00`` → seconds."""
-    s = spec.strip()
+    value = _parse_time(spec.strip(), makespan_s)
+    if not np.isfinite(value):
+        raise ValueError(spec)
+    return value
+
+
+def _parse_time(s: str, makespan_s: float) -> float:
     if s.endswith("%"):
         return float(s[:-1]) / 100.0 * makespan_s
     if ":" in s:
         parts = [float(p) for p in s.split(":")]
         if len(parts) not in (2, 3):
-            raise ValueError(spec)
+            raise ValueError(s)
         parts = [0.0] * (3 - len(parts)) + parts
         return parts[0] * 3600 + parts[1] * 60 + parts[2]
     try:
@@ -220,7 +228,7 @@ def parse_time(spec: str, makespan_s: float) -> float:
         pass
     m = _DURATION.match(s)
     if not m or not any(m.groupdict().values()):
-        raise ValueError(spec)
+        raise ValueError(s)
     h, mi, se = (float(m.group(g) or 0) for g in ("h", "m", "s"))
     return h * 3600 + mi * 60 + se
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,6 +68,9 @@ def _resolve_points(field: FieldInput, fleet: Fleet):
 def build_problem(field_path: str | Path, fleet_path: str | Path, width_m: float | None = None,
                   headland_m: float | None = None, source_crs: str | None = None) -> Problem:
     """Read both files and run the field model; ``width_m``/``headland_m`` override the fleet file."""
+    for flag, v in (("--width", width_m), ("--headland", headland_m)):
+        if v is not None and not math.isfinite(v):
+            raise InputError(f"must be a finite number (got {v})", item=flag, fix="give metres, e.g. 12")
     if width_m is not None and width_m <= 0:
         raise InputError(f"must be > 0 (got {width_m:g})", item="--width",
                          fix="give the working width in metres, e.g. --width 12")
@@ -127,7 +131,8 @@ def task_graph_from_model(model: FieldModel, fleet: Fleet, starts: list[int], en
 
 
 def _check_reachable(D, O, E, ids, model: FieldModel) -> None:
-    bad = ~np.isfinite(O).all(axis=(0, 2)) | ~np.isfinite(E).all(axis=(0, 2))
+    bad = (~np.isfinite(O).all(axis=(0, 2)) | ~np.isfinite(E).all(axis=(0, 2))
+           | ~np.isfinite(D).all(axis=(1, 2, 3)))
     if bad.any():
         plots = sorted({ids[i].rsplit("-", 1)[0] for i in np.flatnonzero(bad)})
         hint = ("add a road that reaches them, or leave the roads out for free travel"
