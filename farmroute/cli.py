@@ -164,7 +164,9 @@ def plan(
     headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,
     crs: Annotated[Optional[str], typer.Option("--crs", help="CRS of the field file's coordinates when it declares none.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print summary.json to stdout instead of the table.")] = False,
-    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it exists.")] = False,
+    polish: Annotated[bool, typer.Option("--polish", help="Improve the solver's plan with the local search (ls) afterwards.")] = False,
+    plot_convergence: Annotated[bool, typer.Option("--plot-convergence", help="Also write convergence.png (best objective per generation/iteration).")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
 ):
     """Plan the fleet's routes for one objective.
 
@@ -183,16 +185,43 @@ def plan(
     out_dir = out_dir or default_plan_dir(field, objective)
     check_plan_options(objective, solver, time_limit)
     check_output_dir(out_dir, force, (field, fleet))
-    with err.status(f"planning with {solver}…"):
+    with _solver_progress(solver) as progress:
         result = plan_field(field, fleet, objective, solver=solver, seed=seed, time_limit_s=time_limit,
-                            width_m=width, headland_m=headland, source_crs=crs)
-        summary = write_plan_dir(result, out_dir, force, (field, fleet))
+                            width_m=width, headland_m=headland, source_crs=crs, polish=polish, progress=progress)
+    summary = write_plan_dir(result, out_dir, force, (field, fleet), plot_convergence=plot_convergence)
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
     else:
         _print_vehicle_table(summary)
     log.info("wrote %s: summary.json, task_graph.json, routes.geojson, plan.csv, map.png (%s, %.2f s)",
              out_dir, result.plan.solver, result.plan.runtime_s)
+
+
+class _solver_progress:
+    """A Rich progress bar on stderr (interactive terminals only) fed by the solver's callback."""
+
+    def __init__(self, solver: str):
+        self.solver = solver
+        self.bar = None
+
+    def __enter__(self):
+        if not err.is_terminal:
+            return None
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[best]}"),
+                            TimeElapsedColumn(), console=err, transient=True)
+        self.bar.start()
+        self.task = self.bar.add_task(f"{self.solver}", total=None, best="")
+        return self.update
+
+    def update(self, step: int, total: int, best: float) -> None:
+        self.bar.update(self.task, completed=step, total=total or None, best=f"best {best:,.1f}")
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.stop()
+        return False
 
 
 def _print_vehicle_table(summary: dict) -> None:
@@ -260,6 +289,92 @@ def simulate(
         table.add_row(r["vehicle"], r["status"], r["line"] or "–", f"{r['along_m']:.0f}",
                       f"{r['segment_length_m']:.0f}", f"{r['lonlat'][0]:.6f}", f"{r['lonlat'][1]:.6f}")
     out.print(table)
+
+
+@app.command()
+@handles_input_errors
+def compare(
+    field: FieldArg,
+    fleet: FleetArg,
+    objective: Annotated[str, typer.Option("--objective", "-o", help="distance, time or fuel.")] = "time",
+    solver_names: Annotated[str, typer.Option("--solvers", help="Comma-separated solver names.")] = "random,greedy,ga,oga,ls",
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="Time limit per solver in seconds.")] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0.")] = 0,
+    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Output folder; default: FIELD's folder, <field>-compare-<objective>.")] = None,
+    width: Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")] = None,
+    headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print compare.json instead of the table.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
+):
+    """Run several solvers on the same task graph and compare them (the papers' table).
+
+    Writes compare.csv, compare.json and compare.png (the solvers' maps side by side).
+
+    \b
+    Example:
+      farmroute compare samples/dk_farm/fields.geojson samples/dk_farm/fleet.yaml -o fuel --solvers random,oga,ls
+    """
+    import json
+
+    from farmroute.outputs.atomic import check_output_dir
+    from farmroute.pipeline import check_plan_options, compare_solvers, default_compare_dir, write_compare_dir
+    from farmroute.problem.build import build_problem
+    from farmroute.solvers import available
+
+    names = [n.strip() for n in solver_names.split(",") if n.strip()]
+    known = available()
+    unknown = [n for n in names if n not in known]
+    for n in unknown:
+        log.warning("unknown solver %r skipped (choose from %s)", n, ", ".join(sorted(known)))
+    names = [n for n in names if n in known]
+    if not names:
+        raise InputError("no known solver given", item="--solvers", fix=f"choose from {', '.join(sorted(known))}")
+    check_plan_options(objective, names[0], time_limit)
+    out_dir = out_dir or default_compare_dir(field, objective)
+    check_output_dir(out_dir, force, (field, fleet))
+    problem = build_problem(field, fleet, width_m=width, headland_m=headland)
+    with err.status("comparing solvers…") if err.is_terminal else _nullcontext():
+        rows = compare_solvers(problem, objective, names, seed=seed, time_limit_s=time_limit,
+                               progress=lambda name: log.debug("%s done", name))
+    for r in rows:
+        if r.error:
+            log.warning("solver %s failed: %s", r.solver, r.error)
+    doc = write_compare_dir(problem, objective, rows, out_dir, force, (field, fleet))
+    if as_json:
+        typer.echo(json.dumps(doc, indent=2))
+    else:
+        _print_compare_table(rows, objective)
+    log.info("wrote %s: compare.csv, compare.json, compare.png", out_dir)
+
+
+class _nullcontext:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _print_compare_table(rows, objective: str) -> None:
+    ok = [r for r in rows if r.evaluation is not None]
+    cols = {"distance (m)": [r.evaluation.distance_m for r in ok], "time (s)": [r.evaluation.makespan_s for r in ok],
+            "fuel (L)": [r.evaluation.total_fuel_l for r in ok], "runtime (s)": [r.runtime_s for r in ok]}
+    best = {c: min(v) for c, v in cols.items() if v}
+    t = Table(title=f"Solvers compared — objective {objective} (best in bold)")
+    t.add_column("solver")
+    for c in cols:
+        t.add_column(c, justify="right")
+    fmt = {"distance (m)": "{:,.0f}", "time (s)": "{:,.0f}", "fuel (L)": "{:.2f}", "runtime (s)": "{:.2f}"}
+    for i, r in enumerate(ok):
+        cells = []
+        for c, vals in cols.items():
+            text = fmt[c].format(vals[i])
+            cells.append(Text(text, style="bold") if abs(vals[i] - best[c]) <= 1e-9 * max(1.0, abs(best[c])) else text)
+        t.add_row(r.solver, *cells)
+    for r in rows:
+        if r.evaluation is None:
+            t.add_row(r.solver, Text(f"failed: {r.error}", style="red"), "", "", "")
+    out.print(t)
 
 
 @app.command()

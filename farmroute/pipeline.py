@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+import time
 
 from dataclasses import dataclass
 from pathlib import Path
+
+import logging
 
 from farmroute.errors import InputError
 from farmroute.outputs.atomic import atomic_output_dir, write_json
@@ -38,20 +41,74 @@ def check_plan_options(objective: str, solver: str, time_limit_s: float | None) 
                          fix="give a time limit in seconds ≥ 0")
 
 
+log = logging.getLogger("farmroute")
+DEFAULT_TIME_LIMIT_S = 10.0
+
+
+def run_solver(graph, objective: str, solver: str, seed: int, time_limit_s: float | None, progress=None) -> Plan:
+    """One solver run; a missing optional dependency becomes a clear input error."""
+    from farmroute.solvers.ortools_solver import OrToolsMissing
+
+    stop = MaxRuntime(time_limit_s if time_limit_s is not None else DEFAULT_TIME_LIMIT_S)
+    try:
+        return solve(graph, objective, stop=stop, seed=seed, solver=solver, progress=progress)
+    except OrToolsMissing as exc:
+        raise InputError(str(exc), item=f"--solver {solver}", fix="install the extra or choose another solver") from None
+
+
 def plan_field(field: str | Path, fleet: str | Path, objective: str, solver: str = "greedy", seed: int = 0,
                time_limit_s: float | None = None, width_m: float | None = None, headland_m: float | None = None,
-               source_crs: str | None = None) -> PlanResult:
+               source_crs: str | None = None, polish: bool = False, progress=None) -> PlanResult:
     check_plan_options(objective, solver, time_limit_s)
     problem = build_problem(field, fleet, width_m=width_m, headland_m=headland_m, source_crs=source_crs)
-    stop = MaxRuntime(time_limit_s if time_limit_s is not None else 10.0)
-    plan = solve(problem.graph, objective, stop=stop, seed=seed, solver=solver)
+    plan = run_solver(problem.graph, objective, solver, seed, time_limit_s, progress)
+    if polish:
+        from farmroute.plan.plan import validate
+        from farmroute.solvers.ls import polish as ls_polish
+
+        t0 = time.perf_counter()
+        polished = ls_polish(problem.graph, objective, plan,
+                             MaxRuntime(time_limit_s if time_limit_s is not None else 1.0), seed)
+        validate(problem.graph, polished)
+        plan = polished.with_meta(solver=f"{plan.solver}+ls", objective=objective, seed=seed,
+                                  runtime_s=plan.runtime_s + time.perf_counter() - t0)
     ev = evaluate(problem.graph, plan)
     return PlanResult(problem, plan, ev, build_timeline(problem.graph, plan))
 
 
-def write_plan_dir(result: PlanResult, out: str | Path, force: bool, inputs: tuple = ()) -> dict:
-    """Write summary.json, task_graph.json, routes.geojson, plan.csv and map.png atomically."""
-    from farmroute.plotting.plan_map import save_plan_map
+@dataclass
+class CompareRow:
+    solver: str
+    plan: Plan | None
+    evaluation: Evaluation | None
+    runtime_s: float
+    error: str | None = None
+
+
+def compare_solvers(problem: Problem, objective: str, solvers: list[str], seed: int = 0,
+                    time_limit_s: float | None = None, progress=None) -> list[CompareRow]:
+    """Run each solver on the same task graph; a failing solver is reported, the others run."""
+    rows = []
+    for name in solvers:
+        try:
+            plan = run_solver(problem.graph, objective, name, seed, time_limit_s)
+        except InputError as exc:
+            rows.append(CompareRow(name, None, None, 0.0, exc.reason))
+            continue
+        except Exception as exc:  # a solver bug must not sink the comparison
+            rows.append(CompareRow(name, None, None, 0.0, f"{type(exc).__name__}: {exc}"))
+            continue
+        rows.append(CompareRow(name, plan, evaluate(problem.graph, plan), plan.runtime_s))
+        if progress is not None:
+            progress(name)
+    return rows
+
+
+def write_plan_dir(result: PlanResult, out: str | Path, force: bool, inputs: tuple = (),
+                   plot_convergence: bool = False) -> dict:
+    """Write summary.json, task_graph.json, routes.geojson, plan.csv and map.png atomically
+    (and convergence.png when asked and the solver kept a curve)."""
+    from farmroute.plotting.plan_map import save_convergence, save_plan_map
 
     graph = result.problem.graph
     summary = summary_dict(graph, result.plan, result.evaluation)
@@ -66,9 +123,53 @@ def write_plan_dir(result: PlanResult, out: str | Path, force: bool, inputs: tup
                  f"transfer {ev.distance_m / 1000:.2f} km, makespan {ev.makespan_s / 3600:.2f} h, "
                  f"fuel {ev.total_fuel_l:.1f} L")
         save_plan_map(tmp / "map.png", result.problem.model.active_plots, result.timeline, ev, title)
+        curve = result.plan.stats.get("convergence")
+        if plot_convergence:
+            if curve:
+                save_convergence(tmp / "convergence.png", curve, result.plan.solver, result.plan.objective)
+            else:
+                log.warning("solver %s keeps no convergence curve; no convergence.png", result.plan.solver)
     return summary
 
 
 def default_plan_dir(field: str | Path, objective: str) -> Path:
     field = Path(field)
     return field.parent / f"{field.stem}-plan-{objective}"
+
+
+def write_compare_dir(problem: Problem, objective: str, rows: list[CompareRow], out: str | Path, force: bool,
+                      inputs: tuple = ()) -> dict:
+    """compare.csv, compare.json (every plan's figures and routes) and compare.png (maps side by side)."""
+    import csv
+
+    from farmroute.plotting.plan_map import save_compare_map
+
+    graph = problem.graph
+    doc = {"schema": "farmroute.compare/1", "objective": objective, "field": str(problem.field.path),
+           "lines": graph.n_lines, "vehicles": graph.n_vehicles, "solvers": []}
+    for r in rows:
+        entry = {"solver": r.solver, "error": r.error}
+        if r.plan is not None:
+            entry.update(summary_dict(graph, r.plan, r.evaluation))
+            entry["runtime_s"] = round(r.runtime_s, 4)
+        doc["solvers"].append(entry)
+    with atomic_output_dir(out, force, inputs) as tmp:
+        write_json(tmp / "compare.json", doc)
+        with open(tmp / "compare.csv", "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(["solver", "transfer_distance_m", "makespan_s", "fuel_l", "runtime_s", "error"])
+            for r in rows:
+                ev = r.evaluation
+                w.writerow([r.solver, *(("", "", "") if ev is None else
+                                        (f"{ev.distance_m:.3f}", f"{ev.makespan_s:.3f}", f"{ev.total_fuel_l:.5f}")),
+                            f"{r.runtime_s:.4f}", r.error or ""])
+        ok = [r for r in rows if r.plan is not None]
+        if ok:
+            save_compare_map(tmp / "compare.png", problem.model.active_plots,
+                             [(r.solver, build_timeline(graph, r.plan), r.evaluation) for r in ok], objective)
+    return doc
+
+
+def default_compare_dir(field: str | Path, objective: str) -> Path:
+    field = Path(field)
+    return field.parent / f"{field.stem}-compare-{objective}"

@@ -17,7 +17,8 @@ from farmroute.errors import InputError
 # folder only if it holds nothing else, so that it never deletes a user's own files.
 OUTPUT_NAMES = frozenset({
     "lines.geojson", "task_graph.json", "lines.png",
-    "summary.json", "routes.geojson", "plan.csv", "map.png",
+    "summary.json", "routes.geojson", "plan.csv", "map.png", "convergence.png",
+    "compare.csv", "compare.json", "compare.png",
 })
 
 

@@ -103,3 +103,40 @@ def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: 
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=2, fontsize=8, frameon=False)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
+
+
+def save_compare_map(path: Path, plots, runs: list, objective: str) -> None:
+    """One map per solver, side by side; ``runs`` = [(solver, timeline, evaluation)]."""
+    n = len(runs)
+    cols = min(n, 3)
+    rows = (n + cols - 1) // cols
+    aspect = 0.75
+    if plots:
+        b = shapely.union_all([p.polygon for p in plots]).bounds
+        aspect = min(max((b[3] - b[1]) / max(b[2] - b[0], 1.0), 0.3), 1.5)
+    fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, (6 * aspect + 0.5) * rows), dpi=100, squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.set_visible(False)
+    for ax, (name, tl, ev) in zip(axes.ravel(), runs):
+        if plots:
+            draw_background(ax, plots)
+        draw_routes(ax, tl, ev, arrows=False, label=False)
+        draw_points(ax, tl)
+        map_frame(ax)
+        ax.set_title(f"{name}: {ev.distance_m / 1000:.2f} km transfer, {format_duration(ev.makespan_s)} h, "
+                     f"{ev.total_fuel_l:.1f} L", fontsize=9)
+    fig.suptitle(f"objective: {objective}", fontsize=11)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+
+
+def save_convergence(path: Path, curve: list[float], solver: str, objective: str) -> None:
+    unit = {"distance": "transfer distance (m)", "time": "makespan (s)", "fuel": "fuel (L)"}[objective]
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
+    ax.plot(np.arange(len(curve)), curve, color="#1f77b4")
+    ax.set_xlabel("generation" if solver in ("oga", "ga") else "iteration")
+    ax.set_ylabel(f"best {unit}")
+    ax.set_title(f"{solver}: best objective so far")
+    ax.grid(alpha=0.3)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)

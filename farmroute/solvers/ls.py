@@ -363,7 +363,8 @@ class RouteSearch:
     # ---- perturbation ----
     def ruin_recreate(self, rng: np.random.Generator, fraction: float) -> None:
         n = self.g.n_lines
-        count = max(1, int(round(fraction * n)))
+        most = n if n <= 8 else max(2, int(round(fraction * n)))  # small instances: ruin up to all
+        count = int(rng.integers(1, most + 1))
         removed: list[int] = []
         if rng.random() < 0.5:  # a random stretch of one route
             ks = [k for k in range(self.m) if len(self.lines[k]) > self._lock(k)]
@@ -443,11 +444,11 @@ def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: 
     while not stop(best_cost):
         it += 1
         rs.restore(best)
-        rs.ruin_recreate(rng, fraction=float(rng.uniform(0.05, 0.25)))
+        rs.ruin_recreate(rng, fraction=float(rng.uniform(0.05, 0.3)))
         rs.descend()
         c = rs.cost()
-        if c < best_cost - EPS:
-            best_cost, best = c, rs.snapshot()
+        if c <= best_cost + EPS:  # equal cost accepted: walk across plateaus
+            best_cost, best = min(c, best_cost), rs.snapshot()
         curve.append(best_cost)
         if progress is not None:
             progress(it, 0, best_cost)

@@ -1,0 +1,292 @@
+"""OGA operators on hand-made chromosomes, ls against brute force, every solver on random instances."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from farmroute.cli import app
+from farmroute.plan.evaluate import evaluate, evaluate_population
+from farmroute.plan.plan import Plan, validate
+from farmroute.problem.task_graph import TaskGraph
+from farmroute.solvers import available, solve
+from farmroute.solvers.oga import OGA, OGAParams, _Population
+from farmroute.solvers.stop import MaxIterations, MaxRuntime
+from tests.conftest import SAMPLES
+from tests.test_plan import all_plans, random_graph
+
+runner = CliRunner()
+
+
+def with_plots(g: TaskGraph, plots) -> TaskGraph:
+    import dataclasses
+    return dataclasses.replace(g, line_plot=tuple(plots))
+
+
+def oga(g, objective="distance", seed=0, **kw):
+    return OGA(g, objective, OGAParams(**kw), seed)
+
+
+def lines_of(child):
+    return sorted(i for r in child for i, _ in r)
+
+
+# ------------------------------------------------------------------ OGA operators
+
+def test_sorting_gives_back_and_forth_per_plot_run():
+    g = with_plots(random_graph(8, 1), ["A"] * 4 + ["B"] * 4)
+    o = oga(g)
+    child = [[(3, 1), (0, 0), (2, 0), (1, 1), (6, 0), (7, 1), (4, 1)]]
+    o.sorting(child)
+    # run A (3, 0, 2, 1) sorted, alternating from the run's first entrance 1; then run B from 0
+    assert child == [[(0, 1), (1, 0), (2, 1), (3, 0), (4, 0), (6, 1), (7, 0)]]
+
+
+def test_sorting_keeps_separate_runs_of_one_plot():
+    g = with_plots(random_graph(6, 1), ["A", "A", "B", "B", "A", "A"])
+    o = oga(g)
+    child = [[(1, 0), (0, 0), (3, 1), (2, 1), (5, 1), (4, 0)]]
+    o.sorting(child)
+    assert child == [[(0, 0), (1, 1), (2, 1), (3, 0), (4, 1), (5, 0)]]
+
+
+def test_crossover_keeps_every_line_exactly_once():
+    g = random_graph(30, 4)
+    o = oga(g, seed=3)
+    pop = _Population(*__import__("farmroute.solvers.random", fromlist=["x"]).random_arrays(g, o.rng, 20), 4)
+    for t in range(200):
+        a, b = o.rng.integers(20, size=2)
+        child = o.crossover(pop.routes(int(a)), pop.routes(int(b)))
+        assert len(child) == 4
+        assert lines_of(child) == list(range(30))
+
+
+def test_crossover_takes_whole_routes_from_the_parents():
+    g = random_graph(6, 2)
+    o = oga(g, seed=1)
+    a = [[(0, 0), (1, 1), (2, 0)], [(3, 1), (4, 0), (5, 1)]]
+    b = [[(5, 0), (4, 1)], [(0, 1), (1, 0), (2, 1), (3, 0)]]
+    for _ in range(50):
+        child = o.crossover(a, b)
+        assert lines_of(child) == list(range(6))
+        # each vehicle's route is its route in one parent, order preserved (less lines the other
+        # vehicle took, plus missing lines inserted at random places)
+        for k in range(2):
+            assert any([x for x in child[k] if x in p[k]] == [x for x in p[k] if x in child[k]]
+                       and len([x for x in child[k] if x in p[k]]) >= len(child[k]) - 3 for p in (a, b))
+
+
+def test_move_exchange_inversion_reversal():
+    g = random_graph(9, 3)
+    o = oga(g, seed=2)
+    base = [[(0, 0), (1, 1), (2, 0)], [(3, 1), (4, 0), (5, 1)], [(6, 0), (7, 1), (8, 0)]]
+    c = [list(r) for r in base]
+    o.move(c)
+    assert lines_of(c) == list(range(9)) and sorted(len(r) for r in c) == [2, 3, 4]
+    c = [list(r) for r in base]
+    o.exchange(c)
+    assert lines_of(c) == list(range(9)) and [len(r) for r in c] == [3, 3, 3]
+    assert sum(x != y for r, s in zip(c, base) for x, y in zip(r, s)) <= 3  # one element per vehicle
+    c = [list(r) for r in base]
+    o.inversion(c)
+    changed = [k for k in range(3) if c[k] != base[k]]
+    assert len(changed) == 1
+    k = changed[0]
+    assert all(e == 1 - base[k][0][1] for _, e in c[k])
+    c = [list(r) for r in base]
+    o.reversal(c)
+    k = next(k for k in range(3) if c[k] != base[k])
+    diff = [p for p in range(3) if c[k][p] != base[k][p]]
+    lo, hi = diff[0], diff[-1]
+    assert c[k][lo:hi + 1] == base[k][lo:hi + 1][::-1]  # entrances travel with their lines, unflipped
+
+
+def test_greedy_entrances_pick_the_nearer_entrance():
+    g = random_graph(12, 3, seed=5)
+    o = oga(g, seed=0)
+    from farmroute.solvers.random import random_arrays
+    pop = _Population(*random_arrays(g, o.rng, 10), 3)
+    o.greedy_entrances(pop, np.arange(10))
+    for p in range(10):
+        for k, route in enumerate(pop.routes(p)):
+            prev = None
+            for i, e in route:
+                cost = g.O[k, i] if prev is None else g.D[prev[0], i, 1 - prev[1]]
+                assert cost[e] <= cost[1 - e]
+                prev = (i, e)
+
+
+@pytest.mark.parametrize("ordered", [True, False])
+def test_elitism_never_loses_the_best(ordered):
+    g = random_graph(25, 3, seed=7)
+    plan, curve = oga(g, "time", seed=4, population=30, generations=40, ordered=ordered).run(MaxRuntime(60))
+    assert all(b <= a + 1e-9 for a, b in zip(curve, curve[1:]))
+    assert evaluate(g, plan).makespan_s == pytest.approx(curve[-1])
+    assert curve[-1] < curve[0]
+
+
+def test_oga_beats_ga_and_random_on_a_farm(synthetic_problem):
+    g = synthetic_problem.graph
+    res = {}
+    for name, ordered in (("oga", True), ("ga", False)):
+        plan, _ = OGA(g, "distance", OGAParams(60, 60, ordered=ordered), 0).run(MaxRuntime(60))
+        res[name] = evaluate(g, plan).distance_m
+    rnd = min(evaluate(g, solve(g, "distance", seed=s, solver="random")).distance_m for s in range(30))
+    assert res["oga"] < res["ga"] < rnd
+
+
+# ------------------------------------------------------------------ ls against brute force
+
+def brute_force(g, objective):
+    """The best objective over every plan (orders × entrances × splits), enumerated in numpy."""
+    import itertools
+    n, m = g.n_lines, g.n_vehicles
+    perms = np.array(list(itertools.permutations(range(n))))
+    ents = np.array(list(itertools.product((0, 1), repeat=n)))
+    cuts = np.array(list(itertools.combinations_with_replacement(range(n + 1), m - 1)), dtype=int)
+    cuts = cuts.reshape(len(cuts), m - 1)
+    veh = (np.arange(n)[None, :, None] >= cuts[:, None, :]).sum(axis=2)  # (C, n)
+    best = np.inf
+    for v in veh:
+        order = np.repeat(perms, len(ents), axis=0)
+        ent = np.tile(ents, (len(perms), 1))
+        pe = evaluate_population(g, order, ent, np.broadcast_to(v, order.shape))
+        best = min(best, float(pe.objective(objective).min()))
+    return best
+
+
+def test_brute_force_enumerates_every_plan():
+    g = random_graph(3, 2, seed=0)
+    want = min(evaluate(g, Plan.from_lists(r)).makespan_s for r in all_plans(3, 2))
+    assert brute_force(g, "time") == pytest.approx(want)
+
+
+@pytest.mark.parametrize("n, m, seed", [(3, 2, 0), (4, 2, 1), (5, 2, 2), (5, 1, 3), (4, 3, 4)])
+@pytest.mark.parametrize("objective", ["distance", "time", "fuel"])
+def test_ls_finds_the_optimum_on_tiny_instances(n, m, seed, objective):
+    g = random_graph(n, m, seed=seed)
+    plan = solve(g, objective, stop=MaxRuntime(0.4), seed=0, solver="ls")
+    assert evaluate(g, plan).objective(objective) == pytest.approx(brute_force(g, objective), rel=1e-9)
+
+
+def test_ls_finds_the_optimum_with_six_lines():
+    g = random_graph(6, 2, seed=11)
+    for objective in ("distance", "time", "fuel"):
+        plan = solve(g, objective, stop=MaxRuntime(1.0), seed=0, solver="ls")
+        assert evaluate(g, plan).objective(objective) == pytest.approx(brute_force(g, objective), rel=1e-9)
+
+
+# ------------------------------------------------------------------ every solver
+
+FAST = {"oga": MaxIterations(3), "ga": MaxIterations(3), "ls": MaxRuntime(0.1), "ortools": MaxRuntime(0.3)}
+
+
+@pytest.mark.parametrize("n, m", [(1, 1), (1, 3), (2, 6), (17, 4), (80, 6), (300, 2)])
+def test_every_solver_returns_a_valid_plan(n, m):
+    g = random_graph(n, m, seed=n * 7 + m)
+    for name in available():
+        if name == "ortools":
+            pytest.importorskip("ortools")
+        for objective in ("distance", "time", "fuel"):
+            stop = FAST.get(name, MaxRuntime(1.0))
+            stop = type(stop)(*([stop.seconds] if hasattr(stop, "seconds") else [stop.iterations]))
+            plan = solve(g, objective, stop=stop, seed=1, solver=name)
+            validate(g, plan)
+
+
+@pytest.mark.parametrize("name, stop", [("oga", lambda: MaxIterations(8)), ("ga", lambda: MaxIterations(8)),
+                                        ("ls", lambda: MaxIterations(15)), ("random", lambda: None)])
+def test_determinism_for_a_fixed_seed(name, stop):
+    g = random_graph(40, 3, seed=2)
+    a = solve(g, "fuel", stop=stop(), seed=9, solver=name)
+    b = solve(g, "fuel", stop=stop(), seed=9, solver=name)
+    assert a.routes == b.routes
+
+
+def test_ls_beats_greedy_and_oga(synthetic_problem):
+    g = synthetic_problem.graph
+    for objective in ("distance", "time", "fuel"):
+        ls = evaluate(g, solve(g, objective, stop=MaxRuntime(0.5), solver="ls")).objective(objective)
+        gr = evaluate(g, solve(g, objective, solver="greedy")).objective(objective)
+        og = evaluate(g, solve(g, objective, stop=MaxIterations(10), solver="oga")).objective(objective)
+        assert ls <= gr + 1e-9 and ls < og
+
+
+def test_ls_respects_a_forced_first_task():
+    from farmroute.solvers.ls import iterated_local_search
+    g = random_graph(12, 2, seed=3)
+    routes = [[(i, 0) for i in range(6)], [(i, 1) for i in range(6, 12)]]
+    out, _ = iterated_local_search(g, "time", routes, MaxRuntime(0.3), 0, fixed_first={0: 0, 1: 6})
+    assert out[0][0][0] == 0 and out[1][0][0] == 6
+    assert sorted(i for r in out for i, _ in r) == list(range(12))
+
+
+def test_ortools_model_agrees_with_the_evaluator():
+    # the OR-Tools arc costs (line work folded into the outgoing arc, entrance 1 - e on exit)
+    # must add up to the evaluator's figures for the plan it returns
+    pytest.importorskip("ortools")
+    from farmroute.solvers.ortools_solver import SCALE
+    g = random_graph(10, 3, seed=1)
+    for objective in ("distance", "fuel"):
+        plan = solve(g, objective, stop=MaxRuntime(0.5), solver="ortools")
+        arcs = sum(len(r) + 1 for r in plan.routes if r)
+        value = plan.stats["ortools_objective"] / SCALE[objective]
+        assert value == pytest.approx(evaluate(g, plan).objective(objective), abs=arcs / SCALE[objective])
+    # on 5 lines it finds the optimum
+    g = random_graph(5, 2, seed=2)
+    for objective in ("distance", "fuel", "time"):
+        plan = solve(g, objective, stop=MaxRuntime(0.5), solver="ortools")
+        assert evaluate(g, plan).objective(objective) == pytest.approx(brute_force(g, objective), rel=1e-3)
+
+
+def test_ortools_missing_is_a_clear_message(monkeypatch, tmp_path):
+    import builtins
+    real = builtins.__import__
+
+    def fake(name, *a, **kw):
+        if name.startswith("ortools"):
+            raise ImportError(name)
+        return real(name, *a, **kw)
+
+    monkeypatch.setattr(builtins, "__import__", fake)
+    r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
+                            "--solver", "ortools", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "farmroute[ortools]" in r.stderr
+
+
+# ------------------------------------------------------------------ CLI: compare, --polish, --plot-convergence
+
+def test_compare_cli(tmp_path):
+    out = tmp_path / "cmp"
+    r = runner.invoke(app, ["compare", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
+                            "-o", "fuel", "--solvers", "random,greedy,bogus,ls", "--time-limit", "0.5", "--out", str(out)])
+    assert r.exit_code == 0, r.stderr
+    assert "bogus" in r.stderr and "skipped" in r.stderr
+    assert {p.name for p in out.iterdir()} == {"compare.csv", "compare.json", "compare.png"}
+    doc = json.loads((out / "compare.json").read_text())
+    assert [s["solver"] for s in doc["solvers"]] == ["random", "greedy", "ls"]
+    fuel = {s["solver"]: s["totals"]["fuel_l"] for s in doc["solvers"]}
+    assert fuel["ls"] <= fuel["greedy"] < fuel["random"]
+    for line in ("random", "greedy", "ls"):
+        assert line in r.stdout
+    r = runner.invoke(app, ["compare", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
+                            "--solvers", "bogus", "--out", str(tmp_path / "c2")])
+    assert r.exit_code == 2 and "no known solver" in r.stderr
+
+
+def test_plan_polish_and_convergence(tmp_path):
+    base = ["plan", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"), "-o", "distance"]
+    r = runner.invoke(app, base + ["--solver", "random", "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.stderr
+    r = runner.invoke(app, base + ["--solver", "random", "--polish", "--time-limit", "0.5", "--out", str(tmp_path / "b")])
+    assert r.exit_code == 0, r.stderr
+    a = json.loads((tmp_path / "a" / "summary.json").read_text())
+    b = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert b["solver"] == "random+ls"
+    assert b["totals"]["transfer_distance_m"] < 0.5 * a["totals"]["transfer_distance_m"]
+    r = runner.invoke(app, base + ["--solver", "oga", "--time-limit", "1", "--plot-convergence", "--out", str(tmp_path / "c")])
+    assert r.exit_code == 0, r.stderr
+    assert (tmp_path / "c" / "convergence.png").stat().st_size > 5000
