@@ -187,9 +187,10 @@ FAST = {"oga": MaxIterations(3), "ga": MaxIterations(3), "ls": MaxRuntime(0.1), 
 @pytest.mark.parametrize("n, m", [(1, 1), (1, 3), (2, 6), (17, 4), (80, 6), (300, 2)])
 def test_every_solver_returns_a_valid_plan(n, m):
     g = random_graph(n, m, seed=n * 7 + m)
+    import importlib.util
     for name in available():
-        if name == "ortools":
-            pytest.importorskip("ortools")
+        if name == "ortools" and importlib.util.find_spec("ortools") is None:
+            continue  # the optional extra: tested where it is installed
         for objective in ("distance", "time", "fuel"):
             stop = FAST.get(name, MaxRuntime(1.0))
             stop = type(stop)(*([stop.seconds] if hasattr(stop, "seconds") else [stop.iterations]))
