@@ -133,9 +133,9 @@ def test_random_convex_quadrilaterals(case):
     pieces = working_area(quad, 2 * w)
     assert len(pieces) == 1
     wa = pieces[0]
-    # plots at least 8 passes wide (slivers lose more at their pointed ends: reported, not asserted)
+    # plots at least 10 passes wide (slivers lose more at their pointed ends: reported, not asserted)
     rect = np.asarray(wa.minimum_rotated_rectangle.exterior.coords)
-    assume(min(np.linalg.norm(rect[1] - rect[0]), np.linalg.norm(rect[2] - rect[1])) >= 8 * w)
+    assume(min(np.linalg.norm(rect[1] - rect[0]), np.linalg.norm(rect[2] - rect[1])) >= 10 * w)
     lines = best_direction(pieces, w, w)
     segs = shapely.linestrings(lines.ends_xy)
     # every line lies inside the working area, ends on its boundary

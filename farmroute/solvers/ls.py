@@ -437,7 +437,8 @@ def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: 
     rng = np.random.default_rng(seed)
     rs = RouteSearch(graph, objective, routes, fixed_first)
     deadline = deadline_of(stop)
-    rs.descend((lambda: time.perf_counter() > deadline) if deadline is not None else None)
+    out_of_time = (lambda: time.perf_counter() > deadline) if deadline is not None else None
+    rs.descend(out_of_time)
     best_cost, best = rs.cost(), rs.snapshot()
     curve = [best_cost]
     it = 0
@@ -445,7 +446,7 @@ def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: 
         it += 1
         rs.restore(best)
         rs.ruin_recreate(rng, fraction=float(rng.uniform(0.05, 0.3)))
-        rs.descend()
+        rs.descend(out_of_time)
         c = rs.cost()
         if c <= best_cost + EPS:  # equal cost accepted: walk across plateaus
             best_cost, best = min(c, best_cost), rs.snapshot()
