@@ -155,7 +155,7 @@ def _print_plot_table(rows: list[dict], model) -> None:
 def plan(
     field: FieldArg,
     fleet: FleetArg,
-    objective: Annotated[str, typer.Option("--objective", "-o", help="distance (transfer m), time (makespan s) or fuel (L).")] = "time",
+    objective: Annotated[str, typer.Option("--objective", "-o", help="distance (transfer m), time (makespan s) or fuel (L); default time.")] = "time",
     solver: Annotated[str, typer.Option("--solver", "-s", help="Solver name (see 'farmroute solvers').")] = "greedy",
     out_dir: Annotated[Optional[Path], typer.Option("--out", help="Output folder; default: FIELD's folder, named after it and the objective.")] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0 (same seed, same plan).")] = 0,
@@ -193,8 +193,8 @@ def plan(
         typer.echo(json.dumps(summary, indent=2))
     else:
         _print_vehicle_table(summary)
-    log.info("wrote %s: summary.json, task_graph.json, routes.geojson, plan.csv, map.png (%s, %.2f s)",
-             out_dir, result.plan.solver, result.plan.runtime_s)
+    log.info("wrote %s: %s (%s, %.2f s)", out_dir, ", ".join(sorted(p.name for p in Path(out_dir).iterdir())),
+             result.plan.solver, result.plan.runtime_s)
 
 
 class _solver_progress:
@@ -266,9 +266,9 @@ def simulate(
     except ValueError:
         raise InputError(f"cannot read the moment {at!r}", item="--at",
                          fix="give e.g. 50%, 1h30m, 90m, 5400s or 1:30:00") from None
-    if t < 0 or t > tl.makespan_s:
-        raise InputError(f"{at} is outside the plan (0 to {format_duration(tl.makespan_s)} h)", item="--at",
-                         fix="give a moment within the makespan, e.g. 50%")
+    if t < 0:
+        raise InputError(f"{at} is before the start of the plan", item="--at",
+                         fix="give a moment from 0 on, e.g. 50% or 1h30m (after the makespan every vehicle is finished)")
     from pyproj import Transformer
 
     tr = Transformer.from_crs(pdir.graph.crs, 4326, always_xy=True)
@@ -296,7 +296,7 @@ def simulate(
 def compare(
     field: FieldArg,
     fleet: FleetArg,
-    objective: Annotated[str, typer.Option("--objective", "-o", help="distance, time or fuel.")] = "time",
+    objective: Annotated[str, typer.Option("--objective", "-o", help="distance, time or fuel; default time.")] = "time",
     solver_names: Annotated[str, typer.Option("--solvers", help="Comma-separated solver names.")] = "random,greedy,ga,oga,ls",
     time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="Time limit per solver in seconds.")] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0.")] = 0,
@@ -322,6 +322,9 @@ def compare(
     from farmroute.solvers import available
 
     names = [n.strip() for n in solver_names.split(",") if n.strip()]
+    if len(set(names)) < len(names):
+        log.warning("solvers named twice are run once: %s", ", ".join(sorted({n for n in names if names.count(n) > 1})))
+        names = list(dict.fromkeys(names))
     known = available()
     unknown = [n for n in names if n not in known]
     for n in unknown:
@@ -339,12 +342,15 @@ def compare(
     for r in rows:
         if r.error:
             log.warning("solver %s failed: %s", r.solver, r.error)
+    if all(r.plan is None for r in rows):
+        err.print(Text("error: ", style="bold red") + Text("no solver produced a plan; nothing written"))
+        raise typer.Exit(1)
     doc = write_compare_dir(problem, objective, rows, out_dir, force, (field, fleet))
     if as_json:
         typer.echo(json.dumps(doc, indent=2))
     else:
         _print_compare_table(rows, objective)
-    log.info("wrote %s: compare.csv, compare.json, compare.png", out_dir)
+    log.info("wrote %s: %s", out_dir, ", ".join(sorted(p.name for p in Path(out_dir).iterdir())))
 
 
 class _nullcontext:

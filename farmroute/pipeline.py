@@ -123,7 +123,7 @@ def write_plan_dir(result: PlanResult, out: str | Path, force: bool, inputs: tup
                  f"transfer {ev.distance_m / 1000:.2f} km, makespan {ev.makespan_s / 3600:.2f} h, "
                  f"fuel {ev.total_fuel_l:.1f} L")
         save_plan_map(tmp / "map.png", result.problem.model.active_plots, result.timeline, ev, title)
-        curve = result.plan.stats.get("convergence")
+        curve = result.plan.stats.get("convergence") or result.plan.stats.get("polish", {}).get("convergence")
         if plot_convergence:
             if curve:
                 save_convergence(tmp / "convergence.png", curve, result.plan.solver, result.plan.objective)

@@ -303,3 +303,7 @@ def test_non_finite_fleet_numbers(tmp_path, field, key, value):
 @pytest.mark.parametrize("flag, value", [("--width", "nan"), ("--headland", "inf"), ("--width", "0.001")])
 def test_non_finite_or_absurd_widths(tmp_path, field, fleet, flag, value):
     assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", flag, value))
+
+
+def test_swapped_arguments_are_named(tmp_path, field):
+    assert_bad(run("lines", field, field, "--out", tmp_path / "o"), "GeoJSON field file, not a fleet file")

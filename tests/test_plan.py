@@ -302,9 +302,11 @@ def test_simulate_cli(tmp_path):
     assert {v["status"] for v in doc["vehicles"]} <= {"working", "transfer", "finished", "unused", "at start"}
     r = runner.invoke(app, ["simulate", str(out), "--at", "0h20m"])
     assert r.exit_code == 0 and "State at 0:20" in r.stdout
-    for bad in ("999h", "soon"):
+    for bad in ("-5", "soon"):
         r = runner.invoke(app, ["simulate", str(out), "--at", bad])
         assert r.exit_code == 2 and "--at" in r.stderr
+    r = runner.invoke(app, ["simulate", str(out), "--at", "999h", "--json"])  # after the end: all finished
+    assert r.exit_code == 0 and {v["status"] for v in json.loads(r.stdout)["vehicles"]} <= {"finished", "unused"}
     r = runner.invoke(app, ["simulate", str(tmp_path / "nothing")])
     assert r.exit_code == 2 and "no such plan folder" in r.stderr
 

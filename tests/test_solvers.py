@@ -276,6 +276,10 @@ def test_compare_cli(tmp_path):
     r = runner.invoke(app, ["compare", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
                             "--solvers", "bogus", "--out", str(tmp_path / "c2")])
     assert r.exit_code == 2 and "no known solver" in r.stderr
+    r = runner.invoke(app, ["compare", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
+                            "--solvers", "greedy,greedy", "--out", str(tmp_path / "c3")])
+    assert r.exit_code == 0 and "named twice" in r.stderr
+    assert len(json.loads((tmp_path / "c3" / "compare.json").read_text())["solvers"]) == 1
 
 
 def test_plan_polish_and_convergence(tmp_path):
@@ -291,3 +295,7 @@ def test_plan_polish_and_convergence(tmp_path):
     r = runner.invoke(app, base + ["--solver", "oga", "--time-limit", "1", "--plot-convergence", "--out", str(tmp_path / "c")])
     assert r.exit_code == 0, r.stderr
     assert (tmp_path / "c" / "convergence.png").stat().st_size > 5000
+    assert "convergence.png" in r.stderr
+    r = runner.invoke(app, base + ["--solver", "greedy", "--polish", "--time-limit", "0.3", "--plot-convergence",
+                                   "--out", str(tmp_path / "d")])
+    assert r.exit_code == 0 and (tmp_path / "d" / "convergence.png").exists()

@@ -207,6 +207,9 @@ def load_fleet(path: str | Path) -> Fleet:
     if not isinstance(raw, dict):
         raise InputError("a fleet file is a YAML mapping with 'operation' and 'vehicles'", path=path,
                          fix="see the fleet file format in the README")
+    if raw.get("type") in ("FeatureCollection", "Feature"):
+        raise InputError("this is a GeoJSON field file, not a fleet file", path=path,
+                         fix="give the field file first and the fleet YAML second")
     if "vehicles" in raw and not raw["vehicles"]:
         raise InputError("no vehicles", path=path, item="vehicles", fix="list at least one vehicle")
     try:
