@@ -129,6 +129,8 @@ def _segments(geom) -> list:
     """The straight pieces of a sweep line cut by a polygon (points and empties dropped)."""
     if geom.is_empty:
         return []
+    if shapely.get_type_id(geom) == 1:  # the common case: one straight piece
+        return [geom]
     parts = shapely.get_parts(geom)
     lines = parts[np.isin(shapely.get_type_id(parts), (1, 5))]
     if len(lines) == 0:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import shapely
@@ -21,12 +22,8 @@ class FarmFrame:
 
     @classmethod
     def for_lonlat(cls, lon: float, lat: float) -> "FarmFrame":
-        infos = query_utm_crs_info(datum_name="WGS 84",
-                                   area_of_interest=AreaOfInterest(lon, lat, lon, lat))
-        crs = CRS.from_epsg(int(infos[0].code))
-        return cls(crs=crs,
-                   to_utm=Transformer.from_crs(4326, crs, always_xy=True),
-                   to_lonlat=Transformer.from_crs(crs, 4326, always_xy=True))
+        """The UTM zone of (lon, lat) from PROJ's database (Norway/Svalbard exceptions included)."""
+        return _frame_for_epsg(_utm_epsg(round(lon, 3), round(lat, 3)))
 
     @property
     def epsg(self) -> str:
@@ -60,3 +57,16 @@ class FarmFrame:
 
     def grid_to_true_bearing(self, bearing_deg: float, lon: float, lat: float) -> float:
         return (bearing_deg + self.grid_convergence_deg(lon, lat)) % 360.0
+
+
+@lru_cache(maxsize=256)
+def _utm_epsg(lon: float, lat: float) -> int:
+    infos = query_utm_crs_info(datum_name="WGS 84", area_of_interest=AreaOfInterest(lon, lat, lon, lat))
+    return int(infos[0].code)
+
+
+@lru_cache(maxsize=64)
+def _frame_for_epsg(code: int) -> FarmFrame:
+    crs = CRS.from_epsg(code)
+    return FarmFrame(crs=crs, to_utm=Transformer.from_crs(4326, crs, always_xy=True),
+                     to_lonlat=Transformer.from_crs(crs, 4326, always_xy=True))
