@@ -220,8 +220,8 @@ def test_ls_respects_a_forced_first_task():
     from farmroute.solvers.ls import iterated_local_search
     g = random_graph(12, 2, seed=3)
     routes = [[(i, 0) for i in range(6)], [(i, 1) for i in range(6, 12)]]
-    out, _ = iterated_local_search(g, "time", routes, MaxRuntime(0.3), 0, fixed_first={0: 0, 1: 6})
-    assert out[0][0][0] == 0 and out[1][0][0] == 6
+    out, _ = iterated_local_search(g, "time", routes, MaxRuntime(0.3), 0, fixed_first={0: (0, 0), 1: (6, 1)})
+    assert out[0][0] == (0, 0) and out[1][0] == (6, 1)  # line and direction kept
     assert sorted(i for r in out for i, _ in r) == list(range(12))
 
 
@@ -299,3 +299,19 @@ def test_plan_polish_and_convergence(tmp_path):
     r = runner.invoke(app, base + ["--solver", "greedy", "--polish", "--time-limit", "0.3", "--plot-convergence",
                                    "--out", str(tmp_path / "d")])
     assert r.exit_code == 0 and (tmp_path / "d" / "convergence.png").exists()
+
+
+def test_two_opt_stays_exact_on_an_asymmetric_table():
+    # D need not be symmetric (e.g. after replanning); a move must never make the plan worse
+    import dataclasses
+    from farmroute.solvers.ls import RouteSearch
+    rng = np.random.default_rng(0)
+    for seed in range(10):
+        g = random_graph(7, 1, seed=seed)
+        g = dataclasses.replace(g, D=g.D * rng.uniform(0.5, 1.5, g.D.shape))
+        rs = RouteSearch(g, "distance", [[(i, int(rng.integers(2))) for i in rng.permutation(7)]])
+        before = evaluate(g, Plan.from_lists(rs.routes())).distance_m
+        rs.descend()
+        after = evaluate(g, Plan.from_lists(rs.routes())).distance_m
+        assert after <= before + 1e-9
+        assert rs.cost() == pytest.approx(after)

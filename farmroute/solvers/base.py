@@ -61,6 +61,8 @@ def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = Non
         raise UnknownSolver(f"unknown solver {solver!r}; choose one of {', '.join(sorted(solvers))}")
     stop = stop if stop is not None else MaxRuntime(10.0)
     t0 = time.perf_counter()
+    if hasattr(stop, "start"):
+        stop.start()  # a time limit counts the solver's set-up too
     fn = solvers[solver].fn
     plan = fn(graph, objective, stop, seed, progress=progress) if _takes_progress(fn) else fn(graph, objective, stop, seed)
     runtime = time.perf_counter() - t0

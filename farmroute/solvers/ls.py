@@ -42,7 +42,8 @@ class RouteSearch:
         self.a = graph.transfer_fuel_lps / vf  # L per transfer metre
         self.b = graph.work_fuel_lps / vw  # L per work metre
         self.tie = 1e-4 / float(vf.min())  # time: ties broken by total transfer distance
-        self.fixed_first = fixed_first or {}  # vehicle -> line that must stay its first task
+        # vehicle -> (line, entrance) that must stay its first task, in that direction
+        self.fixed_first = {k: int(v[0]) for k, v in (fixed_first or {}).items()}
         self.lines = [np.array([i for i, _ in r], dtype=np.int64) for r in routes]
         self.ents = [np.array([e for _, e in r], dtype=np.int64) for r in routes]
         self.s = np.array([self.route_transfer(k, self.lines[k], self.ents[k]) for k in range(self.m)])
@@ -157,7 +158,7 @@ class RouteSearch:
         k, p, q, d = best[1]
         self.lines[k][p:q + 1] = self.lines[k][p:q + 1][::-1].copy()
         self.ents[k][p:q + 1] = 1 - self.ents[k][p:q + 1][::-1]
-        self.s[k] += d
+        self._refresh(k)  # recomputed, not s += d: the delta assumes a symmetric D
         return True
 
     def relocate(self, max_len: int = 3) -> bool:
@@ -449,7 +450,7 @@ def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: 
         rs.descend(out_of_time)
         c = rs.cost()
         if c <= best_cost + EPS:  # equal cost accepted: walk across plateaus
-            best_cost, best = min(c, best_cost), rs.snapshot()
+            best_cost, best = c, rs.snapshot()
         curve.append(best_cost)
         if progress is not None:
             progress(it, 0, best_cost)

@@ -57,6 +57,7 @@ def arc_matrices(graph: TaskGraph):
 
 def solve_ortools(graph: TaskGraph, objective: str, stop, seed: int, progress=None) -> Plan:
     pywrapcp, enums = _import()
+    deadline = deadline_of(stop)  # the model building below counts against the time limit
     n, m = graph.n_lines, graph.n_vehicles
     T, work = arc_matrices(graph)
     vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
@@ -91,10 +92,9 @@ def solve_ortools(graph: TaskGraph, objective: str, stop, seed: int, progress=No
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = enums.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-    deadline = deadline_of(stop)
+    warm = greedy_routes(graph, objective)
     seconds = DEFAULT_SECONDS if deadline is None else max(deadline - time.perf_counter(), 0.1)
     params.time_limit.FromMilliseconds(int(seconds * 1000))
-    warm = greedy_routes(graph, "time" if objective == "time" else objective)
     initial = routing.ReadAssignmentFromRoutes([[2 * i + e for i, e in r] for r in warm], True)
     solution = (routing.SolveFromAssignmentWithParameters(initial, params) if initial is not None
                 else routing.SolveWithParameters(params))

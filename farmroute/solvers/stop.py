@@ -10,6 +10,9 @@ class StoppingCriterion:
     def __call__(self, best: float) -> bool:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def start(self) -> None:
+        """Start any clock now (``solve`` calls this before the solver runs)."""
+
 
 @dataclass
 class MaxRuntime(StoppingCriterion):
@@ -22,11 +25,13 @@ class MaxRuntime(StoppingCriterion):
         if self.seconds < 0:
             raise ValueError("a time limit must be ≥ 0 seconds")
 
-    def __call__(self, best: float) -> bool:
-        now = time.perf_counter()
+    def start(self) -> None:
         if self._start is None:
-            self._start = now
-        return now - self._start >= self.seconds
+            self._start = time.perf_counter()
+
+    def __call__(self, best: float) -> bool:
+        self.start()
+        return time.perf_counter() - self._start >= self.seconds
 
 
 @dataclass
@@ -61,6 +66,10 @@ class MultipleCriteria(StoppingCriterion):
 
     criteria: list
 
+    def start(self) -> None:
+        for c in self.criteria:
+            c.start()
+
     def __call__(self, best: float) -> bool:
         stops = [c(best) for c in self.criteria]  # every criterion sees every call
         return any(stops)
@@ -69,7 +78,7 @@ class MultipleCriteria(StoppingCriterion):
 def deadline_of(stop) -> float | None:
     """The ``time.perf_counter()`` moment a time limit in ``stop`` runs out (starting it now)."""
     if isinstance(stop, MaxRuntime):
-        stop(float("inf"))  # starts its clock
+        stop.start()
         return stop._start + stop.seconds
     if isinstance(stop, MultipleCriteria):
         times = [d for d in (deadline_of(c) for c in stop.criteria) if d is not None]
