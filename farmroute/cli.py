@@ -384,6 +384,72 @@ def _print_compare_table(rows, objective: str) -> None:
 
 
 @app.command()
+@handles_input_errors
+def generate(
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder (new, or --force).")],
+    count: Annotated[int, typer.Option("--count", min=1, help="Number of scenarios.")] = 25,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0 (same seed, same set, byte for byte).")] = 0,
+    plots: Annotated[str, typer.Option("--plots", help="Plots per farm, a count or a range (1-6).")] = "2-6",
+    vehicles: Annotated[str, typer.Option("--vehicles", help="Vehicles per fleet, a count or a range (1-10).")] = "2-6",
+    width: Annotated[str, typer.Option("--width", help="Working widths to draw from, comma-separated metres.")] = "12,24",
+    depot: Annotated[str, typer.Option("--depot", help="shared | per-vehicle | shared-end (random starts, one end).")] = "shared",
+    source: Annotated[str, typer.Option("--source", help="synthetic (the papers' farms) or real (cut from real field maps).")] = "synthetic",
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 2,
+    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only a scenario set.")] = False,
+):
+    """Generate a scenario set with the papers' distribution (or real-shaped farms).
+
+    Writes scenarios/NNNN/fields.geojson + fleet.yaml (each runs through 'farmroute plan'),
+    manifest.json and dataset.npz (every task graph, for training and benchmarks).
+
+    \b
+    Example:
+      farmroute generate --plots 2-6 --vehicles 2-6 --count 100 --seed 1 --out runs/set-a
+    """
+    import shutil
+    import time as _time
+
+    from farmroute.scenarios.dataset import generate_set
+    from farmroute.scenarios.generator import DEPOT_MODES, ScenarioSpec, parse_range
+
+    if depot not in DEPOT_MODES:
+        raise InputError(f"unknown depot setting {depot!r}", item="--depot", fix=f"choose one of {', '.join(DEPOT_MODES)}")
+    if source not in ("synthetic", "real"):
+        raise InputError(f"unknown source {source!r}", item="--source", fix="choose synthetic or real")
+    try:
+        widths = tuple(float(x) for x in width.split(","))
+    except ValueError:
+        raise InputError(f"cannot read {width!r}", item="--width", fix="give metres, e.g. 12,24") from None
+    if not widths or any(not (0 < w < 100) for w in widths):
+        raise InputError(f"{width} is not a list of working widths", item="--width", fix="give metres, e.g. 12,24")
+    spec = ScenarioSpec(parse_range(plots, "--plots", 1, 6), parse_range(vehicles, "--vehicles", 1, 10),
+                        widths, depot, source)
+    if out_dir.exists():
+        if not force:
+            raise InputError("output folder already exists", path=out_dir, fix="choose another --out or add --force")
+        foreign = [p.name for p in out_dir.iterdir() if p.name not in ("scenarios", "manifest.json", "dataset.npz")]
+        if foreign:
+            raise InputError(f"--force would delete files farmroute did not write ({', '.join(sorted(foreign)[:3])})",
+                             path=out_dir, fix="give --out a folder of its own")
+    tmp = out_dir.parent / f".{out_dir.name}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    t0 = _time.perf_counter()
+    try:
+        manifest = generate_set(tmp, count, seed, spec, workers=workers)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out_dir.exists():
+        shutil.rmtree(out_dir)
+    tmp.rename(out_dir)
+    dt = _time.perf_counter() - t0
+    lines = [s["lines"] for s in manifest["scenarios"]]
+    log.info("wrote %s: %d scenarios (%d–%d lines) in %.1f s (%.1f scenarios/s)", out_dir, count, min(lines),
+             max(lines), dt, count / dt)
+
+
+@app.command()
 def solvers():
     """List the available solvers."""
     from farmroute.solvers import available
