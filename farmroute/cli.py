@@ -207,16 +207,17 @@ class _solver_progress:
     def __enter__(self):
         if not err.is_terminal:
             return None
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
         self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[best]}"),
-                            TimeElapsedColumn(), console=err, transient=True)
+                            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=err, transient=True)
         self.bar.start()
         self.task = self.bar.add_task(f"{self.solver}", total=None, best="")
         return self.update
 
     def update(self, step: int, total: int, best: float) -> None:
-        self.bar.update(self.task, completed=step, total=total or None, best=f"best {best:,.1f}")
+        self.bar.update(self.task, completed=step, total=total or None,
+                        best="" if best != best else f"best {best:,.1f}")
 
     def __exit__(self, *exc):
         if self.bar is not None:
@@ -447,6 +448,93 @@ def generate(
     lines = [s["lines"] for s in manifest["scenarios"]]
     log.info("wrote %s: %d scenarios (%d–%d lines) in %.1f s (%.1f scenarios/s)", out_dir, count, min(lines),
              max(lines), dt, count / dt)
+
+
+@app.command()
+@handles_input_errors
+def benchmark(
+    out_dir: Annotated[Path, typer.Option("--out", help="Output folder (new, or --force).")],
+    set_: Annotated[str, typer.Option("--set", help="'test' (the fixed test set) or a folder made by 'farmroute generate'.")] = "test",
+    size: Annotated[str, typer.Option("--size", help="quick (25), standard (250) or paper (7,500) scenarios of the test set.")] = "quick",
+    solver_names: Annotated[str, typer.Option("--solvers", help="Comma-separated solver names.")] = "random,ga,oga,ls",
+    objectives: Annotated[str, typer.Option("--objectives", help="Comma-separated objectives.")] = "distance,time,fuel",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Solver seed ≥ 0.")] = 0,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 2,
+    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only benchmark files.")] = False,
+):
+    """Every solver optimises every objective on a scenario set: the papers' Table and more.
+
+    Writes benchmark.md, benchmark.csv, benchmark.json (every scenario's figures, machine,
+    versions, seeds, commit) and benchmark.png.
+
+    \b
+    Example:
+      farmroute benchmark --size quick --solvers random,oga,ls --out runs/bench-quick
+    """
+    import csv
+    import json
+    import shutil
+    import tempfile
+    import time as _time
+
+    from farmroute import benchmark as bm
+    from farmroute.plan.plan import OBJECTIVES
+    from farmroute.solvers import available
+
+    names = list(dict.fromkeys(n.strip() for n in solver_names.split(",") if n.strip()))
+    unknown = [n for n in names if n not in available()]
+    if unknown or not names:
+        raise InputError(f"unknown solver(s) {', '.join(unknown) or '(none)'}", item="--solvers",
+                         fix=f"choose from {', '.join(sorted(available()))}")
+    objs = list(dict.fromkeys(o.strip() for o in objectives.split(",") if o.strip()))
+    if not objs or any(o not in OBJECTIVES for o in objs):
+        raise InputError(f"{objectives!r}", item="--objectives", fix=f"choose from {', '.join(OBJECTIVES)}")
+    if size not in bm.SIZES:
+        raise InputError(f"unknown size {size!r}", item="--size", fix="choose quick, standard or paper")
+    if out_dir.exists():
+        names_ok = {"benchmark.md", "benchmark.csv", "benchmark.json", "benchmark.png"}
+        foreign = [p.name for p in out_dir.iterdir() if p.name not in names_ok]
+        if not force or foreign:
+            raise InputError("output folder already exists" if not force else
+                             f"--force would delete files farmroute did not write ({', '.join(sorted(foreign)[:3])})",
+                             path=out_dir, fix="choose another --out" + ("" if force else " or add --force"))
+    t0 = _time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="farmroute-bench-") as tmp:
+        if set_ == "test":
+            with err.status(f"generating the {size} test set…") if err.is_terminal else _nullcontext():
+                root = bm.make_test_set(Path(tmp) / "test", size, workers)
+            dirs = sorted(p for p in root.iterdir() if p.is_dir())
+            set_name = f"test/{size}"
+        else:
+            d = Path(set_)
+            if not (d / "dataset.npz").exists():
+                raise InputError("not a scenario set (no dataset.npz)", path=d,
+                                 fix="give 'test' or a folder made by 'farmroute generate'")
+            dirs, set_name = [d], str(d)
+        bar = _solver_progress("benchmark")
+        with bar as update:
+            rows = bm.run_benchmark(dirs, names, objs, seed=seed, workers=workers,
+                                    progress=(lambda done, total: update(done, total, float("nan"))) if update else None)
+    wall = _time.perf_counter() - t0
+    summary = bm.summarise(rows, names, objs)
+    meta = bm.metadata(set_name, len({r["scenario"] for r in rows}), seed, wall, names, objs)
+    if out_dir.exists():
+        shutil.rmtree(out_dir)
+    tmp_out = out_dir.parent / f".{out_dir.name}.tmp"
+    shutil.rmtree(tmp_out, ignore_errors=True)
+    tmp_out.mkdir(parents=True)
+    (tmp_out / "benchmark.md").write_text(bm.markdown(summary, meta), encoding="utf-8")
+    (tmp_out / "benchmark.json").write_text(json.dumps({"schema": "farmroute.benchmark/1", "meta": meta,
+                                                        "summary": summary, "runs": rows}, indent=1) + "\n")
+    with open(tmp_out / "benchmark.csv", "w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=["scenario", "plots", "vehicles", "lines", "objective", "solver",
+                                          "distance_m", "time_s", "fuel_l", "runtime_s"], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    bm.bar_chart(tmp_out / "benchmark.png", summary, objs)
+    tmp_out.rename(out_dir)
+    out.print(bm.markdown(summary, meta))
+    log.info("wrote %s: benchmark.md, benchmark.csv, benchmark.json, benchmark.png (%.0f s)", out_dir, wall)
 
 
 @app.command()

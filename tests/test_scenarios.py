@@ -120,3 +120,34 @@ def test_generate_cli_and_bad_options(tmp_path):
     (out / "mine.txt").write_text("x")
     r = runner.invoke(app, ["generate", "--count", "1", "--out", str(out), "--force"])
     assert r.exit_code == 2 and "mine.txt" in r.stderr
+
+
+def test_benchmark_quick_run_with_two_solvers(tmp_path):
+    import csv
+    out = tmp_path / "bench"
+    r = runner.invoke(app, ["benchmark", "--size", "quick", "--solvers", "random,greedy", "--out", str(out)])
+    assert r.exit_code == 0, r.stderr
+    assert {p.name for p in out.iterdir()} == {"benchmark.md", "benchmark.csv", "benchmark.json", "benchmark.png"}
+    doc = json.loads((out / "benchmark.json").read_text())
+    runs, table = doc["runs"], doc["summary"]["table"]
+    assert doc["meta"]["scenarios"] == 25 and len(runs) == 25 * 3 * 2
+    assert {(r["plots"], r["vehicles"]) for r in runs} == {(p, v) for p in range(2, 7) for v in range(2, 7)}
+    key = {"distance": "distance_m", "time": "time_s", "fuel": "fuel_l"}
+    for row in table:  # recompute every mean and gap from the per-scenario figures
+        mine = [r for r in runs if r["solver"] == row["solver"] and r["objective"] == row["objective"]]
+        assert len(mine) == 25
+        for k in ("distance_m", "time_s", "fuel_l"):
+            assert row[k] == pytest.approx(np.mean([m[k] for m in mine]))
+        gaps = []
+        for m in mine:
+            both = [r for r in runs if r["scenario"] == m["scenario"] and r["objective"] == m["objective"]]
+            best = min(b[key[m["objective"]]] for b in both)
+            gaps.append(100 * (m[key[m["objective"]]] / best - 1))
+        assert row["gap_to_best_pct"] == pytest.approx(np.mean(gaps))
+    g = {r["label"]: r for r in table}
+    assert g["greedy-s"]["distance_m"] < g["random-s"]["distance_m"]
+    with open(out / "benchmark.csv") as f:
+        assert len(list(csv.DictReader(f))) == len(runs)
+    assert "| greedy-t |" in (out / "benchmark.md").read_text()
+    r = runner.invoke(app, ["benchmark", "--solvers", "nope", "--out", str(tmp_path / "b2")])
+    assert r.exit_code == 2 and "nope" in r.stderr
