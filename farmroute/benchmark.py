@@ -9,7 +9,6 @@ are time-limited, so their plans depend a little on how busy the machine is.
 
 from __future__ import annotations
 
-import json
 import platform
 import subprocess
 import time

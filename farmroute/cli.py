@@ -425,13 +425,9 @@ def generate(
         raise InputError(f"{width} is not a list of working widths", item="--width", fix="give metres, e.g. 12,24")
     spec = ScenarioSpec(parse_range(plots, "--plots", 1, 6), parse_range(vehicles, "--vehicles", 1, 10),
                         widths, depot, source)
-    if out_dir.exists():
-        if not force:
-            raise InputError("output folder already exists", path=out_dir, fix="choose another --out or add --force")
-        foreign = [p.name for p in out_dir.iterdir() if p.name not in ("scenarios", "manifest.json", "dataset.npz")]
-        if foreign:
-            raise InputError(f"--force would delete files farmroute did not write ({', '.join(sorted(foreign)[:3])})",
-                             path=out_dir, fix="give --out a folder of its own")
+    from farmroute.outputs.atomic import check_output_dir
+
+    check_output_dir(out_dir, force)
     tmp = out_dir.parent / f".{out_dir.name}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
@@ -491,13 +487,9 @@ def benchmark(
         raise InputError(f"{objectives!r}", item="--objectives", fix=f"choose from {', '.join(OBJECTIVES)}")
     if size not in bm.SIZES:
         raise InputError(f"unknown size {size!r}", item="--size", fix="choose quick, standard or paper")
-    if out_dir.exists():
-        names_ok = {"benchmark.md", "benchmark.csv", "benchmark.json", "benchmark.png"}
-        foreign = [p.name for p in out_dir.iterdir() if p.name not in names_ok]
-        if not force or foreign:
-            raise InputError("output folder already exists" if not force else
-                             f"--force would delete files farmroute did not write ({', '.join(sorted(foreign)[:3])})",
-                             path=out_dir, fix="choose another --out" + ("" if force else " or add --force"))
+    from farmroute.outputs.atomic import check_output_dir
+
+    check_output_dir(out_dir, force)
     t0 = _time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="farmroute-bench-") as tmp:
         if set_ == "test":

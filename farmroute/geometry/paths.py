@@ -59,10 +59,9 @@ class NetworkPaths:
         g0, e0 = _graph(net, False)
         dist0, pred0 = dijkstra(g0, directed=False, indices=sources, return_predecessors=True)
         _, comp = connected_components(g0, directed=False)
-        counts = np.bincount(comp[sources])
         # the main component: the one holding the depot/start/end points, else the largest
         point_comps = comp[net.point_node]
-        main = int(np.bincount(point_comps).argmax()) if len(point_comps) else int(counts.argmax())
+        main = int(np.bincount(point_comps if len(point_comps) else comp[sources]).argmax())
         outside = sources[comp[sources] != main]
         g1, e1 = _graph(net, True)
         if len(outside):

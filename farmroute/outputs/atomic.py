@@ -19,6 +19,8 @@ OUTPUT_NAMES = frozenset({
     "lines.geojson", "task_graph.json", "lines.png",
     "summary.json", "routes.geojson", "plan.csv", "map.png", "convergence.png",
     "compare.csv", "compare.json", "compare.png",
+    "scenarios", "manifest.json", "dataset.npz",
+    "benchmark.md", "benchmark.csv", "benchmark.json", "benchmark.png",
 })
 
 

@@ -22,7 +22,7 @@ import numpy as np
 import shapely
 import yaml
 from pyproj import Transformer
-from shapely.geometry import Polygon, box, mapping
+from shapely.geometry import Polygon, box
 
 from farmroute.errors import InputError
 
