@@ -282,7 +282,6 @@ def _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, l
     ring_nodes: list[list] = [[] for _ in head_rings]  # (pos, node)
 
     # entrances -> their plot's nearest headland ring, straight across the headland
-    len(ends_xy)
     line_plot = np.asarray(piece_plot)[line_piece]
     for p in np.unique(line_plot):
         rids = np.flatnonzero(ring_plot_arr == p)
