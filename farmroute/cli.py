@@ -718,6 +718,7 @@ def train(
     hours: Annotated[Optional[float], typer.Option("--hours", help="Training budget in hours of wall time.")] = None,
     steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training budget in PPO steps.")] = None,
     resume: Annotated[Optional[Path], typer.Option("--resume", help="Continue from a training checkpoint.pt.")] = None,
+    init: Annotated[Optional[Path], typer.Option("--init", help="Fine-tune: start PPO from this model's weights (e.g. models/jpds.pt for one objective).")] = None,
     out_dir: Annotated[Path, typer.Option("--out", help="Training folder (checkpoint.pt, model.pt, train_log.csv).")] = Path("runs/train"),
     seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed.")] = 0,
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON with 'train' and 'model' sections.")] = None,
@@ -730,6 +731,7 @@ def train(
       farmroute generate --plots 1-6 --vehicles 1-6 --count 64 --seed 9101 --out runs/train-data/val
       farmroute train -o distance --data runs/train-data/a --val runs/train-data/val --hours 2 --out runs/train-distance
       farmroute train -o distance --data runs/train-data/a --val runs/train-data/val --resume runs/train-distance/checkpoint.pt --out runs/train-distance
+      farmroute train -o distance --data runs/train-data/a --val runs/train-data/val --init models/jpds.pt --hours 1 --out runs/ft-distance
     """
     import time as _time
 
@@ -746,6 +748,11 @@ def train(
         raise InputError("both --hours and --steps given", item="--hours/--steps", fix="give one budget")
     if hours is not None and not (hours > 0):
         raise InputError(f"--hours {hours:g} is not positive", item="--hours", fix="give a positive number of hours")
+    if resume is not None and init is not None:
+        raise InputError("both --resume and --init given", item="--resume/--init",
+                         fix="--resume continues a run, --init starts a new one from a model: give one")
+    if init is not None and not init.is_file():
+        raise InputError(f"{init}: no such model file", path=str(init), fix="give a model.pt or checkpoint.pt")
     if hours is None and steps is None and resume is None:
         raise InputError("no training budget", item="--hours/--steps", fix="give --hours H or --steps N")
     for p in [*data, *(val or [])]:
@@ -763,9 +770,9 @@ def train(
                          fix=f"continue it with --resume {out_dir / 'checkpoint.pt'}, or choose another --out")
     try:
         tr = trainer_from(objective, data, val or [], out_dir, seed=seed, config=cfg_doc, steps=steps, hours=hours,
-                          resume=resume)
+                          resume=resume, init=init)
     except CheckpointError as exc:
-        raise InputError(str(exc), path=str(resume), fix="give a checkpoint.pt written by 'farmroute train'") from None
+        raise InputError(str(exc), path=str(resume or init), fix="give a checkpoint.pt written by 'farmroute train'") from None
     except ValueError as exc:
         raise InputError(str(exc), item="--config/--resume", fix="check the file") from None
     t_start, s_start = _time.perf_counter(), tr.state.step + tr.state.pretrain_step

@@ -113,3 +113,31 @@ def test_train_cli_bad_input(data, tmp_path, args, needle):
     assert r.exit_code == 2 and needle in r.stderr
     r = CliRunner().invoke(app, ["train", "-o", "time", "--steps", "1", "--data", str(tmp_path), "--out", str(tmp_path / "y")])
     assert r.exit_code == 2 and "dataset.npz" in r.stderr
+
+
+def test_fine_tune_from_a_model(data, tmp_path):
+    """--init: PPO starts from the given model's weights (no pre-training), its history is in
+    the card, the step-0 validation is the given model's, and a fine-tune resumes like any run."""
+    base = Trainer(cfg(objective="all"), TINY, [data / "train"], [data / "val"], tmp_path / "base", budget_steps=3)
+    base.run()
+    conf = tmp_path / "ft.yaml"
+    conf.write_text("train:\n  instances_per_batch: 2\n  group: 2\n  checkpoint_every_s: 1.0e9\n")
+    out = tmp_path / "ft"
+    args = ["train", "-o", "distance", "--data", str(data / "train"), "--val", str(data / "val"), "--steps", "2",
+            "--init", str(tmp_path / "base" / "model.pt"), "--out", str(out), "--config", str(conf)]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.stderr
+    model, card = load_model(out / "model.pt")
+    assert card["objective"] == "distance" and card["ppo_steps"] == 2 and card["pretrain_steps"] == 0
+    assert card["init_from"]["objective"] == "all" and card["init_from"]["ppo_steps"] == 3
+    assert model.cfg == base.model_cfg  # the architecture comes from the model, not the config
+    rows = list(csv.DictReader(open(out / "train_log.csv")))
+    assert rows[0]["phase"] == "init"
+    base_val = base.state.last_val["val_distance_m"]
+    assert float(rows[0]["val_distance_m"]) == pytest.approx(base_val, rel=1e-5)
+    r = CliRunner().invoke(app, ["train", "-o", "distance", "--data", str(data / "train"), "--resume",
+                                 str(out / "checkpoint.pt"), "--steps", "3", "--out", str(out)])
+    assert r.exit_code == 0, r.stderr
+    assert load_model(out / "model.pt")[1]["init_from"]["objective"] == "all"
+    r = CliRunner().invoke(app, [*args[:-4], "--resume", str(out / "checkpoint.pt"), "--out", str(tmp_path / "z")])
+    assert r.exit_code == 2 and "--init" in r.stderr

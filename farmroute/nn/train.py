@@ -102,6 +102,13 @@ class TrainConfig:
             doc["curriculum"] = tuple((float(a), int(b)) for a, b in doc["curriculum"])
         if "distance_bonus_time" in doc:
             doc["distance_bonus_time"] = tuple(float(x) for x in doc["distance_bonus_time"])
+        for f in dataclasses.fields(cls):  # YAML reads 1e9 as a string: coerce numbers, say which key
+            if f.name in doc and isinstance(f.default, (int, float)) and not isinstance(f.default, bool):
+                kind = type(f.default)
+                try:
+                    doc[f.name] = kind(float(doc[f.name])) if kind is int else float(doc[f.name])
+                except (TypeError, ValueError):
+                    raise ValueError(f"training config: {f.name} = {doc[f.name]!r} is not a number") from None
         cfg = cls(**doc)
         if cfg.objective not in (*OBJECTIVE_INDEX, ALL):
             raise ValueError(f"training config: unknown objective {cfg.objective!r}")
@@ -194,6 +201,7 @@ class Trainer:
         self.rng = np.random.default_rng(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.state = State(lr=cfg.lr)
+        self.init_from: dict | None = None  # the model fine-tuned from (trainer_from's init)
         self.data = TrainData([Path(p) for p in train_paths])
         val = TrainData([Path(p) for p in val_paths]) if val_paths else None
         self.val_graphs = [val.graph(i) for i in range(len(val))] if val else []
@@ -401,6 +409,7 @@ class Trainer:
                         "torch": str(torch.__version__), "threads": self.cfg.threads},
             "farmroute": farmroute.__version__,
             "validation": self.state.last_val,
+            "init_from": self.init_from,
         }
 
     def save(self) -> None:
@@ -427,6 +436,7 @@ class Trainer:
         self.gen.set_state(t["generator"])
         self.rng.bit_generator.state = json.loads(t["numpy_rng"])
         self.state = State(**t["state"])
+        self.init_from = doc.get("card", {}).get("init_from")
 
     def log(self, row: dict) -> None:
         path = self.out / "train_log.csv"
@@ -444,7 +454,7 @@ class Trainer:
         (self.out / "config.json").write_text(json.dumps({"train": self.cfg.to_dict(), "model": self.model_cfg.to_dict(),
                                                           "data": self.train_paths, "validation": self.val_paths}, indent=2))
         last_ckpt = time.perf_counter()
-        if self.state.step == 0 and self.state.pretrain_step == 0 and not (self.out / "train_log.csv").exists():
+        if self.state.step == 0 and not (self.out / "train_log.csv").exists():
             self.log({"step": 0, "phase": "init", "instances": 0, "wall_s": 0.0, **self.validate()})
         def finished():
             return self.done() or (stop_at_step is not None and self.state.step >= stop_at_step)
@@ -493,8 +503,12 @@ def _gae(rewards: torch.Tensor, values: torch.Tensor, alive: torch.Tensor, gamma
 
 def trainer_from(objective: str, data: list[Path], val: list[Path], out: Path, seed: int = 0,
                  config: dict | None = None, steps: int | None = None, hours: float | None = None,
-                 resume: Path | None = None) -> Trainer:
-    """A trainer from CLI-level inputs (``config`` = {"train": {...}, "model": {...}})."""
+                 resume: Path | None = None, init: Path | None = None) -> Trainer:
+    """A trainer from CLI-level inputs (``config`` = {"train": {...}, "model": {...}}).
+
+    ``init``: fine-tune — start PPO from the weights of a model (``model.pt`` or a checkpoint,
+    e.g. the objective-conditioned network specialised to one objective) with fresh optimiser
+    state; its pre-training is not repeated and its history goes into the card."""
     config = config or {}
     unknown = sorted(set(config) - {"train", "model"})
     if unknown:
@@ -511,9 +525,22 @@ def trainer_from(objective: str, data: list[Path], val: list[Path], out: Path, s
         if steps is None and hours is None:
             t = doc.get("training", {})
             steps, budget_s = t.get("budget_steps"), t.get("budget_s")
+    if resume is not None and init is not None:
+        raise ValueError("give --resume or --init, not both")
+    base = None
+    if init is not None:
+        base = read_checkpoint(init)
+        mcfg = ModelConfig.from_dict(base["config"])
+        tcfg = dataclasses.replace(tcfg, pretrain_steps=0)  # the encoder is trained already
     tr = Trainer(tcfg, mcfg, data, val, out, budget_steps=steps, budget_s=budget_s)
     if resume is not None:
         tr.load(resume)
+    if base is not None:
+        tr.model.load_state_dict(base["model"], strict=True)
+        card = base.get("card", {})
+        tr.init_from = {"path": Path(init).name, "name": card.get("name"), "objective": card.get("objective"),
+                        "ppo_steps": card.get("ppo_steps"), "instances_seen": card.get("instances_seen"),
+                        "wall_s": card.get("wall_s"), "init_from": card.get("init_from")}
     return tr
 
 

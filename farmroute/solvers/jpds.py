@@ -83,27 +83,30 @@ def check_supported(graph: TaskGraph) -> None:
 
 def decode(graph: TaskGraph, objective: str, model, deadline: float | None = None,
            starts: int = MULTI_STARTS, fixed_first: dict | None = None) -> tuple[Plan, dict]:
-    """Greedy, then multi-start (and for time the split search) while there is time; the
-    evaluator's best plan and what was run."""
+    """Greedy (the one-instance decoder), then multi-start (and for time the split search) while
+    there is time; the evaluator's best plan and what was run. ``starts`` = 1: greedy only."""
     import torch
 
-    from farmroute.nn.decode import Greedy, MultiStart, SplitSearch, best_plans
+    from farmroute.nn.decode import MultiStart, SplitSearch, best_plans
+    from farmroute.nn.fast import greedy_plan
     from farmroute.nn.instance import from_graphs
 
     with torch.inference_mode():
         inst = from_graphs([graph], [fixed_first])
         cache = model.encode(inst, objective)
         t0 = time.perf_counter()
-        plans, vals = best_plans(Greedy(need_logp=False).run(model, inst, objective, cache), [graph], objective)
+        best = greedy_plan(model, inst, cache)
         greedy_s = time.perf_counter() - t0
-        best, best_val, runs = plans[0], float(vals[0]), ["greedy"]
+        best_val = evaluate(graph, best).objective(objective)
+        runs = ["greedy"]
         greedy_val = best_val
-        # multi-start costs about 1.5–2 greedy runs: only if that fits the time left
+        # the batched strategies (8 or 7 rows) cost about 4–6 one-instance greedy runs: only if
+        # that fits the time left
         stages = []
         if starts > 1:
-            stages.append((f"multistart x{starts}", MultiStart(starts, need_logp=False), 2.5))
-        if objective == "time":  # for the makespan also the searched split (the network orders)
-            stages.append(("split x7", SplitSearch(need_logp=False), 3.0))
+            stages.append((f"multistart x{starts}", MultiStart(starts, need_logp=False), 6.0))
+            if objective == "time":  # for the makespan also the searched split (the network orders)
+                stages.append(("split x7", SplitSearch(need_logp=False), 6.0))
         for name, strategy, cost in stages:
             if deadline is not None and time.perf_counter() + cost * greedy_s >= deadline:
                 break
@@ -150,6 +153,17 @@ def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
         return _fallback(graph, objective, stop, seed, str(exc), progress, fixed_first)
     with _Threads():
         plan, stats = decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
+    return plan.with_meta(stats={"jpds": {**stats, "model": card.get("name", checkpoint_path(objective).name)}})
+
+
+@register("jpds-greedy", "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga", _prepare)
+def solve_jpds_greedy(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
+    try:
+        model, card = network_for(graph, objective)
+    except JpdsUnavailable as exc:
+        return _fallback(graph, objective, stop, seed, str(exc), progress, fixed_first)
+    with _Threads():
+        plan, stats = decode(graph, objective, model, deadline_of(stop), starts=1, fixed_first=fixed_first)
     return plan.with_meta(stats={"jpds": {**stats, "model": card.get("name", checkpoint_path(objective).name)}})
 
 
