@@ -226,7 +226,7 @@ def test_jpds_with_a_checkpoint(models, net):
         assert plan.stats["jpds"]["decoding"] == ["greedy", "multistart x8"] + (["split x7"] if obj == "time" else [])
         assert evaluate(g, plan).objective(obj) == pytest.approx(plan.stats["jpds"]["objective"])
     auto = _solve("auto", g, "distance", 0.5)
-    assert auto.stats["auto"] in ("jpds+ls", "ls (greedy start beat jpds)")
+    assert auto.stats["auto"] in ("jpds+ls", "ls (the greedy start's chain won)")
     best_start = min(auto.stats["jpds_objective"], auto.stats["greedy_objective"])
     assert evaluate(g, auto).distance_m <= best_start + 1e-6
 

@@ -390,3 +390,32 @@ def test_a_solver_without_forced_first_tasks_is_refused(monkeypatch):
     validate(g, solve(g, "time", solver="plain"))
     with pytest.raises(UnsupportedSolver, match="cannot keep a vehicle's first task"):
         solve(g, "time", solver="plain", fixed_first={1: (2, 0)})
+
+
+def test_portfolio_chain_zero_is_ls_own_chain():
+    """auto's portfolio: chain 0 follows ls's trajectory step for step (same seed, same start),
+    and the result is the best chain's plan, no worse than any start."""
+    from farmroute.solvers.greedy import greedy_routes
+    from farmroute.solvers.ls import iterated_local_search, portfolio_search
+
+    g = random_graph(30, 3, seed=21)
+    for objective in ("distance", "time"):
+        start = [list(r) for r in greedy_routes(g, objective)]
+        other = [list(r) for r in reversed(start)]  # another start: the routes handed round
+        _, one = iterated_local_search(g, objective, start, MaxIterations(40), 0)
+        routes, st = portfolio_search(g, objective, [start, other], MaxIterations(40), 0)
+        chains = st["chains"]
+        assert sum(c["iterations"] for c in chains) == st["iterations"] == 40
+        assert all(c["iterations"] > 0 for c in chains)
+        plan = Plan.from_lists(routes)
+        validate(g, plan)
+        value = evaluate(g, plan).objective(objective)
+        assert value == pytest.approx(min(c["objective"] for c in chains), rel=1e-4)  # ls adds a tie-break
+        for s in (start, other):
+            assert value <= evaluate(g, Plan.from_lists(s)).objective(objective) + 1e-6
+        # chain 0's best after k of its steps = ls's best after k steps
+        k = chains[0]["iterations"]
+        ls_k = one["convergence"][k]
+        if st["winner"] == 0:
+            assert st["convergence"] == one["convergence"][:k + 1]
+        assert chains[0]["objective"] == pytest.approx(ls_k, abs=1e-9)

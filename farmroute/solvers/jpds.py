@@ -5,8 +5,9 @@ decodes greedily and then with 8 forced starts while the time limit allows, and 
 evaluator's best. A checkpoint that is missing, damaged, of another format, or an instance outside
 what the model supports falls back to OGA: a warning on stderr and ``fallback`` in the plan.
 
-``auto`` (the default of ``farmroute plan``) is jpds + the local-search polish when a checkpoint
-is present, else ``ls`` alone.
+``auto`` (the default of ``farmroute plan``) is jpds + two local-search chains sharing the time,
+one from the network's plan and one from ls's greedy start, when a checkpoint is present, else
+``ls`` alone.
 """
 
 from __future__ import annotations
@@ -167,9 +168,12 @@ def solve_jpds_greedy(graph: TaskGraph, objective: str, stop, seed: int, progres
     return plan.with_meta(stats={"jpds": {**stats, "model": card.get("name", checkpoint_path(objective).name)}})
 
 
-@register("auto", "jpds + local-search polish when a checkpoint is present, else ls", _prepare)
+@register("auto", "jpds + local search from both jpds's plan and the greedy start (else ls)", _prepare)
 def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
-    from farmroute.solvers.ls import iterated_local_search, solve_ls
+    """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
+    time (the one that has used less steps next) and the best plan wins. The greedy chain is
+    ls's own (same seed), so auto loses to ls only by what ls gains in the other half of the time."""
+    from farmroute.solvers.ls import portfolio_search, solve_ls
 
     try:
         model, _ = network_for(graph, objective)
@@ -181,16 +185,14 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
 
     with _Threads():
         first, stats = decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
-    # the local search starts from the better of the network's plan and ls's own greedy start
     jpds_val = evaluate(graph, first).objective(objective)
-    greedy = Plan.from_lists(greedy_routes(graph, objective, fixed_first))
-    greedy_val = evaluate(graph, greedy).objective(objective)
-    start = first if jpds_val <= greedy_val else greedy
-    routes, ls_stats = iterated_local_search(graph, objective, [list(r) for r in start.routes], stop, seed, progress,
-                                             fixed_first=fixed_first)
+    greedy = [list(r) for r in greedy_routes(graph, objective, fixed_first)]
+    greedy_val = evaluate(graph, Plan.from_lists(greedy)).objective(objective)
+    starts = [greedy] + ([[list(r) for r in first.routes]] if [list(r) for r in first.routes] != greedy else [])
+    routes, ls_stats = portfolio_search(graph, objective, starts, stop, seed, progress, fixed_first=fixed_first)
     plan = Plan.from_lists(routes)
-    return plan.with_meta(stats={"auto": "jpds+ls" if start is first else "ls (greedy start beat jpds)",
-                                 "jpds": stats, "polish": ls_stats, "jpds_objective": jpds_val,
+    won = "jpds+ls" if ls_stats["winner"] == 1 else "ls (the greedy start's chain won)"
+    return plan.with_meta(stats={"auto": won, "jpds": stats, "polish": ls_stats, "jpds_objective": jpds_val,
                                  "greedy_objective": greedy_val})
 
 

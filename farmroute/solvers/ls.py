@@ -433,29 +433,73 @@ class RouteSearch:
         return [list(zip(li.tolist(), en.tolist())) for li, en in zip(self.lines, self.ents)]
 
 
+class ILSChain:
+    """One iterated-local-search chain: descend from the start, then per :meth:`step` ruin and
+    recreate the best plan, descend, and keep the result if it is no worse."""
+
+    def __init__(self, graph: TaskGraph, objective: str, routes, seed: int, fixed_first: dict | None = None,
+                 out_of_time=None):
+        t0 = time.perf_counter()
+        self.rng = np.random.default_rng(seed)
+        self.rs = RouteSearch(graph, objective, routes, fixed_first)
+        self.out_of_time = out_of_time
+        self.rs.descend(out_of_time)
+        self.best_cost, self.best = self.rs.cost(), self.rs.snapshot()
+        self.curve = [self.best_cost]
+        self.iterations = 0
+        self.time_s = time.perf_counter() - t0
+
+    def step(self) -> float:
+        t0 = time.perf_counter()
+        rs, rng = self.rs, self.rng
+        self.iterations += 1
+        rs.restore(self.best)
+        rs.ruin_recreate(rng, fraction=float(rng.uniform(0.05, 0.3)))
+        rs.descend(self.out_of_time)
+        c = rs.cost()
+        if c <= self.best_cost + EPS:  # equal cost accepted: walk across plateaus
+            self.best_cost, self.best = c, rs.snapshot()
+        self.curve.append(self.best_cost)
+        self.time_s += time.perf_counter() - t0
+        return self.best_cost
+
+    def routes(self):
+        self.rs.restore(self.best)
+        return self.rs.routes()
+
+
+def _out_of_time(stop):
+    deadline = deadline_of(stop)
+    return (lambda: time.perf_counter() > deadline) if deadline is not None else None
+
+
 def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: int, progress=None,
                           fixed_first: dict | None = None):
-    rng = np.random.default_rng(seed)
-    rs = RouteSearch(graph, objective, routes, fixed_first)
-    deadline = deadline_of(stop)
-    out_of_time = (lambda: time.perf_counter() > deadline) if deadline is not None else None
-    rs.descend(out_of_time)
-    best_cost, best = rs.cost(), rs.snapshot()
-    curve = [best_cost]
-    it = 0
-    while not stop(best_cost):
-        it += 1
-        rs.restore(best)
-        rs.ruin_recreate(rng, fraction=float(rng.uniform(0.05, 0.3)))
-        rs.descend(out_of_time)
-        c = rs.cost()
-        if c <= best_cost + EPS:  # equal cost accepted: walk across plateaus
-            best_cost, best = c, rs.snapshot()
-        curve.append(best_cost)
+    chain = ILSChain(graph, objective, routes, seed, fixed_first, _out_of_time(stop))
+    while not stop(chain.best_cost):
+        chain.step()
         if progress is not None:
-            progress(it, 0, best_cost)
-    rs.restore(best)
-    return rs.routes(), {"iterations": it, "convergence": curve}
+            progress(chain.iterations, 0, chain.best_cost)
+    return chain.routes(), {"iterations": chain.iterations, "convergence": chain.curve}
+
+
+def portfolio_search(graph: TaskGraph, objective: str, starts: list, stop, seed: int, progress=None,
+                     fixed_first: dict | None = None):
+    """ILS chains from several starts sharing the time: the chain that has used the least time
+    steps next; the best plan of all. Chain 0 runs exactly ``ls``'s chain (same seed)."""
+    out_of_time = _out_of_time(stop)
+    chains = [ILSChain(graph, objective, r, seed + i, fixed_first, out_of_time) for i, r in enumerate(starts)]
+    it = 0
+    while not stop(min(c.best_cost for c in chains)):
+        chain = min(chains, key=lambda c: c.time_s)
+        chain.step()
+        it += 1
+        if progress is not None:
+            progress(it, 0, min(c.best_cost for c in chains))
+    win = min(range(len(chains)), key=lambda i: (chains[i].best_cost, i))
+    return chains[win].routes(), {"chains": [{"iterations": c.iterations, "time_s": round(c.time_s, 3),
+                                              "objective": c.best_cost} for c in chains],
+                                  "winner": win, "iterations": it, "convergence": chains[win].curve}
 
 
 @register("ls", "greedy construction + local search (2-opt, or-opt, relocate, exchange) in an ILS")
