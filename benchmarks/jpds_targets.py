@@ -4,7 +4,9 @@
 
 Runs are joined per (scenario, objective, solver); later files win on duplicates. For each
 objective x: jpds-x vs oga-x (mean, win rate, runtime ratio), jpds-x / ls-x (ratio of means and
-mean of per-scenario ratios), auto-x vs ls-x (mean ratio, worst scenario). Prints markdown.
+mean of per-scenario ratios), auto-x vs ls-x (mean ratio, worst scenario, scenarios worse by
+more than 1%); and, where the run has it, ``jpds-greedy`` (greedy decoding only) against oga
+(mean, win rate, runtime ratio). Prints markdown.
 """
 
 from __future__ import annotations
@@ -58,12 +60,30 @@ def main(argv):
             cols += [f"{v['jpds'].mean() / v['ls'].mean():.3f}", f"{np.mean(v['jpds'] / v['ls']):.3f}"]
             if "auto" in v:
                 r = v["auto"] / v["ls"]
-                cols += [f"{r.mean():.4f}", f"{100 * (r.max() - 1):+.2f}%"]
+                cols += [f"{r.mean():.4f}", f"{100 * (r.max() - 1):+.2f}% ({int((r > 1.01).sum())} > 1%)"]
             else:
                 cols += ["–", "–"]
         else:
             cols += ["–"] * 4
         print("| " + " | ".join(cols) + " |")
+    greedy = []
+    for obj, key in KEY.items():
+        rows = [c for (sc, o), c in cells.items() if o == obj]
+        if rows and all("jpds-greedy" in c and "oga" in c for c in rows):
+            g = np.array([c["jpds-greedy"][key] for c in rows])
+            o = np.array([c["oga"][key] for c in rows])
+            tg = np.array([c["jpds-greedy"]["runtime_s"] for c in rows])
+            to = np.array([c["oga"]["runtime_s"] for c in rows])
+            ls = np.array([c["ls"][key] for c in rows]) if all("ls" in c for c in rows) else None
+            greedy.append(f"| {obj} | {len(rows)} | {o.mean():,.2f} | {g.mean():,.2f} | {g.mean() / o.mean():.3f} | "
+                          f"{100 * np.mean(g < o):.0f}% | {1000 * tg.mean():.1f} ms | {to.mean() / tg.mean():.0f}× | "
+                          f"{np.median(to / tg):.0f}× | " + (f"{g.mean() / ls.mean():.3f}" if ls is not None else "–") + " |")
+    if greedy:
+        print("\njpds-greedy (greedy decoding only) against oga:\n")
+        print("| objective | scenarios | oga | jpds-greedy | greedy/oga | greedy wins vs oga | greedy runtime "
+              "| runtime oga/greedy (ratio of means) | (median of ratios) | greedy/ls |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        print("\n".join(greedy))
     return 0
 
 

@@ -403,9 +403,9 @@ def test_portfolio_chain_zero_is_ls_own_chain():
         start = [list(r) for r in greedy_routes(g, objective)]
         other = [list(r) for r in reversed(start)]  # another start: the routes handed round
         _, one = iterated_local_search(g, objective, start, MaxIterations(40), 0)
-        routes, st = portfolio_search(g, objective, [start, other], MaxIterations(40), 0)
+        routes, st = portfolio_search(g, objective, [start, other], [0, 1], MaxIterations(40))
         chains = st["chains"]
-        assert sum(c["iterations"] for c in chains) == st["iterations"] == 40
+        assert sum(c["iterations"] for c in chains) + 2 == st["iterations"] == 40  # + each chain's descent
         assert all(c["iterations"] > 0 for c in chains)
         plan = Plan.from_lists(routes)
         validate(g, plan)

@@ -171,7 +171,7 @@ def solve_jpds_greedy(graph: TaskGraph, objective: str, stop, seed: int, progres
 @register("auto", "jpds + local search from both jpds's plan and the greedy start (else ls)", _prepare)
 def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
     """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
-    time (the one that has used less steps next) and the best plan wins. The greedy chain is
+    time (the one that has used less goes next) and the best plan wins. The greedy chain is
     ls's own (same seed), so auto loses to ls only by what ls gains in the other half of the time."""
     from farmroute.solvers.ls import portfolio_search, solve_ls
 
@@ -188,10 +188,12 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     jpds_val = evaluate(graph, first).objective(objective)
     greedy = [list(r) for r in greedy_routes(graph, objective, fixed_first)]
     greedy_val = evaluate(graph, Plan.from_lists(greedy)).objective(objective)
-    starts = [greedy] + ([[list(r) for r in first.routes]] if [list(r) for r in first.routes] != greedy else [])
-    routes, ls_stats = portfolio_search(graph, objective, starts, stop, seed, progress, fixed_first=fixed_first)
+    mine = [list(r) for r in first.routes]
+    # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed)
+    starts, seeds = ([mine, greedy], [seed + 1, seed]) if mine != greedy else ([greedy], [seed])
+    routes, ls_stats = portfolio_search(graph, objective, starts, seeds, stop, progress, fixed_first=fixed_first)
     plan = Plan.from_lists(routes)
-    won = "jpds+ls" if ls_stats["winner"] == 1 else "ls (the greedy start's chain won)"
+    won = "jpds+ls" if len(starts) == 2 and ls_stats["winner"] == 0 else "ls (the greedy start's chain won)"
     return plan.with_meta(stats={"auto": won, "jpds": stats, "polish": ls_stats, "jpds_objective": jpds_val,
                                  "greedy_objective": greedy_val})
 

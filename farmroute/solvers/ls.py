@@ -434,22 +434,33 @@ class RouteSearch:
 
 
 class ILSChain:
-    """One iterated-local-search chain: descend from the start, then per :meth:`step` ruin and
-    recreate the best plan, descend, and keep the result if it is no worse."""
+    """One iterated-local-search chain: :meth:`begin` descends from the start; each
+    :meth:`step` then ruins and recreates the best plan, descends, and keeps the result if it is
+    no worse. ``time_s`` is the time the chain has used."""
 
     def __init__(self, graph: TaskGraph, objective: str, routes, seed: int, fixed_first: dict | None = None,
                  out_of_time=None):
-        t0 = time.perf_counter()
         self.rng = np.random.default_rng(seed)
         self.rs = RouteSearch(graph, objective, routes, fixed_first)
         self.out_of_time = out_of_time
-        self.rs.descend(out_of_time)
+        self.best_cost, self.best = self.rs.cost(), self.rs.snapshot()
+        self.curve: list[float] = []
+        self.iterations = 0
+        self.time_s = 0.0
+        self.begun = False
+
+    def begin(self) -> float:
+        t0 = time.perf_counter()
+        self.rs.descend(self.out_of_time)
         self.best_cost, self.best = self.rs.cost(), self.rs.snapshot()
         self.curve = [self.best_cost]
-        self.iterations = 0
-        self.time_s = time.perf_counter() - t0
+        self.begun = True
+        self.time_s += time.perf_counter() - t0
+        return self.best_cost
 
     def step(self) -> float:
+        if not self.begun:
+            return self.begin()
         t0 = time.perf_counter()
         rs, rng = self.rs, self.rng
         self.iterations += 1
@@ -476,6 +487,7 @@ def _out_of_time(stop):
 def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: int, progress=None,
                           fixed_first: dict | None = None):
     chain = ILSChain(graph, objective, routes, seed, fixed_first, _out_of_time(stop))
+    chain.begin()
     while not stop(chain.best_cost):
         chain.step()
         if progress is not None:
@@ -483,12 +495,13 @@ def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: 
     return chain.routes(), {"iterations": chain.iterations, "convergence": chain.curve}
 
 
-def portfolio_search(graph: TaskGraph, objective: str, starts: list, stop, seed: int, progress=None,
+def portfolio_search(graph: TaskGraph, objective: str, starts: list, seeds: list[int], stop, progress=None,
                      fixed_first: dict | None = None):
     """ILS chains from several starts sharing the time: the chain that has used the least time
-    steps next; the best plan of all. Chain 0 runs exactly ``ls``'s chain (same seed)."""
+    goes next (ties: the earlier start), its first turn being its descent from the start; the
+    best plan of all wins. A chain with ls's start and seed follows ls's trajectory exactly."""
     out_of_time = _out_of_time(stop)
-    chains = [ILSChain(graph, objective, r, seed + i, fixed_first, out_of_time) for i, r in enumerate(starts)]
+    chains = [ILSChain(graph, objective, r, sd, fixed_first, out_of_time) for r, sd in zip(starts, seeds)]
     it = 0
     while not stop(min(c.best_cost for c in chains)):
         chain = min(chains, key=lambda c: c.time_s)
