@@ -1,5 +1,9 @@
 """JPDS-NN speed on one thread: greedy and multi-start decoding, and one training-shaped step.
 
+Greedy is timed two ways, each including the encoder: the one-instance decoder that ``jpds``
+uses (farmroute.nn.fast) and the batched environment (decode.Greedy, batch of one); multi-start
+×8 runs batched (8 rows), its ratio is to the batched greedy.
+
     python benchmarks/jpds_speed.py [--model models/jpds.pt] [--repeats 7]
 
 Reports the best of ``repeats`` runs after a warm-up (the machine's load average is printed too:
@@ -19,6 +23,7 @@ import torch
 from farmroute.nn.checkpoint import load_model
 from farmroute.nn.config import ModelConfig
 from farmroute.nn.decode import Greedy, MultiStart, SampleChoice, TeacherForced, rollout
+from farmroute.nn.fast import greedy_plan
 from farmroute.nn.instance import from_graphs
 from farmroute.nn.model import JPDSNet
 from farmroute.problem.task_graph import TaskGraph, Vehicle
@@ -57,15 +62,17 @@ def main() -> None:
     model = load_model(args.model)[0] if args.model else JPDSNet(ModelConfig()).eval()
     print(f"config {model.cfg.to_dict()}")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; torch {torch.__version__}, 1 thread")
-    print("| lines | vehicles | encoder ms | greedy ms | multi-start x8 ms | ratio |")
-    print("|---|---|---|---|---|---|")
+    print("| lines | vehicles | encoder ms | greedy ms (one-instance) | greedy ms (batched) | multi-start x8 ms "
+          "| multi-start / batched greedy |")
+    print("|---|---|---|---|---|---|---|")
     for n, m in [(50, 4), (100, 4), (200, 6), (300, 6)]:
         inst = from_graphs([random_graph(n, m, n)])
         with torch.inference_mode():
             enc = best_of(lambda: model.encode(inst, "distance"), args.repeats)
+            fast = best_of(lambda: greedy_plan(model, inst, model.encode(inst, "distance")), args.repeats)
             g = best_of(lambda: Greedy(need_logp=False).run(model, inst, "distance"), args.repeats)
             ms = best_of(lambda: MultiStart(8, need_logp=False).run(model, inst, "distance"), args.repeats)
-        print(f"| {n} | {m} | {enc * 1e3:.1f} | {g * 1e3:.1f} | {ms * 1e3:.1f} | {ms / g:.2f} |")
+        print(f"| {n} | {m} | {enc * 1e3:.1f} | {fast * 1e3:.1f} | {g * 1e3:.1f} | {ms * 1e3:.1f} | {ms / g:.2f} |")
     # one training-shaped step: 16 instances × 4 samples = 64 rollouts of 50 lines
     model.train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)

@@ -27,7 +27,7 @@ def figures(path: str) -> dict:
     out = {"set": doc["meta"]["set"], "scenarios": doc["meta"]["scenarios"], "commit": doc["meta"].get("git_commit")}
     for obj, key in KEY.items():
         rows = [c for (_, o), c in cells.items() if o == obj]
-        solvers = [s for s in ("oga", "ls", "jpds", "auto") if rows and all(s in c for c in rows)]
+        solvers = [s for s in ("oga", "ls", "jpds", "jpds-greedy", "auto") if rows and all(s in c for c in rows)]
         v = {s: np.array([c[s][key] for c in rows]) for s in solvers}
         f = {f"{s}_mean": float(v[s].mean()) for s in solvers}
         f.update({f"{s}_runtime_s": float(np.mean([c[s]["runtime_s"] for c in rows])) for s in solvers})

@@ -223,7 +223,11 @@ def test_jpds_with_a_checkpoint(models, net):
     for obj in OBJECTIVES:
         plan = _solve("jpds", g, obj)
         assert plan.fallback is None and plan.solver == "jpds"
-        assert plan.stats["jpds"]["decoding"] == ["greedy", "multistart x8"] + (["split x7"] if obj == "time" else [])
+        assert plan.stats["jpds"]["decoding"] == ["greedy", "multistart x8"] + (["split x7"] if obj == "time" else []) \
+            + ["augmented x8"]
+        greedy_only = _solve("jpds-greedy", g, obj)
+        assert greedy_only.stats["jpds"]["decoding"] == ["greedy"]
+        assert plan.stats["jpds"]["objective"] <= greedy_only.stats["jpds"]["objective"] + 1e-9
         assert evaluate(g, plan).objective(obj) == pytest.approx(plan.stats["jpds"]["objective"])
     auto = _solve("auto", g, "distance", 0.5)
     assert auto.stats["auto"] in ("jpds+ls", "ls (the greedy start's chain won)")
@@ -344,7 +348,7 @@ def test_jpds_and_auto_keep_forced_first_tasks(models, net):
     from farmroute.solvers.stop import MaxRuntime
     g = random_graph(20, 3, seed=5)
     fixed = {1: (4, 0)}
-    for name in ("jpds", "auto"):
+    for name in ("jpds", "jpds-greedy", "auto"):
         plan = solve(g, "distance", MaxRuntime(0.5), seed=0, solver=name, fixed_first=fixed)
         assert plan.routes[1][0] == (4, 0) and plan.fallback is None
 
