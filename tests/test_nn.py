@@ -384,3 +384,26 @@ def test_unsplit_rows_may_end_routes_themselves(net):
     env_mask_rows.append(bool((ends_open & in_route).any()))
     assert env_mask_rows == [True]  # the end node is offered (not hidden forever) on rows without a split
     assert not rec.forced.any()
+
+
+def test_plan_actions_replay_any_plan_exactly(net):
+    """A plan from another solver → the environment's actions: replayed (also on a relabelled,
+    rotated copy) they cost exactly the evaluator's figures and map back to the same plan."""
+    from farmroute.nn.env import plan_actions
+    from farmroute.solvers import solve
+    from farmroute.solvers.stop import MaxIterations
+
+    graphs = [random_graph(12, 3, seed=31), shared_depot(random_graph(20, 4, seed=32)), random_graph(5, 2, seed=33)]
+    plans = [solve(g, "time", MaxIterations(5), seed=0, solver="ls") for g in graphs]
+    inst = from_graphs(graphs)
+    flip = torch.rand(inst.line_mask.shape, generator=torch.Generator().manual_seed(4)) < 0.5
+    for x in (inst, relabel_entrances(rotate_headings(inst, 0.7, reflect=True), flip)):
+        node, ent = plan_actions(x, plans)
+        rec = replay(x, node, ent)
+        back = plans_from_record(x, rec, [g.n_vehicles for g in graphs])
+        for g, p, q, c in zip(graphs, plans, back, rec.costs.sum(1)):
+            assert [list(r) for r in q.routes] == [list(r) for r in p.routes]
+            want = figures(g, p)
+            assert float(c[0]) == pytest.approx(want["distance"], abs=1e-6)
+            assert float(c[1]) == pytest.approx(want["time"], abs=1e-6)
+            assert float(c[2]) == pytest.approx(want["fuel"], abs=1e-9)

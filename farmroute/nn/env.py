@@ -211,6 +211,32 @@ class _Recorder:
         return Record(**{k: torch.stack(v, 1) for k, v in self.parts.items()})
 
 
+def plan_actions(inst: InstanceBatch, plans: list[Plan]) -> tuple[torch.Tensor, torch.Tensor]:
+    """The action sequences (nodes (B, T), entrances (B, T)) that make the environment work
+    ``plans`` (one per instance): per non-empty route in vehicle order its start node, its lines
+    (entrances through any relabelling), its end node — except after the very last line, which
+    closes its route by itself; finished rows are padded with the no-op (0, 0)."""
+    m = inst.n_vehicles
+    flipped = inst.flipped.tolist()
+    seqs = []
+    for b, plan in enumerate(plans):
+        busy = [k for k, r in enumerate(plan.routes) if r]
+        seq = []
+        for k in busy:
+            seq.append((k, 0))
+            seq.extend((2 * m + j, int(e) ^ int(flipped[b][j])) for j, e in plan.routes[k])
+            if k != busy[-1]:
+                seq.append((m + k, 0))
+        seqs.append(seq)
+    t = max(len(s) for s in seqs)
+    node = torch.zeros((len(seqs), t), dtype=torch.long)
+    ent = torch.zeros((len(seqs), t), dtype=torch.long)
+    for b, seq in enumerate(seqs):
+        node[b, :len(seq)] = torch.tensor([a for a, _ in seq])
+        ent[b, :len(seq)] = torch.tensor([e for _, e in seq])
+    return node, ent
+
+
 def plans_from_record(inst: InstanceBatch, rec: Record, vehicles_per_instance: list[int]) -> list[Plan]:
     """One Plan per instance (entrances mapped back through any relabelling)."""
     m = inst.n_vehicles
