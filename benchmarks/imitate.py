@@ -1,7 +1,7 @@
 """Imitation fine-tuning of JPDS-NN on local-search plans (an experiment beside PPO).
 
     python benchmarks/imitate.py plans --data SET [--data SET …] -o distance --seconds 1 --out PLANS.jsonl
-    python benchmarks/imitate.py train --plans PLANS.jsonl --data SET [--data SET …] -o distance \
+    python benchmarks/imitate.py train --plans PLANS.jsonl [--plans …] --data SET [--data SET …] -o distance \
         --init models/jpds.pt --val SET [--val SET …] --minutes 30 --out DIR
 
 ``plans`` solves training scenarios with ``ls`` (one thread, ``--seconds`` each) in a seeded
@@ -74,11 +74,14 @@ def train(args) -> None:
     torch.set_num_threads(1)
     data = TrainData(args.data)
     index = {(str(p), i): k for k, (s, i) in enumerate(data.items) for p in [args.data[s]]}
-    items = []
-    for line in Path(args.plans).read_text().splitlines():
-        d = json.loads(line)
-        if d["objective"] == args.objective and (d["set"], d["index"]) in index:
-            items.append((index[(d["set"], d["index"])], d["routes"]))
+    items, taken = [], set()
+    for path in args.plans:
+        for line in Path(path).read_text().splitlines():
+            d = json.loads(line)
+            key = (d["set"], d["index"])
+            if d["objective"] == args.objective and key in index and key not in taken:
+                taken.add(key)
+                items.append((index[key], d["routes"]))
     if not items:
         raise SystemExit("no plans for these sets and objective")
     n_lines = np.array([data.graph(k).n_lines for k, _ in items])
@@ -168,7 +171,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     t = sub.add_parser("train")
-    t.add_argument("--plans", required=True)
+    t.add_argument("--plans", action="append", required=True)
     t.add_argument("--data", action="append", required=True, type=Path)
     t.add_argument("--val", action="append", required=True, type=Path)
     t.add_argument("-o", "--objective", required=True)

@@ -36,8 +36,9 @@ def greedy_plan(model: JPDSNet, inst: InstanceBatch, cache: Cache, trace: list |
     lm = inst.line_mask[0]
     # tables: legs from every location [lines (by exit) | start points], in float32 for the
     # network and float64 for the clock, exactly as the environment forms them
-    D32, O32, E32 = inst.D[0], inst.O[0], inst.E[0]
-    D64, O64, E64 = inst.D_m[0], inst.O_m[0], inst.E_m[0]
+    D32, O32 = inst.D[0], inst.O[0]
+    E32 = inst.E[0].numpy()  # scalars: numpy indexing is ~20× cheaper than a tensor's
+    D64, O64, E64 = inst.D_m[0].numpy(), inst.O_m[0].numpy(), inst.E_m[0].numpy()
     length = inst.length_m[0].tolist()
     vf, vw = inst.transfer_speed_mps[0], inst.work_speed_mps[0]
     inv_vf, inv_vw = (1 / vf).tolist(), (1 / vw).tolist()
@@ -111,7 +112,7 @@ def greedy_plan(model: JPDSNet, inst: InstanceBatch, cache: Cache, trace: list |
             ctx = (veh_time[cur] * inv_tref, max_time * inv_tref, remaining * inv_work, sum(unused) * inv_nveh,
                    1.0, back)
         h = model.gru_step(x[None], h[None])[0]
-        ctx_t = torch.tensor(ctx, dtype=torch.float64).to(torch.float32)
+        ctx_t = torch.tensor(ctx, dtype=torch.float32)  # the same rounding as float64 → float32
         q = q2(torch.relu(q1(torch.cat([fixed, h, veh_table[cur if cur >= 0 else m], ctx_t]))))
         gq = model.glimpse_q(q).view(nh, 1, d // nh)
         s = (gq @ gkt).masked_fill(~mask.any(-1), float("-inf"))

@@ -35,9 +35,12 @@ class JpdsUnavailable(RuntimeError):
     """No usable network for this objective or instance (the reason is the message)."""
 
 
+_REPO_MODELS = Path(__file__).resolve().parents[2] / "models"
+
+
 def models_dir() -> Path:
     env = os.environ.get("FARMROUTE_MODELS")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "models"
+    return Path(env) if env else _REPO_MODELS
 
 
 def checkpoint_path(objective: str) -> Path:
