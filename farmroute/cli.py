@@ -752,7 +752,7 @@ def train(
         raise InputError("both --resume and --init given", item="--resume/--init",
                          fix="--resume continues a run, --init starts a new one from a model: give one")
     if init is not None and not init.is_file():
-        raise InputError(f"{init}: no such model file", path=str(init), fix="give a model.pt or checkpoint.pt")
+        raise InputError("no such model file", path=str(init), fix="give a model.pt or checkpoint.pt")
     if hours is None and steps is None and resume is None:
         raise InputError("no training budget", item="--hours/--steps", fix="give --hours H or --steps N")
     for p in [*data, *(val or [])]:
@@ -826,7 +826,7 @@ def solvers():
     from farmroute.solvers import available
 
     for name, info in sorted(available().items()):
-        typer.echo(f"{name:10s} {info.description}")
+        typer.echo(f"{name:12s} {info.description}")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -152,7 +152,7 @@ def network_for(graph: TaskGraph, objective: str):
     return load_for(objective)
 
 
-@register("jpds", "JPDS-NN network (greedy + multi-start); falls back to oga without a checkpoint", _prepare)
+@register("jpds", "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint", _prepare)
 def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
     try:
         model, card = network_for(graph, objective)
