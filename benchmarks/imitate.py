@@ -30,7 +30,7 @@ from farmroute.nn.decode import TeacherForced
 from farmroute.nn.env import plan_actions, replay
 from farmroute.nn.fast import greedy_plan
 from farmroute.nn.instance import from_graphs, relabel_entrances, rotate_headings
-from farmroute.nn.train import TrainData
+from farmroute.nn.train import TrainData, lineage
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan
 
@@ -73,7 +73,7 @@ def make_plans(args) -> None:
 def train(args) -> None:
     torch.set_num_threads(1)
     data = TrainData(args.data)
-    index = {(str(p), i): k for k, (s, i) in enumerate(data.items) for p in [args.data[s]]}
+    index = {(str(args.data[s]), i): k for k, (s, i) in enumerate(data.items)}
     items, taken = [], set()
     for path in args.plans:
         for line in Path(path).read_text().splitlines():
@@ -149,9 +149,7 @@ def train(args) -> None:
                 best = v
                 model.eval()
                 c = {**card, "name": f"jpds-{args.objective}", "objective": args.objective,
-                     "init_from": {"path": Path(args.init).name, "name": card.get("name"),
-                                   "objective": card.get("objective"), "ppo_steps": card.get("ppo_steps"),
-                                   "instances_seen": card.get("instances_seen"), "wall_s": card.get("wall_s")},
+                     "init_from": lineage(args.init, card),
                      "imitation": {"plans": len(items), "teacher": f"ls {args.teacher_seconds:g} s",
                                    "steps": step, "examples_seen": seen, "wall_s": round(wall, 1), "lr": args.lr,
                                    "batch": args.batch, "validation_greedy": v, "validation_greedy_start": v0}}

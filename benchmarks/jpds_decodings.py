@@ -3,7 +3,8 @@
     python benchmarks/jpds_decodings.py RUN/benchmark.json [--size standard | --set DIR]
 
 Regenerates the benchmark's scenarios (the fixed test set of ``--size``, or ``--set``), decodes
-each with the shipped checkpoints on one thread — greedy; greedy + multi-start ×8 (+ the split
+each with the shipped checkpoints on one thread through ``jpds``'s own decoding (no time limit)
+and reads the best objective after each stage — greedy; greedy + multi-start ×8 (+ the split
 search ×7 for time): the training issue's "multi-start ×8"; + augmentation ×8: what ``jpds``
 runs — and prints the mean objective and the ratio to the run's ``ls`` on the same scenarios.
 """
@@ -19,12 +20,8 @@ import numpy as np
 import torch
 
 from farmroute import benchmark as bm
-from farmroute.nn.decode import Augmented, Greedy, MultiStart, SplitSearch, best_plans
-from farmroute.nn.fast import greedy_plan
-from farmroute.nn.instance import from_graphs
-from farmroute.plan.evaluate import evaluate
 from farmroute.scenarios.dataset import Dataset
-from farmroute.solvers.jpds import load_for
+from farmroute.solvers.jpds import decode, load_for
 
 KEY = {"distance": "distance_m", "time": "time_s", "fuel": "fuel_l"}
 
@@ -36,7 +33,8 @@ def main() -> None:
     ap.add_argument("--set", type=Path)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    doc = json.load(open(args.run, encoding="utf-8"))
+    with open(args.run, encoding="utf-8") as f:
+        doc = json.load(f)
     ls = {(r["scenario"], r["objective"]): r[KEY[r["objective"]]] for r in doc["runs"] if r["solver"] == "ls"}
     with tempfile.TemporaryDirectory() as tmp:
         if args.set:
@@ -56,17 +54,10 @@ def main() -> None:
                     key = (f"{label}/{i:04d}", obj)
                     if key not in ls:
                         continue
-                    g = ds.graph(i)
-                    with torch.inference_mode():
-                        inst = from_graphs([g])
-                        cache = model.encode(inst, obj)
-                        gv = evaluate(g, greedy_plan(model, inst, cache)).objective(obj)
-                        ms = best_plans(MultiStart(8, need_logp=False).run(model, inst, obj, cache), [g], obj)[1][0]
-                        if obj == "time":
-                            ms = min(ms, best_plans(SplitSearch(need_logp=False).run(model, inst, obj, cache), [g], obj)[1][0])
-                        ms = min(ms, gv)
-                        au = best_plans(Augmented(Greedy(need_logp=False), 8, seed=0).run(model, inst, obj), [g], obj)[1][0]
-                    rows.append((ls[key], gv, ms, min(ms, au)))
+                    _, stats = decode(ds.graph(i), obj, model)  # every stage: no deadline
+                    after = list(stats["after"].values())  # greedy, multi-start (, split), augmented
+                    gv, ms, au = after[0], after[-2], after[-1]
+                    rows.append((ls[key], gv, ms, au))
             a = np.array(rows)
             m = a.mean(0)
             print(f"| {obj} | {len(a)} | {m[0]:,.2f} | {m[1]:,.2f} | {m[2]:,.2f} | {m[3]:,.2f} | {m[1] / m[0]:.3f} "

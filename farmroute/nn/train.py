@@ -537,11 +537,15 @@ def trainer_from(objective: str, data: list[Path], val: list[Path], out: Path, s
         tr.load(resume)
     if base is not None:
         tr.model.load_state_dict(base["model"], strict=True)
-        card = base.get("card", {})
-        tr.init_from = {"path": Path(init).name, "name": card.get("name"), "objective": card.get("objective"),
-                        "ppo_steps": card.get("ppo_steps"), "instances_seen": card.get("instances_seen"),
-                        "wall_s": card.get("wall_s"), "init_from": card.get("init_from")}
+        tr.init_from = lineage(init, base.get("card", {}))
     return tr
+
+
+def lineage(path: Path, card: dict) -> dict:
+    """What a fine-tuned model's card says of the model it started from (``init_from``)."""
+    return {"path": Path(path).name, "name": card.get("name"), "objective": card.get("objective"),
+            "ppo_steps": card.get("ppo_steps"), "instances_seen": card.get("instances_seen"),
+            "wall_s": card.get("wall_s"), "init_from": card.get("init_from")}
 
 
 def eta_s(tr: Trainer, rate_steps_per_s: float) -> float:

@@ -2,8 +2,9 @@
 
 ``jpds`` loads ``models/jpds-<objective>.pt`` (or the folder named by ``FARMROUTE_MODELS``),
 decodes greedily and then, while the time limit allows, with 8 forced starts, (for time) 7 split
-thresholds and 8 symmetric copies of the instance, and returns the evaluator's best. A checkpoint that is missing, damaged, of another format, or an instance outside
-what the model supports falls back to OGA: a warning on stderr and ``fallback`` in the plan.
+thresholds and 8 symmetric copies of the instance, and returns the evaluator's best. A checkpoint
+that is missing, damaged, of another format, or an instance outside what the model supports
+falls back to OGA: a warning on stderr and ``fallback`` in the plan.
 
 ``auto`` (the default of ``farmroute plan``) is jpds + two local-search chains sharing the time,
 one from the network's plan and one from ls's greedy start, when a checkpoint is present, else
@@ -88,10 +89,17 @@ def check_supported(graph: TaskGraph) -> None:
 def decode(graph: TaskGraph, objective: str, model, deadline: float | None = None,
            starts: int = MULTI_STARTS, fixed_first: dict | None = None) -> tuple[Plan, dict]:
     """Greedy (the one-instance decoder), then multi-start (for time the split search), then
-    test-time augmentation, each while there is time; the evaluator's best plan and what was run. ``starts`` = 1: greedy only."""
+    test-time augmentation, each while there is time; the evaluator's best plan and what was
+    run (``after``: the best objective after each stage). ``starts`` = 1: greedy only."""
     import torch
 
-    from farmroute.nn.decode import Augmented, Greedy, MultiStart, SplitSearch, best_plans
+    from farmroute.nn.decode import (
+        Augmented,
+        Greedy,
+        MultiStart,
+        SplitSearch,
+        best_plans,
+    )
     from farmroute.nn.fast import greedy_plan
     from farmroute.nn.instance import from_graphs
 
@@ -104,6 +112,7 @@ def decode(graph: TaskGraph, objective: str, model, deadline: float | None = Non
         best_val = evaluate(graph, best).objective(objective)
         runs = ["greedy"]
         greedy_val = best_val
+        after = {"greedy": best_val}
         # the batched strategies (8 or 7 rows) cost about 4–6 one-instance greedy runs: only if
         # that fits the time left
         stages = []
@@ -126,7 +135,8 @@ def decode(graph: TaskGraph, objective: str, model, deadline: float | None = Non
             runs.append(name)
             if vals[0] < best_val:
                 best, best_val = plans[0], float(vals[0])
-    return best, {"decoding": runs, "greedy_objective": greedy_val, "objective": best_val}
+            after[name] = best_val
+    return best, {"decoding": runs, "greedy_objective": greedy_val, "objective": best_val, "after": after}
 
 
 def _fallback(graph, objective, stop, seed, reason: str, progress=None, fixed_first=None) -> Plan:
@@ -152,26 +162,24 @@ def network_for(graph: TaskGraph, objective: str):
     return load_for(objective)
 
 
-@register("jpds", "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint", _prepare)
-def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
+def _solve_network(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first, starts: int) -> Plan:
     try:
         model, card = network_for(graph, objective)
     except JpdsUnavailable as exc:
         return _fallback(graph, objective, stop, seed, str(exc), progress, fixed_first)
     with _Threads():
-        plan, stats = decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
+        plan, stats = decode(graph, objective, model, deadline_of(stop), starts=starts, fixed_first=fixed_first)
     return plan.with_meta(stats={"jpds": {**stats, "model": card.get("name", checkpoint_path(objective).name)}})
+
+
+@register("jpds", "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint", _prepare)
+def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
+    return _solve_network(graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
 
 
 @register("jpds-greedy", "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga", _prepare)
 def solve_jpds_greedy(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
-    try:
-        model, card = network_for(graph, objective)
-    except JpdsUnavailable as exc:
-        return _fallback(graph, objective, stop, seed, str(exc), progress, fixed_first)
-    with _Threads():
-        plan, stats = decode(graph, objective, model, deadline_of(stop), starts=1, fixed_first=fixed_first)
-    return plan.with_meta(stats={"jpds": {**stats, "model": card.get("name", checkpoint_path(objective).name)}})
+    return _solve_network(graph, objective, stop, seed, progress, fixed_first, 1)
 
 
 @register("auto", "jpds + local search from both jpds's plan and the greedy start (else ls)", _prepare)
@@ -191,7 +199,7 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
 
     with _Threads():
         first, stats = decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
-    jpds_val = evaluate(graph, first).objective(objective)
+    jpds_val = stats["objective"]
     greedy = [list(r) for r in greedy_routes(graph, objective, fixed_first)]
     greedy_val = evaluate(graph, Plan.from_lists(greedy)).objective(objective)
     mine = [list(r) for r in first.routes]
