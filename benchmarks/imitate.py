@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from farmroute import __version__
 from farmroute.nn.checkpoint import load_model, save_checkpoint
 from farmroute.nn.decode import TeacherForced
 from farmroute.nn.env import plan_actions, replay
@@ -148,8 +149,16 @@ def train(args) -> None:
             if v < best:
                 best = v
                 model.eval()
-                c = {**card, "name": f"jpds-{args.objective}", "objective": args.objective,
-                     "init_from": lineage(args.init, card),
+                # this model's own figures at the top level; the parent's (its training,
+                # validation, benchmark) only under init_from
+                parent = {k: v for k, v in card.items() if k not in ("name", "objective", "model_config", "init_from")}
+                c = {"name": f"jpds-{args.objective}", "objective": args.objective,
+                     "model_config": card.get("model_config"), "farmroute": __version__,
+                     "method": f"imitation of ls plans, fine-tuned from {Path(args.init).name} (no pre-training, no PPO)",
+                     "training_data": {"train": [str(d) for d in args.data], "train_scenarios_with_plans": len(items)},
+                     "validation": {"val_objective": v, "decoding": "greedy", "at_imitation_step": step,
+                                    "sets": [str(d) for d in args.val]},
+                     "init_from": {**lineage(args.init, card), **parent},
                      "imitation": {"plans": len(items), "teacher": f"ls {args.teacher_seconds:g} s",
                                    "steps": step, "examples_seen": seen, "wall_s": round(wall, 1), "lr": args.lr,
                                    "batch": args.batch, "validation_greedy": v, "validation_greedy_start": v0}}

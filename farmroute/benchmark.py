@@ -12,12 +12,12 @@ from __future__ import annotations
 import platform
 import subprocess
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from farmroute import __version__
+from farmroute.parallel import worker_pool
 from farmroute.plan.evaluate import evaluate
 from farmroute.scenarios.dataset import Dataset, generate_set
 from farmroute.scenarios.generator import ScenarioSpec
@@ -49,24 +49,74 @@ def _init(paths):
     _DATA.extend(Dataset(p / "dataset.npz") for p in paths)
 
 
-def _run(task):
-    part, index, objective, solver, seed = task
-    from farmroute.solvers import solve
-    from farmroute.solvers.oga import OGAParams, run_oga
+DEFAULT_SOLVERS = ("random", "ga", "oga", "ls")  # the README's default
+OGA_PARAMS = {"population": 100, "generations": 100}  # the papers' comparison setting
+DEFAULT_SECONDS = 10.0  # other time-limited solvers (jpds stops well before)
+
+
+def budget(solver: str):
+    """(stopping criterion, solver parameters) of ``solver`` in the benchmarks (static and
+    dynamic): ga/oga 100 × 100 generations, ls and auto LS_SECONDS, ortools ORTOOLS_SECONDS."""
     from farmroute.solvers.stop import MaxIterations, MaxRuntime
 
-    g = _DATA[part].graph(index)
-    t0 = time.perf_counter()
     if solver in ("oga", "ga"):
-        plan = run_oga(g, objective, MaxIterations(10**9), seed, OGAParams(100, 100, ordered=solver == "oga"))
-    else:
-        seconds = {"ls": LS_SECONDS, "auto": LS_SECONDS, "ortools": ORTOOLS_SECONDS}.get(solver, 10.0)
-        plan = solve(g, objective, stop=MaxRuntime(seconds), seed=seed, solver=solver)
-    dt = time.perf_counter() - t0
+        return MaxIterations(10**9), dict(OGA_PARAMS)
+    return MaxRuntime({"ls": LS_SECONDS, "auto": LS_SECONDS, "ortools": ORTOOLS_SECONDS}.get(solver, DEFAULT_SECONDS)), None
+
+
+def run_record(plan) -> dict:
+    """What a benchmark row records of who planned: the solver asked for, the one that planned,
+    the fallback's reason (None without one), the checkpoint file and its SHA-256 (network runs)."""
+    fb = plan.fallback
+    ckpt = plan.stats.get("checkpoint") or {}
+    return {"planned_by": plan.planned_by,
+            "fallback": (fb.get("reason") if isinstance(fb, dict) else fb) or None,
+            "checkpoint": ckpt.get("file"), "checkpoint_sha256": ckpt.get("sha256")}
+
+
+def run_solver(graph, objective: str, solver: str, seed: int, fixed_first: dict | None = None):
+    """One benchmark run through :func:`farmroute.solvers.solve` (validated, fallbacks recorded)."""
+    from farmroute.solvers import solve
+
+    stop, params = budget(solver)
+    return solve(graph, objective, stop=stop, seed=seed, solver=solver, fixed_first=fixed_first, params=params)
+
+
+class collect_warnings:
+    """In a pool worker: every warning of farmroute's logger during one run goes into a list
+    (the row keeps them) instead of the terminal, where hundreds of workers' lines would be
+    noise; the parent reports fallbacks once, from the rows."""
+
+    def __enter__(self) -> list[str]:
+        import logging
+
+        self.messages: list[str] = []
+        self.log = logging.getLogger("farmroute")
+        self.saved = (list(self.log.handlers), self.log.level, self.log.propagate)
+        handler = logging.Handler(logging.WARNING)
+        handler.emit = lambda record: self.messages.append(record.getMessage())
+        self.log.handlers[:] = [handler]
+        self.log.setLevel(logging.WARNING)
+        self.log.propagate = False
+        return self.messages
+
+    def __exit__(self, *exc):
+        self.log.handlers[:], level, self.log.propagate = self.saved
+        self.log.setLevel(level)
+        return False
+
+
+def _run(task):
+    part, index, objective, solver, seed = task
+    g = _DATA[part].graph(index)
+    with collect_warnings() as warnings:
+        t0 = time.perf_counter()
+        plan = run_solver(g, objective, solver, seed)
+        dt = time.perf_counter() - t0
     ev = evaluate(g, plan)
-    return {"part": part, "index": index, "objective": objective, "solver": solver, "lines": g.n_lines,
-            "vehicles": g.n_vehicles, "plots": len(set(g.line_plot)), "distance_m": ev.distance_m,
-            "time_s": ev.makespan_s, "fuel_l": ev.total_fuel_l, "runtime_s": dt}
+    return {"part": part, "index": index, "objective": objective, "solver": solver, **run_record(plan),
+            "lines": g.n_lines, "vehicles": g.n_vehicles, "plots": len(set(g.line_plot)), "distance_m": ev.distance_m,
+            "time_s": ev.makespan_s, "fuel_l": ev.total_fuel_l, "runtime_s": dt, "warnings": list(dict.fromkeys(warnings))}
 
 
 def run_benchmark(set_dirs: list[Path], solvers: list[str], objectives: list[str], seed: int = 0,
@@ -74,7 +124,7 @@ def run_benchmark(set_dirs: list[Path], solvers: list[str], objectives: list[str
     sizes = [len(Dataset(d / "dataset.npz")) for d in set_dirs]
     tasks = [(k, i, o, s, seed) for k, n in enumerate(sizes) for i in range(n) for o in objectives for s in solvers]
     rows = []
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init, initargs=(set_dirs,)) as pool:
+    with worker_pool(max_workers=workers, initializer=_init, initargs=(set_dirs,)) as pool:
         for r in pool.map(_run, tasks, chunksize=1):
             rows.append(r)
             if progress:
@@ -99,7 +149,12 @@ def summarise(rows: list[dict], solvers: list[str], objectives: list[str]) -> di
             mine = [c[s] for c in cells]
             own = np.array([m[KEY[o]] for m in mine])
             best = np.array([min(c[x][KEY[o]] for x in solvers) for c in cells])
+            fell_back = [m for m in mine if m.get("fallback")]
             row = {"solver": s, "objective": o, "label": f"{s}-{SUFFIX[o]}",
+                   "fallbacks": len(fell_back), "runs": len(mine),
+                   "fallback_to": sorted({m["planned_by"] for m in fell_back}),
+                   "checkpoints": sorted({f"{m['checkpoint']} {m['checkpoint_sha256'][:12]}" for m in mine
+                                          if m.get("checkpoint")}),
                    "distance_m": float(np.mean([m["distance_m"] for m in mine])),
                    "time_s": float(np.mean([m["time_s"] for m in mine])),
                    "fuel_l": float(np.mean([m["fuel_l"] for m in mine])),
@@ -115,11 +170,29 @@ def summarise(rows: list[dict], solvers: list[str], objectives: list[str]) -> di
     return out
 
 
-def markdown(summary: dict, meta: dict) -> str:
-    lines = [f"# Benchmark: {meta['set']} ({meta['scenarios']} scenarios), {meta['date']}", "",
-             f"farmroute {meta['farmroute']}, commit {meta['git_commit']}, {meta['machine']}; wall time "
+def header_lines(meta: dict) -> list[str]:
+    """Who made the file: command, commit, machine, budgets (every results file names them)."""
+    lines = [f"farmroute {meta['farmroute']}, commit {meta['git_commit']}, {meta['machine']}; wall time "
              f"{meta['wall_s']:.0f} s", ""]
+    if meta.get("command"):
+        lines += [f"Made by: `{meta['command']}`", ""]
+    if meta.get("budgets"):
+        lines += ["Budgets per run: " + ", ".join(f"{s} {b}" for s, b in meta["budgets"].items()), ""]
+    return lines
+
+
+def markdown(summary: dict, meta: dict) -> str:
+    lines = [f"# Benchmark: {meta['set']} ({meta['scenarios']} scenarios), {meta['date']}", "", *header_lines(meta)]
     return "\n".join(lines + table_lines(summary)) + "\n"
+
+
+def fallback_count(rows: list[dict]) -> dict[str, int]:
+    """Runs that fell back, per solver asked for."""
+    out: dict[str, int] = {}
+    for r in rows:
+        if r.get("fallback"):
+            out[r["solver"]] = out.get(r["solver"], 0) + 1
+    return out
 
 
 def table_lines(summary: dict) -> list[str]:
@@ -136,7 +209,9 @@ def table_lines(summary: dict) -> list[str]:
             text = f.format(r[c])
             cells.append(f"**{text}**" if abs(r[c] - best[c]) <= 1e-9 * max(1.0, abs(best[c])) else text)
         win = "" if r["win_rate_vs_oga"] is None else f"{100 * r['win_rate_vs_oga']:.0f}%"
-        lines.append(f"| {r['label']} | " + " | ".join(cells) + f" | {r['gap_to_best_pct']:.2f} | {win} |")
+        mark = " †" if r.get("fallbacks") else ""
+        lines.append(f"| {r['label']}{mark} | " + " | ".join(cells) + f" | {r['gap_to_best_pct']:.2f} | {win} |")
+    lines += fallback_lines(table)
     for group, title in (("by_plots", "plots"), ("by_vehicles", "vehicles")):
         keys = sorted({k for v in summary[group].values() for k in v}, key=int)
         lines += ["", f"## Mean own objective by number of {title}", "",
@@ -146,7 +221,21 @@ def table_lines(summary: dict) -> list[str]:
     return lines
 
 
-def metadata(set_name: str, n_scenarios: int, seed: int, wall_s: float, solvers, objectives) -> dict:
+def fallback_lines(table: list[dict]) -> list[str]:
+    """Footnotes under a table: the rows that fell back (†) and the checkpoints that planned."""
+    out = []
+    for r in table:
+        if r.get("fallbacks"):
+            out.append(f"† {r['label']}: the solver fell back to {', '.join(r['fallback_to'])} on {r['fallbacks']} "
+                       f"of {r['runs']} runs (benchmark.json's runs give each reason)")
+    ckpts = sorted({c for r in table for c in r.get("checkpoints", [])})
+    if ckpts:
+        out.append("Checkpoints (file, SHA-256 prefix): " + "; ".join(ckpts))
+    return [""] + out if out else []
+
+
+def metadata(set_name: str, n_scenarios: int, seed: int, wall_s: float, solvers, objectives,
+             command: str | None = None) -> dict:
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                                 cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
@@ -155,10 +244,18 @@ def metadata(set_name: str, n_scenarios: int, seed: int, wall_s: float, solvers,
     import os
 
     return {"set": set_name, "scenarios": n_scenarios, "seed": seed, "test_seed": TEST_SEED,
-            "solvers": solvers, "objectives": objectives, "ls_seconds": LS_SECONDS, "oga": "100 x 100",
+            "solvers": solvers, "objectives": objectives,
+            "budgets": {s: _budget_text(s) for s in solvers}, "ls_seconds": LS_SECONDS, "oga": "100 x 100",
             "farmroute": __version__, "git_commit": commit, "python": platform.python_version(),
             "numpy": np.__version__, "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}",
-            "date": time.strftime("%Y-%m-%d"), "wall_s": wall_s}
+            "date": time.strftime("%Y-%m-%d"), "wall_s": wall_s, "command": command}
+
+
+def _budget_text(solver: str) -> str:
+    stop, params = budget(solver)
+    if params:
+        return f"{params['population']} x {params['generations']} generations"
+    return f"{stop.seconds:g} s"
 
 
 def bar_chart(path: Path, summary: dict, objectives: list[str]) -> None:

@@ -15,32 +15,18 @@ from a generator seeded by the scenario, the same for every solver.
 
 from __future__ import annotations
 
-import logging
-import time
 import zlib
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+from farmroute.parallel import worker_pool
 
 MODES = ("field-increase", "vehicle-decrease")
 DEFAULT_AT = {"field-increase": (0.5,), "vehicle-decrease": (0.5, 0.25)}
 
 
-def run_solver(graph, objective: str, solver: str, seed: int, fixed_first: dict | None = None):
-    """The benchmark's solver settings (as the static benchmark): ga/oga 100 × 100, ls 1 s."""
-    from farmroute.benchmark import LS_SECONDS, ORTOOLS_SECONDS
-    from farmroute.solvers import solve
-    from farmroute.solvers.oga import OGAParams, run_oga
-    from farmroute.solvers.stop import MaxIterations, MaxRuntime
-
-    t0 = time.perf_counter()
-    if solver in ("oga", "ga"):
-        plan = run_oga(graph, objective, MaxIterations(10**9), seed, OGAParams(100, 100, ordered=solver == "oga"),
-                       fixed_first=fixed_first)
-        return plan.with_meta(solver=solver, objective=objective, seed=seed, runtime_s=time.perf_counter() - t0)
-    seconds = {"ls": LS_SECONDS, "auto": LS_SECONDS, "ortools": ORTOOLS_SECONDS}.get(solver, 10.0)
-    return solve(graph, objective, stop=MaxRuntime(seconds), seed=seed, solver=solver, fixed_first=fixed_first)
+DEFAULT_SOLVERS = ("oga", "ls", "jpds")  # the README's default for --dynamic
 
 
 def _scenario_rng(name: str, seed: int) -> np.random.Generator:
@@ -71,7 +57,18 @@ def dynamic_case(field, fleet, mode: str, name: str, seed: int):
 
 
 def _run(task) -> list[dict]:
+    from farmroute.benchmark import collect_warnings
+
+    with collect_warnings() as warnings:
+        rows = _run_case(task)
+    for r in rows:  # the field model's and the solvers' warnings (fallbacks included) stay in the rows
+        r["warnings"] = list(dict.fromkeys(warnings))
+    return rows
+
+
+def _run_case(task) -> list[dict]:
     scen_dir, name, objective, solver, mode, fractions, seed = task
+    from farmroute.benchmark import run_record, run_solver
     from farmroute.io.fields import read_field_file
     from farmroute.io.fleet import load_fleet
     from farmroute.plan.evaluate import evaluate
@@ -79,8 +76,6 @@ def _run(task) -> list[dict]:
     from farmroute.plan.timeline import build_timeline
     from farmroute.problem.build import problem_from
 
-    log = logging.getLogger("farmroute")
-    log.setLevel(logging.ERROR)  # skipped plots and the like are expected here, not news
     scen_dir = Path(scen_dir)
     field = read_field_file(scen_dir / "fields.geojson")
     fleet = load_fleet(scen_dir / "fleet.yaml")
@@ -100,7 +95,8 @@ def _run(task) -> list[dict]:
         row = {"scenario": name, "objective": objective, "solver": solver, "mode": mode, "at": frac,
                "plots": len(field.plots), "vehicles": len(fleet.vehicles), "lines_phase1": g.n_lines,
                "removed": list(removed), "added_plots": [p.id for p in added.plots] if added else [],
-               "runtime_phase1_s": plan1.runtime_s, "planned_time_s": ev1.makespan_s}
+               "runtime_phase1_s": plan1.runtime_s, "planned_time_s": ev1.makespan_s,
+               **{f"{k}_phase1": v for k, v in run_record(plan1).items()}}
         try:
             p2 = build_phase2(phase1, t_s, removed, added)
             plan2 = solve_phase2(p2, lambda sub, ff: run_solver(sub, objective, solver, seed, ff))
@@ -111,7 +107,10 @@ def _run(task) -> list[dict]:
             rows.append({**row, "error": f"{type(exc).__name__}: {exc}".replace(where, "")})
             continue
         tot = rep["total"]
-        rows.append({**row, "error": None, "t_s": t_s, "lines_phase2": p2.graph.n_lines,
+        rec2 = run_record(plan2)
+        # the row's planned_by/checkpoint are phase 2's; fallback names either phase's
+        both = "; ".join(f"phase {n}: {fb}" for n, fb in ((1, row["fallback_phase1"]), (2, rec2["fallback"])) if fb)
+        rows.append({**row, **rec2, "fallback_phase2": rec2["fallback"], "fallback": both or None, "error": None, "t_s": t_s, "lines_phase2": p2.graph.n_lines,
                      "added_lines": len(p2.added_lines), "distance_m": tot["transfer_distance_m"],
                      "time_s": tot["makespan_s"], "fuel_l": tot["fuel_l"], "runtime_s": plan2.runtime_s,
                      "phase1": rep["phase1"], "phase2": {k: rep["phase2"][k] for k in
@@ -125,7 +124,7 @@ def run_dynamic(scenario_dirs: list[tuple[Path, str]], solvers: list[str], objec
     tasks = [(str(d), name, o, s, mode, tuple(fractions), seed) for d, name in scenario_dirs
              for o in objectives for s in solvers]
     rows: list[dict] = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with worker_pool(max_workers=workers) as pool:
         for done, r in enumerate(pool.map(_run, tasks, chunksize=1), 1):
             rows.extend(r)
             if progress:
@@ -162,17 +161,15 @@ def summarise_dynamic(rows: list[dict], solvers: list[str], objectives: list[str
 
 
 def markdown_dynamic(summary: dict, meta: dict) -> str:
-    from farmroute.benchmark import table_lines
+    from farmroute.benchmark import header_lines, table_lines
 
     what = {"field-increase": ("field increase: phase 1 plans all plots but 1 (2–3 plots) or 2 (4–6 plots), the "
                                "rest are added at T"),
             "vehicle-decrease": ("vehicle decrease: at T every vehicle but two is withdrawn (scenarios with ≥ 3 "
                                  "vehicles)")}[meta["mode"]]
-    lines = [f"# Dynamic benchmark ({meta['mode']}): {meta['set']}, {meta['date']}", "",
-             (f"farmroute {meta['farmroute']}, commit {meta['git_commit']}, {meta['machine']}; wall time "
-              f"{meta['wall_s']:.0f} s"), "",
-             (f"Protocol — {what}. Each solver plans phase 1 and replans phase 2 for its own objective (ga/oga "
-              "100 × 100, ls 1 s per phase). Figures: means of the totals over both phases (transfer distance, "
+    lines = [f"# Dynamic benchmark ({meta['mode']}): {meta['set']}, {meta['date']}", "", *header_lines(meta),
+             (f"Protocol — {what}. Each solver plans phase 1 and replans phase 2 for its own objective (budgets "
+              "above, per phase). Figures: means of the totals over both phases (transfer distance, "
               "makespan on the operation's clock, fuel); runtime = the phase-2 solve."), ""]
     for key, s in summary.items():
         failed = f", {s['errors']} failed runs" if s["errors"] else ""

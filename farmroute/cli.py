@@ -1,12 +1,14 @@
 """The ``farmroute`` command line: parses, calls one library function per command, renders.
 
-Data go to stdout, progress and messages to stderr. Exit codes: 0 ok, 1 failure, 2 bad input.
+Data go to stdout, progress and messages to stderr. Exit codes: 0 ok, 1 failure, 2 bad input,
+130 interrupted (Ctrl-C: one line on stderr saying what was kept, no traceback).
 """
 
 from __future__ import annotations
 
 import functools
 import logging
+import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -15,11 +17,47 @@ from rich.console import Console
 from rich.logging import RichHandler
 from rich.table import Table
 from rich.text import Text
+from typer.core import TyperGroup
 
 from farmroute import __version__
-from farmroute.errors import InputError
+from farmroute.errors import FallbackRefused, InputError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+INTERRUPTED = "interrupted; nothing written"
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C in a command that kept something; the message says what (instead of INTERRUPTED)."""
+
+
+def _report_interrupt(exc: BaseException | None = None) -> None:
+    msg = str(exc) if isinstance(exc, Interrupted) and str(exc) else INTERRUPTED
+    if sys.stderr.isatty():
+        msg = "\r\033[K" + msg  # over the "^C" (or a progress line) on a terminal
+    sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
+
+
+class _Group(TyperGroup):
+    """The app's commands, with Ctrl-C (SIGINT, KeyboardInterrupt) anywhere in one of them turned
+    into one line on stderr and exit code 130. Every output folder is written atomically, so an
+    interrupted command leaves no partial folder (``train`` keeps its last checkpoint: Interrupted)."""
+
+    def make_context(self, *args, **kwargs):  # parsing the options
+        try:
+            return super().make_context(*args, **kwargs)
+        except KeyboardInterrupt as exc:
+            _report_interrupt(exc)
+            raise typer.Exit(130) from None
+
+    def invoke(self, ctx):  # the command itself
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt as exc:
+            _report_interrupt(exc)
+            raise typer.Exit(130) from None
+
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None, cls=_Group,
                   help="Plan multi-vehicle field work from field maps: working lines, entrances, routes.")
 out = Console(soft_wrap=True)
 if not out.is_terminal:  # piped: do not squeeze tables into 80 columns
@@ -49,7 +87,8 @@ def _setup_logging(verbose: bool) -> None:
 
 
 def handles_input_errors(fn):
-    """Turn InputError into one clear message on stderr and exit code 2 (no traceback)."""
+    """Turn InputError into one clear message on stderr and exit code 2 (no traceback); a
+    fallback refused with --no-fallback into one line and exit code 1."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
@@ -57,7 +96,24 @@ def handles_input_errors(fn):
         except InputError as exc:
             err.print(Text("error: ", style="bold red") + Text(str(exc)))
             raise typer.Exit(2) from None
+        except FallbackRefused as exc:
+            err.print(Text("error: ", style="bold red") + Text(f"{exc}; nothing written"))
+            raise typer.Exit(1) from None
     return wrapper
+
+
+NoFallbackOpt = Annotated[bool, typer.Option(
+    "--no-fallback", help="Fail (exit 1) instead of letting another solver plan when the one asked for cannot "
+                          "(jpds → oga, auto → ls, ortools → greedy).")]
+
+
+def _fallback_note(fallback) -> str:
+    """The fallback for a table title: '' when there was none."""
+    if not fallback:
+        return ""
+    if isinstance(fallback, dict):
+        return f" — FALLBACK: {fallback['from']} did not plan ({fallback['reason']}); {fallback['to']} planned"
+    return f" — FALLBACK: {fallback}"
 
 
 def _version(value: bool):
@@ -168,6 +224,7 @@ def plan(
     plot_convergence: Annotated[bool, typer.Option("--plot-convergence", help="Also write convergence.png (best objective per generation/iteration).")] = False,
     formats: Annotated[str, typer.Option("--format", help="Comma-separated: geojson (always), isoxml (taskdata.zip), kml (routes.kml).")] = "geojson",
     basemap: Annotated[Optional[str], typer.Option("--basemap", help="Tiles under map.html, fetched when it is viewed: osm or satellite. Default none.")] = None,
+    no_fallback: NoFallbackOpt = False,
     force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
 ):
     """Plan the fleet's routes for one objective.
@@ -192,7 +249,8 @@ def plan(
     check_output_dir(out_dir, force, (field, fleet))
     with _solver_progress(solver) as progress:
         result = plan_field(field, fleet, objective, solver=solver, seed=seed, time_limit_s=time_limit,
-                            width_m=width, headland_m=headland, source_crs=crs, polish=polish, progress=progress)
+                            width_m=width, headland_m=headland, source_crs=crs, polish=polish, progress=progress,
+                            allow_fallback=not no_fallback)
     summary = write_plan_dir(result, out_dir, force, (field, fleet), plot_convergence=plot_convergence,
                              formats=fmts, basemap=basemap)
     if as_json:
@@ -271,7 +329,8 @@ class _solver_progress:
 def _print_vehicle_table(summary: dict) -> None:
     from farmroute.plan.timeline import format_duration
 
-    t = Table(title=f"Plan — objective {summary['objective']}, solver {summary['solver']}")
+    t = Table(title=f"Plan — objective {summary['objective']}, solver {summary['solver']}"
+                    + _fallback_note(summary.get("fallback")))
     for col in ("vehicle", "lines", "work (km)", "transfer (km)", "time (h:mm)", "fuel (L)"):
         t.add_column(col, justify="left" if col == "vehicle" else "right")
     for v in summary["vehicles"]:
@@ -350,13 +409,16 @@ def replan(
     field: Annotated[Optional[Path], typer.Option("--field", help="The field file the plan was made from (default: the one summary.json names).")] = None,
     fleet: Annotated[Optional[Path], typer.Option("--fleet", help="The fleet file the plan was made from (default: the one summary.json names).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print replan.json instead of the table.")] = False,
+    no_fallback: NoFallbackOpt = False,
     force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
 ):
     """Replan a plan in progress: from a moment on, with vehicles withdrawn or plots added.
 
     Finds where every vehicle is at that moment, keeps what was worked, lets a vehicle inside a
     line finish it, and plans the rest. Writes the phase-2 plan files (summary.json,
-    task_graph.json, routes.geojson, plan.csv), replan.json (both phases) and map.png.
+    task_graph.json, routes.geojson, plots.geojson, plan.csv), replan.json (both phases), map.png and map.html
+    (both phases: what was driven up to that moment in grey, the new routes in the vehicles'
+    colours).
 
     \b
     Example:
@@ -371,7 +433,8 @@ def replan(
     check_output_dir(out_dir, force, (plan_dir / "summary.json", field, fleet, add_plots))
     with _solver_progress(solver or "phase 2") as progress:
         result = replan_fn(plan_dir, at, tuple(remove_vehicle or ()), add_plots, solver=solver, objective=objective,
-                           seed=seed, time_limit_s=time_limit, field=field, fleet=fleet, progress=progress)
+                           seed=seed, time_limit_s=time_limit, field=field, fleet=fleet, progress=progress,
+                           allow_fallback=not no_fallback)
     report = write_replan_dir(result, out_dir, force)
     if as_json:
         typer.echo(json.dumps(report, indent=2))
@@ -386,7 +449,7 @@ def _print_replan_table(report: dict) -> None:
     t = report["t_s"]
     ph2 = report["phase2"]
     table = Table(title=f"Replanned at {format_duration(t)} h ({t:.0f} s) — phase 2: {ph2['solver']}, "
-                        f"objective {ph2['objective']}")
+                        f"objective {ph2['objective']}" + _fallback_note(ph2.get("fallback")))
     for col in ("vehicle", "at T", "new lines", "transfer (km) before / after T", "fuel (L) before / after T",
                 "back at (h:mm)"):
         table.add_column(col, justify="left" if col in ("vehicle", "at T") else "right")
@@ -424,6 +487,7 @@ def compare(
     width: Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")] = None,
     headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print compare.json instead of the table.")] = False,
+    no_fallback: Annotated[bool, typer.Option("--no-fallback", help="A solver that would fall back to another counts as failed.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
 ):
     """Run several solvers on the same task graph and compare them (the papers' table).
@@ -458,7 +522,7 @@ def compare(
     problem = build_problem(field, fleet, width_m=width, headland_m=headland)
     with err.status("comparing solvers…") if err.is_terminal else _nullcontext():
         rows = compare_solvers(problem, objective, names, seed=seed, time_limit_s=time_limit,
-                               progress=lambda name: log.debug("%s done", name))
+                               progress=lambda name: log.debug("%s done", name), allow_fallback=not no_fallback)
     for r in rows:
         if r.error:
             log.warning("solver %s failed: %s", r.solver, r.error)
@@ -496,7 +560,9 @@ def _print_compare_table(rows, objective: str) -> None:
         for c, vals in cols.items():
             text = fmt[c].format(vals[i])
             cells.append(Text(text, style="bold") if abs(vals[i] - best[c]) <= 1e-9 * max(1.0, abs(best[c])) else text)
-        t.add_row(r.solver, *cells)
+        fb = r.plan.fallback
+        label = Text(f"{r.solver} → {fb['to']} (fallback)", style="yellow") if isinstance(fb, dict) else r.solver
+        t.add_row(label, *cells)
     for r in rows:
         if r.evaluation is None:
             t.add_row(r.solver, Text(f"failed: {r.error}", style="red"), "", "", "")
@@ -526,7 +592,6 @@ def generate(
     Example:
       farmroute generate --plots 2-6 --vehicles 2-6 --count 100 --seed 1 --out runs/set-a
     """
-    import shutil
     import time as _time
 
     from farmroute.scenarios.dataset import generate_set
@@ -544,21 +609,11 @@ def generate(
         raise InputError(f"{width} is not a list of working widths", item="--width", fix="give metres, e.g. 12,24")
     spec = ScenarioSpec(parse_range(plots, "--plots", 1, 6), parse_range(vehicles, "--vehicles", 1, 10),
                         widths, depot, source)
-    from farmroute.outputs.atomic import check_output_dir
+    from farmroute.outputs.atomic import atomic_output_dir
 
-    check_output_dir(out_dir, force)
-    tmp = out_dir.parent / f".{out_dir.name}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
     t0 = _time.perf_counter()
-    try:
+    with atomic_output_dir(out_dir, force) as tmp:  # checks --out first; the old folder survives a failure
         manifest = generate_set(tmp, count, seed, spec, workers=workers)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    tmp.rename(out_dir)
     dt = _time.perf_counter() - t0
     lines = [s["lines"] for s in manifest["scenarios"]]
     log.info("wrote %s: %d scenarios (%d–%d lines) in %.1f s (%.1f scenarios/s)", out_dir, count, min(lines),
@@ -571,7 +626,7 @@ def benchmark(
     out_dir: Annotated[Path, typer.Option("--out", help="Output folder (new, or --force).")],
     set_: Annotated[str, typer.Option("--set", help="'test' (the fixed test set) or a folder made by 'farmroute generate'.")] = "test",
     size: Annotated[str, typer.Option("--size", help="quick (25), medium (100), standard (250) or paper (7,500) scenarios of the test set.")] = "quick",
-    solver_names: Annotated[Optional[str], typer.Option("--solvers", help="Comma-separated solver names (default random,ga,oga,ls; with --dynamic oga,ls and jpds if present).")] = None,
+    solver_names: Annotated[Optional[str], typer.Option("--solvers", help="Comma-separated solver names (default random,ga,oga,ls; with --dynamic oga,ls,jpds).")] = None,
     objectives: Annotated[str, typer.Option("--objectives", help="Comma-separated objectives.")] = "distance,time,fuel",
     dynamic: Annotated[Optional[str], typer.Option("--dynamic", help="field-increase or vehicle-decrease: plan, run to --at, replan (the papers' dynamic arrangement).")] = None,
     at: Annotated[Optional[str], typer.Option("--at", help="With --dynamic: when to replan, comma-separated % of the planned makespan (default 50%; vehicle-decrease 50%,25%).")] = None,
@@ -603,7 +658,7 @@ def benchmark(
     if at is not None and dynamic is None:
         raise InputError("--at is for the dynamic benchmark", item="--at", fix="add --dynamic field-increase|vehicle-decrease")
     if solver_names is None:
-        names = (["oga", "ls"] + (["jpds"] if "jpds" in available() else [])) if dynamic else ["random", "ga", "oga", "ls"]
+        names = list(bd.DEFAULT_SOLVERS) if dynamic else list(bm.DEFAULT_SOLVERS)
     else:
         names = list(dict.fromkeys(n.strip() for n in solver_names.split(",") if n.strip()))
     unknown = [n for n in names if n not in available()]
@@ -646,9 +701,18 @@ def benchmark(
             else:
                 rows = bm.run_benchmark(dirs, names, objs, seed=seed, workers=workers, progress=tick)
     wall = _time.perf_counter() - t0
-    meta = bm.metadata(set_name, len({r["scenario"] for r in rows}), seed, wall, names, objs)
+    import shlex
+
+    # the command that reproduces this file (every setting spelled out, defaults included)
+    command = ["farmroute", "benchmark", "--set", str(set_), "--size", size, "--solvers", ",".join(names),
+               "--objectives", ",".join(objs), "--seed", str(seed), "--workers", str(workers), "--out", str(out_dir)]
+    if dynamic:
+        command[2:2] = ["--dynamic", dynamic, "--at", ",".join(f"{100 * f:g}%" for f in fractions)]
+    meta = bm.metadata(set_name, len({r["scenario"] for r in rows}), seed, wall, names, objs,
+                       command=shlex.join(command))
+    who = ["planned_by", "fallback", "checkpoint", "checkpoint_sha256"]  # who planned each row, and why
     fields = ["scenario", "plots", "vehicles", "lines", "objective", "solver", "distance_m", "time_s", "fuel_l",
-              "runtime_s"]
+              "runtime_s", *who]
     if dynamic:
         meta.update(mode=dynamic, at=list(fractions))
         summary = bd.summarise_dynamic(rows, names, objs, fractions)
@@ -656,16 +720,19 @@ def benchmark(
         doc = {"schema": "farmroute.benchmark.dynamic/1", "meta": meta, "summary": summary, "runs": rows}
         chart = next((s for s in summary.values() if s["table"]), None)
         fields = ["scenario", "plots", "vehicles", "lines_phase1", "added_lines", "objective", "solver", "at",
-                  "distance_m", "time_s", "fuel_l", "runtime_s", "error"]
+                  "distance_m", "time_s", "fuel_l", "runtime_s", *who, "error"]
         for r in rows:
-            for k in ("lines_phase1", "added_lines"):
+            for k in ("lines_phase1", "added_lines", *who):
                 r.setdefault(k, "")
     else:
         summary = bm.summarise(rows, names, objs)
         md = bm.markdown(summary, meta)
         doc = {"schema": "farmroute.benchmark/1", "meta": meta, "summary": summary, "runs": rows}
         chart = summary
-    _write_benchmark_dir(out_dir, md, doc, rows, fields, chart, objs)
+    _write_benchmark_dir(out_dir, md, doc, rows, fields, chart, objs, force)
+    for name, n in bm.fallback_count(rows).items():
+        log.warning("solver %s fell back on %d of %d runs (marked † in benchmark.md; each reason in benchmark.json)",
+                    name, n, sum(1 for r in rows if r["solver"] == name))
     out.print(md)
     log.info("wrote %s: benchmark.md, benchmark.csv, benchmark.json, benchmark.png (%.0f s)", out_dir, wall)
 
@@ -686,27 +753,26 @@ def _fractions(text: str) -> tuple[float, ...]:
     return tuple(dict.fromkeys(fracs))
 
 
-def _write_benchmark_dir(out_dir: Path, md: str, doc: dict, rows: list[dict], fields: list[str], chart, objs) -> None:
+def _write_benchmark_dir(out_dir: Path, md: str, doc: dict, rows: list[dict], fields: list[str], chart, objs,
+                         force: bool) -> None:
+    """Write benchmark.md/.json/.csv/.png through the atomic writer: a new folder replaces
+    ``out_dir`` only once complete (``force`` as given on the command line); on any failure the
+    old folder is left as it was and no temporary folder remains."""
     import csv
     import json
-    import shutil
 
     from farmroute import benchmark as bm
+    from farmroute.outputs.atomic import atomic_output_dir
 
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    tmp_out = out_dir.parent / f".{out_dir.name}.tmp"
-    shutil.rmtree(tmp_out, ignore_errors=True)
-    tmp_out.mkdir(parents=True)
-    (tmp_out / "benchmark.md").write_text(md, encoding="utf-8")
-    (tmp_out / "benchmark.json").write_text(json.dumps(doc, indent=1) + "\n")
-    with open(tmp_out / "benchmark.csv", "w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    if chart is not None:
-        bm.bar_chart(tmp_out / "benchmark.png", chart, objs)
-    tmp_out.rename(out_dir)
+    with atomic_output_dir(out_dir, force) as tmp_out:
+        (tmp_out / "benchmark.md").write_text(md, encoding="utf-8")
+        (tmp_out / "benchmark.json").write_text(json.dumps(doc, indent=1) + "\n")
+        with open(tmp_out / "benchmark.csv", "w", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+        if chart is not None:
+            bm.bar_chart(tmp_out / "benchmark.png", chart, objs)
 
 
 @app.command()
@@ -724,6 +790,8 @@ def train(
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON with 'train' and 'model' sections.")] = None,
 ):
     """Train JPDS-NN: node-clustering pre-training, then PPO (resumable, checkpoints every few minutes).
+
+    Ctrl-C stops it and keeps the last checkpoint (continue with --resume).
 
     \b
     Example:
@@ -757,7 +825,7 @@ def train(
         raise InputError("no training budget", item="--hours/--steps", fix="give --hours H or --steps N")
     for p in [*data, *(val or [])]:
         if not (p / "dataset.npz").is_file() and not (p.is_file() and p.suffix == ".npz"):
-            raise InputError(f"{p}: not a scenario set (no dataset.npz)", path=str(p),
+            raise InputError("not a scenario set (no dataset.npz)", path=str(p),
                              fix="create one with 'farmroute generate --out DIR'")
     cfg_doc = None
     if config is not None:
@@ -766,7 +834,7 @@ def train(
         except (OSError, yaml.YAMLError) as exc:
             raise InputError(f"cannot read the training config: {exc}", path=str(config), fix="give a YAML/JSON file") from None
     if resume is None and (out_dir / "checkpoint.pt").exists():
-        raise InputError(f"{out_dir} already holds a training run", path=str(out_dir),
+        raise InputError("already holds a training run", path=str(out_dir),
                          fix=f"continue it with --resume {out_dir / 'checkpoint.pt'}, or choose another --out")
     try:
         tr = trainer_from(objective, data, val or [], out_dir, seed=seed, config=cfg_doc, steps=steps, hours=hours,
@@ -794,7 +862,15 @@ def train(
         else:
             log.info(msg)
 
-    state = tr.run(progress)
+    try:
+        state = tr.run(progress)
+    except KeyboardInterrupt:  # checkpoints are written atomically: the last complete one survives
+        ckpt = out_dir / "checkpoint.pt"
+        if ckpt.is_file():
+            raise Interrupted(f"interrupted; the last checkpoint is kept in {ckpt} (continue with --resume {ckpt})") from None
+        kept = [n for n in ("config.json", "train_log.csv") if (out_dir / n).is_file()]
+        raise Interrupted(f"interrupted before the first checkpoint; {out_dir} holds only {' and '.join(kept)}"
+                          if kept else INTERRUPTED) from None
     out.print(f"trained {state.step} PPO steps ({state.instances} instances, {state.pretrain_step} pre-training steps) "
               f"in {state.wall_s / 60:.1f} min; validation {tr.state.last_val}")
     log.info("wrote %s: checkpoint.pt, model.pt, train_log.csv, config.json", out_dir)
@@ -829,5 +905,16 @@ def solvers():
         typer.echo(f"{name:12s} {info.description}")
 
 
+def run() -> None:
+    """``app()`` for the console script (``farmroute.__main__.main``) and ``python -m farmroute.cli``:
+    a Ctrl-C while typer builds the commands is also reported as one line, exit code 130 (in a
+    command or while parsing, ``_Group`` does it, under CliRunner too)."""
+    try:
+        app()
+    except KeyboardInterrupt as exc:
+        _report_interrupt(exc)
+        sys.exit(130)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    app()
+    run()

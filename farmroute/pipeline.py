@@ -53,15 +53,17 @@ def default_time_limit(solver: str) -> float:
 
 
 def run_solver(graph, objective: str, solver: str, seed: int, time_limit_s: float | None, progress=None,
-               fixed_first: dict | None = None) -> Plan:
+               fixed_first: dict | None = None, allow_fallback: bool = True) -> Plan:
     """One solver run; a missing optional dependency or an unsupported request becomes a clear
-    input error."""
+    input error. With ``allow_fallback=False`` a solver that cannot plan raises
+    :class:`farmroute.solvers.FallbackRefused` instead of handing over."""
     from farmroute.solvers import UnsupportedSolver
     from farmroute.solvers.ortools_solver import OrToolsMissing
 
     stop = MaxRuntime(time_limit_s if time_limit_s is not None else default_time_limit(solver))
     try:
-        return solve(graph, objective, stop=stop, seed=seed, solver=solver, progress=progress, fixed_first=fixed_first)
+        return solve(graph, objective, stop=stop, seed=seed, solver=solver, progress=progress, fixed_first=fixed_first,
+                     allow_fallback=allow_fallback)
     except OrToolsMissing as exc:
         raise InputError(str(exc), item=f"--solver {solver}", fix="install the extra or choose another solver") from None
     except UnsupportedSolver as exc:
@@ -70,10 +72,11 @@ def run_solver(graph, objective: str, solver: str, seed: int, time_limit_s: floa
 
 def plan_field(field: str | Path, fleet: str | Path, objective: str, solver: str = "auto", seed: int = 0,
                time_limit_s: float | None = None, width_m: float | None = None, headland_m: float | None = None,
-               source_crs: str | None = None, polish: bool = False, progress=None) -> PlanResult:
+               source_crs: str | None = None, polish: bool = False, progress=None,
+               allow_fallback: bool = True) -> PlanResult:
     check_plan_options(objective, solver, time_limit_s)
     problem = build_problem(field, fleet, width_m=width_m, headland_m=headland_m, source_crs=source_crs)
-    plan = run_solver(problem.graph, objective, solver, seed, time_limit_s, progress)
+    plan = run_solver(problem.graph, objective, solver, seed, time_limit_s, progress, allow_fallback=allow_fallback)
     if polish:
         from farmroute.plan.plan import validate
         from farmroute.solvers.ls import polish as ls_polish
@@ -99,12 +102,18 @@ class CompareRow:
 
 
 def compare_solvers(problem: Problem, objective: str, solvers: list[str], seed: int = 0,
-                    time_limit_s: float | None = None, progress=None) -> list[CompareRow]:
-    """Run each solver on the same task graph; a failing solver is reported, the others run."""
+                    time_limit_s: float | None = None, progress=None, allow_fallback: bool = True) -> list[CompareRow]:
+    """Run each solver on the same task graph; a failing solver is reported, the others run.
+    With ``allow_fallback=False`` a solver that would fall back counts as failed."""
+    from farmroute.solvers import FallbackRefused
+
     rows = []
     for name in solvers:
         try:
-            plan = run_solver(problem.graph, objective, name, seed, time_limit_s)
+            plan = run_solver(problem.graph, objective, name, seed, time_limit_s, allow_fallback=allow_fallback)
+        except FallbackRefused as exc:
+            rows.append(CompareRow(name, None, None, 0.0, str(exc)))
+            continue
         except InputError as exc:
             rows.append(CompareRow(name, None, None, 0.0, exc.reason))
             continue
@@ -212,12 +221,15 @@ def write_compare_dir(problem: Problem, objective: str, rows: list[CompareRow], 
         write_json(tmp / "compare.json", doc)
         with open(tmp / "compare.csv", "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
-            w.writerow(["solver", "transfer_distance_m", "makespan_s", "fuel_l", "runtime_s", "error"])
+            w.writerow(["solver", "planned_by", "transfer_distance_m", "makespan_s", "fuel_l", "runtime_s", "fallback",
+                        "error"])
             for r in rows:
                 ev = r.evaluation
-                w.writerow([r.solver, *(("", "", "") if ev is None else
-                                        (f"{ev.distance_m:.3f}", f"{ev.makespan_s:.3f}", f"{ev.total_fuel_l:.5f}")),
-                            f"{r.runtime_s:.4f}", r.error or ""])
+                fb = r.plan.fallback if r.plan is not None else None
+                w.writerow([r.solver, r.plan.planned_by if r.plan is not None else "",
+                            *(("", "", "") if ev is None else
+                              (f"{ev.distance_m:.3f}", f"{ev.makespan_s:.3f}", f"{ev.total_fuel_l:.5f}")),
+                            f"{r.runtime_s:.4f}", fb["reason"] if isinstance(fb, dict) else (fb or ""), r.error or ""])
         ok = [r for r in rows if r.plan is not None]
         if ok:
             save_compare_map(tmp / "compare.png", problem.model.active_plots,
@@ -326,7 +338,7 @@ def _recorded_inputs(pdir, field: str | Path | None, fleet: str | Path | None) -
 def replan(plan_dir: str | Path, at: str, remove: tuple[str, ...] = (), add_plots: str | Path | None = None,
            solver: str | None = None, objective: str | None = None, seed: int = 0,
            time_limit_s: float | None = None, field: str | Path | None = None, fleet: str | Path | None = None,
-           progress=None) -> ReplanResult:
+           progress=None, allow_fallback: bool = True) -> ReplanResult:
     """Replan a written plan at moment ``at`` (``50%``, ``2h15m``, …): vehicles withdrawn, plots
     added; the phase-2 plan with the chosen solver and the figures over both phases."""
     from farmroute.io.fields import read_field_file
@@ -368,7 +380,7 @@ def replan(plan_dir: str | Path, at: str, remove: tuple[str, ...] = (), add_plot
                     rec.get("headland_m"))
     p2 = build_phase2(phase1, t_s, remove, added)
     plan2 = solve_phase2(p2, lambda g, ff: run_solver(g, objective, solver, seed, time_limit_s, progress,
-                                                      fixed_first=ff))
+                                                      fixed_first=ff, allow_fallback=allow_fallback))
     plan2 = plan2.with_meta(objective=objective, solver=plan2.solver if plan2.solver != "none" else solver)
     validate(p2.graph, plan2)
     ev2 = evaluate(p2.graph, plan2)
@@ -387,10 +399,16 @@ def default_replan_dir(plan_dir: str | Path) -> Path:
 
 def write_replan_dir(result: ReplanResult, out: str | Path, force: bool) -> dict:
     """The same files as a plan (for phase 2; routes on the operation's clock) plus replan.json
-    and a map of both phases."""
+    and maps of both phases: map.png and map.html (phase 1, driven up to T, in grey; phase 2 per
+    vehicle in its colour)."""
     import os
 
+    import numpy as np
+
+    from farmroute.outputs.lines_geojson import plots_feature_collection
+    from farmroute.plan.timeline import format_duration
     from farmroute.plotting.replan_map import save_replan_map
+    from farmroute.plotting.web_map import save_web_map
 
     graph = result.phase2.graph
     used = result.inputs
@@ -409,11 +427,41 @@ def write_replan_dir(result: ReplanResult, out: str | Path, force: bool) -> dict
     report["inputs"] = {"plan_dir": rel(result.plan_dir), "field": rel(used["field"]), "fleet": rel(used["fleet"]),
                         "added_plots": rel(used["added_plots"]) if used["added_plots"] else None, "at": used["at"]}
     inputs = tuple(x for x in (used["field"], used["fleet"], used["added_plots"]) if x) + (result.plan_dir / "summary.json",)
+    p1, p2 = result.phase1, result.phase2
+    routes_fc = routes_feature_collection(graph, result.timeline)
+    # map.html: phase 1 is what was driven up to T (on the plan's graph, as map.png draws it)
+    phase1_fc = routes_feature_collection(p1.graph, p1.timeline.until(p2.t_s))
+    farm = farm_name(used["field"])
+    plots_fc = {"type": "FeatureCollection", "name": farm, **plots_feature_collection(p2.model)}
+
+    def line_ends(g, lines):
+        e = np.round(np.asarray(g.entrances_lonlat, dtype=float), 7)
+        return [(g.line_ids[i], k, float(e[i, k, 0]), float(e[i, k, 1])) for i in lines for k in (0, 1)]
+
+    # every line of the field: the plan's and the added ones (not the phase-2 rests of lines cut at T)
+    entrances = line_ends(p1.graph, range(len(p1.graph.line_ids))) + line_ends(
+        graph, [i for i, kind in enumerate(p2.kind) if kind == "added"])
+    changes = []
+    if report["changes"]["removed_vehicles"]:
+        changes.append("withdrawn " + ", ".join(report["changes"]["removed_vehicles"]))
+    if report["changes"]["added_plots"]:
+        changes.append("added plots " + ", ".join(report["changes"]["added_plots"]))
+    frac = report.get("t_fraction_of_planned_makespan")
+    tot = report["total"]
+    title = (f"{farm}: replanned at {format_duration(p2.t_s)} h"
+             f"{f' ({100 * frac:.0f}% of the plan)' if frac is not None else ''}"
+             f"{'; ' + '; '.join(changes) if changes else ''} — phase 2: {report['phase2']['solver']}, "
+             f"objective {report['phase2']['objective']} — both phases: transfer "
+             f"{tot['transfer_distance_m'] / 1000:.2f} km, makespan {tot['makespan_s'] / 3600:.2f} h, "
+             f"fuel {tot['fuel_l']:.1f} L")
     with atomic_output_dir(out, force, inputs) as tmp:
         write_json(tmp / "summary.json", summary)
         write_json(tmp / "task_graph.json", graph.to_json_dict(), compact=True)
-        write_json(tmp / "routes.geojson", routes_feature_collection(graph, result.timeline), compact=True)
+        write_json(tmp / "routes.geojson", routes_fc, compact=True)
+        write_json(tmp / "plots.geojson", plots_fc, compact=True)  # as plan's: 'export' reads it
         write_plan_csv(tmp / "plan.csv", graph, result.timeline)
         write_json(tmp / "replan.json", report)
         save_replan_map(tmp / "map.png", result, report)
+        save_web_map(tmp / "map.html", plots_fc, routes_fc, summary["vehicles"], entrances, title,
+                     phase1_routes_fc=phase1_fc)
     return report

@@ -71,6 +71,42 @@ def write_fleet(path: Path, width=12.0, headland=None, radius=0.0, vehicles=None
     return path
 
 
+def tree(path: Path) -> dict | None:
+    """What is at ``path``: every file under it (relative name -> bytes; ``""`` for a file),
+    or None where nothing is there. Compare before and after a refused command."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    if path.is_file():
+        return {"": path.read_bytes()}
+    return {p.relative_to(path).as_posix(): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def assert_refused(result, out: Path, *needles: str, before: dict | None = None) -> str:
+    """Bad input refused: exit code 2, one message on stderr holding every needle (whitespace
+    collapsed, so that wrapped lines match), no traceback, nothing on stdout, and nothing
+    written: ``out`` does not exist afterwards or, where it existed (pass ``before=tree(out)``),
+    holds exactly the same files, and no half-written ``.<name>.*`` sibling is left.
+
+    ``result``: a CliRunner result or a subprocess.CompletedProcess. Returns the message."""
+    code = result.exit_code if hasattr(result, "exit_code") else result.returncode
+    stderr, stdout = result.stderr or "", result.stdout or ""
+    exc = getattr(result, "exception", None)
+    assert code == 2, (code, stdout, stderr, exc)
+    assert exc is None or isinstance(exc, SystemExit), repr(exc)  # CliRunner keeps a crash here
+    assert "Traceback" not in stderr + stdout
+    assert not stdout.strip(), stdout
+    msg = " ".join(stderr.split())
+    for n in needles:
+        assert n in msg, (n, msg)
+    out = Path(out)
+    assert tree(out) == before, f"{out} was written"
+    if out.parent.is_dir():
+        left = [p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
+        assert not left, left
+    return msg
+
+
 @pytest.fixture(scope="session")
 def dk_problem():
     from farmroute.problem.build import build_problem

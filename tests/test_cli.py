@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from farmroute import __version__
 from farmroute.cli import app
 from farmroute.problem.task_graph import SCHEMA, TaskGraph
-from tests.conftest import SAMPLES, to_lonlat, write_field, write_fleet
+from tests.conftest import SAMPLES, assert_refused, to_local, to_lonlat, tree, write_field, write_fleet
 
 runner = CliRunner()
 
@@ -74,15 +74,10 @@ def test_console_script_runs(tmp_path):
 
 # ---------------------------------------------------------------- bad input
 
-def assert_bad(result, *needles, out=None):
-    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr, result.exception)
-    msg = " ".join(result.stderr.split())
-    assert "Traceback" not in result.stderr
-    for n in needles:
-        assert n in msg, (n, msg)
-    if out is not None:
-        assert not out.exists()
-        assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
+def assert_bad(result, *needles, out, before=None):
+    """Exit 2, every needle in the one message on stderr, no traceback, nothing written to
+    ``out`` (see tests.conftest.assert_refused)."""
+    return assert_refused(result, out, *needles, before=before)
 
 
 @pytest.fixture()
@@ -104,7 +99,8 @@ def test_not_json(tmp_path, fleet):
 def test_not_geojson(tmp_path, fleet):
     f = tmp_path / "bad.geojson"
     f.write_text('{"hello": 1}')
-    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "bad.geojson", "not GeoJSON", "FeatureCollection")
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "bad.geojson", "not GeoJSON", "FeatureCollection",
+               out=tmp_path / "o")
 
 
 def test_no_polygon(tmp_path, fleet):
@@ -112,7 +108,8 @@ def test_no_polygon(tmp_path, fleet):
     f.write_text(json.dumps({"type": "FeatureCollection", "features": [
         {"type": "Feature", "properties": {"role": "depot"},
          "geometry": {"type": "Point", "coordinates": to_lonlat([(0, 0)])[0]}}]}))
-    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "pts.geojson", "no plot polygons")
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "pts.geojson", "no plot polygons",
+               out=tmp_path / "o")
 
 
 def test_projected_coordinates_without_crs(tmp_path, fleet):
@@ -157,7 +154,8 @@ def test_small_plot_is_skipped_with_warning_and_error_if_nothing_left(tmp_path, 
 def test_hole_touching_boundary(tmp_path, fleet):
     poly = Polygon(box(0, 0, 400, 300).exterior.coords, [[(0, 100), (100, 150), (100, 100), (0, 100)]])
     f = write_field(tmp_path / "hole.geojson", {"A": poly})
-    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "hole.geojson", "(A)", "hole 1 touches")
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "hole.geojson", "(A)", "hole 1 touches",
+               out=tmp_path / "o")
 
 
 @pytest.mark.parametrize("change, needles", [
@@ -184,51 +182,82 @@ def test_bad_fleet(tmp_path, field, change, needles):
 def test_fleet_not_yaml(tmp_path, field):
     path = tmp_path / "fleet.yaml"
     path.write_text("operation: [unclosed")
-    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "fleet.yaml", "not valid YAML")
+    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "fleet.yaml", "not valid YAML",
+               out=tmp_path / "o")
 
 
 def test_depot_inside_working_area(tmp_path, field):
     fleet = write_fleet(tmp_path / "fleet.yaml", width=12, depot=(200, 150))
-    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o"), "depot", "inside the working area of plot A",
-               out=tmp_path / "o")
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o"), "fleet.yaml", "the depot",
+               "inside the working area of plot A", out=tmp_path / "o")
 
 
 def test_depot_from_field_file_is_used(tmp_path):
-    f = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300)}, depot=(-40, -40))
+    """The fleet file names no depot: the field file's depot point is where every vehicle starts
+    and ends, in the task graph, in lines.geojson and in the plan's routes."""
+    depot = np.array([-40.0, -40.0])
+    f = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300)}, depot=tuple(depot))
     fleet = write_fleet(tmp_path / "fleet.yaml", width=12)
+    assert "depot" not in fleet.read_text()
     r = run("lines", f, fleet, "--out", tmp_path / "o")
     assert r.exit_code == 0, r.stderr
+    near = dict(atol=0.05)  # m: the files round lon/lat to 1e-7° (about 1 cm)
+    tg = json.loads((tmp_path / "o" / "task_graph.json").read_text())
+    assert len(tg["vehicles"]) == 2
+    for v in tg["vehicles"]:
+        np.testing.assert_allclose(to_local(v["start_lonlat"])[0], depot, **near)
+        np.testing.assert_allclose(to_local(v["end_lonlat"])[0], depot, **near)
+    feats = json.loads((tmp_path / "o" / "lines.geojson").read_text())["features"]
+    [dp] = [x for x in feats if x["properties"]["kind"] == "depot"]
+    np.testing.assert_allclose(to_local(dp["geometry"]["coordinates"])[0], depot, **near)
+    # the plan: each vehicle's first transfer leaves the depot, its last one returns there
+    r = run("plan", f, fleet, "--solver", "greedy", "--out", tmp_path / "p")
+    assert r.exit_code == 0, r.stderr
+    routes = json.loads((tmp_path / "p" / "routes.geojson").read_text())["features"]
+    for name in ("T1", "T2"):
+        segs = sorted((x for x in routes if x["properties"]["vehicle"] == name), key=lambda x: x["properties"]["seq"])
+        assert any(s["properties"]["kind"] == "work" for s in segs), name
+        assert segs[0]["properties"]["kind"] == segs[-1]["properties"]["kind"] == "transfer"
+        np.testing.assert_allclose(to_local(segs[0]["geometry"]["coordinates"][0])[0], depot, **near)
+        np.testing.assert_allclose(to_local(segs[-1]["geometry"]["coordinates"][-1])[0], depot, **near)
 
 
 @pytest.mark.parametrize("flag", ["--width", "--headland"])
 @pytest.mark.parametrize("value", ["0", "-3"])
 def test_non_positive_widths(tmp_path, field, fleet, flag, value):
-    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", flag, value), flag, "must be > 0",
-               out=tmp_path / "o")
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", flag, value), flag,
+               f"must be > 0 (got {value})", out=tmp_path / "o")
 
 
 def test_output_exists_needs_force_and_force_never_deletes_foreign_files(tmp_path, field, fleet, monkeypatch):
     out = tmp_path / "o"
     assert run("lines", field, fleet, "--out", out).exit_code == 0
     before = (out / "task_graph.json").stat().st_mtime_ns
-    assert_bad(run("lines", field, fleet, "--out", out), "output folder already exists", "--force")
+    snap = tree(out)
+    assert_bad(run("lines", field, fleet, "--out", out), str(out), "output folder already exists", "--force",
+               out=out, before=snap)
     assert (out / "task_graph.json").stat().st_mtime_ns == before
     r = run("lines", field, fleet, "--out", out, "--force")  # a farmroute folder: replaced
     assert r.exit_code == 0, r.stderr
     (out / "mine.txt").write_text("keep me")
-    assert_bad(run("lines", field, fleet, "--out", out, "--force"), "would delete files farmroute did not write",
-               "mine.txt")
+    snap = tree(out)
+    assert_bad(run("lines", field, fleet, "--out", out, "--force"), str(out),
+               "would delete files farmroute did not write", "mine.txt", out=out, before=snap)
     assert (out / "mine.txt").read_text() == "keep me"
     # the folder holding the inputs, and the current folder, are never replaced
-    assert_bad(run("lines", field, fleet, "--out", tmp_path, "--force"), "holds the input file field.geojson")
+    snap = tree(tmp_path)
+    assert_bad(run("lines", field, fleet, "--out", tmp_path, "--force"), "holds the input file field.geojson",
+               out=tmp_path, before=snap)
     monkeypatch.chdir(out)
-    assert_bad(run("lines", field, fleet, "--out", ".", "--force"), "current folder")
+    snap = tree(out)
+    assert_bad(run("lines", field, fleet, "--out", ".", "--force"), "current folder", out=out, before=snap)
     assert (out / "mine.txt").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
 def test_missing_file(tmp_path, fleet):
-    assert_bad(run("lines", tmp_path / "nope.geojson", fleet, "--out", tmp_path / "o"), "nope.geojson", "no such file")
+    assert_bad(run("lines", tmp_path / "nope.geojson", fleet, "--out", tmp_path / "o"), "nope.geojson", "no such file",
+               out=tmp_path / "o")
 
 
 def test_null_role_polygon_is_a_plot(tmp_path, fleet):
@@ -247,7 +276,7 @@ def test_swapped_lonlat_depot_is_refused(tmp_path, field):
     doc["depot"] = [lat, lon]
     fleet.write_text(__import__("yaml").safe_dump(doc))
     assert_bad(run("lines", field, fleet, "--out", tmp_path / "o"), "fleet.yaml", "the depot", "km from the nearest plot",
-               "longitude first")
+               "longitude first", out=tmp_path / "o")
 
 
 def test_vehicle_start_inside_a_field_names_the_vehicle(tmp_path, field):
@@ -255,24 +284,26 @@ def test_vehicle_start_inside_a_field_names_the_vehicle(tmp_path, field):
                  "transfer_fuel_lph": 20, "start": to_lonlat([(200, 150)])[0]}]
     fleet = write_fleet(tmp_path / "fleet.yaml", width=12, depot=(-50, -50), vehicles=vehicles)
     assert_bad(run("lines", field, fleet, "--out", tmp_path / "o"), "fleet.yaml", "vehicle 'T9'", "vehicles[0].start",
-               "inside the working area of plot A")
+               "inside the working area of plot A", out=tmp_path / "o")
 
 
 def test_crs_option_on_lonlat_data_is_refused(tmp_path, field, fleet):
-    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", "--crs", "EPSG:25832"), "--crs", "look like WGS84")
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", "--crs", "EPSG:25832"), "field.geojson", "--crs",
+               "look like WGS84", "EPSG:25832", out=tmp_path / "o")
 
 
 def test_swath_angle_out_of_range(tmp_path, fleet):
     f = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300)}, props={"A": {"swath_angle_deg": 400}})
-    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "swath_angle_deg=400", "bearing")
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "f.geojson", "feature 0 (A)", "swath_angle_deg=400",
+               "bearing", out=tmp_path / "o")
 
 
 def test_misspelled_required_key_is_named(tmp_path, field):
     path = tmp_path / "fleet.yaml"
     path.write_text("operation: {working_widht_m: 12}\ndepot: [9.9, 57.0]\nvehicles:\n"
                     "  - {name: A, work_speed_kmh: 8, transfer_speed_kmh: 20, work_fuel_lph: 30, transfer_fuel_lph: 20}\n")
-    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "unknown key 'working_widht_m'",
-               "did you mean 'working_width_m'")
+    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "fleet.yaml", "operation",
+               "unknown key 'working_widht_m'", "did you mean 'working_width_m'", out=tmp_path / "o")
 
 
 def test_bracketed_plot_names_survive_the_table(tmp_path, fleet):
@@ -281,13 +312,16 @@ def test_bracketed_plot_names_survive_the_table(tmp_path, fleet):
     assert r.exit_code == 0 and "Achter [oost]" in r.stdout
 
 
-@pytest.mark.parametrize("doc", ['{"type": "FeatureCollection"}', '{"type": "FeatureCollection", "features": [1, 2]}',
-                                 '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": [1]}]}'])
-def test_malformed_feature_collections(tmp_path, fleet, doc):
+@pytest.mark.parametrize("doc, needles", [
+    ('{"type": "FeatureCollection"}', ["'features' is missing or not a list"]),
+    ('{"type": "FeatureCollection", "features": [1, 2]}', ["feature 0", "is not a GeoJSON Feature"]),
+    ('{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": [1]}]}',
+     ["feature 0", "is not a GeoJSON Feature"]),
+])
+def test_malformed_feature_collections(tmp_path, fleet, doc, needles):
     f = tmp_path / "bad.geojson"
     f.write_text(doc)
-    r = run("lines", f, fleet, "--out", tmp_path / "o")
-    assert r.exit_code == 2 and "Traceback" not in r.stderr and "bad.geojson" in r.stderr
+    assert_bad(run("lines", f, fleet, "--out", tmp_path / "o"), "bad.geojson", *needles, "Fix:", out=tmp_path / "o")
 
 
 @pytest.mark.parametrize("key, value", [("turning_radius_m", ".inf"), ("working_width_m", ".nan"),
@@ -297,13 +331,40 @@ def test_non_finite_fleet_numbers(tmp_path, field, key, value):
     path.write_text(f"operation: {{working_width_m: 12, {key}: {value}}}\ndepot: {to_lonlat([(-50, -50)])[0]}\n"
                     "vehicles:\n  - {name: A, work_speed_kmh: 8, transfer_speed_kmh: 20, work_fuel_lph: 30, "
                     "transfer_fuel_lph: 20}\n")
-    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "fleet.yaml", key)
+    assert_bad(run("lines", field, path, "--out", tmp_path / "o"), "fleet.yaml", f"operation.{key}", "finite number",
+               out=tmp_path / "o")
 
 
-@pytest.mark.parametrize("flag, value", [("--width", "nan"), ("--headland", "inf"), ("--width", "0.001")])
-def test_non_finite_or_absurd_widths(tmp_path, field, fleet, flag, value):
-    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", flag, value))
+@pytest.mark.parametrize("flag, value, needles", [
+    ("--width", "nan", ["--width", "must be a finite number (got nan)"]),
+    ("--headland", "inf", ["--headland", "must be a finite number (got inf)"]),
+    ("--width", "0.001", ["field.geojson", "plot A", "working width of 0.001 m gives", "passes", "in metres"]),
+])
+def test_non_finite_or_absurd_widths(tmp_path, field, fleet, flag, value, needles):
+    assert_bad(run("lines", field, fleet, "--out", tmp_path / "o", flag, value), *needles, out=tmp_path / "o")
 
 
 def test_swapped_arguments_are_named(tmp_path, field):
-    assert_bad(run("lines", field, field, "--out", tmp_path / "o"), "GeoJSON field file, not a fleet file")
+    assert_bad(run("lines", field, field, "--out", tmp_path / "o"), "field.geojson",
+               "GeoJSON field file, not a fleet file", out=tmp_path / "o")
+
+
+# ---------------------------------------------------------------- failure (exit 1)
+
+def test_compare_exits_1_and_writes_nothing_when_no_solver_plans(tmp_path, monkeypatch):
+    import farmroute.pipeline
+
+    def broken(graph, objective, solver, *a, **kw):
+        raise RuntimeError(f"{solver} is broken")
+    monkeypatch.setattr(farmroute.pipeline, "run_solver", broken)
+    out = tmp_path / "c"
+    r = run("compare", SAMPLES / "synthetic" / "fields.geojson", SAMPLES / "synthetic" / "fleet.yaml",
+            "--solvers", "greedy,random", "--out", out)
+    assert r.exit_code == 1, (r.exit_code, r.stdout, r.stderr, r.exception)
+    assert isinstance(r.exception, SystemExit) and "Traceback" not in r.stderr + r.stdout
+    msg = " ".join(r.stderr.split())
+    assert "error: no solver produced a plan; nothing written" in msg
+    for name in ("greedy", "random"):  # each failure is named
+        assert f"solver {name} failed: RuntimeError: {name} is broken" in msg
+    assert not r.stdout.strip()  # no table
+    assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".c.")]

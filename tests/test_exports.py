@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 from farmroute.cli import app
 from farmroute.io.fields import read_field_file
 from farmroute.problem.build import build_problem
-from tests.conftest import SAMPLES, to_lonlat, write_field, write_fleet
+from tests.conftest import SAMPLES, assert_refused, to_lonlat, tree, write_field, write_fleet
 
 runner = CliRunner()
 KML = "{http://www.opengis.net/kml/2.2}"
@@ -240,11 +240,7 @@ def _bad(tmp_path, name: str, content: bytes | None, zipped: str | None = None):
         path.write_bytes(content)
     out = tmp_path / "out"
     r = run("plan", path, write_fleet(tmp_path / "fleet.yaml", width=12, depot=(-30, -30)), "--out", out)
-    assert r.exit_code == 2, r.output
-    assert "Traceback" not in r.output and not out.exists()
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
-    assert str(path) in r.stderr and "Fix:" in r.stderr
-    return r.stderr
+    return assert_refused(r, out, str(path), "Fix:")
 
 
 def test_bad_isoxml_is_a_clear_error(tmp_path):
@@ -262,7 +258,7 @@ def test_bad_isoxml_is_a_clear_error(tmp_path):
     assert "not ISOXML" in msg
     (tmp_path / "TASKDATA").mkdir()
     r = run("plan", tmp_path / "TASKDATA", tmp_path / "fleet.yaml", "--out", tmp_path / "o2")
-    assert r.exit_code == 2 and "holds no TASKDATA.XML" in r.stderr
+    assert_refused(r, tmp_path / "o2", str(tmp_path / "TASKDATA"), "holds no TASKDATA.XML")
 
 
 # ------------------------------------------------------------------ KML out and in
@@ -393,8 +389,9 @@ def test_export_existing_plan_folder(dk_plan, tmp_path):
     assert (plan / "routes.kml").read_bytes() == (dk_plan / "routes.kml").read_bytes()
     # nothing replaced without --force; nothing half-written
     before = (plan / "taskdata.zip").stat().st_mtime_ns
+    snap = tree(plan)
     r = run("export", plan, "--format", "isoxml")
-    assert r.exit_code == 2 and "already exist" in r.stderr and "--force" in r.stderr
+    assert_refused(r, plan, "taskdata.zip", "already exist", "--force", before=snap)
     assert (plan / "taskdata.zip").stat().st_mtime_ns == before
     assert run("export", plan, "--format", "isoxml", "--force").exit_code == 0
     assert not [p for p in plan.iterdir() if p.name.startswith(".")]
@@ -403,10 +400,10 @@ def test_export_existing_plan_folder(dk_plan, tmp_path):
     assert r.exit_code == 0, r.stderr
     assert sorted(p.name for p in (tmp_path / "usb").iterdir()) == ["map.html", "routes.kml"]
     # bad formats and old plan folders
-    r = run("export", plan, "--format", "shp")
-    assert r.exit_code == 2 and "--format" in r.stderr
+    snap = tree(plan)
+    assert_refused(run("export", plan, "--format", "shp"), plan, "--format", "unknown format(s) shp", before=snap)
     (plan / "plots.geojson").unlink()
-    r = run("export", plan, "--format", "isoxml", "--force")
-    assert r.exit_code == 2 and "plots.geojson is missing" in r.stderr and "plan again" in r.stderr
-    r = run("export", tmp_path / "nowhere")
-    assert r.exit_code == 2 and "no such plan folder" in r.stderr
+    snap = tree(plan)
+    assert_refused(run("export", plan, "--format", "isoxml", "--force"), plan, "plots.geojson is missing", "plan again",
+                   before=snap)
+    assert_refused(run("export", tmp_path / "nowhere"), tmp_path / "nowhere", "nowhere", "no such plan folder")

@@ -7,6 +7,7 @@ import pytest
 import shapely
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from shapely import affinity
 from shapely.geometry import LineString, Polygon, box
 
 from farmroute.geometry.lines import axes, best_direction, crossing_estimate, polygon_pieces, sweep
@@ -117,6 +118,53 @@ def test_short_pieces_are_dropped_and_reported():
     assert (lines.length_m >= 30.0).all()
 
 
+def assert_no_worse(chosen, other) -> None:
+    """best_direction's cost is the number of lines, among directions that do not drop more of
+    the area as too-short pieces: no direction that drops no more (1 µm tolerance) has fewer
+    lines; one that drops more may have fewer lines only by the stubs it drops (not fewer
+    passes in all, lines + dropped stubs)."""
+    why = (chosen.bearing_deg, chosen.count, chosen.dropped_length_m,
+           other.bearing_deg, other.count, other.dropped_count, other.dropped_length_m)
+    if other.dropped_length_m <= chosen.dropped_length_m + 1e-6:
+        assert chosen.count <= other.count, why
+    else:
+        assert chosen.count <= other.count + other.dropped_count, why
+
+
+def _quad(seed: int) -> tuple[Polygon, float]:
+    """A convex quadrilateral as convex_quads draws them, from a seed."""
+    rng = np.random.default_rng(seed)
+    w = float(rng.choice([6.0, 12.0, 24.0]))
+    side = rng.uniform(30 * w, 60 * w)
+    f = rng.uniform(0.2, 0.8, 4)
+    return Polygon([(f[0] * side, 0), (side, f[1] * side), ((1 - f[2]) * side, side), (0, (1 - f[3]) * side)]), w
+
+
+@pytest.mark.parametrize("shape", ["quad", "triangle", "L", "hole", "rotated"])
+def test_chosen_direction_is_no_worse_than_any_whole_degree_direction(shape):
+    """All 180 whole-degree bearings (0..179), each swept exactly, against best_direction's
+    choice: a convex quadrilateral, a triangle (its apex sweeps are dropped as too short), an
+    L-shaped plot and a plot with a hole (concave: the crossing estimate, not the extent,
+    decides) and a rectangle at 33.3° (its best direction is no whole degree)."""
+    if shape == "quad":
+        plot, w = _quad(3)
+        pieces = working_area(plot, 2 * w)
+    elif shape == "triangle":
+        pieces, w = [Polygon([(0, 0), (400, 0), (130, 260)])], 12.0
+    elif shape == "L":
+        pieces, w = working_area(Polygon([(0, 0), (300, 0), (300, 150), (150, 150), (150, 300), (0, 300)]), 12), 12.0
+    elif shape == "hole":
+        plot = Polygon(box(0, 0, 400, 300).exterior.coords, [box(150, 100, 250, 200).exterior.coords[::-1]])
+        pieces, w = working_area(plot, 24), 12.0
+    else:
+        pieces, w = [affinity.rotate(box(0, 0, 500, 180), 33.3)], 12.0
+    chosen = best_direction(pieces, w, w)
+    for b in range(180):
+        assert_no_worse(chosen, sweep(pieces, float(b), w, w))
+    if shape == "triangle":
+        assert chosen.dropped_count > 0  # the case where dropped stubs count
+
+
 @st.composite
 def convex_quads(draw):
     w = draw(st.sampled_from([6.0, 12.0, 24.0]))
@@ -153,9 +201,14 @@ def test_random_convex_quadrilaterals(case):
     # coverage: passes w wide (flat ends) cover ≥ 98% of the working area
     cover = shapely.union_all(shapely.buffer(segs, w / 2, cap_style="flat"), grid_size=1e-3)
     assert cover.intersection(wa).area >= 0.98 * wa.area
-    # the chosen direction is no worse than any whole-degree direction
-    for b in (0.0, 45.0, 90.0, 135.0):
-        assert lines.count <= sweep(pieces, b, w, w).count
+    # the chosen direction is no worse than the whole-degree directions next to the edges, where
+    # a convex piece's extent across (and so its pass count) has its minima; every whole degree
+    # is tried in test_chosen_direction_is_no_worse_than_any_whole_degree_direction (180 sweeps
+    # per example would take minutes here)
+    e = np.diff(np.asarray(wa.exterior.coords), axis=0)
+    edge_b = np.degrees(np.arctan2(e[:, 0], e[:, 1])) % 180.0
+    for b in sorted({float(np.floor(x)) % 180 for x in edge_b} | {float(np.ceil(x)) % 180 for x in edge_b}):
+        assert_no_worse(lines, sweep(pieces, b, w, w))
 
 
 def test_no_near_copy_final_pass():

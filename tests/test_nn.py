@@ -251,10 +251,21 @@ def test_jpds_falls_back_to_oga(models, net, case, monkeypatch, caplog):
     with caplog.at_level("WARNING", logger="farmroute"):
         plan = _solve("jpds", g, "distance", 0.3)
     validate(g, plan)
-    assert plan.fallback and plan.fallback.startswith("oga")
-    assert "falling back to oga" in caplog.text
-    auto = _solve("auto", g, "distance", 0.2)
-    assert auto.stats["auto"] == "ls" and auto.fallback is None
+    assert plan.fallback["from"] == "jpds" and plan.fallback["to"] == "oga" and plan.planned_by == "oga"
+    assert plan.fallback["reason"] in caplog.text and "solver jpds did not plan" in caplog.text
+    assert "checkpoint" not in plan.stats  # no network planned
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="farmroute"):
+        auto = _solve("auto", g, "distance", 0.2)
+    assert auto.stats["auto"] == "ls" and auto.planned_by == "ls"
+    assert auto.fallback == {"from": "auto", "to": "ls", "reason": plan.fallback["reason"]}
+    assert "solver auto did not plan" in caplog.text
+    from farmroute.solvers import FallbackRefused, solve
+    from farmroute.solvers.stop import MaxRuntime
+    for name in ("jpds", "jpds-greedy", "auto"):  # refused: the reason, and no other solver runs
+        with pytest.raises(FallbackRefused, match="did not plan") as exc:
+            solve(g, "distance", MaxRuntime(0.2), solver=name, allow_fallback=False)
+        assert exc.value.reason == plan.fallback["reason"] and exc.value.asked == name
 
 
 def test_plan_cli_reports_the_fallback(models, tmp_path):
@@ -268,9 +279,12 @@ def test_plan_cli_reports_the_fallback(models, tmp_path):
     r = CliRunner().invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
                                  "--solver", "jpds", "--time-limit", "0.5", "--out", str(out)])
     assert r.exit_code == 0, r.stderr
-    assert "falling back to oga" in r.stderr
+    assert "solver jpds did not plan: no JPDS-NN checkpoint" in r.stderr and "FARMROUTE_MODELS" in r.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["fallback"].startswith("oga (no JPDS-NN checkpoint")
+    assert summary["solver"] == "jpds" and summary["planned_by"] == "oga" and summary["checkpoint"] is None
+    assert summary["fallback"]["from"] == "jpds" and summary["fallback"]["to"] == "oga"
+    assert summary["fallback"]["reason"].startswith("no JPDS-NN checkpoint for objective time")
+    assert "FALLBACK: jpds did not plan" in r.stdout  # the table's title
 
 
 def test_env_rejects_unfinished_actions():
@@ -351,6 +365,57 @@ def test_jpds_and_auto_keep_forced_first_tasks(models, net):
     for name in ("jpds", "jpds-greedy", "auto"):
         plan = solve(g, "distance", MaxRuntime(0.5), seed=0, solver=name, fixed_first=fixed)
         assert plan.routes[1][0] == (4, 0) and plan.fallback is None
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    """The objective-conditioned network shipped in the repository's models/."""
+    from tests.conftest import ROOT
+    return load_model(ROOT / "models" / "jpds.pt")[0]
+
+
+STAGES = ["greedy", "multistart x8", "split x7", "augmented x8"]  # decode's stages for time
+
+
+@pytest.mark.parametrize("failing", ["multistart x8", "split x7", "augmented x8"])
+def test_a_failing_decoding_stage_keeps_the_best_plan_so_far(shipped, failing, monkeypatch, caplog):
+    """A later decoding stage that raises RuntimeError (a strategy's run) or PlanError (its plan
+    does not fit the task graph) is skipped with a warning; the other stages still run and the
+    best plan so far comes back, valid."""
+    from farmroute.plan.plan import PlanError
+    from farmroute.solvers import jpds
+
+    g = random_graph(10, 2, seed=4)
+    calls = []
+    if failing == "split x7":  # the stage's plan is rejected: validate runs once per later stage
+        real_validate = jpds.validate
+
+        def validate_(graph, plan):
+            calls.append(None)
+            if len(calls) == STAGES.index(failing):
+                raise PlanError("line 3 appears twice")
+            return real_validate(graph, plan)
+        monkeypatch.setattr(jpds, "validate", validate_)
+        reason = "PlanError: line 3 appears twice"
+    else:
+        cls = MultiStart if failing.startswith("multistart") else Augmented
+
+        def broken(self, *a, **kw):
+            calls.append(None)
+            raise RuntimeError("not enough memory")
+        monkeypatch.setattr(cls, "run", broken)
+        reason = "RuntimeError: not enough memory"
+    with caplog.at_level("WARNING", logger="farmroute"):
+        plan, stats = jpds.decode(g, "time", shipped)  # no deadline: every stage is tried
+    assert calls, "the failure was never triggered"
+    validate(g, plan)
+    assert evaluate(g, plan).makespan_s == pytest.approx(stats["objective"])
+    assert stats["objective"] <= stats["greedy_objective"] + 1e-9
+    assert stats["decoding"] == [s for s in STAGES if s != failing]  # the others still ran
+    assert failing not in stats["after"] and list(stats["after"]) == stats["decoding"]
+    warned = [r for r in caplog.records if r.name == "farmroute" and r.levelname == "WARNING"]
+    assert [r.getMessage() for r in warned] == [
+        f"jpds: {failing} decoding failed ({reason}); kept the best plan so far"]
 
 
 def test_split_search_with_forced_tasks_never_dead_ends(net):

@@ -18,7 +18,7 @@ from farmroute.problem.task_graph import TaskGraph, Vehicle
 from farmroute.solvers import solve
 from farmroute.solvers.random import random_arrays
 from farmroute.solvers.stop import MaxIterations, MaxRuntime, MultipleCriteria, NoImprovement
-from tests.conftest import SAMPLES
+from tests.conftest import SAMPLES, assert_refused, tree
 
 runner = CliRunner()
 
@@ -303,28 +303,29 @@ def test_simulate_cli(tmp_path):
     assert {v["status"] for v in doc["vehicles"]} <= {"working", "transfer", "finished", "unused", "at start"}
     r = runner.invoke(app, ["simulate", str(out), "--at", "0h20m"])
     assert r.exit_code == 0 and "State at 0:20" in r.stdout
-    for bad in ("-5", "soon"):
+    snap = tree(out)
+    for bad in ("-5", "soon"):  # simulate writes nothing: the plan folder stays as it was
         r = runner.invoke(app, ["simulate", str(out), "--at", bad])
-        assert r.exit_code == 2 and "--at" in r.stderr
+        assert_refused(r, out, "--at", bad, before=snap)
     r = runner.invoke(app, ["simulate", str(out), "--at", "999h", "--json"])  # after the end: all finished
     assert r.exit_code == 0 and {v["status"] for v in json.loads(r.stdout)["vehicles"]} <= {"finished", "unused"}
     r = runner.invoke(app, ["simulate", str(tmp_path / "nothing")])
-    assert r.exit_code == 2 and "no such plan folder" in r.stderr
+    assert_refused(r, tmp_path / "nothing", "nothing", "no such plan folder")
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--objective", "speed"], "choose one of distance, time, fuel"),
-    (["--solver", "magic"], "choose one of " + ", ".join(sorted(__import__("farmroute.solvers", fromlist=["x"]).available()))),
-    (["--time-limit", "-1"], "negative"),
-    (["--time-limit", "nan"], "not a number"),
-    (["--seed", "-1"], "seed"),
+@pytest.mark.parametrize("args, needles", [
+    (["--objective", "speed"], ["--objective", "unknown objective 'speed'", "choose one of distance, time, fuel"]),
+    (["--solver", "magic"], ["--solver", "unknown solver 'magic'", "choose one of "
+                             + ", ".join(sorted(__import__("farmroute.solvers", fromlist=["x"]).available()))]),
+    (["--time-limit", "-1"], ["--time-limit", "negative"]),
+    (["--time-limit", "nan"], ["--time-limit", "not a number"]),
+    (["--seed", "-1"], ["--seed", "greater than or equal to 0"]),
 ])
-def test_plan_bad_options(tmp_path, args, needle):
+def test_plan_bad_options(tmp_path, args, needles):
     out = tmp_path / "p"
     r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"),
                             str(SAMPLES / "synthetic" / "fleet.yaml"), "--out", str(out), *args])
-    assert r.exit_code == 2 and needle in " ".join(r.stderr.split())
-    assert not out.exists()
+    assert_refused(r, out, *needles)
 
 
 def test_plan_default_out_and_json(tmp_path):
@@ -336,8 +337,9 @@ def test_plan_default_out_and_json(tmp_path):
     assert r.exit_code == 0, r.stderr
     assert json.loads(r.stdout)["objective"] == "fuel"
     assert (tmp_path / "farm-plan-fuel" / "summary.json").exists()
+    snap = tree(tmp_path / "farm-plan-fuel")
     r = runner.invoke(app, args)
-    assert r.exit_code == 2 and "--force" in r.stderr
+    assert_refused(r, tmp_path / "farm-plan-fuel", "farm-plan-fuel", "already exists", "--force", before=snap)
 
 
 def test_simulate_refuses_damaged_or_edited_plan_folders(tmp_path):
@@ -346,23 +348,21 @@ def test_simulate_refuses_damaged_or_edited_plan_folders(tmp_path):
                             str(SAMPLES / "synthetic" / "fleet.yaml"), "--objective", "time", "--out", str(out)])
     assert r.exit_code == 0, r.stderr
     routes = json.loads((out / "routes.geojson").read_text())
+    def refused(*needles, args=()):  # simulate writes nothing: the plan folder stays as it was
+        snap = tree(out)
+        assert_refused(runner.invoke(app, ["simulate", str(out), *args]), out, *needles, before=snap)
     for bad in ("nan", "nan%", "inf"):
-        r = runner.invoke(app, ["simulate", str(out), "--at", bad])
-        assert r.exit_code == 2, (bad, r.stdout)
+        refused("--at", bad, args=("--at", bad))
     cut = dict(routes, features=routes["features"][:5])
     (out / "routes.geojson").write_text(json.dumps(cut))
-    r = runner.invoke(app, ["simulate", str(out)])
-    assert r.exit_code == 2 and "does not match summary.json" in r.stderr
+    refused("routes.geojson", "does not match summary.json")
     routes["features"][0]["properties"]["vehicle"] = "NOBODY"
     (out / "routes.geojson").write_text(json.dumps(routes))
-    r = runner.invoke(app, ["simulate", str(out)])
-    assert r.exit_code == 2 and "NOBODY" in r.stderr
+    refused("routes.geojson", "NOBODY")
     (out / "task_graph.json").write_text('{"schema": "farmroute.task_graph/1"}')
-    r = runner.invoke(app, ["simulate", str(out)])
-    assert r.exit_code == 2 and "damaged task graph" in r.stderr
+    refused("task_graph.json", "damaged task graph")
     (out / "task_graph.json").write_text('{"schema": "other/9"}')
-    r = runner.invoke(app, ["simulate", str(out)])
-    assert r.exit_code == 2 and "schema" in r.stderr
+    refused("task_graph.json", "schema", "other/9")
 
 
 def test_transfer_geometry_has_the_length_of_the_table(dk_problem):

@@ -20,7 +20,7 @@ from farmroute.plan.timeline import build_timeline
 from farmroute.problem.build import build_problem
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers import solve
-from tests.conftest import SAMPLES, write_field, write_fleet
+from tests.conftest import SAMPLES, assert_refused, tree, write_field, write_fleet
 
 runner = CliRunner()
 
@@ -109,7 +109,7 @@ def test_replan_files_against_truth(plans, sample, remove, tmp_path):
             "--solver", "ls", "--time-limit", "0.5", "--out", out)
     assert r.exit_code == 0, r.stderr
     assert {p.name for p in out.iterdir()} == {"summary.json", "task_graph.json", "routes.geojson", "plan.csv",
-                                              "map.png", "replan.json"}
+                                              "plots.geojson", "map.png", "map.html", "replan.json"}
     rep, summary, tg2 = load(out, "replan.json"), load(out, "summary.json"), load(out, "task_graph.json")
     assert rep["schema"] == "farmroute.replan/1" and rep["t_s"] == pytest.approx(t, abs=1e-3)
     p1 = phase1_from_routes(routes1, t)
@@ -171,8 +171,10 @@ def test_replan_files_against_truth(plans, sample, remove, tmp_path):
     assert (out / "map.png").stat().st_size > 30_000
     # the phase-2 folder reads back (simulate), but is not replanned again
     assert run("simulate", out, "--at", "75%").exit_code == 0
-    r = run("replan", out, "--at", "10%", "--out", tmp_path / "again")
-    assert r.exit_code == 2 and "replanning a replan" in r.stderr
+    snap = tree(out)
+    assert_bad(run("replan", out, "--at", "10%", "--out", tmp_path / "again"), str(out), "replanning a replan",
+               out=tmp_path / "again")
+    assert tree(out) == snap
 
 
 def test_replan_at_zero_with_nothing_changed_reproduces_a_valid_plan(plans, tmp_path):
@@ -286,27 +288,22 @@ def test_added_plots_join_the_problem(farm, tmp_path):
 
 # ------------------------------------------------------------------ bad input: one message, exit 2, nothing written
 
-def assert_bad(r, *needles, out=None):
-    assert r.exit_code == 2, (r.exit_code, r.stdout, r.stderr, r.exception)
-    assert "Traceback" not in r.stderr
-    msg = " ".join(r.stderr.split())
-    for n in needles:
-        assert n in msg, (n, msg)
-    if out is not None:
-        assert not out.exists()
-        assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
+def assert_bad(r, *needles, out, before=None):
+    """Exit 2, every needle in the one message on stderr, no traceback, nothing written to
+    ``out`` (see tests.conftest.assert_refused)."""
+    return assert_refused(r, out, *needles, before=before)
 
 
 @pytest.mark.parametrize("args, needles", [
-    (["--at", "50%", "--remove-vehicle", "T9"], ["unknown vehicle 'T9'", "T1, T2, T3"]),
+    (["--at", "50%", "--remove-vehicle", "T9"], ["--remove-vehicle", "unknown vehicle 'T9'", "T1, T2, T3"]),
     (["--at", "50%", "--remove-vehicle", "T1", "--remove-vehicle", "T2", "--remove-vehicle", "T3"],
-     ["removing every vehicle"]),
-    (["--at", "150%"], ["outside the plan", "--at"]),
-    (["--at", "99h"], ["outside the plan"]),
-    (["--at", "soon"], ["cannot read the moment"]),
-    (["--at", "100%"], ["nothing to replan"]),
-    (["--at", "50%", "--solver", "nope"], ["unknown solver 'nope'"]),
-    (["--at", "50%", "--objective", "speed"], ["unknown objective"]),
+     ["--remove-vehicle", "removing every vehicle"]),
+    (["--at", "150%"], ["--at", "outside the plan"]),
+    (["--at", "99h"], ["--at", "356,400 s is outside the plan"]),
+    (["--at", "soon"], ["--at", "cannot read the moment 'soon'"]),
+    (["--at", "100%"], ["--at", "nothing to replan"]),
+    (["--at", "50%", "--solver", "nope"], ["--solver", "unknown solver 'nope'"]),
+    (["--at", "50%", "--objective", "speed"], ["--objective", "unknown objective 'speed'"]),
 ])
 def test_bad_replan_options(farm, tmp_path, args, needles):
     out = tmp_path / "re"
@@ -422,5 +419,5 @@ def test_dynamic_benchmark_on_a_small_set(tmp_path):
                                                     + x["phase2"]["transfer_distance_m"], abs=0.01)
             assert x["time_s"] == pytest.approx(x["t_s"] + x["phase2"]["makespan_s"], abs=0.01)
         assert "greedy-t" in (out / "benchmark.md").read_text() and (out / "benchmark.png").exists()
-    r = run("benchmark", "--set", sets, "--dynamic", "vehicle-decrease", "--at", "120%", "--out", tmp_path / "x")
-    assert r.exit_code == 2 and "--at" in r.stderr
+    assert_bad(run("benchmark", "--set", sets, "--dynamic", "vehicle-decrease", "--at", "120%", "--out", tmp_path / "x"),
+               "--at", "120%", out=tmp_path / "x")

@@ -13,6 +13,7 @@ from farmroute.cli import app
 from farmroute.problem.build import build_problem
 from farmroute.scenarios.dataset import Dataset, generate_set
 from farmroute.scenarios.generator import SIDE_M, ScenarioSpec
+from tests.conftest import assert_refused, tree
 
 runner = CliRunner()
 
@@ -113,13 +114,17 @@ def test_generate_cli_and_bad_options(tmp_path):
     m = json.loads((out / "manifest.json").read_text())
     assert [s["plots"] for s in m["scenarios"]] == [3, 3, 3]  # odd count: two neighbours merged
     assert "scenarios/s" in r.stderr
-    for args, needle in ((["--depot", "nowhere"], "--depot"), (["--plots", "0-9"], "--plots"),
-                         (["--width", "abc"], "--width"), ([], "already exists")):
+    snap = tree(out)  # every refusal below leaves the set as it was
+    for args, needles in ((["--depot", "nowhere"], ["--depot", "unknown depot setting 'nowhere'"]),
+                          (["--plots", "0-9"], ["--plots", "0-9 is outside 1-6"]),
+                          (["--width", "abc"], ["--width", "cannot read 'abc'"]),
+                          ([], [str(out), "already exists", "--force"])):
         r = runner.invoke(app, ["generate", "--count", "1", "--out", str(out), *args])
-        assert r.exit_code == 2 and needle in r.stderr, (args, r.stderr)
+        assert_refused(r, out, *needles, before=snap)
     (out / "mine.txt").write_text("x")
+    snap = tree(out)
     r = runner.invoke(app, ["generate", "--count", "1", "--out", str(out), "--force"])
-    assert r.exit_code == 2 and "mine.txt" in r.stderr
+    assert_refused(r, out, str(out), "--force would delete", "mine.txt", before=snap)
 
 
 def test_benchmark_quick_run_with_two_solvers(tmp_path):
@@ -150,4 +155,4 @@ def test_benchmark_quick_run_with_two_solvers(tmp_path):
         assert len(list(csv.DictReader(f))) == len(runs)
     assert "| greedy-t |" in (out / "benchmark.md").read_text()
     r = runner.invoke(app, ["benchmark", "--solvers", "nope", "--out", str(tmp_path / "b2")])
-    assert r.exit_code == 2 and "nope" in r.stderr
+    assert_refused(r, tmp_path / "b2", "--solvers", "unknown solver(s) nope")

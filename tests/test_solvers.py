@@ -188,15 +188,13 @@ FAST = {"oga": MaxIterations(3), "ga": MaxIterations(3), "ls": MaxRuntime(0.1), 
 @pytest.mark.parametrize("n, m", [(1, 1), (1, 3), (2, 6), (17, 4), (80, 6), (300, 2)])
 def test_every_solver_returns_a_valid_plan(n, m):
     g = random_graph(n, m, seed=n * 7 + m)
-    import importlib.util
-    for name in available():
-        if name == "ortools" and importlib.util.find_spec("ortools") is None:
-            continue  # the optional extra: tested where it is installed
+    for name in available():  # ortools included: the test extra installs OR-Tools
         for objective in ("distance", "time", "fuel"):
             stop = FAST.get(name, MaxRuntime(1.0))
             stop = type(stop)(*([stop.seconds] if hasattr(stop, "seconds") else [stop.iterations]))
             plan = solve(g, objective, stop=stop, seed=1, solver=name)
             validate(g, plan)
+            assert plan.fallback is None, (name, objective, plan.fallback)
 
 
 @pytest.mark.parametrize("name, stop", [("oga", lambda: MaxIterations(8)), ("ga", lambda: MaxIterations(8)),
@@ -229,8 +227,7 @@ def test_ls_respects_a_forced_first_task():
 def test_ortools_model_agrees_with_the_evaluator():
     # the OR-Tools arc costs (line work folded into the outgoing arc, entrance 1 - e on exit)
     # must add up to the evaluator's figures for the plan it returns
-    pytest.importorskip("ortools")
-    from farmroute.solvers.ortools_solver import SCALE
+    from farmroute.solvers.ortools_solver import SCALE  # the test extra installs OR-Tools
     g = random_graph(10, 3, seed=1)
     for objective in ("distance", "fuel"):
         plan = solve(g, objective, stop=MaxRuntime(0.5), solver="ortools")
@@ -358,12 +355,9 @@ def test_ls_finds_the_optimum_with_forced_first_tasks(n, m, seed, fixed, objecti
 
 @pytest.mark.parametrize("n, m", [(3, 3), (17, 4), (60, 5)])
 def test_every_solver_keeps_forced_first_tasks(n, m):
-    import importlib.util
     g = random_graph(n, m, seed=n + m)
     fixed = {k: (k * 2 % n, k % 2) for k in range(0, m, 2)}
-    for name in available():
-        if name == "ortools" and importlib.util.find_spec("ortools") is None:
-            continue
+    for name in available():  # ortools included: the test extra installs OR-Tools
         for objective in ("distance", "time"):
             stop = FAST.get(name, MaxRuntime(1.0))
             stop = type(stop)(*([stop.seconds] if hasattr(stop, "seconds") else [stop.iterations]))

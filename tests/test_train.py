@@ -15,6 +15,7 @@ from farmroute.nn.config import ModelConfig
 from farmroute.nn.train import TrainConfig, Trainer
 from farmroute.scenarios.dataset import generate_set
 from farmroute.scenarios.generator import ScenarioSpec
+from tests.conftest import assert_refused, tree
 
 TINY = ModelConfig(d_model=16, n_heads=2, n_layers=1, ffn_dim=32, vehicle_layers=1)
 
@@ -39,21 +40,40 @@ def test_pretraining_lowers_the_clustering_loss(data, tmp_path):
     assert sum(losses[-5:]) / 5 < 0.8 * sum(losses[:5]) / 5
 
 
-def test_ppo_lowers_the_policy_loss_on_a_fixed_batch(data, tmp_path):
-    """PPO's surrogate on one stored batch goes down over its inner epochs (the update works)."""
-    tr = Trainer(cfg(ppo_epochs=6, lr=3e-3, lr_max=3e-3, freeze_encoder_steps=0, entropy_coef=0.0, value_coef=0.0,
-                     group_weight=1.0), TINY, [data / "train"], [], tmp_path, budget_steps=10)
+def test_ppo_lowers_the_policy_loss_on_a_fixed_batch(data, tmp_path, monkeypatch):
+    """PPO's surrogate on one stored batch goes down over its inner epochs (the update works).
+
+    One PPO step = one batch of rollouts, re-scored in each of its inner epochs: the loss each
+    epoch back-propagates (with no value or entropy term: the clipped surrogate alone) is read
+    where it is back-propagated, one value per epoch, all on the same batch."""
+    epochs = 6
+    tr = Trainer(cfg(ppo_epochs=epochs, lr=3e-3, lr_max=3e-3, freeze_encoder_steps=0, entropy_coef=0.0,
+                     value_coef=0.0, group_weight=1.0), TINY, [data / "train"], [], tmp_path, budget_steps=10)
     tr.state.pretrain_step = tr.cfg.pretrain_steps
     torch.manual_seed(0)
-    hist = []
-    orig = tr.opt.step
+    losses, steps = [], []
+    backward = torch.Tensor.backward
 
-    def spy():
-        hist.append(None)
-        return orig()
-    tr.opt.step = spy
+    def spy_backward(self, *a, **kw):
+        losses.append(self.item())
+        return backward(self, *a, **kw)
+    monkeypatch.setattr(torch.Tensor, "backward", spy_backward)
+    step = tr.opt.step
+
+    def spy_step(*a, **kw):
+        steps.append(None)
+        return step(*a, **kw)
+    tr.opt.step = spy_step
     stats = tr.ppo_step()
-    assert len(hist) == 6 and stats["loss"] <= 0.0  # the clipped surrogate improves from 0 at epoch 0
+    assert len(losses) == len(steps) == epochs and stats["loss"] == pytest.approx(losses[-1])
+    # epoch 0: ratio 1 and advantages of mean 0, so the surrogate starts at 0
+    assert losses[0] == pytest.approx(0.0, abs=1e-5)
+    # it goes down: epoch after epoch, the last epochs clearly below the first ones
+    # (seen: 0, -0.005, -0.008, -0.010, -0.012, -0.013; with lr = 0 all stay at 0)
+    assert all(b < a + 1e-4 for a, b in zip(losses, losses[1:])), losses
+    assert sum(losses[-3:]) / 3 < sum(losses[:3]) / 3 - 0.003, losses
+    assert losses[-1] < losses[0] - 0.005, losses
+    assert stats["kl"] != 0.0  # the policy moved
     assert tr.state.step == 1 and tr.state.instances == 3
 
 
@@ -93,8 +113,9 @@ def test_train_cli_and_report(data, tmp_path):
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.stderr
     assert {p.name for p in out.iterdir()} >= {"checkpoint.pt", "model.pt", "train_log.csv", "config.json"}
+    snap = tree(out)
     r = CliRunner().invoke(app, args)
-    assert r.exit_code == 2 and "--resume" in r.stderr  # never overwrites a run
+    assert_refused(r, out, str(out), "already holds a training run", "--resume", before=snap)  # never overwrites a run
     r = CliRunner().invoke(app, ["train", "-o", "time", "--data", str(data / "train"), "--resume",
                                  str(out / "checkpoint.pt"), "--steps", "3", "--out", str(out)])
     assert r.exit_code == 0, r.stderr
@@ -103,16 +124,16 @@ def test_train_cli_and_report(data, tmp_path):
     assert r.exit_code == 0 and (out / "training.png").stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["-o", "speed", "--steps", "1"], "unknown objective"),
-    (["-o", "time"], "no training budget"),
-    (["-o", "time", "--steps", "1", "--hours", "1"], "one budget"),
+@pytest.mark.parametrize("args, needles", [
+    (["-o", "speed", "--steps", "1"], ["--objective", "unknown objective 'speed'"]),
+    (["-o", "time"], ["no training budget", "--steps", "--hours"]),
+    (["-o", "time", "--steps", "1", "--hours", "1"], ["both --hours and --steps given", "one budget"]),
 ])
-def test_train_cli_bad_input(data, tmp_path, args, needle):
+def test_train_cli_bad_input(data, tmp_path, args, needles):
     r = CliRunner().invoke(app, ["train", "--data", str(data / "train"), "--out", str(tmp_path / "x"), *args])
-    assert r.exit_code == 2 and needle in r.stderr
+    assert_refused(r, tmp_path / "x", *needles)
     r = CliRunner().invoke(app, ["train", "-o", "time", "--steps", "1", "--data", str(tmp_path), "--out", str(tmp_path / "y")])
-    assert r.exit_code == 2 and "dataset.npz" in r.stderr
+    assert_refused(r, tmp_path / "y", str(tmp_path), "not a scenario set", "dataset.npz")
 
 
 def test_fine_tune_from_a_model(data, tmp_path):
@@ -140,4 +161,4 @@ def test_fine_tune_from_a_model(data, tmp_path):
     assert r.exit_code == 0, r.stderr
     assert load_model(out / "model.pt")[1]["init_from"]["objective"] == "all"
     r = CliRunner().invoke(app, [*args[:-4], "--resume", str(out / "checkpoint.pt"), "--out", str(tmp_path / "z")])
-    assert r.exit_code == 2 and "--init" in r.stderr
+    assert_refused(r, tmp_path / "z", "both --resume and --init given")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import torch
 
+from farmroute.errors import summarise_error
 from farmroute.nn.config import ModelConfig
 from farmroute.nn.model import JPDSNet
 
@@ -45,10 +46,15 @@ def read_checkpoint(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
+    import zipfile
+
+    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive; anything else is damaged
+        raise CheckpointError(f"{path}: not a readable checkpoint (not a PyTorch zip archive: the file is damaged, "
+                              "cut short or not a checkpoint)")
     try:
         doc = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds on damaged files
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {str(exc)[:120]})") from None
+        raise CheckpointError(f"{path}: not a readable checkpoint ({summarise_error(exc)})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise CheckpointError(f"{path}: checkpoint format {got!r}, this farmroute reads {FORMAT!r}")
@@ -66,6 +72,6 @@ def load_model(path: str | Path) -> tuple[JPDSNet, dict]:
         model = JPDSNet(cfg)
         model.load_state_dict(doc["model"], strict=True)
     except (ValueError, TypeError, RuntimeError, KeyError) as exc:
-        raise CheckpointError(f"{path}: checkpoint does not fit this network ({str(exc)[:200]})") from None
+        raise CheckpointError(f"{path}: checkpoint does not fit this network ({summarise_error(exc)})") from None
     model.eval()
     return model, doc["card"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 from contextlib import contextmanager
@@ -13,8 +14,9 @@ from typing import Iterator
 from farmroute.errors import InputError
 
 
-# Every file name any farmroute command writes into an output folder. ``--force`` replaces a
-# folder only if it holds nothing else, so that it never deletes a user's own files.
+# Every file name any farmroute command writes into an output folder (``scenarios`` is the one
+# folder, checked inside by ``foreign_entries``). ``--force`` replaces a folder only if it holds
+# nothing else, so that it never deletes a user's own files.
 OUTPUT_NAMES = frozenset({
     "lines.geojson", "task_graph.json", "lines.png",
     "summary.json", "routes.geojson", "plan.csv", "map.png", "convergence.png", "replan.json",
@@ -25,11 +27,55 @@ OUTPUT_NAMES = frozenset({
 })
 
 
+# What ``farmroute generate`` writes under scenarios/: numbered folders (0000, 0001, …; at least
+# four digits) holding these two files (farmroute/scenarios/dataset.py generate_set).
+SCENARIO_DIR = re.compile(r"[0-9]{4,}")
+SCENARIO_FILES = frozenset({"fields.geojson", "fleet.yaml"})
+
+
+def _plain_file(p: Path) -> bool:
+    return p.is_file() and not p.is_symlink()
+
+
+def _plain_dir(p: Path) -> bool:
+    return p.is_dir() and not p.is_symlink()
+
+
+def foreign_entries(out: Path) -> list[str]:
+    """What ``--force`` would delete in ``out`` that farmroute did not write, as paths relative to
+    ``out`` (folders with a trailing ``/``; a foreign folder is named, not looked into).
+
+    Allowed: the files of OUTPUT_NAMES, as plain files, and a ``scenarios/`` folder exactly as
+    ``farmroute generate`` writes it. Anything else is foreign: other names, a folder (or link) with
+    an output file's name, a file named ``scenarios``, a user's file inside ``scenarios/0003/``.
+    """
+    def name(p: Path) -> str:
+        rel = p.relative_to(out).as_posix()
+        return rel + "/" if p.is_dir() and not p.is_symlink() else rel
+
+    foreign = []
+    for p in sorted(out.iterdir()):
+        if p.name != "scenarios":
+            if p.name not in OUTPUT_NAMES or not _plain_file(p):
+                foreign.append(name(p))
+            continue
+        if not _plain_dir(p):
+            foreign.append(name(p))
+            continue
+        for s in sorted(p.iterdir()):
+            if not (SCENARIO_DIR.fullmatch(s.name) and _plain_dir(s)):
+                foreign.append(name(s))
+                continue
+            foreign.extend(name(f) for f in sorted(s.iterdir()) if f.name not in SCENARIO_FILES or not _plain_file(f))
+    return foreign
+
+
 def check_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Path:
     """Refuse an existing output folder unless ``force``; call before doing any work.
 
-    Even with ``force``, a folder that holds files farmroute did not write (or the inputs, or the
-    current folder) is refused.
+    Even with ``force``, a folder that holds anything farmroute did not write (see
+    ``foreign_entries``; nested folders are looked into), or the inputs, or that is the current
+    folder, is refused.
     """
     out = Path(out)
     if not out.exists():
@@ -47,7 +93,7 @@ def check_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Path:
         if f is not None and resolved in Path(f).resolve().parents:
             raise InputError(f"the output folder holds the input file {Path(f).name}", path=out,
                              fix="give --out a folder of its own")
-    foreign = sorted(p.name for p in out.iterdir() if p.name not in OUTPUT_NAMES)
+    foreign = foreign_entries(out)
     if foreign:
         raise InputError(f"--force would delete files farmroute did not write ({', '.join(foreign[:3])}"
                          f"{', …' if len(foreign) > 3 else ''})", path=out,
@@ -57,15 +103,19 @@ def check_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Path:
 
 @contextmanager
 def atomic_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Iterator[Path]:
-    """Yield a temporary folder; on success it replaces ``out``, on failure it is removed."""
+    """Yield a temporary folder; on success it replaces ``out``, on failure it is removed.
+
+    Any failure, KeyboardInterrupt (Ctrl-C) included, removes the temporary folder and leaves
+    the previous ``out`` as it was.
+    """
     out = check_output_dir(out, force, inputs)
     parent = out.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it 0700
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it 0700
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -76,10 +126,12 @@ def atomic_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Itera
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
             os.replace(out, old / "x")
         os.replace(tmp, out)
-    except OSError as exc:
+    except BaseException as exc:  # OSError, or Ctrl-C between the two renames
         if old is not None and (old / "x").exists() and not out.exists():
             os.replace(old / "x", out)  # put the previous folder back
         shutil.rmtree(tmp, ignore_errors=True)
+        if not isinstance(exc, OSError):
+            raise
         raise InputError(f"cannot write the output folder ({exc.strerror})", path=out,
                          fix="choose another --out") from None
     finally:

@@ -27,7 +27,9 @@ def summary_dict(graph: TaskGraph, plan: Plan, ev: Evaluation) -> dict:
     r = lambda x, d=3: round(float(x), d)  # noqa: E731
     return {
         "schema": PLAN_SCHEMA,
-        "objective": plan.objective, "solver": plan.solver, "fallback": plan.fallback,
+        # the solver asked for, the one that planned, and why they differ (null: no fallback)
+        "objective": plan.objective, "solver": plan.solver, "planned_by": plan.planned_by, "fallback": plan.fallback,
+        "checkpoint": plan.stats.get("checkpoint"),  # the network's file and SHA-256, when one planned
         "runtime_s": r(plan.runtime_s, 4), "seed": plan.seed,
         "totals": {k: r(v, 4 if k == "fuel_l" else 3) for k, v in ev.totals().items()},
         "vehicles": [

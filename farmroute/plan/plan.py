@@ -24,8 +24,20 @@ class Plan:
     objective: str = ""
     seed: int | None = None
     runtime_s: float = 0.0
-    fallback: str | None = None
+    # set when the solver asked for could not plan and another one did:
+    # {"from": asked, "to": the solver that planned, "reason": why} (farmroute.solvers.fall_back)
+    fallback: dict | None = None
     stats: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def planned_by(self) -> str:
+        """The solver that made the plan: the fallback's, if the one asked for handed over."""
+        fb = self.fallback
+        if isinstance(fb, dict) and fb.get("to"):
+            return str(fb["to"])
+        if isinstance(fb, str) and fb:  # plan folders written before the record had fields
+            return fb.split(" ", 1)[0]
+        return self.solver
 
     @classmethod
     def from_lists(cls, routes, **meta) -> "Plan":

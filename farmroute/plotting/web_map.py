@@ -8,7 +8,8 @@ one: the page fetches nothing when it is viewed.
 Layers (each its own entry in the layer control): the fields, one per vehicle (working lines
 solid with a popup giving the line's times, transfers dashed), the entrances, the depot and
 start/end points. For a replan, ``phase1_routes_fc`` adds one "phase 1" layer per vehicle (the
-routes driven before the replan, wide and translucent), and the main routes are labelled phase 2.
+routes driven before the replan, in grey as in the replan's map.png), and the main routes are
+labelled phase 2.
 Every SVG path carries classes naming its layer (``fr-field``, ``fr-work``, ``fr-transfer``,
 ``fr-entrance``, ``fr-depot``, ``fr-phase1``, ``fr-v<k>``), so a browser test can find them.
 """
@@ -28,6 +29,8 @@ from jinja2 import Template
 
 from farmroute.plan.timeline import format_duration
 from farmroute.plotting.colours import vehicle_hex
+
+PHASE1_GREY = "#767676"  # a replan's phase 1 (replan_map.GREY, the same grey as map.png)
 
 BASEMAPS = {
     "osm": ("OpenStreetMap", None),
@@ -102,7 +105,7 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
         by_vehicle.setdefault(f["properties"]["vehicle"], []).append(f)
     for k, v in enumerate(vehicles):
         feats = sorted(by_vehicle.get(v["name"], []), key=lambda f: f["properties"]["seq"])
-        c = vehicle_hex(k)
+        c = PHASE1_GREY if phase1 else vehicle_hex(k)
         # the layer's own figures (a replan's phases each have theirs)
         n_lines = sum(1 for f in feats if f["properties"]["kind"] == "work")
         if n_lines:
@@ -126,14 +129,14 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
                         f"(plot {html.escape(str(p.get('plot')))})<br>{_hms(p['start_s'])} → {_hms(p['end_s'])} "
                         f"({(p['end_s'] - p['start_s']) / 60:.1f} min)<br>{p['length_m']:.0f} m, entrance "
                         f"{p.get('entrance')}, {p['fuel_l']:.2f} L")
-                line = folium.PolyLine(pts, color=c, weight=7 if phase1 else 4,
-                                       opacity=0.35 if phase1 else 0.95, class_name=f"fr-work {base}")
+                line = folium.PolyLine(pts, color=c, weight=3 if phase1 else 4,
+                                       opacity=0.8 if phase1 else 0.95, class_name=f"fr-work {base}")
                 line.add_child(_tooltip(f"{label}{v['name']} {n}: {p['line']}"))
             else:
                 to = p.get("to_line") or "end point"
                 text = (f"<b>{html.escape(label + v['name'])}</b>: transfer to {html.escape(str(to))}<br>"
                         f"{_hms(p['start_s'])} → {_hms(p['end_s'])}<br>{p['length_m']:.0f} m, {p['fuel_l']:.2f} L")
-                line = folium.PolyLine(pts, color=c, weight=2, opacity=0.35 if phase1 else 0.8,
+                line = folium.PolyLine(pts, color=c, weight=2, opacity=0.6 if phase1 else 0.8,
                                        dash_array="2 6" if phase1 else "6 5",
                                        class_name=f"fr-transfer {base}")
             line.add_child(_popup(text))

@@ -10,12 +10,12 @@ import io
 import json
 import logging
 import zipfile
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from farmroute.parallel import worker_pool
 from farmroute.problem.task_graph import TaskGraph, Vehicle
 from farmroute.scenarios.generator import ScenarioSpec, scenario_texts
 
@@ -48,7 +48,7 @@ def generate_set(out: Path, count: int, seed: int, spec: ScenarioSpec, workers: 
     jobs = [(seed, i, spec) for i in range(count)]
     results = [None] * count
     if workers > 1 and count > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with worker_pool(max_workers=workers) as pool:
             for r in pool.map(_one, jobs, chunksize=max(1, min(32, count // (4 * workers) or 1))):
                 results[r[0]] = r
                 if progress:

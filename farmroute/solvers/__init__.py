@@ -2,11 +2,14 @@
 
 from farmroute.solvers.base import (
     SOLVERS,
+    FallbackRefused,
     UnknownSolver,
     UnsupportedSolver,
     available,
+    fall_back,
     solve,
     supports_fixed_first,
 )
 
-__all__ = ["SOLVERS", "UnknownSolver", "UnsupportedSolver", "available", "solve", "supports_fixed_first"]
+__all__ = ["SOLVERS", "FallbackRefused", "UnknownSolver", "UnsupportedSolver", "available", "fall_back", "solve",
+           "supports_fixed_first"]

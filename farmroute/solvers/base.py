@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import contextvars
 import importlib
+import logging
 import time
 from dataclasses import dataclass
 from typing import Callable
 
+from farmroute.errors import FallbackRefused, summarise_error  # noqa: F401 - re-exported for solvers
 from farmroute.plan.plan import OBJECTIVES, Plan, PlanError, validate
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.stop import MaxRuntime, StoppingCriterion
 
 SolveFn = Callable[[TaskGraph, str, StoppingCriterion, int], Plan]
+log = logging.getLogger("farmroute")
 
 
 @dataclass(frozen=True)
@@ -33,6 +37,22 @@ class UnknownSolver(ValueError):
 
 class UnsupportedSolver(ValueError):
     """A solver asked for something it cannot do (e.g. keep a vehicle's first task fixed)."""
+
+
+# Whether a solver may hand over to another one when it cannot plan (set by solve()).
+_ALLOW_FALLBACK: contextvars.ContextVar[bool] = contextvars.ContextVar("farmroute_allow_fallback", default=True)
+
+
+def fall_back(asked: str, to: str, reason: str) -> dict:
+    """The one way a solver hands over: solver ``asked`` cannot plan (``reason``) and ``to`` plans
+    instead. Returns the record for ``Plan.fallback`` (``{"from", "to", "reason"}``) after a
+    warning on stderr, or raises :class:`FallbackRefused` when the caller refused fallbacks.
+    Call it before running ``to`` so that a refused fallback costs nothing."""
+    if not _ALLOW_FALLBACK.get():
+        raise FallbackRefused(asked, to, reason)
+    log.warning("solver %s did not plan: %s; %s planned instead", asked, reason, to)
+    return {"from": asked, "to": to, "reason": reason}
+
 
 
 def register(name: str, description: str, prepare: Callable[[str], None] | None = None):
@@ -61,13 +81,19 @@ def available() -> dict[str, SolverInfo]:
 
 def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = None, seed: int = 0,
           solver: str = "greedy", progress: Callable[[int, int, float], None] | None = None,
-          fixed_first: dict[int, tuple[int, int]] | None = None) -> Plan:
+          fixed_first: dict[int, tuple[int, int]] | None = None, allow_fallback: bool = True,
+          params: dict | None = None) -> Plan:
     """Run solver ``solver`` on ``graph`` for ``objective``; the plan is validated before return.
 
     ``progress(step, total, best)`` is called by iterative solvers after each iteration.
     ``fixed_first`` maps vehicle index → (line index, entrance): that task must be the vehicle's
     first, worked in that direction (replanning: a vehicle finishes the line it is in). A solver
     that cannot honour it is refused (:class:`UnsupportedSolver`).
+
+    A solver that cannot plan (no usable network, no OR-Tools solution) hands over through
+    :func:`fall_back`: the plan's ``fallback`` says from what to what and why. With
+    ``allow_fallback=False`` that raises :class:`FallbackRefused` instead. ``params`` go to
+    solvers that take them (``oga``/``ga``: population and generations).
     """
     if objective not in OBJECTIVES:
         raise ValueError(f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}")
@@ -85,6 +111,10 @@ def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = Non
     kwargs = {}
     if _takes(fn, "progress"):
         kwargs["progress"] = progress
+    if params:
+        if not _takes(fn, "params"):
+            raise UnsupportedSolver(f"solver {solver!r} takes no parameters (given: {', '.join(sorted(params))})")
+        kwargs["params"] = params
     if fixed_first:
         fixed_first = _check_fixed_first(graph, fixed_first)
         if not _takes(fn, "fixed_first"):
@@ -92,7 +122,11 @@ def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = Non
             raise UnsupportedSolver(f"solver {solver!r} cannot keep a vehicle's first task fixed (needed to "
                                     f"replan); choose one of {', '.join(able)}")
         kwargs["fixed_first"] = fixed_first
-    plan = fn(graph, objective, stop, seed, **kwargs)
+    token = _ALLOW_FALLBACK.set(allow_fallback)
+    try:
+        plan = fn(graph, objective, stop, seed, **kwargs)
+    finally:
+        _ALLOW_FALLBACK.reset(token)
     runtime = time.perf_counter() - t0
     validate(graph, plan)
     for k, task in (fixed_first or {}).items():

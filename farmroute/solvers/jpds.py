@@ -1,18 +1,22 @@
 """``jpds``: the bundled JPDS-NN network (greedy + multi-start decoding), and ``auto``.
 
-``jpds`` loads ``models/jpds-<objective>.pt`` (or the folder named by ``FARMROUTE_MODELS``),
-decodes greedily and then, while the time limit allows, with 8 forced starts, (for time) 7 split
-thresholds and 8 symmetric copies of the instance, and returns the evaluator's best. A checkpoint
-that is missing, damaged, of another format, or an instance outside what the model supports
-falls back to OGA: a warning on stderr and ``fallback`` in the plan.
+``jpds`` loads ``jpds-<objective>.pt`` (else the objective-conditioned ``jpds.pt``) from the
+checkpoints installed with farmroute (the repository's ``models/``, shipped in the package as
+``farmroute/models``) or from the folder named by ``FARMROUTE_MODELS``, decodes greedily and
+then, while the time limit allows, with 8 forced starts, (for time) 7 split thresholds and 8
+symmetric copies of the instance, and returns the evaluator's best. A checkpoint that is missing,
+damaged, of another format, or an instance outside what the model supports falls back to OGA
+through :func:`farmroute.solvers.base.fall_back` (a warning, ``fallback`` in the plan, refused
+with ``allow_fallback=False``).
 
 ``auto`` (the default of ``farmroute plan``) is jpds + two local-search chains sharing the time,
-one from the network's plan and one from ls's greedy start, when a checkpoint is present, else
-``ls`` alone.
+one from the network's plan and one from ls's greedy start; without a usable network it falls
+back to ``ls`` alone (recorded the same way).
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import time
@@ -22,7 +26,7 @@ from pathlib import Path
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan, PlanError, validate
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import register
+from farmroute.solvers.base import fall_back, register, summarise_error
 from farmroute.solvers.stop import deadline_of
 
 log = logging.getLogger("farmroute")
@@ -36,12 +40,19 @@ class JpdsUnavailable(RuntimeError):
     """No usable network for this objective or instance (the reason is the message)."""
 
 
-_REPO_MODELS = Path(__file__).resolve().parents[2] / "models"
+_PACKAGE = Path(__file__).resolve().parents[1]  # the farmroute package folder
+MODELS_ENV = "FARMROUTE_MODELS"
 
 
 def models_dir() -> Path:
-    env = os.environ.get("FARMROUTE_MODELS")
-    return Path(env) if env else _REPO_MODELS
+    """Where the checkpoints are: ``$FARMROUTE_MODELS`` if set; else ``farmroute/models`` inside
+    the installed package (``pip install .``, a wheel); else the source tree's top-level
+    ``models/`` (an editable install, or running from a checkout)."""
+    env = os.environ.get(MODELS_ENV)
+    if env:
+        return Path(env)
+    installed = _PACKAGE / "models"
+    return installed if installed.is_dir() else _PACKAGE.parent / "models"
 
 
 def checkpoint_path(objective: str) -> Path:
@@ -52,10 +63,19 @@ def checkpoint_path(objective: str) -> Path:
 
 
 @lru_cache(maxsize=8)
-def _load(path: str, mtime_ns: int):
+def _load(path: str, mtime_ns: int, size: int):
     from farmroute.nn.checkpoint import load_model
 
-    return load_model(path)
+    model, card = load_model(path)
+    return model, card, hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def checkpoint_record(objective: str) -> dict:
+    """Which checkpoint plans ``objective``: file name and SHA-256 (for run records)."""
+    path = checkpoint_path(objective)
+    st = path.stat()
+    _, card, sha = _load(str(path), st.st_mtime_ns, st.st_size)
+    return {"file": path.name, "sha256": sha, "name": card.get("name", path.name)}
 
 
 def load_for(objective: str):
@@ -68,11 +88,21 @@ def load_for(objective: str):
 
     path = checkpoint_path(objective)
     if not path.is_file():
-        raise JpdsUnavailable(f"no JPDS-NN checkpoint for objective {objective} ({path} not found)")
+        folder = models_dir()
+        where = (f"the folder {folder} named by {MODELS_ENV}" if os.environ.get(MODELS_ENV)
+                 else f"the installed models folder {folder}")
+        fix = (f"point {MODELS_ENV} at a folder holding jpds.pt, or unset it" if os.environ.get(MODELS_ENV)
+               else "reinstall farmroute (its package carries the checkpoints), or set "
+                    f"{MODELS_ENV} to a folder holding jpds.pt")
+        raise JpdsUnavailable(f"no JPDS-NN checkpoint for objective {objective}: neither jpds-{objective}.pt "
+                              f"nor jpds.pt in {where}; {fix}")
     try:
-        model, card = _load(str(path), path.stat().st_mtime_ns)
+        st = path.stat()
+        model, card, _ = _load(str(path), st.st_mtime_ns, st.st_size)
     except CheckpointError as exc:
         raise JpdsUnavailable(str(exc)) from None
+    except Exception as exc:  # noqa: BLE001 - a damaged file can fail anywhere in torch
+        raise JpdsUnavailable(f"{path}: cannot load the checkpoint ({summarise_error(exc)})") from None
     trained_for = card.get("objective")
     if not model.cfg.objective_conditioned and trained_for not in (None, objective, "all"):
         raise JpdsUnavailable(f"{path} was trained for objective {trained_for}, not {objective}")
@@ -130,7 +160,8 @@ def decode(graph: TaskGraph, objective: str, model, deadline: float | None = Non
                 plans, vals = best_plans(strategy.run(model, inst, objective, cache), [graph], objective)
                 validate(graph, plans[0])
             except (RuntimeError, PlanError) as exc:  # keep the greedy plan, say what failed
-                log.warning("jpds: %s decoding failed (%s); kept the best plan so far", name, exc)
+                log.warning("jpds: %s decoding failed (%s); kept the best plan so far", name,
+                            summarise_error(exc))
                 continue
             runs.append(name)
             if vals[0] < best_val:
@@ -139,12 +170,12 @@ def decode(graph: TaskGraph, objective: str, model, deadline: float | None = Non
     return best, {"decoding": runs, "greedy_objective": greedy_val, "objective": best_val, "after": after}
 
 
-def _fallback(graph, objective, stop, seed, reason: str, progress=None, fixed_first=None) -> Plan:
+def _fallback(asked: str, graph, objective, stop, seed, reason: str, progress=None, fixed_first=None) -> Plan:
     from farmroute.solvers.oga import run_oga
 
-    log.warning("jpds: %s; falling back to oga", reason)
+    record = fall_back(asked, "oga", reason)
     plan = run_oga(graph, objective, stop, seed, progress=progress, fixed_first=fixed_first)
-    return plan.with_meta(fallback=f"oga ({reason})")
+    return plan.with_meta(fallback=record)
 
 
 def _prepare(objective: str) -> None:
@@ -162,27 +193,29 @@ def network_for(graph: TaskGraph, objective: str):
     return load_for(objective)
 
 
-def _solve_network(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first, starts: int) -> Plan:
+def _solve_network(name: str, graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first,
+                   starts: int) -> Plan:
     try:
         model, card = network_for(graph, objective)
     except JpdsUnavailable as exc:
-        return _fallback(graph, objective, stop, seed, str(exc), progress, fixed_first)
+        return _fallback(name, graph, objective, stop, seed, str(exc), progress, fixed_first)
     with _Threads():
         plan, stats = decode(graph, objective, model, deadline_of(stop), starts=starts, fixed_first=fixed_first)
-    return plan.with_meta(stats={"jpds": {**stats, "model": card.get("name", checkpoint_path(objective).name)}})
+    ckpt = checkpoint_record(objective)
+    return plan.with_meta(stats={"jpds": {**stats, "model": ckpt["name"]}, "checkpoint": ckpt})
 
 
 @register("jpds", "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint", _prepare)
 def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
-    return _solve_network(graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
+    return _solve_network("jpds", graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
 
 
 @register("jpds-greedy", "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga", _prepare)
 def solve_jpds_greedy(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
-    return _solve_network(graph, objective, stop, seed, progress, fixed_first, 1)
+    return _solve_network("jpds-greedy", graph, objective, stop, seed, progress, fixed_first, 1)
 
 
-@register("auto", "jpds + local search from both jpds's plan and the greedy start (else ls)", _prepare)
+@register("auto", "jpds + local search from both jpds's plan and the greedy start; falls back to ls", _prepare)
 def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
     """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
     time (the one that has used less goes next) and the best plan wins. The greedy chain is
@@ -192,9 +225,9 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     try:
         model, _ = network_for(graph, objective)
     except JpdsUnavailable as exc:
-        log.info("auto: %s; using ls", exc)
+        record = fall_back("auto", "ls", str(exc))
         plan = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first)
-        return plan.with_meta(stats={**plan.stats, "auto": "ls", "auto_reason": str(exc)})
+        return plan.with_meta(stats={**plan.stats, "auto": "ls"}, fallback=record)
     from farmroute.solvers.greedy import greedy_routes
 
     with _Threads():
@@ -209,7 +242,7 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     plan = Plan.from_lists(routes)
     won = "jpds+ls" if len(starts) == 2 and ls_stats["winner"] == 0 else "ls (the greedy start's chain won)"
     return plan.with_meta(stats={"auto": won, "jpds": stats, "polish": ls_stats, "jpds_objective": jpds_val,
-                                 "greedy_objective": greedy_val})
+                                 "greedy_objective": greedy_val, "checkpoint": checkpoint_record(objective)})
 
 
 class _Threads:

@@ -254,11 +254,24 @@ def run_oga(graph: TaskGraph, objective: str, stop, seed: int, params: OGAParams
     return plan
 
 
+def _params(params: dict | None, ordered: bool) -> OGAParams:
+    """OGAParams from ``solve(params=...)`` (e.g. ``{"population": 100, "generations": 100}``)."""
+    from dataclasses import fields
+
+    known = {f.name for f in fields(OGAParams)} - {"ordered"}
+    unknown = sorted(set(params or {}) - known)
+    if unknown:
+        raise ValueError(f"unknown OGA parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    return OGAParams(**{**(params or {}), "ordered": ordered})
+
+
 @register("oga", "ordered genetic algorithm (the papers' baseline), 200 x 200")
-def solve_oga(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None) -> Plan:
-    return run_oga(graph, objective, stop, seed, OGAParams(), progress, fixed_first)
+def solve_oga(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None,
+              params: dict | None = None) -> Plan:
+    return run_oga(graph, objective, stop, seed, _params(params, True), progress, fixed_first)
 
 
 @register("ga", "genetic algorithm without ordering operators (the OGA paper's ablation)")
-def solve_ga(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None) -> Plan:
-    return run_oga(graph, objective, stop, seed, OGAParams(ordered=False), progress, fixed_first)
+def solve_ga(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None,
+             params: dict | None = None) -> Plan:
+    return run_oga(graph, objective, stop, seed, _params(params, False), progress, fixed_first)

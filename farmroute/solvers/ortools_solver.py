@@ -15,7 +15,7 @@ import numpy as np
 
 from farmroute.plan.plan import Plan
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import register
+from farmroute.solvers.base import fall_back, register
 from farmroute.solvers.greedy import greedy_routes
 from farmroute.solvers.stop import deadline_of
 
@@ -98,11 +98,11 @@ def solve_ortools(graph: TaskGraph, objective: str, stop, seed: int, progress=No
     warm = greedy_routes(graph, objective, fixed_first)
     seconds = DEFAULT_SECONDS if deadline is None else max(deadline - time.perf_counter(), 0.1)
     params.time_limit.FromMilliseconds(int(seconds * 1000))
-    initial = routing.ReadAssignmentFromRoutes([[2 * i + e for i, e in r] for r in warm], True)
-    solution = (routing.SolveFromAssignmentWithParameters(initial, params) if initial is not None
-                else routing.SolveWithParameters(params))
+    solution = _search(routing, [[2 * i + e for i, e in r] for r in warm], params)
     if solution is None:
-        return Plan.from_lists(warm, stats={"ortools": "no solution; greedy plan returned"})
+        record = fall_back("ortools", "greedy", f"OR-Tools found no solution in {seconds:.1f} s "
+                                                f"(status {routing.status()})")
+        return Plan.from_lists(warm, fallback=record)
     routes = []
     for k in range(m):
         idx, route = routing.Start(k), []
@@ -113,6 +113,14 @@ def solve_ortools(graph: TaskGraph, objective: str, stop, seed: int, progress=No
             idx = solution.Value(routing.NextVar(idx))
         routes.append(route)
     return Plan.from_lists(routes, stats={"ortools_objective": solution.ObjectiveValue(), "time_limit_s": seconds})
+
+
+def _search(routing, warm_routes, params):
+    """Guided local search from the warm start (or from OR-Tools' own first solution when the
+    warm start does not fit the model); None when OR-Tools finds no solution."""
+    initial = routing.ReadAssignmentFromRoutes(warm_routes, True)
+    return (routing.SolveFromAssignmentWithParameters(initial, params) if initial is not None
+            else routing.SolveWithParameters(params))
 
 
 register("ortools", "OR-Tools routing with guided local search (reference; extra farmroute[ortools])")(solve_ortools)

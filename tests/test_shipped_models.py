@@ -1,0 +1,93 @@
+"""The checkpoints in models/ as committed: jpds, jpds-greedy and auto plan both samples for every
+objective with no fallback, from the shipped file, and meet quality floors that a broken or
+untrained network fails (the last test shows that a random network of the same shape does).
+
+Floors, as ratios to ls (1 s) on the same task graph, each with a margin over what the shipped
+models reach (measured on 2 cores: jpds 0.99–1.12, jpds-greedy 1.01–1.14 on distance and fuel,
+2.6–4.3 on time, auto 0.97–1.00) and under what a random network reaches on distance (jpds
+1.6–2.0, jpds-greedy 1.7–2.1, auto 1.04–1.08).
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+
+from farmroute.plan.evaluate import evaluate
+from farmroute.plan.plan import OBJECTIVES
+from farmroute.solvers import solve
+from farmroute.solvers.jpds import checkpoint_path, models_dir
+from farmroute.solvers.stop import MaxRuntime
+from tests.conftest import ROOT
+
+JPDS_FLOOR = 1.15  # every objective
+GREEDY_FLOOR = {"distance": 1.25, "fuel": 1.25, "time": 5.0}  # greedy does not split work: poor for time
+AUTO_FLOOR = 1.02  # auto at its default 2 s (decoding + two chains) against ls at 1 s
+
+
+@pytest.fixture(autouse=True)
+def _shipped(monkeypatch):
+    monkeypatch.delenv("FARMROUTE_MODELS", raising=False)
+
+
+def test_the_shipped_models_are_the_repositorys():
+    assert models_dir().resolve() == (ROOT / "models").resolve()
+    assert checkpoint_path("distance").name == "jpds-distance.pt"
+    assert checkpoint_path("time").name == checkpoint_path("fuel").name == "jpds.pt"
+
+
+def ratios(graph, objective: str) -> dict:
+    ls = evaluate(graph, solve(graph, objective, MaxRuntime(1.0), seed=0, solver="ls")).objective(objective)
+    out = {}
+    for name, seconds in (("jpds", 10.0), ("jpds-greedy", 10.0), ("auto", 2.0)):  # auto: its default
+        plan = solve(graph, objective, MaxRuntime(seconds), seed=0, solver=name, allow_fallback=False)
+        out[name] = (evaluate(graph, plan).objective(objective) / ls, plan)
+    return out
+
+
+@pytest.mark.parametrize("sample", ["dk_problem", "synthetic_problem"])
+def test_shipped_models_plan_the_samples_with_no_fallback(sample, request):
+    graph = request.getfixturevalue(sample).graph
+    for objective in OBJECTIVES:
+        path = checkpoint_path(objective)
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+        got = ratios(graph, objective)
+        for name, (ratio, plan) in got.items():
+            assert plan.fallback is None and plan.planned_by == name, (name, objective, plan.fallback)
+            assert plan.stats["checkpoint"] == {"file": path.name, "sha256": sha, "name": plan.stats["checkpoint"]["name"]}
+        jr, jp = got["jpds"]
+        assert jp.stats["jpds"]["decoding"][0] == "greedy" and len(jp.stats["jpds"]["decoding"]) >= 3
+        assert jr <= JPDS_FLOOR, (sample, objective, "jpds", jr)
+        gr, gp = got["jpds-greedy"]
+        assert gp.stats["jpds"]["decoding"] == ["greedy"]
+        assert gr <= GREEDY_FLOOR[objective], (sample, objective, "jpds-greedy", gr)
+        ar, ap = got["auto"]
+        assert ar <= AUTO_FLOOR, (sample, objective, "auto", ar)
+        # auto ran the network's chain: its decoding, and two ILS chains (the network's first)
+        assert ap.stats["auto"] in ("jpds+ls", "ls (the greedy start's chain won)")
+        assert ap.stats["jpds"]["decoding"][0] == "greedy"
+        chains = ap.stats["polish"]["chains"]
+        assert len(chains) == 2 and chains[0]["time_s"] > 0
+        assert chains[0]["objective"] <= ap.stats["jpds_objective"] + 1e-6
+
+
+def test_a_random_network_fails_the_floors(tmp_path, monkeypatch, synthetic_problem):
+    """The floors above are not vacuous: the same checks fail with an untrained network."""
+    import torch
+
+    from farmroute.nn.checkpoint import read_checkpoint, save_checkpoint
+    from farmroute.nn.config import ModelConfig
+    from farmroute.nn.model import JPDSNet
+    from farmroute.solvers import jpds
+
+    cfg = ModelConfig.from_dict(read_checkpoint(ROOT / "models" / "jpds.pt")["config"])
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "jpds.pt", JPDSNet(cfg).eval(), {"name": "random"})
+    monkeypatch.setenv("FARMROUTE_MODELS", str(tmp_path))
+    jpds._load.cache_clear()
+    got = ratios(synthetic_problem.graph, "distance")
+    assert got["jpds"][1].stats["checkpoint"]["name"] == "random"
+    # (auto, time-limited, also falls short — 1.04–1.08 — but by too little to assert without flakiness)
+    assert got["jpds"][0] > JPDS_FLOOR and got["jpds-greedy"][0] > GREEDY_FLOOR["distance"]
+    jpds._load.cache_clear()
