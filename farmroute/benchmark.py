@@ -152,7 +152,7 @@ def summarise(rows: list[dict], solvers: list[str], objectives: list[str]) -> di
             fell_back = [m for m in mine if m.get("fallback")]
             row = {"solver": s, "objective": o, "label": f"{s}-{SUFFIX[o]}",
                    "fallbacks": len(fell_back), "runs": len(mine),
-                   "fallback_to": sorted({m["planned_by"] for m in fell_back}),
+                   "fallback_to": sorted({t for m in fell_back for t in (m.get("fallback_to") or [m["planned_by"]])}),
                    "checkpoints": sorted({f"{m['checkpoint']} {m['checkpoint_sha256'][:12]}" for m in mine
                                           if m.get("checkpoint")}),
                    "distance_m": float(np.mean([m["distance_m"] for m in mine])),

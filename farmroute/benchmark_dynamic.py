@@ -104,13 +104,20 @@ def _run_case(task) -> list[dict]:
             rep = replan_report(phase1, p2, plan2, ev2)
         except Exception as exc:  # noqa: BLE001 - one failing replan must not sink the benchmark
             where = str(scen_dir.parents[2]) + "/"  # name files from the set's folder, not this machine's
-            rows.append({**row, "error": f"{type(exc).__name__}: {exc}".replace(where, "")})
+            fb1 = row["fallback_phase1"]
+            rows.append({**row, "planned_by": row["planned_by_phase1"], "fallback": fb1 and f"phase 1: {fb1}",
+                         "fallback_to": [row["planned_by_phase1"]] if fb1 else [],
+                         "checkpoint": row["checkpoint_phase1"], "checkpoint_sha256": row["checkpoint_sha256_phase1"],
+                         "error": f"{type(exc).__name__}: {exc}".replace(where, "")})
             continue
         tot = rep["total"]
         rec2 = run_record(plan2)
-        # the row's planned_by/checkpoint are phase 2's; fallback names either phase's
+        # the row's planned_by/checkpoint are phase 2's; fallback and fallback_to name either phase's
         both = "; ".join(f"phase {n}: {fb}" for n, fb in ((1, row["fallback_phase1"]), (2, rec2["fallback"])) if fb)
-        rows.append({**row, **rec2, "fallback_phase2": rec2["fallback"], "fallback": both or None, "error": None, "t_s": t_s, "lines_phase2": p2.graph.n_lines,
+        to = sorted({pb for pb, fb in ((row["planned_by_phase1"], row["fallback_phase1"]),
+                                       (rec2["planned_by"], rec2["fallback"])) if fb})
+        rows.append({**row, **rec2, "fallback_phase2": rec2["fallback"], "fallback": both or None, "fallback_to": to,
+                     "error": None, "t_s": t_s, "lines_phase2": p2.graph.n_lines,
                      "added_lines": len(p2.added_lines), "distance_m": tot["transfer_distance_m"],
                      "time_s": tot["makespan_s"], "fuel_l": tot["fuel_l"], "runtime_s": plan2.runtime_s,
                      "phase1": rep["phase1"], "phase2": {k: rep["phase2"][k] for k in

@@ -678,7 +678,8 @@ def benchmark(
         raise InputError(f"unknown size {size!r}", item="--size", fix=f"choose {', '.join(bm.SIZES)}")
     from farmroute.outputs.atomic import check_output_dir
 
-    check_output_dir(out_dir, force)
+    # never replace the scenario set being benchmarked
+    check_output_dir(out_dir, force, () if set_ == "test" else (Path(set_) / "dataset.npz",))
     t0 = _time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="farmroute-bench-") as tmp:
         if set_ == "test":
@@ -729,7 +730,8 @@ def benchmark(
         md = bm.markdown(summary, meta)
         doc = {"schema": "farmroute.benchmark/1", "meta": meta, "summary": summary, "runs": rows}
         chart = summary
-    _write_benchmark_dir(out_dir, md, doc, rows, fields, chart, objs, force)
+    _write_benchmark_dir(out_dir, md, doc, rows, fields, chart, objs, force,
+                         () if set_ == "test" else (Path(set_) / "dataset.npz",))
     for name, n in bm.fallback_count(rows).items():
         log.warning("solver %s fell back on %d of %d runs (marked † in benchmark.md; each reason in benchmark.json)",
                     name, n, sum(1 for r in rows if r["solver"] == name))
@@ -754,7 +756,7 @@ def _fractions(text: str) -> tuple[float, ...]:
 
 
 def _write_benchmark_dir(out_dir: Path, md: str, doc: dict, rows: list[dict], fields: list[str], chart, objs,
-                         force: bool) -> None:
+                         force: bool, inputs: tuple = ()) -> None:
     """Write benchmark.md/.json/.csv/.png through the atomic writer: a new folder replaces
     ``out_dir`` only once complete (``force`` as given on the command line); on any failure the
     old folder is left as it was and no temporary folder remains."""
@@ -764,7 +766,7 @@ def _write_benchmark_dir(out_dir: Path, md: str, doc: dict, rows: list[dict], fi
     from farmroute import benchmark as bm
     from farmroute.outputs.atomic import atomic_output_dir
 
-    with atomic_output_dir(out_dir, force) as tmp_out:
+    with atomic_output_dir(out_dir, force, inputs) as tmp_out:
         (tmp_out / "benchmark.md").write_text(md, encoding="utf-8")
         (tmp_out / "benchmark.json").write_text(json.dumps(doc, indent=1) + "\n")
         with open(tmp_out / "benchmark.csv", "w", newline="", encoding="utf-8") as f:

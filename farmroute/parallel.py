@@ -16,6 +16,7 @@ workers terminated at once instead of finishing their current tasks first.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import sys
@@ -97,5 +98,9 @@ def worker_pool(max_workers: int | None = None, initializer=None, initargs: tupl
     be used from a thread that outlives it (on Linux the kernel watches the thread that started
     the workers), as the main thread does.
     """
+    if "mp_context" not in kwargs and "fork" in multiprocessing.get_all_start_methods():
+        # fork where there is one (as Python 3.11 does on Linux; 3.14 changed the default): the
+        # workers start at once with the parent's imports and settings
+        kwargs["mp_context"] = multiprocessing.get_context("fork")
     return _WorkerPool(max_workers=max_workers, initializer=_init_worker,
                        initargs=(os.getpid(), initializer, tuple(initargs)), **kwargs)

@@ -86,7 +86,9 @@ def plan_field(field: str | Path, fleet: str | Path, objective: str, solver: str
                              MaxRuntime(time_limit_s if time_limit_s is not None else 1.0), seed)
         validate(problem.graph, polished)
         plan = polished.with_meta(solver=f"{plan.solver}+ls", objective=objective, seed=seed,
-                                  runtime_s=plan.runtime_s + time.perf_counter() - t0)
+                                  runtime_s=plan.runtime_s + time.perf_counter() - t0, fallback=plan.fallback,
+                                  stats={**polished.stats, **({"checkpoint": plan.stats["checkpoint"]}
+                                                              if "checkpoint" in plan.stats else {})})
     ev = evaluate(problem.graph, plan)
     return PlanResult(problem, plan, ev, build_timeline(problem.graph, plan),
                       {"width_m": width_m, "headland_m": headland_m, "crs": source_crs})
@@ -130,6 +132,11 @@ PLAN_FORMATS = ("geojson", "isoxml", "kml", "html")
 EXPORT_FORMATS = ("isoxml", "kml", "html")
 
 
+def solver_label(plan: Plan) -> str:
+    """The solver for a map's title: the one that planned, and the one asked for if it fell back."""
+    return plan.solver if plan.planned_by == plan.solver else f"{plan.planned_by} (fallback from {plan.solver})"
+
+
 def farm_name(field: str | Path) -> str:
     """What the exports call the farm: the field file's folder (``dk_farm``), else its stem."""
     src = Path(field)
@@ -161,7 +168,7 @@ def write_plan_dir(result: PlanResult, out: str | Path, force: bool, inputs: tup
         write_plan_csv(tmp / "plan.csv", graph, result.timeline)
         ev = result.evaluation
         src = Path(result.problem.field.path)
-        title = (f"{src.parent.name}/{src.name}: {result.plan.solver}, objective {result.plan.objective} — "
+        title = (f"{src.parent.name}/{src.name}: {solver_label(result.plan)}, objective {result.plan.objective} — "
                  f"transfer {ev.distance_m / 1000:.2f} km, makespan {ev.makespan_s / 3600:.2f} h, "
                  f"fuel {ev.total_fuel_l:.1f} L")
         save_plan_map(tmp / "map.png", result.problem.model.active_plots, result.timeline, ev, title)

@@ -115,6 +115,26 @@ def test_plan_with_a_garbage_checkpoint_falls_back_and_says_so(garbage_models, t
     assert not refused.exists() and not list(tmp_path.glob(".q*"))
 
 
+def test_polish_keeps_the_fallback_and_the_maps_name_it(no_models, tmp_path):
+    out = tmp_path / "p"
+    r = run("plan", *SYN, "-o", "distance", "--solver", "jpds", "--polish", "--time-limit", "0.3",
+            "--format", "geojson,kml", "--out", out)
+    assert r.exit_code == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["solver"] == "jpds+ls" and s["planned_by"] == "oga+ls" and s["fallback"]["to"] == "oga"
+    assert "FALLBACK: jpds did not plan" in r.stdout
+    for name in ("map.html", "routes.kml"):  # the exports' titles name who planned
+        assert "oga+ls (fallback from jpds+ls)" in (out / name).read_text(encoding="utf-8")
+
+
+def test_benchmark_never_replaces_the_set_it_reads(tiny_set):
+    before = sorted(p.relative_to(tiny_set).as_posix() for p in tiny_set.rglob("*"))
+    r = run("benchmark", "--set", tiny_set, "--solvers", "greedy", "--objectives", "time", "--workers", "1",
+            "--out", tiny_set, "--force")
+    assert r.exit_code == 2 and "holds the input file dataset.npz" in r.stderr
+    assert sorted(p.relative_to(tiny_set).as_posix() for p in tiny_set.rglob("*")) == before
+
+
 def test_plan_with_the_shipped_models_has_no_fallback(tmp_path):
     out = tmp_path / "p"
     r = run("plan", *SYN, "-o", "time", "--time-limit", "1", "--out", out, "--no-fallback")
@@ -264,6 +284,7 @@ def test_dynamic_benchmark_keeps_both_phases_fallbacks(tiny_set, no_models, tmp_
         assert row["fallback_phase1"].startswith("no JPDS-NN checkpoint") and row["planned_by_phase1"] == "oga"
         assert row["fallback_phase2"].startswith("no JPDS-NN checkpoint") and row["planned_by"] == "oga"
         assert row["fallback"].startswith("phase 1: ") and "; phase 2: " in row["fallback"]
+        assert row["fallback_to"] == ["oga"]
         assert any("solver jpds did not plan" in w for w in row["warnings"])
     assert "†" in (out / "benchmark.md").read_text()
 

@@ -171,6 +171,9 @@ def test_worker_pool_terminates_its_workers_when_the_block_fails():
             raise KeyboardInterrupt
     assert time.monotonic() - t0 < 10
     assert procs and not any(p.is_alive() for p in procs)
+    import concurrent.futures
+
+    concurrent.futures.wait(futures, timeout=5)  # the executor marks them broken from its own thread
     assert all(f.done() for f in futures)
 
 

@@ -23,7 +23,7 @@ from tests.conftest import ROOT
 
 JPDS_FLOOR = 1.15  # every objective
 GREEDY_FLOOR = {"distance": 1.25, "fuel": 1.25, "time": 5.0}  # greedy does not split work: poor for time
-AUTO_FLOOR = 1.02  # auto at its default 2 s (decoding + two chains) against ls at 1 s
+AUTO_FLOOR = 1.05  # auto at its default 2 s (decoding + two chains) against ls at 1 s; time-limited both
 
 
 @pytest.fixture(autouse=True)

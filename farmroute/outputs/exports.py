@@ -26,7 +26,9 @@ def parse_formats(text: str, allowed: tuple[str, ...], option: str = "--format")
 
 def plan_title(farm: str, summary: dict) -> str:
     t = summary["totals"]
-    return (f"{farm}: {summary.get('solver')}, objective {summary.get('objective')} — transfer "
+    solver, by = summary.get("solver"), summary.get("planned_by") or summary.get("solver")
+    who = solver if by == solver else f"{by} (fallback from {solver})"
+    return (f"{farm}: {who}, objective {summary.get('objective')} — transfer "
             f"{t['transfer_distance_m'] / 1000:.2f} km, makespan {t['makespan_s'] / 3600:.2f} h, "
             f"fuel {t['fuel_l']:.1f} L")
 

@@ -33,10 +33,11 @@ class Plan:
     def planned_by(self) -> str:
         """The solver that made the plan: the fallback's, if the one asked for handed over."""
         fb = self.fallback
+        after = self.solver[self.solver.index("+"):] if "+" in self.solver else ""  # e.g. "+ls" (--polish)
         if isinstance(fb, dict) and fb.get("to"):
-            return str(fb["to"])
+            return str(fb["to"]) + after
         if isinstance(fb, str) and fb:  # plan folders written before the record had fields
-            return fb.split(" ", 1)[0]
+            return fb.split(" ", 1)[0] + after
         return self.solver
 
     @classmethod

@@ -498,7 +498,8 @@ def replan_report(phase1: Phase1, p2: Phase2, plan2: Plan, ev2: Evaluation, plan
                                    "rest_line": g2.line_ids[s.forced]}
                                   for s in p2.states if s.status == "working"]},
         "phase1": {"time_s": _r(t), **{k: _r(v, 5 if k == "fuel_l" else 3) for k, v in tot1.items()}},
-        "phase2": {"solver": plan2.solver, "objective": plan2.objective, "seed": plan2.seed,
+        "phase2": {"solver": plan2.solver, "planned_by": plan2.planned_by, "objective": plan2.objective,
+                   "seed": plan2.seed, "checkpoint": plan2.stats.get("checkpoint"),
                    "runtime_s": _r(plan2.runtime_s, 4), "fallback": plan2.fallback, **p2_totals},
         "total": {"transfer_distance_m": _r(tot1["transfer_distance_m"] + ev2.distance_m),
                   "work_distance_m": _r(tot1["work_distance_m"] + ev2.work_distance_m),

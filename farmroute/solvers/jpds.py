@@ -70,16 +70,15 @@ def _load(path: str, mtime_ns: int, size: int):
     return model, card, hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def checkpoint_record(objective: str) -> dict:
-    """Which checkpoint plans ``objective``: file name and SHA-256 (for run records)."""
-    path = checkpoint_path(objective)
-    st = path.stat()
-    _, card, sha = _load(str(path), st.st_mtime_ns, st.st_size)
-    return {"file": path.name, "sha256": sha, "name": card.get("name", path.name)}
-
-
 def load_for(objective: str):
     """(model, card) for ``objective``, or JpdsUnavailable with the reason."""
+    model, card, _ = _load_checked(objective)
+    return model, card
+
+
+def _load_checked(objective: str):
+    """(model, card, record) for ``objective``; the record names the file that was loaded and its
+    SHA-256 (``{"file", "sha256", "name"}``, for run records)."""
     try:
         import torch  # noqa: F401
     except ImportError:  # pragma: no cover - torch is a dependency
@@ -98,7 +97,7 @@ def load_for(objective: str):
                               f"nor jpds.pt in {where}; {fix}")
     try:
         st = path.stat()
-        model, card, _ = _load(str(path), st.st_mtime_ns, st.st_size)
+        model, card, sha = _load(str(path), st.st_mtime_ns, st.st_size)
     except CheckpointError as exc:
         raise JpdsUnavailable(str(exc)) from None
     except Exception as exc:  # noqa: BLE001 - a damaged file can fail anywhere in torch
@@ -106,7 +105,7 @@ def load_for(objective: str):
     trained_for = card.get("objective")
     if not model.cfg.objective_conditioned and trained_for not in (None, objective, "all"):
         raise JpdsUnavailable(f"{path} was trained for objective {trained_for}, not {objective}")
-    return model, card
+    return model, card, {"file": path.name, "sha256": sha, "name": card.get("name", path.name)}
 
 
 def check_supported(graph: TaskGraph) -> None:
@@ -188,20 +187,20 @@ def _prepare(objective: str) -> None:
 
 
 def network_for(graph: TaskGraph, objective: str):
-    """(model, card) if the network can take this instance and objective, else JpdsUnavailable."""
+    """(model, card, checkpoint record) if the network can take this instance and objective,
+    else JpdsUnavailable."""
     check_supported(graph)
-    return load_for(objective)
+    return _load_checked(objective)
 
 
 def _solve_network(name: str, graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first,
                    starts: int) -> Plan:
     try:
-        model, card = network_for(graph, objective)
+        model, card, ckpt = network_for(graph, objective)
     except JpdsUnavailable as exc:
         return _fallback(name, graph, objective, stop, seed, str(exc), progress, fixed_first)
     with _Threads():
         plan, stats = decode(graph, objective, model, deadline_of(stop), starts=starts, fixed_first=fixed_first)
-    ckpt = checkpoint_record(objective)
     return plan.with_meta(stats={"jpds": {**stats, "model": ckpt["name"]}, "checkpoint": ckpt})
 
 
@@ -223,7 +222,7 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     from farmroute.solvers.ls import portfolio_search, solve_ls
 
     try:
-        model, _ = network_for(graph, objective)
+        model, _, ckpt = network_for(graph, objective)
     except JpdsUnavailable as exc:
         record = fall_back("auto", "ls", str(exc))
         plan = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first)
@@ -242,7 +241,7 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     plan = Plan.from_lists(routes)
     won = "jpds+ls" if len(starts) == 2 and ls_stats["winner"] == 0 else "ls (the greedy start's chain won)"
     return plan.with_meta(stats={"auto": won, "jpds": stats, "polish": ls_stats, "jpds_objective": jpds_val,
-                                 "greedy_objective": greedy_val, "checkpoint": checkpoint_record(objective)})
+                                 "greedy_objective": greedy_val, "checkpoint": ckpt})
 
 
 class _Threads:
