@@ -55,16 +55,25 @@ def main() -> None:
         problem = problem_from(field, fleet)
         t2 = time.perf_counter()
         tm = problem.model.timings_s
-        row = {"read_s": t1 - t0, **{f"{k}_s": v for k, v in tm.items()},
-               "tables_s": (t2 - t1) - sum(tm.values()), "total_s": t2 - t0}
+        row = {
+            "read_s": t1 - t0,
+            **{f"{k}_s": v for k, v in tm.items()},
+            "tables_s": (t2 - t1) - sum(tm.values()),
+            "total_s": t2 - t0,
+        }
         if best is None or row["total_s"] < best["total_s"]:
             best = row
     g = problem.graph
     active = problem.model.active_plots
     result = {
-        "field": Path(args.field).name, "width_m": args.width, "plots": len(problem.model.plots),
-        "plots_with_lines": len(active), "lines": g.n_lines, "vehicles": g.n_vehicles,
-        "network_nodes": problem.model.network.n_nodes, "network_edges": int(len(problem.model.network.edge_u)),
+        "field": Path(args.field).name,
+        "width_m": args.width,
+        "plots": len(problem.model.plots),
+        "plots_with_lines": len(active),
+        "lines": g.n_lines,
+        "vehicles": g.n_vehicles,
+        "network_nodes": problem.model.network.n_nodes,
+        "network_edges": int(len(problem.model.network.edge_u)),
         "network_mode": problem.model.network.mode,
         **{k: round(v, 3) for k, v in best.items()},
     }

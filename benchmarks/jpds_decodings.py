@@ -20,8 +20,9 @@ import numpy as np
 import torch
 
 from farmroute import benchmark as bm
+from farmroute.nn.pipeline import decode
 from farmroute.scenarios.dataset import Dataset
-from farmroute.solvers.jpds import decode, load_for
+from farmroute.solvers.jpds import load_for
 
 KEY = {"distance": "distance_m", "time": "time_s", "fuel": "fuel_l"}
 
@@ -42,8 +43,10 @@ def main() -> None:
         else:
             root = bm.make_test_set(Path(tmp) / "test", args.size, 2)
             parts = [(d, d.name) for d in sorted(p for p in root.iterdir() if p.is_dir())]
-        print("| objective | scenarios | ls | greedy | multi-start x8 (+split) | + augmentation x8 (jpds) "
-              "| greedy/ls | multi-start/ls | jpds/ls |")
+        print(
+            "| objective | scenarios | ls | greedy | multi-start x8 (+split) | + augmentation x8 (jpds) "
+            "| greedy/ls | multi-start/ls | jpds/ls |"
+        )
         print("|---|---|---|---|---|---|---|---|---|")
         for obj in KEY:
             model, _ = load_for(obj)
@@ -60,8 +63,11 @@ def main() -> None:
                     rows.append((ls[key], gv, ms, au))
             a = np.array(rows)
             m = a.mean(0)
-            print(f"| {obj} | {len(a)} | {m[0]:,.2f} | {m[1]:,.2f} | {m[2]:,.2f} | {m[3]:,.2f} | {m[1] / m[0]:.3f} "
-                  f"| {m[2] / m[0]:.3f} | {m[3] / m[0]:.3f} |", flush=True)
+            print(
+                f"| {obj} | {len(a)} | {m[0]:,.2f} | {m[1]:,.2f} | {m[2]:,.2f} | {m[3]:,.2f} | {m[1] / m[0]:.3f} "
+                f"| {m[2] / m[0]:.3f} | {m[3] / m[0]:.3f} |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

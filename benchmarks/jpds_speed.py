@@ -37,10 +37,20 @@ def random_graph(n: int, m: int, seed: int) -> TaskGraph:
     D = np.linalg.norm(flat[:, None] - flat[None], axis=-1).reshape(n, 2, n, 2).transpose(0, 2, 1, 3)
     O = np.broadcast_to(np.linalg.norm(ends - depot, axis=-1), (m, n, 2))
     vehicles = tuple(Vehicle(f"V{k}", 2.0, 5.0, 0.009, 0.006, (0.0, 0.0), (0.0, 0.0)) for k in range(m))
-    return TaskGraph(crs="EPSG:32632", line_ids=tuple(f"L{i}" for i in range(n)), line_plot=("P",) * n,
-                     length_m=np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1), heading_deg=np.zeros(n),
-                     entrances_lonlat=np.zeros((n, 2, 2)), vehicles=vehicles, D=D, O=O, E=O,
-                     working_width_m=12.0, turning_radius_m=0.0)
+    return TaskGraph(
+        crs="EPSG:32632",
+        line_ids=tuple(f"L{i}" for i in range(n)),
+        line_plot=("P",) * n,
+        length_m=np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1),
+        heading_deg=np.zeros(n),
+        entrances_lonlat=np.zeros((n, 2, 2)),
+        vehicles=vehicles,
+        D=D,
+        O=O,
+        E=O,
+        working_width_m=12.0,
+        turning_radius_m=0.0,
+    )
 
 
 def best_of(fn, repeats: int) -> float:
@@ -62,8 +72,10 @@ def main() -> None:
     model = load_model(args.model)[0] if args.model else JPDSNet(ModelConfig()).eval()
     print(f"config {model.cfg.to_dict()}")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; torch {torch.__version__}, 1 thread")
-    print("| lines | vehicles | encoder ms | greedy ms (one-instance) | greedy ms (batched) | multi-start x8 ms "
-          "| multi-start / batched greedy |")
+    print(
+        "| lines | vehicles | encoder ms | greedy ms (one-instance) | greedy ms (batched) | multi-start x8 ms "
+        "| multi-start / batched greedy |"
+    )
     print("|---|---|---|---|---|---|---|")
     for n, m in [(50, 4), (100, 4), (200, 6), (300, 6)]:
         inst = from_graphs([random_graph(n, m, n)])
@@ -98,10 +110,13 @@ def main() -> None:
         opt.step()
         t3 = time.perf_counter()
         parts.update(rollout=t1 - t0, rescore=t2 - t1, backward=t3 - t2)
+
     total = best_of(step, 3)
-    print(f"\ntraining-shaped step (64 rollouts of 50 lines / 4 vehicles, no-grad rollout + one teacher-forced "
-          f"re-score with backward): {total:.3f} s (rollout {parts['rollout']:.3f}, re-score {parts['rescore']:.3f}, "
-          f"backward + Adam {parts['backward']:.3f}); PPO with 2 inner epochs ≈ rollout + 2 × the rest")
+    print(
+        f"\ntraining-shaped step (64 rollouts of 50 lines / 4 vehicles, no-grad rollout + one teacher-forced "
+        f"re-score with backward): {total:.3f} s (rollout {parts['rollout']:.3f}, re-score {parts['rescore']:.3f}, "
+        f"backward + Adam {parts['backward']:.3f}); PPO with 2 inner epochs ≈ rollout + 2 × the rest"
+    )
 
 
 if __name__ == "__main__":

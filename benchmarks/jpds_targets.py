@@ -37,8 +37,10 @@ def main(argv):
         return 2
     cells, sets = load(argv)
     print(f"sets: {', '.join(sorted(sets))}\n")
-    print("| objective | scenarios | oga | ls | jpds | auto | jpds/oga | jpds wins vs oga | runtime oga/jpds "
-          "| jpds/ls (ratio of means) | jpds/ls (mean ratio) | auto/ls (mean ratio) | auto worst vs ls |")
+    print(
+        "| objective | scenarios | oga | ls | jpds | auto | jpds/oga | jpds wins vs oga | runtime oga/jpds "
+        "| jpds/ls (ratio of means) | jpds/ls (mean ratio) | auto/ls (mean ratio) | auto worst vs ls |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for obj, key in KEY.items():
         rows = [c for (sc, o), c in cells.items() if o == obj]
@@ -50,10 +52,14 @@ def main(argv):
 
         def f(x):
             return f"{x:,.1f}" if obj != "fuel" else f"{x:,.2f}"
+
         cols = [obj, str(len(rows))] + [f(v[s].mean()) if s in v else "–" for s in ("oga", "ls", "jpds", "auto")]
         if "oga" in v:
-            cols += [f"{v['jpds'].mean() / v['oga'].mean():.3f}", f"{100 * np.mean(v['jpds'] < v['oga']):.0f}%",
-                     f"{rt['oga'].mean() / rt['jpds'].mean():.0f}×"]
+            cols += [
+                f"{v['jpds'].mean() / v['oga'].mean():.3f}",
+                f"{100 * np.mean(v['jpds'] < v['oga']):.0f}%",
+                f"{rt['oga'].mean() / rt['jpds'].mean():.0f}×",
+            ]
         else:
             cols += ["–"] * 3
         if "ls" in v:
@@ -75,13 +81,17 @@ def main(argv):
             tg = np.array([c["jpds-greedy"]["runtime_s"] for c in rows])
             to = np.array([c["oga"]["runtime_s"] for c in rows])
             ls = np.array([c["ls"][key] for c in rows]) if all("ls" in c for c in rows) else None
-            greedy.append(f"| {obj} | {len(rows)} | {o.mean():,.2f} | {g.mean():,.2f} | {g.mean() / o.mean():.3f} | "
-                          f"{100 * np.mean(g < o):.0f}% | {1000 * tg.mean():.1f} ms | {to.mean() / tg.mean():.0f}× | "
-                          f"{np.median(to / tg):.0f}× | " + (f"{g.mean() / ls.mean():.3f}" if ls is not None else "–") + " |")
+            greedy.append(
+                f"| {obj} | {len(rows)} | {o.mean():,.2f} | {g.mean():,.2f} | {g.mean() / o.mean():.3f} | "
+                f"{100 * np.mean(g < o):.0f}% | {1000 * tg.mean():.1f} ms | {to.mean() / tg.mean():.0f}× | "
+                f"{np.median(to / tg):.0f}× | " + (f"{g.mean() / ls.mean():.3f}" if ls is not None else "–") + " |"
+            )
     if greedy:
         print("\njpds-greedy (greedy decoding only) against oga:\n")
-        print("| objective | scenarios | oga | jpds-greedy | greedy/oga | greedy wins vs oga | greedy runtime "
-              "| runtime oga/greedy (ratio of means) | (median of ratios) | greedy/ls |")
+        print(
+            "| objective | scenarios | oga | jpds-greedy | greedy/oga | greedy wins vs oga | greedy runtime "
+            "| runtime oga/greedy (ratio of means) | (median of ratios) | greedy/ls |"
+        )
         print("|---|---|---|---|---|---|---|---|---|---|")
         print("\n".join(greedy))
     return 0

@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from farmroute.nn.checkpoint import load_model
-from farmroute.nn.train import TrainData
-from farmroute.solvers.jpds import decode
+from farmroute.nn.data import TrainData
+from farmroute.nn.pipeline import decode
 
 
 def main() -> None:

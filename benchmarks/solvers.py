@@ -2,7 +2,7 @@
 
 Usage: python benchmarks/solvers.py --count 50 --ortools-seconds 30 --out runs/bench-solvers
 
-Instances come from farmroute.scenarios (the papers' distribution, SCENARIOS.md: 2–6 plots,
+Instances come from farmroute.scenarios (the papers' distribution, docs/PROBLEM.md: 2–6 plots,
 2–6 vehicles, farm roads on the plot borders, w ∈ {12, 24} m, the rejection rule), through the
 same field model as user files.
 For every objective, each solver's mean distance (m), makespan (s), fuel (L) and runtime (s),
@@ -83,8 +83,13 @@ def main() -> None:
         for name, problem in todo:
             for objective in ("distance", "time", "fuel"):
                 res = run_all(problem, objective, args.ortools_seconds, args.seed)
-                row = {"instance": name, "lines": problem.graph.n_lines, "vehicles": problem.graph.n_vehicles,
-                       "objective": objective, "results": res}
+                row = {
+                    "instance": name,
+                    "lines": problem.graph.n_lines,
+                    "vehicles": problem.graph.n_vehicles,
+                    "objective": objective,
+                    "results": res,
+                }
                 rows.append(row)
                 logf.write(json.dumps(row) + "\n")
                 logf.flush()
@@ -96,14 +101,18 @@ def main() -> None:
 
 def summarise(rows) -> str:
     lines = []
-    for subset, keep in (("generated", lambda r: r["instance"].startswith("gen")),
-                         ("samples", lambda r: r["instance"].startswith("sample"))):
+    for subset, keep in (
+        ("generated", lambda r: r["instance"].startswith("gen")),
+        ("samples", lambda r: r["instance"].startswith("sample")),
+    ):
         chosen = [r for r in rows if keep(r)]
         if not chosen:
             continue
         n_inst = len({r["instance"] for r in chosen})
-        lines.append(f"## {subset}: {n_inst} instances, "
-                     f"{min(r['lines'] for r in chosen)}–{max(r['lines'] for r in chosen)} lines\n")
+        lines.append(
+            f"## {subset}: {n_inst} instances, "
+            f"{min(r['lines'] for r in chosen)}–{max(r['lines'] for r in chosen)} lines\n"
+        )
         lines.append("| solver-objective | distance (m) | time (s) | fuel (L) | runtime (s) | gap to best (%) |")
         lines.append("|---|---|---|---|---|---|")
         for objective, suffix in (("distance", "s"), ("time", "t"), ("fuel", "c")):
@@ -114,8 +123,10 @@ def summarise(rows) -> str:
                 best = np.array([min(r["results"][x][objective] for x in solvers) for r in rs])
                 own = np.array([r["results"][sv][objective] for r in rs])
                 gap = 100 * (own / best - 1)
-                lines.append(f"| {sv}-{suffix} | {vals[:, 0].mean():,.0f} | {vals[:, 1].mean():,.0f} | "
-                             f"{vals[:, 2].mean():.2f} | {vals[:, 3].mean():.2f} | {gap.mean():.2f} (max {gap.max():.1f}) |")
+                lines.append(
+                    f"| {sv}-{suffix} | {vals[:, 0].mean():,.0f} | {vals[:, 1].mean():,.0f} | "
+                    f"{vals[:, 2].mean():.2f} | {vals[:, 3].mean():.2f} | {gap.mean():.2f} (max {gap.max():.1f}) |"
+                )
         lines.append("")
     return "\n".join(lines)
 

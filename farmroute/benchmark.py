@@ -21,11 +21,11 @@ from farmroute.parallel import worker_pool
 from farmroute.plan.evaluate import evaluate
 from farmroute.scenarios.dataset import Dataset, generate_set
 from farmroute.scenarios.generator import ScenarioSpec
+from farmroute.solvers.budgets import BENCHMARK_TIME_S
 
 SIZES = {"quick": 1, "medium": 4, "standard": 10, "paper": 300}  # scenarios per (plots, vehicles) combination
 TEST_SEED = 20_250_302  # the test set's seed (the JPDS-NN paper's arXiv month)
 SUFFIX = {"distance": "s", "time": "t", "fuel": "c"}
-LS_SECONDS, ORTOOLS_SECONDS = 1.0, 30.0
 
 
 def make_test_set(out: Path, size: str, workers: int) -> Path:
@@ -50,18 +50,14 @@ def _init(paths):
 
 
 DEFAULT_SOLVERS = ("random", "ga", "oga", "ls")  # the README's default
-OGA_PARAMS = {"population": 100, "generations": 100}  # the papers' comparison setting
-DEFAULT_SECONDS = 10.0  # other time-limited solvers (jpds stops well before)
 
 
 def budget(solver: str):
     """(stopping criterion, solver parameters) of ``solver`` in the benchmarks (static and
-    dynamic): ga/oga 100 × 100 generations, ls and auto LS_SECONDS, ortools ORTOOLS_SECONDS."""
-    from farmroute.solvers.stop import MaxIterations, MaxRuntime
+    dynamic): the table in farmroute.solvers.budgets (ga/oga 100 × 100, ls and auto 1 s, …)."""
+    from farmroute.solvers.budgets import benchmark_budget
 
-    if solver in ("oga", "ga"):
-        return MaxIterations(10**9), dict(OGA_PARAMS)
-    return MaxRuntime({"ls": LS_SECONDS, "auto": LS_SECONDS, "ortools": ORTOOLS_SECONDS}.get(solver, DEFAULT_SECONDS)), None
+    return benchmark_budget(solver)
 
 
 def run_record(plan) -> dict:
@@ -69,9 +65,12 @@ def run_record(plan) -> dict:
     the fallback's reason (None without one), the checkpoint file and its SHA-256 (network runs)."""
     fb = plan.fallback
     ckpt = plan.stats.get("checkpoint") or {}
-    return {"planned_by": plan.planned_by,
-            "fallback": (fb.get("reason") if isinstance(fb, dict) else fb) or None,
-            "checkpoint": ckpt.get("file"), "checkpoint_sha256": ckpt.get("sha256")}
+    return {
+        "planned_by": plan.planned_by,
+        "fallback": (fb.get("reason") if isinstance(fb, dict) else fb) or None,
+        "checkpoint": ckpt.get("file"),
+        "checkpoint_sha256": ckpt.get("sha256"),
+    }
 
 
 def run_solver(graph, objective: str, solver: str, seed: int, fixed_first: dict | None = None):
@@ -114,13 +113,26 @@ def _run(task):
         plan = run_solver(g, objective, solver, seed)
         dt = time.perf_counter() - t0
     ev = evaluate(g, plan)
-    return {"part": part, "index": index, "objective": objective, "solver": solver, **run_record(plan),
-            "lines": g.n_lines, "vehicles": g.n_vehicles, "plots": len(set(g.line_plot)), "distance_m": ev.distance_m,
-            "time_s": ev.makespan_s, "fuel_l": ev.total_fuel_l, "runtime_s": dt, "warnings": list(dict.fromkeys(warnings))}
+    return {
+        "part": part,
+        "index": index,
+        "objective": objective,
+        "solver": solver,
+        **run_record(plan),
+        "lines": g.n_lines,
+        "vehicles": g.n_vehicles,
+        "plots": len(set(g.line_plot)),
+        "distance_m": ev.distance_m,
+        "time_s": ev.makespan_s,
+        "fuel_l": ev.total_fuel_l,
+        "runtime_s": dt,
+        "warnings": list(dict.fromkeys(warnings)),
+    }
 
 
-def run_benchmark(set_dirs: list[Path], solvers: list[str], objectives: list[str], seed: int = 0,
-                  workers: int = 2, progress=None) -> list[dict]:
+def run_benchmark(
+    set_dirs: list[Path], solvers: list[str], objectives: list[str], seed: int = 0, workers: int = 2, progress=None
+) -> list[dict]:
     sizes = [len(Dataset(d / "dataset.npz")) for d in set_dirs]
     tasks = [(k, i, o, s, seed) for k, n in enumerate(sizes) for i in range(n) for o in objectives for s in solvers]
     rows = []
@@ -150,18 +162,27 @@ def summarise(rows: list[dict], solvers: list[str], objectives: list[str]) -> di
             own = np.array([m[KEY[o]] for m in mine])
             best = np.array([min(c[x][KEY[o]] for x in solvers) for c in cells])
             fell_back = [m for m in mine if m.get("fallback")]
-            row = {"solver": s, "objective": o, "label": f"{s}-{SUFFIX[o]}",
-                   "fallbacks": len(fell_back), "runs": len(mine),
-                   "fallback_to": sorted({t for m in fell_back for t in (m.get("fallback_to") or [m["planned_by"]])}),
-                   "checkpoints": sorted({f"{m['checkpoint']} {m['checkpoint_sha256'][:12]}" for m in mine
-                                          if m.get("checkpoint")}),
-                   "distance_m": float(np.mean([m["distance_m"] for m in mine])),
-                   "time_s": float(np.mean([m["time_s"] for m in mine])),
-                   "fuel_l": float(np.mean([m["fuel_l"] for m in mine])),
-                   "runtime_s": float(np.mean([m["runtime_s"] for m in mine])),
-                   "gap_to_best_pct": float(np.mean(100 * (own / np.maximum(best, 1e-12) - 1))),
-                   "win_rate_vs_oga": (float(np.mean([c[s][KEY[o]] < c["oga"][KEY[o]] - 1e-9 for c in cells]))
-                                       if "oga" in solvers and s != "oga" else None)}
+            row = {
+                "solver": s,
+                "objective": o,
+                "label": f"{s}-{SUFFIX[o]}",
+                "fallbacks": len(fell_back),
+                "runs": len(mine),
+                "fallback_to": sorted({t for m in fell_back for t in (m.get("fallback_to") or [m["planned_by"]])}),
+                "checkpoints": sorted(
+                    {f"{m['checkpoint']} {m['checkpoint_sha256'][:12]}" for m in mine if m.get("checkpoint")}
+                ),
+                "distance_m": float(np.mean([m["distance_m"] for m in mine])),
+                "time_s": float(np.mean([m["time_s"] for m in mine])),
+                "fuel_l": float(np.mean([m["fuel_l"] for m in mine])),
+                "runtime_s": float(np.mean([m["runtime_s"] for m in mine])),
+                "gap_to_best_pct": float(np.mean(100 * (own / np.maximum(best, 1e-12) - 1))),
+                "win_rate_vs_oga": (
+                    float(np.mean([c[s][KEY[o]] < c["oga"][KEY[o]] - 1e-9 for c in cells]))
+                    if "oga" in solvers and s != "oga"
+                    else None
+                ),
+            }
             out["table"].append(row)
             for group, field in (("by_plots", "plots"), ("by_vehicles", "vehicles")):
                 for key in sorted({m[field] for m in mine}):
@@ -172,8 +193,11 @@ def summarise(rows: list[dict], solvers: list[str], objectives: list[str]) -> di
 
 def header_lines(meta: dict) -> list[str]:
     """Who made the file: command, commit, machine, budgets (every results file names them)."""
-    lines = [f"farmroute {meta['farmroute']}, commit {meta['git_commit']}, {meta['machine']}; wall time "
-             f"{meta['wall_s']:.0f} s", ""]
+    lines = [
+        f"farmroute {meta['farmroute']}, commit {meta['git_commit']}, {meta['machine']}; wall time "
+        f"{meta['wall_s']:.0f} s",
+        "",
+    ]
     if meta.get("command"):
         lines += [f"Made by: `{meta['command']}`", ""]
     if meta.get("budgets"):
@@ -198,11 +222,17 @@ def fallback_count(rows: list[dict]) -> dict[str, int]:
 def table_lines(summary: dict) -> list[str]:
     """The papers' table (best in bold, gap to best, wins vs OGA) and the breakdowns, as markdown."""
     table = summary["table"]
-    cols = [("distance_m", "distance (m)", "{:,.0f}"), ("time_s", "time (s)", "{:,.0f}"),
-            ("fuel_l", "fuel (L)", "{:.2f}"), ("runtime_s", "runtime (s)", "{:.2f}")]
+    cols = [
+        ("distance_m", "distance (m)", "{:,.0f}"),
+        ("time_s", "time (s)", "{:,.0f}"),
+        ("fuel_l", "fuel (L)", "{:.2f}"),
+        ("runtime_s", "runtime (s)", "{:.2f}"),
+    ]
     best = {c: min(r[c] for r in table) for c, _, _ in cols}
-    lines = ["| approach | " + " | ".join(h for _, h, _ in cols) + " | gap to best (%) | wins vs OGA |",
-             "|---" * (len(cols) + 3) + "|"]
+    lines = [
+        "| approach | " + " | ".join(h for _, h, _ in cols) + " | gap to best (%) | wins vs OGA |",
+        "|---" * (len(cols) + 3) + "|",
+    ]
     for r in table:
         cells = []
         for c, _, f in cols:
@@ -214,8 +244,13 @@ def table_lines(summary: dict) -> list[str]:
     lines += fallback_lines(table)
     for group, title in (("by_plots", "plots"), ("by_vehicles", "vehicles")):
         keys = sorted({k for v in summary[group].values() for k in v}, key=int)
-        lines += ["", f"## Mean own objective by number of {title}", "",
-                  "| approach | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+        lines += [
+            "",
+            f"## Mean own objective by number of {title}",
+            "",
+            "| approach | " + " | ".join(keys) + " |",
+            "|---" * (len(keys) + 1) + "|",
+        ]
         for label, vals in summary[group].items():
             lines.append(f"| {label} | " + " | ".join(f"{vals.get(k, float('nan')):,.1f}" for k in keys) + " |")
     return lines
@@ -226,29 +261,53 @@ def fallback_lines(table: list[dict]) -> list[str]:
     out = []
     for r in table:
         if r.get("fallbacks"):
-            out.append(f"† {r['label']}: the solver fell back to {', '.join(r['fallback_to'])} on {r['fallbacks']} "
-                       f"of {r['runs']} runs (benchmark.json's runs give each reason)")
+            out.append(
+                f"† {r['label']}: the solver fell back to {', '.join(r['fallback_to'])} on {r['fallbacks']} "
+                f"of {r['runs']} runs (benchmark.json's runs give each reason)"
+            )
     ckpts = sorted({c for r in table for c in r.get("checkpoints", [])})
     if ckpts:
         out.append("Checkpoints (file, SHA-256 prefix): " + "; ".join(ckpts))
     return [""] + out if out else []
 
 
-def metadata(set_name: str, n_scenarios: int, seed: int, wall_s: float, solvers, objectives,
-             command: str | None = None) -> dict:
+def metadata(
+    set_name: str, n_scenarios: int, seed: int, wall_s: float, solvers, objectives, command: str | None = None
+) -> dict:
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
+        commit = (
+            subprocess.run(
+                ["git", "rev-parse", "--short", "HEAD"],
+                capture_output=True,
+                text=True,
+                cwd=Path(__file__).parent,
+                timeout=5,
+            ).stdout.strip()
+            or "unknown"
+        )
     except Exception:
         commit = "unknown"
     import os
 
-    return {"set": set_name, "scenarios": n_scenarios, "seed": seed, "test_seed": TEST_SEED,
-            "solvers": solvers, "objectives": objectives,
-            "budgets": {s: _budget_text(s) for s in solvers}, "ls_seconds": LS_SECONDS, "oga": "100 x 100",
-            "farmroute": __version__, "git_commit": commit, "python": platform.python_version(),
-            "numpy": np.__version__, "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}",
-            "date": time.strftime("%Y-%m-%d"), "wall_s": wall_s, "command": command}
+    return {
+        "set": set_name,
+        "scenarios": n_scenarios,
+        "seed": seed,
+        "test_seed": TEST_SEED,
+        "solvers": solvers,
+        "objectives": objectives,
+        "budgets": {s: _budget_text(s) for s in solvers},
+        "ls_seconds": BENCHMARK_TIME_S["ls"],
+        "oga": "100 x 100",
+        "farmroute": __version__,
+        "git_commit": commit,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}",
+        "date": time.strftime("%Y-%m-%d"),
+        "wall_s": wall_s,
+        "command": command,
+    }
 
 
 def _budget_text(solver: str) -> str:
@@ -268,8 +327,11 @@ def bar_chart(path: Path, summary: dict, objectives: list[str]) -> None:
     for ax, o in zip(axes[0], objectives):
         rows = [r for r in summary["table"] if r["objective"] == o]
         ax.bar([r["solver"] for r in rows], [r[KEY[o]] for r in rows], color="#4c78a8")
-        ax.set_title({"distance": "transfer distance (m)", "time": "makespan (s)", "fuel": "fuel (L)"}[o]
-                     + f", optimised for {o}", fontsize=9)
+        ax.set_title(
+            {"distance": "transfer distance (m)", "time": "makespan (s)", "fuel": "fuel (L)"}[o]
+            + f", optimised for {o}",
+            fontsize=9,
+        )
         ax.tick_params(axis="x", rotation=30)
     fig.tight_layout()
     fig.savefig(path)

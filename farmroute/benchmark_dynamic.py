@@ -8,7 +8,7 @@ fraction of its makespan, and the same solver replans the rest for the same obje
 - **vehicle decrease**: at T every vehicle but two is withdrawn (farms with 3 or more vehicles;
   the two that stay are drawn per scenario).
 
-The figures are the totals over both phases (``farmroute.plan.replan``): transfer distance,
+The figures are the totals over both phases (``farmroute.dynamic``): transfer distance,
 makespan on the operation's clock, fuel. The plots held back and the vehicles kept are drawn
 from a generator seeded by the scenario, the same for every solver.
 """
@@ -69,10 +69,10 @@ def _run(task) -> list[dict]:
 def _run_case(task) -> list[dict]:
     scen_dir, name, objective, solver, mode, fractions, seed = task
     from farmroute.benchmark import run_record, run_solver
+    from farmroute.dynamic import Phase1, build_phase2, replan_report, solve_phase2
     from farmroute.io.fields import read_field_file
     from farmroute.io.fleet import load_fleet
     from farmroute.plan.evaluate import evaluate
-    from farmroute.plan.replan import Phase1, build_phase2, replan_report, solve_phase2
     from farmroute.plan.timeline import build_timeline
     from farmroute.problem.build import problem_from
 
@@ -92,11 +92,21 @@ def _run_case(task) -> list[dict]:
     rows = []
     for frac in fractions:
         t_s = frac * tl.makespan_s
-        row = {"scenario": name, "objective": objective, "solver": solver, "mode": mode, "at": frac,
-               "plots": len(field.plots), "vehicles": len(fleet.vehicles), "lines_phase1": g.n_lines,
-               "removed": list(removed), "added_plots": [p.id for p in added.plots] if added else [],
-               "runtime_phase1_s": plan1.runtime_s, "planned_time_s": ev1.makespan_s,
-               **{f"{k}_phase1": v for k, v in run_record(plan1).items()}}
+        row = {
+            "scenario": name,
+            "objective": objective,
+            "solver": solver,
+            "mode": mode,
+            "at": frac,
+            "plots": len(field.plots),
+            "vehicles": len(fleet.vehicles),
+            "lines_phase1": g.n_lines,
+            "removed": list(removed),
+            "added_plots": [p.id for p in added.plots] if added else [],
+            "runtime_phase1_s": plan1.runtime_s,
+            "planned_time_s": ev1.makespan_s,
+            **{f"{k}_phase1": v for k, v in run_record(plan1).items()},
+        }
         try:
             p2 = build_phase2(phase1, t_s, removed, added)
             plan2 = solve_phase2(p2, lambda sub, ff: run_solver(sub, objective, solver, seed, ff))
@@ -105,31 +115,71 @@ def _run_case(task) -> list[dict]:
         except Exception as exc:  # noqa: BLE001 - one failing replan must not sink the benchmark
             where = str(scen_dir.parents[2]) + "/"  # name files from the set's folder, not this machine's
             fb1 = row["fallback_phase1"]
-            rows.append({**row, "planned_by": row["planned_by_phase1"], "fallback": fb1 and f"phase 1: {fb1}",
-                         "fallback_to": [row["planned_by_phase1"]] if fb1 else [],
-                         "checkpoint": row["checkpoint_phase1"], "checkpoint_sha256": row["checkpoint_sha256_phase1"],
-                         "error": f"{type(exc).__name__}: {exc}".replace(where, "")})
+            rows.append(
+                {
+                    **row,
+                    "planned_by": row["planned_by_phase1"],
+                    "fallback": fb1 and f"phase 1: {fb1}",
+                    "fallback_to": [row["planned_by_phase1"]] if fb1 else [],
+                    "checkpoint": row["checkpoint_phase1"],
+                    "checkpoint_sha256": row["checkpoint_sha256_phase1"],
+                    "error": f"{type(exc).__name__}: {exc}".replace(where, ""),
+                }
+            )
             continue
         tot = rep["total"]
         rec2 = run_record(plan2)
         # the row's planned_by/checkpoint are phase 2's; fallback and fallback_to name either phase's
         both = "; ".join(f"phase {n}: {fb}" for n, fb in ((1, row["fallback_phase1"]), (2, rec2["fallback"])) if fb)
-        to = sorted({pb for pb, fb in ((row["planned_by_phase1"], row["fallback_phase1"]),
-                                       (rec2["planned_by"], rec2["fallback"])) if fb})
-        rows.append({**row, **rec2, "fallback_phase2": rec2["fallback"], "fallback": both or None, "fallback_to": to,
-                     "error": None, "t_s": t_s, "lines_phase2": p2.graph.n_lines,
-                     "added_lines": len(p2.added_lines), "distance_m": tot["transfer_distance_m"],
-                     "time_s": tot["makespan_s"], "fuel_l": tot["fuel_l"], "runtime_s": plan2.runtime_s,
-                     "phase1": rep["phase1"], "phase2": {k: rep["phase2"][k] for k in
-                                                         ("transfer_distance_m", "makespan_s", "fuel_l")}})
+        to = sorted(
+            {
+                pb
+                for pb, fb in (
+                    (row["planned_by_phase1"], row["fallback_phase1"]),
+                    (rec2["planned_by"], rec2["fallback"]),
+                )
+                if fb
+            }
+        )
+        rows.append(
+            {
+                **row,
+                **rec2,
+                "fallback_phase2": rec2["fallback"],
+                "fallback": both or None,
+                "fallback_to": to,
+                "error": None,
+                "t_s": t_s,
+                "lines_phase2": p2.graph.n_lines,
+                "added_lines": len(p2.added_lines),
+                "distance_m": tot["transfer_distance_m"],
+                "time_s": tot["makespan_s"],
+                "fuel_l": tot["fuel_l"],
+                "runtime_s": plan2.runtime_s,
+                "phase1": rep["phase1"],
+                "phase2": {k: rep["phase2"][k] for k in ("transfer_distance_m", "makespan_s", "fuel_l")},
+            }
+        )
     return rows
 
 
-def run_dynamic(scenario_dirs: list[tuple[Path, str]], solvers: list[str], objectives: list[str], mode: str,
-                fractions: tuple[float, ...], seed: int = 0, workers: int = 2, progress=None) -> list[dict]:
+def run_dynamic(
+    scenario_dirs: list[tuple[Path, str]],
+    solvers: list[str],
+    objectives: list[str],
+    mode: str,
+    fractions: tuple[float, ...],
+    seed: int = 0,
+    workers: int = 2,
+    progress=None,
+) -> list[dict]:
     """Every (scenario, objective, solver): phase 1, then a replan at each fraction."""
-    tasks = [(str(d), name, o, s, mode, tuple(fractions), seed) for d, name in scenario_dirs
-             for o in objectives for s in solvers]
+    tasks = [
+        (str(d), name, o, s, mode, tuple(fractions), seed)
+        for d, name in scenario_dirs
+        for o in objectives
+        for s in solvers
+    ]
     rows: list[dict] = []
     with worker_pool(max_workers=workers) as pool:
         for done, r in enumerate(pool.map(_run, tasks, chunksize=1), 1):
@@ -157,8 +207,9 @@ def summarise_dynamic(rows: list[dict], solvers: list[str], objectives: list[str
     for frac in fractions:
         ok = [r for r in rows if r["at"] == frac and not r.get("error")]
         complete = {(r["scenario"], r["objective"]) for r in ok}
-        complete = {c for c in complete
-                    if {r["solver"] for r in ok if (r["scenario"], r["objective"]) == c} >= set(solvers)}
+        complete = {
+            c for c in complete if {r["solver"] for r in ok if (r["scenario"], r["objective"]) == c} >= set(solvers)
+        }
         use = [r for r in ok if (r["scenario"], r["objective"]) in complete]
         key = f"{round(100 * frac):d}%"
         out[key] = summarise(use, solvers, objectives) if use else {"table": [], "by_plots": {}, "by_vehicles": {}}
@@ -170,14 +221,23 @@ def summarise_dynamic(rows: list[dict], solvers: list[str], objectives: list[str
 def markdown_dynamic(summary: dict, meta: dict) -> str:
     from farmroute.benchmark import header_lines, table_lines
 
-    what = {"field-increase": ("field increase: phase 1 plans all plots but 1 (2–3 plots) or 2 (4–6 plots), the "
-                               "rest are added at T"),
-            "vehicle-decrease": ("vehicle decrease: at T every vehicle but two is withdrawn (scenarios with ≥ 3 "
-                                 "vehicles)")}[meta["mode"]]
-    lines = [f"# Dynamic benchmark ({meta['mode']}): {meta['set']}, {meta['date']}", "", *header_lines(meta),
-             (f"Protocol — {what}. Each solver plans phase 1 and replans phase 2 for its own objective (budgets "
-              "above, per phase). Figures: means of the totals over both phases (transfer distance, "
-              "makespan on the operation's clock, fuel); runtime = the phase-2 solve."), ""]
+    what = {
+        "field-increase": (
+            "field increase: phase 1 plans all plots but 1 (2–3 plots) or 2 (4–6 plots), the rest are added at T"
+        ),
+        "vehicle-decrease": ("vehicle decrease: at T every vehicle but two is withdrawn (scenarios with ≥ 3 vehicles)"),
+    }[meta["mode"]]
+    lines = [
+        f"# Dynamic benchmark ({meta['mode']}): {meta['set']}, {meta['date']}",
+        "",
+        *header_lines(meta),
+        (
+            f"Protocol — {what}. Each solver plans phase 1 and replans phase 2 for its own objective (budgets "
+            "above, per phase). Figures: means of the totals over both phases (transfer distance, "
+            "makespan on the operation's clock, fuel); runtime = the phase-2 solve."
+        ),
+        "",
+    ]
     for key, s in summary.items():
         failed = f", {s['errors']} failed runs" if s["errors"] else ""
         lines += [f"## Replanned at {key} of the planned makespan ({s['scenarios']} scenarios{failed})", ""]

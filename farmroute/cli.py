@@ -6,6 +6,7 @@ Data go to stdout, progress and messages to stderr. Exit codes: 0 ok, 1 failure,
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import sys
@@ -57,8 +58,13 @@ class _Group(TyperGroup):
             raise typer.Exit(130) from None
 
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None, cls=_Group,
-                  help="Plan multi-vehicle field work from field maps: working lines, entrances, routes.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    rich_markup_mode=None,
+    cls=_Group,
+    help="Plan multi-vehicle field work from field maps: working lines, entrances, routes.",
+)
 out = Console(soft_wrap=True)
 if not out.is_terminal:  # piped: do not squeeze tables into 80 columns
     out = Console(soft_wrap=True, width=160)
@@ -89,6 +95,7 @@ def _setup_logging(verbose: bool) -> None:
 def handles_input_errors(fn):
     """Turn InputError into one clear message on stderr and exit code 2 (no traceback); a
     fallback refused with --no-fallback into one line and exit code 1."""
+
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
@@ -99,12 +106,25 @@ def handles_input_errors(fn):
         except FallbackRefused as exc:
             err.print(Text("error: ", style="bold red") + Text(f"{exc}; nothing written"))
             raise typer.Exit(1) from None
+
     return wrapper
 
 
-NoFallbackOpt = Annotated[bool, typer.Option(
-    "--no-fallback", help="Fail (exit 1) instead of letting another solver plan when the one asked for cannot "
-                          "(jpds → oga, auto → ls, ortools → greedy).")]
+def _names(text: str) -> tuple[list[str], list[str]]:
+    """A comma-separated list (``--solvers``, ``--objectives``): the names in order, each once, and
+    those given more than once."""
+    given = [n.strip() for n in text.split(",") if n.strip()]
+    return list(dict.fromkeys(given)), sorted({n for n in given if given.count(n) > 1})
+
+
+NoFallbackOpt = Annotated[
+    bool,
+    typer.Option(
+        "--no-fallback",
+        help="Fail (exit 1) instead of letting another solver plan when the one asked for cannot "
+        "(jpds → oga, auto → ls, ortools → greedy).",
+    ),
+]
 
 
 def _fallback_note(fallback) -> str:
@@ -124,17 +144,40 @@ def _version(value: bool):
 
 @app.callback()
 def main(
-    version: Annotated[Optional[bool], typer.Option("--version", callback=_version, is_eager=True,
-                                                    help="Print the version and exit.")] = None,
+    version: Annotated[
+        Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = None,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="More messages on stderr.")] = False,
 ):
     _setup_logging(verbose)
 
 
-FieldArg = Annotated[Path, typer.Argument(metavar="FIELD", show_default=False,
-                                          help="Field file: GeoJSON, KML/KMZ, zipped shapefile, GeoPackage or ISOXML (TASKDATA.XML or its zip).")]
-FleetArg = Annotated[Path, typer.Argument(metavar="FLEET", show_default=False,
-                                          help="Fleet file (YAML): operation, depot, vehicles.")]
+# Options shared by several commands (one definition each).
+ForceOpt = Annotated[
+    bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")
+]
+SeedOpt = Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0 (same seed, same result).")]
+WidthOpt = Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")]
+HeadlandOpt = Annotated[
+    Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")
+]
+CrsOpt = Annotated[
+    Optional[str],
+    typer.Option("--crs", help="CRS of the field file's coordinates when it declares none, e.g. EPSG:25832."),
+]
+
+
+FieldArg = Annotated[
+    Path,
+    typer.Argument(
+        metavar="FIELD",
+        show_default=False,
+        help="Field file: GeoJSON, KML/KMZ, zipped shapefile, GeoPackage or ISOXML (TASKDATA.XML or its zip).",
+    ),
+]
+FleetArg = Annotated[
+    Path, typer.Argument(metavar="FLEET", show_default=False, help="Fleet file (YAML): operation, depot, vehicles.")
+]
 
 
 @app.command()
@@ -143,11 +186,13 @@ def lines(
     field: FieldArg,
     fleet: FleetArg,
     out_dir: Annotated[Path, typer.Option("--out", help="Output folder (created; see --force).")],
-    width: Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")] = None,
-    headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,
-    crs: Annotated[Optional[str], typer.Option("--crs", help="CRS of the field file's coordinates when it declares none, e.g. EPSG:25832.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the per-plot rows as JSON instead of the table.")] = False,
+    width: WidthOpt = None,
+    headland: HeadlandOpt = None,
+    crs: CrsOpt = None,
+    force: ForceOpt = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print the per-plot rows as JSON instead of the table.")
+    ] = False,
 ):
     """Working lines, entrances, network and task graph of a field.
 
@@ -174,35 +219,61 @@ def lines(
     rows = plot_summary_rows(model)
     if as_json:
         import json
-        typer.echo(json.dumps({"working_width_m": model.working_width_m, "network": model.network.mode,
-                               "lines": graph.n_lines, "plots": rows}, indent=2))
+
+        typer.echo(
+            json.dumps(
+                {
+                    "working_width_m": model.working_width_m,
+                    "network": model.network.mode,
+                    "lines": graph.n_lines,
+                    "plots": rows,
+                },
+                indent=2,
+            )
+        )
     else:
         _print_plot_table(rows, model)
     mode = "roads" if model.network.mode == "roads" else "free travel around the fields (no roads given)"
-    log.info("wrote %s: lines.geojson, task_graph.json, lines.png (%d lines; network: %s)",
-             out_dir, graph.n_lines, mode)
+    log.info(
+        "wrote %s: lines.geojson, task_graph.json, lines.png (%d lines; network: %s)", out_dir, graph.n_lines, mode
+    )
 
 
 def _print_plot_table(rows: list[dict], model) -> None:
     t = Table(title=f"Working lines (w = {model.working_width_m:g} m)")
-    cols = ("plot", "area ha", "headland m", "worked ha", "direction °", "lines", "length m", "dropped m",
-            "note")
+    cols = ("plot", "area ha", "headland m", "worked ha", "direction °", "lines", "length m", "dropped m", "note")
     for col in cols:
         t.add_column(col, justify="left" if col in ("plot", "note") else "right")
     tot = dict(area=0.0, worked=0.0, lines=0, length=0.0, dropped=0.0)
     for r in rows:
-        t.add_row(Text(r["plot"]), f"{r['area_ha']:.2f}", f"{r['headland_m']:g}", f"{r['worked_ha']:.2f}",
-                  "–" if r["heading_deg"] is None else f"{r['heading_deg']:.1f}",
-                  str(r["lines"]), f"{r['length_m']:.0f}", f"{r['dropped_m']:.0f}",
-                  "skipped" if r["skipped"] else "")
+        t.add_row(
+            Text(r["plot"]),
+            f"{r['area_ha']:.2f}",
+            f"{r['headland_m']:g}",
+            f"{r['worked_ha']:.2f}",
+            "–" if r["heading_deg"] is None else f"{r['heading_deg']:.1f}",
+            str(r["lines"]),
+            f"{r['length_m']:.0f}",
+            f"{r['dropped_m']:.0f}",
+            "skipped" if r["skipped"] else "",
+        )
         tot["area"] += r["area_ha"]
         tot["worked"] += r["worked_ha"]
         tot["lines"] += r["lines"]
         tot["length"] += r["length_m"]
         tot["dropped"] += r["dropped_m"]
     t.add_section()
-    t.add_row("total", f"{tot['area']:.2f}", "", f"{tot['worked']:.2f}", "", str(tot["lines"]),
-              f"{tot['length']:.0f}", f"{tot['dropped']:.0f}", "")
+    t.add_row(
+        "total",
+        f"{tot['area']:.2f}",
+        "",
+        f"{tot['worked']:.2f}",
+        "",
+        str(tot["lines"]),
+        f"{tot['length']:.0f}",
+        f"{tot['dropped']:.0f}",
+        "",
+    )
     out.print(t)
 
 
@@ -211,21 +282,52 @@ def _print_plot_table(rows: list[dict], model) -> None:
 def plan(
     field: FieldArg,
     fleet: FleetArg,
-    objective: Annotated[str, typer.Option("--objective", "-o", help="distance (transfer m), time (makespan s) or fuel (L); default time.")] = "time",
-    solver: Annotated[str, typer.Option("--solver", "-s", help="Solver name (see 'farmroute solvers'); auto = JPDS-NN + local search when a checkpoint is present, else ls.")] = "auto",
-    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Output folder; default: FIELD's folder, named after it and the objective.")] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0 (same seed, same plan).")] = 0,
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="Solver time limit in seconds (default 2 for auto, 10 for the others).")] = None,
-    width: Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")] = None,
-    headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,
-    crs: Annotated[Optional[str], typer.Option("--crs", help="CRS of the field file's coordinates when it declares none.")] = None,
+    objective: Annotated[
+        str,
+        typer.Option("--objective", "-o", help="distance (transfer m), time (makespan s) or fuel (L); default time."),
+    ] = "time",
+    solver: Annotated[
+        str,
+        typer.Option(
+            "--solver",
+            "-s",
+            help="Solver name (see 'farmroute solvers'); auto = JPDS-NN + local search when a checkpoint is present, else ls.",
+        ),
+    ] = "auto",
+    out_dir: Annotated[
+        Optional[Path],
+        typer.Option("--out", help="Output folder; default: FIELD's folder, named after it and the objective."),
+    ] = None,
+    seed: SeedOpt = 0,
+    time_limit: Annotated[
+        Optional[float],
+        typer.Option("--time-limit", help="Solver time limit in seconds (default 2 for auto, 10 for the others)."),
+    ] = None,
+    width: WidthOpt = None,
+    headland: HeadlandOpt = None,
+    crs: CrsOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print summary.json to stdout instead of the table.")] = False,
-    polish: Annotated[bool, typer.Option("--polish", help="Improve the solver's plan with the local search (ls) afterwards.")] = False,
-    plot_convergence: Annotated[bool, typer.Option("--plot-convergence", help="Also write convergence.png (best objective per generation/iteration).")] = False,
-    formats: Annotated[str, typer.Option("--format", help="Comma-separated: geojson (always), isoxml (taskdata.zip), kml (routes.kml).")] = "geojson",
-    basemap: Annotated[Optional[str], typer.Option("--basemap", help="Tiles under map.html, fetched when it is viewed: osm or satellite. Default none.")] = None,
+    polish: Annotated[
+        bool, typer.Option("--polish", help="Improve the solver's plan with the local search (ls) afterwards.")
+    ] = False,
+    plot_convergence: Annotated[
+        bool,
+        typer.Option(
+            "--plot-convergence", help="Also write convergence.png (best objective per generation/iteration)."
+        ),
+    ] = False,
+    formats: Annotated[
+        str,
+        typer.Option("--format", help="Comma-separated: geojson (always), isoxml (taskdata.zip), kml (routes.kml)."),
+    ] = "geojson",
+    basemap: Annotated[
+        Optional[str],
+        typer.Option(
+            "--basemap", help="Tiles under map.html, fetched when it is viewed: osm or satellite. Default none."
+        ),
+    ] = None,
     no_fallback: NoFallbackOpt = False,
-    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
+    force: ForceOpt = False,
 ):
     """Plan the fleet's routes for one objective.
 
@@ -248,35 +350,63 @@ def plan(
     _check_basemap(basemap)
     check_output_dir(out_dir, force, (field, fleet))
     with _solver_progress(solver) as progress:
-        result = plan_field(field, fleet, objective, solver=solver, seed=seed, time_limit_s=time_limit,
-                            width_m=width, headland_m=headland, source_crs=crs, polish=polish, progress=progress,
-                            allow_fallback=not no_fallback)
-    summary = write_plan_dir(result, out_dir, force, (field, fleet), plot_convergence=plot_convergence,
-                             formats=fmts, basemap=basemap)
+        result = plan_field(
+            field,
+            fleet,
+            objective,
+            solver=solver,
+            seed=seed,
+            time_limit_s=time_limit,
+            width_m=width,
+            headland_m=headland,
+            source_crs=crs,
+            polish=polish,
+            progress=progress,
+            allow_fallback=not no_fallback,
+        )
+    summary = write_plan_dir(
+        result, out_dir, force, (field, fleet), plot_convergence=plot_convergence, formats=fmts, basemap=basemap
+    )
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
     else:
         _print_vehicle_table(summary)
-    log.info("wrote %s: %s (%s, %.2f s)", out_dir, ", ".join(sorted(p.name for p in Path(out_dir).iterdir())),
-             result.plan.solver, result.plan.runtime_s)
+    log.info(
+        "wrote %s: %s (%s, %.2f s)",
+        out_dir,
+        ", ".join(sorted(p.name for p in Path(out_dir).iterdir())),
+        result.plan.solver,
+        result.plan.runtime_s,
+    )
 
 
 def _check_basemap(basemap: str | None) -> None:
     from farmroute.plotting.web_map import BASEMAPS
 
     if basemap is not None and basemap not in BASEMAPS:
-        raise InputError(f"unknown basemap {basemap!r}", item="--basemap",
-                         fix=f"choose {' or '.join(BASEMAPS)}, or leave it out for a map that fetches nothing")
+        raise InputError(
+            f"unknown basemap {basemap!r}",
+            item="--basemap",
+            fix=f"choose {' or '.join(BASEMAPS)}, or leave it out for a map that fetches nothing",
+        )
 
 
 @app.command()
 @handles_input_errors
 def export(
     plan_dir: Annotated[Path, typer.Argument(help="A plan folder written by 'farmroute plan'.")],
-    formats: Annotated[str, typer.Option("--format", help="Comma-separated: isoxml (taskdata.zip), kml (routes.kml), html (map.html).")] = "isoxml,kml",
-    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Write into this new folder instead of PLAN_DIR.")] = None,
-    basemap: Annotated[Optional[str], typer.Option("--basemap", help="Tiles under map.html (html only): osm or satellite.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace existing export files (or an --out folder of farmroute's files).")] = False,
+    formats: Annotated[
+        str, typer.Option("--format", help="Comma-separated: isoxml (taskdata.zip), kml (routes.kml), html (map.html).")
+    ] = "isoxml,kml",
+    out_dir: Annotated[
+        Optional[Path], typer.Option("--out", help="Write into this new folder instead of PLAN_DIR.")
+    ] = None,
+    basemap: Annotated[
+        Optional[str], typer.Option("--basemap", help="Tiles under map.html (html only): osm or satellite.")
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace existing export files (or an --out folder of farmroute's files).")
+    ] = False,
 ):
     """Export an existing plan for farm software: ISOXML TaskData, KML, an interactive map.
 
@@ -310,15 +440,24 @@ class _solver_progress:
             return None
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-        self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[best]}"),
-                            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=err, transient=True)
+        self.bar = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.fields[best]}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=err,
+            transient=True,
+        )
         self.bar.start()
         self.task = self.bar.add_task(f"{self.solver}", total=None, best="")
         return self.update
 
     def update(self, step: int, total: int, best: float) -> None:
-        self.bar.update(self.task, completed=step, total=total or None,
-                        best="" if best != best else f"best {best:,.1f}")
+        self.bar.update(
+            self.task, completed=step, total=total or None, best="" if best != best else f"best {best:,.1f}"
+        )
 
     def __exit__(self, *exc):
         if self.bar is not None:
@@ -329,18 +468,31 @@ class _solver_progress:
 def _print_vehicle_table(summary: dict) -> None:
     from farmroute.plan.timeline import format_duration
 
-    t = Table(title=f"Plan — objective {summary['objective']}, solver {summary['solver']}"
-                    + _fallback_note(summary.get("fallback")))
+    t = Table(
+        title=f"Plan — objective {summary['objective']}, solver {summary['solver']}"
+        + _fallback_note(summary.get("fallback"))
+    )
     for col in ("vehicle", "lines", "work (km)", "transfer (km)", "time (h:mm)", "fuel (L)"):
         t.add_column(col, justify="left" if col == "vehicle" else "right")
     for v in summary["vehicles"]:
-        t.add_row(v["name"], str(v["lines"]), f"{v['work_distance_m'] / 1000:.2f}",
-                  f"{v['transfer_distance_m'] / 1000:.2f}", format_duration(v["time_s"]), f"{v['fuel_l']:.1f}")
+        t.add_row(
+            v["name"],
+            str(v["lines"]),
+            f"{v['work_distance_m'] / 1000:.2f}",
+            f"{v['transfer_distance_m'] / 1000:.2f}",
+            format_duration(v["time_s"]),
+            f"{v['fuel_l']:.1f}",
+        )
     tot = summary["totals"]
     t.add_section()
-    t.add_row("total", str(sum(v["lines"] for v in summary["vehicles"])), f"{tot['work_distance_m'] / 1000:.2f}",
-              f"{tot['transfer_distance_m'] / 1000:.2f}", format_duration(tot["makespan_s"]) + " (makespan)",
-              f"{tot['fuel_l']:.1f}")
+    t.add_row(
+        "total",
+        str(sum(v["lines"] for v in summary["vehicles"])),
+        f"{tot['work_distance_m'] / 1000:.2f}",
+        f"{tot['transfer_distance_m'] / 1000:.2f}",
+        format_duration(tot["makespan_s"]) + " (makespan)",
+        f"{tot['fuel_l']:.1f}",
+    )
     out.print(t)
 
 
@@ -348,7 +500,9 @@ def _print_vehicle_table(summary: dict) -> None:
 @handles_input_errors
 def simulate(
     plan_dir: Annotated[Path, typer.Argument(help="A plan folder written by 'farmroute plan'.")],
-    at: Annotated[str, typer.Option("--at", help="A moment: 50% (of the makespan), 1h30m, 90m, 5400s or 1:30:00.")] = "50%",
+    at: Annotated[
+        str, typer.Option("--at", help="A moment: 50% (of the makespan), 1h30m, 90m, 5400s or 1:30:00.")
+    ] = "50%",
     as_json: Annotated[bool, typer.Option("--json", help="Print the states as JSON.")] = False,
 ):
     """Where every vehicle is at a moment of a plan (on which line or transfer, how far along).
@@ -367,11 +521,15 @@ def simulate(
     try:
         t = parse_time(at, tl.makespan_s)
     except ValueError:
-        raise InputError(f"cannot read the moment {at!r}", item="--at",
-                         fix="give e.g. 50%, 1h30m, 90m, 5400s or 1:30:00") from None
+        raise InputError(
+            f"cannot read the moment {at!r}", item="--at", fix="give e.g. 50%, 1h30m, 90m, 5400s or 1:30:00"
+        ) from None
     if t < 0:
-        raise InputError(f"{at} is before the start of the plan", item="--at",
-                         fix="give a moment from 0 on, e.g. 50% or 1h30m (after the makespan every vehicle is finished)")
+        raise InputError(
+            f"{at} is before the start of the plan",
+            item="--at",
+            fix="give a moment from 0 on, e.g. 50% or 1h30m (after the makespan every vehicle is finished)",
+        )
     from pyproj import Transformer
 
     tr = Transformer.from_crs(pdir.graph.crs, 4326, always_xy=True)
@@ -379,9 +537,17 @@ def simulate(
     rows = []
     for s in states:
         lon, lat = tr.transform(s.xy[0], s.xy[1])
-        rows.append({"vehicle": s.vehicle, "status": s.status, "line": s.line, "seq": s.seq,
-                     "along_m": round(s.along_m, 2), "segment_length_m": round(s.segment_length_m, 2),
-                     "lonlat": [round(lon, 7), round(lat, 7)]})
+        rows.append(
+            {
+                "vehicle": s.vehicle,
+                "status": s.status,
+                "line": s.line,
+                "seq": s.seq,
+                "along_m": round(s.along_m, 2),
+                "segment_length_m": round(s.segment_length_m, 2),
+                "lonlat": [round(lon, 7), round(lat, 7)],
+            }
+        )
     if as_json:
         typer.echo(json.dumps({"t_s": t, "makespan_s": tl.makespan_s, "vehicles": rows}, indent=2))
         return
@@ -389,8 +555,15 @@ def simulate(
     for col in ("vehicle", "status", "line", "along (m)", "of (m)", "lon", "lat"):
         table.add_column(col)
     for r in rows:
-        table.add_row(r["vehicle"], r["status"], r["line"] or "–", f"{r['along_m']:.0f}",
-                      f"{r['segment_length_m']:.0f}", f"{r['lonlat'][0]:.6f}", f"{r['lonlat'][1]:.6f}")
+        table.add_row(
+            r["vehicle"],
+            r["status"],
+            r["line"] or "–",
+            f"{r['along_m']:.0f}",
+            f"{r['segment_length_m']:.0f}",
+            f"{r['lonlat'][0]:.6f}",
+            f"{r['lonlat'][1]:.6f}",
+        )
     out.print(table)
 
 
@@ -398,19 +571,43 @@ def simulate(
 @handles_input_errors
 def replan(
     plan_dir: Annotated[Path, typer.Argument(help="A plan folder written by 'farmroute plan'.")],
-    at: Annotated[str, typer.Option("--at", help="The moment to replan: 50% (of the planned makespan), 2h15m, 90m, 5400s or 1:30:00.")],
-    remove_vehicle: Annotated[Optional[list[str]], typer.Option("--remove-vehicle", help="A vehicle withdrawn at that moment (it finishes its line and drives to its end point); repeatable.")] = None,
-    add_plots: Annotated[Optional[Path], typer.Option("--add-plots", help="A field file with plots that become available at that moment.")] = None,
-    solver: Annotated[Optional[str], typer.Option("--solver", "-s", help="Solver for phase 2 (default: the plan's, else greedy).")] = None,
-    objective: Annotated[Optional[str], typer.Option("--objective", "-o", help="distance, time or fuel (default: the plan's).")] = None,
-    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Output folder; default: PLAN_DIR-replan beside it.")] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0.")] = 0,
+    at: Annotated[
+        str,
+        typer.Option("--at", help="The moment to replan: 50% (of the planned makespan), 2h15m, 90m, 5400s or 1:30:00."),
+    ],
+    remove_vehicle: Annotated[
+        Optional[list[str]],
+        typer.Option(
+            "--remove-vehicle",
+            help="A vehicle withdrawn at that moment (it finishes its line and drives to its end point); repeatable.",
+        ),
+    ] = None,
+    add_plots: Annotated[
+        Optional[Path],
+        typer.Option("--add-plots", help="A field file with plots that become available at that moment."),
+    ] = None,
+    solver: Annotated[
+        Optional[str], typer.Option("--solver", "-s", help="Solver for phase 2 (default: the plan's, else greedy).")
+    ] = None,
+    objective: Annotated[
+        Optional[str], typer.Option("--objective", "-o", help="distance, time or fuel (default: the plan's).")
+    ] = None,
+    out_dir: Annotated[
+        Optional[Path], typer.Option("--out", help="Output folder; default: PLAN_DIR-replan beside it.")
+    ] = None,
+    seed: SeedOpt = 0,
     time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="Solver time limit in seconds.")] = None,
-    field: Annotated[Optional[Path], typer.Option("--field", help="The field file the plan was made from (default: the one summary.json names).")] = None,
-    fleet: Annotated[Optional[Path], typer.Option("--fleet", help="The fleet file the plan was made from (default: the one summary.json names).")] = None,
+    field: Annotated[
+        Optional[Path],
+        typer.Option("--field", help="The field file the plan was made from (default: the one summary.json names)."),
+    ] = None,
+    fleet: Annotated[
+        Optional[Path],
+        typer.Option("--fleet", help="The fleet file the plan was made from (default: the one summary.json names)."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print replan.json instead of the table.")] = False,
     no_fallback: NoFallbackOpt = False,
-    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
+    force: ForceOpt = False,
 ):
     """Replan a plan in progress: from a moment on, with vehicles withdrawn or plots added.
 
@@ -427,14 +624,26 @@ def replan(
     import json
 
     from farmroute.outputs.atomic import check_output_dir
-    from farmroute.pipeline import default_replan_dir, replan as replan_fn, write_replan_dir
+    from farmroute.pipeline import default_replan_dir, write_replan_dir
+    from farmroute.pipeline import replan as replan_fn
 
     out_dir = out_dir or default_replan_dir(plan_dir)
     check_output_dir(out_dir, force, (plan_dir / "summary.json", field, fleet, add_plots))
     with _solver_progress(solver or "phase 2") as progress:
-        result = replan_fn(plan_dir, at, tuple(remove_vehicle or ()), add_plots, solver=solver, objective=objective,
-                           seed=seed, time_limit_s=time_limit, field=field, fleet=fleet, progress=progress,
-                           allow_fallback=not no_fallback)
+        result = replan_fn(
+            plan_dir,
+            at,
+            tuple(remove_vehicle or ()),
+            add_plots,
+            solver=solver,
+            objective=objective,
+            seed=seed,
+            time_limit_s=time_limit,
+            field=field,
+            fleet=fleet,
+            progress=progress,
+            allow_fallback=not no_fallback,
+        )
     report = write_replan_dir(result, out_dir, force)
     if as_json:
         typer.echo(json.dumps(report, indent=2))
@@ -448,29 +657,50 @@ def _print_replan_table(report: dict) -> None:
 
     t = report["t_s"]
     ph2 = report["phase2"]
-    table = Table(title=f"Replanned at {format_duration(t)} h ({t:.0f} s) — phase 2: {ph2['solver']}, "
-                        f"objective {ph2['objective']}" + _fallback_note(ph2.get("fallback")))
-    for col in ("vehicle", "at T", "new lines", "transfer (km) before / after T", "fuel (L) before / after T",
-                "back at (h:mm)"):
+    table = Table(
+        title=f"Replanned at {format_duration(t)} h ({t:.0f} s) — phase 2: {ph2['solver']}, "
+        f"objective {ph2['objective']}" + _fallback_note(ph2.get("fallback"))
+    )
+    for col in (
+        "vehicle",
+        "at T",
+        "new lines",
+        "transfer (km) before / after T",
+        "fuel (L) before / after T",
+        "back at (h:mm)",
+    ):
         table.add_column(col, justify="left" if col in ("vehicle", "at T") else "right")
     for v in report["vehicles"]:
         st = v["state_at_t"]
         where = st["status"] + (f" {st['line']}" if st["line"] else "")
         p1, p2, tot = v["phase1"], v["phase2"], v["total"]
-        table.add_row(v["name"] + (" (withdrawn)" if v["removed"] else ""), where, str(p2["new_lines"]),
-                      f"{p1['transfer_distance_m'] / 1000:.2f} / {p2['transfer_distance_m'] / 1000:.2f}",
-                      f"{p1['fuel_l']:.1f} / {p2['fuel_l']:.1f}", format_duration(tot["completion_s"]))
+        table.add_row(
+            v["name"] + (" (withdrawn)" if v["removed"] else ""),
+            where,
+            str(p2["new_lines"]),
+            f"{p1['transfer_distance_m'] / 1000:.2f} / {p2['transfer_distance_m'] / 1000:.2f}",
+            f"{p1['fuel_l']:.1f} / {p2['fuel_l']:.1f}",
+            format_duration(tot["completion_s"]),
+        )
     out.print(table)
     t2 = Table(title="Figures (phase 1 = up to T, phase 2 = from T, total = both)")
     for col in ("", "transfer (km)", "work (km)", "time (h:mm)", "fuel (L)"):
         t2.add_column(col, justify="left" if not col else "right")
-    rows = [("phase 1", report["phase1"], "time_s"), ("phase 2", report["phase2"], "makespan_s"),
-            ("total", report["total"], "makespan_s")]
+    rows = [
+        ("phase 1", report["phase1"], "time_s"),
+        ("phase 2", report["phase2"], "makespan_s"),
+        ("total", report["total"], "makespan_s"),
+    ]
     if "planned" in report:
         rows.append(("as planned", report["planned"], "makespan_s"))
     for name, d, tk in rows:
-        t2.add_row(name, f"{d['transfer_distance_m'] / 1000:.2f}", f"{d['work_distance_m'] / 1000:.2f}",
-                   format_duration(d[tk]), f"{d['fuel_l']:.1f}")
+        t2.add_row(
+            name,
+            f"{d['transfer_distance_m'] / 1000:.2f}",
+            f"{d['work_distance_m'] / 1000:.2f}",
+            format_duration(d[tk]),
+            f"{d['fuel_l']:.1f}",
+        )
     out.print(t2)
 
 
@@ -480,15 +710,24 @@ def compare(
     field: FieldArg,
     fleet: FleetArg,
     objective: Annotated[str, typer.Option("--objective", "-o", help="distance, time or fuel; default time.")] = "time",
-    solver_names: Annotated[str, typer.Option("--solvers", help="Comma-separated solver names.")] = "random,greedy,ga,oga,ls",
-    time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="Time limit per solver in seconds.")] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0.")] = 0,
-    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Output folder; default: FIELD's folder, <field>-compare-<objective>.")] = None,
-    width: Annotated[Optional[float], typer.Option("--width", help="Working width in m (overrides the fleet file).")] = None,
-    headland: Annotated[Optional[float], typer.Option("--headland", help="Headland width in m (overrides the fleet file).")] = None,
+    solver_names: Annotated[
+        str, typer.Option("--solvers", help="Comma-separated solver names.")
+    ] = "random,greedy,ga,oga,ls",
+    time_limit: Annotated[
+        Optional[float], typer.Option("--time-limit", help="Time limit per solver in seconds.")
+    ] = None,
+    seed: SeedOpt = 0,
+    out_dir: Annotated[
+        Optional[Path],
+        typer.Option("--out", help="Output folder; default: FIELD's folder, <field>-compare-<objective>."),
+    ] = None,
+    width: WidthOpt = None,
+    headland: HeadlandOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print compare.json instead of the table.")] = False,
-    no_fallback: Annotated[bool, typer.Option("--no-fallback", help="A solver that would fall back to another counts as failed.")] = False,
-    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only farmroute's files.")] = False,
+    no_fallback: Annotated[
+        bool, typer.Option("--no-fallback", help="A solver that would fall back to another counts as failed.")
+    ] = False,
+    force: ForceOpt = False,
 ):
     """Run several solvers on the same task graph and compare them (the papers' table).
 
@@ -505,10 +744,9 @@ def compare(
     from farmroute.problem.build import build_problem
     from farmroute.solvers import available
 
-    names = [n.strip() for n in solver_names.split(",") if n.strip()]
-    if len(set(names)) < len(names):
-        log.warning("solvers named twice are run once: %s", ", ".join(sorted({n for n in names if names.count(n) > 1})))
-        names = list(dict.fromkeys(names))
+    names, twice = _names(solver_names)
+    if twice:
+        log.warning("solvers named twice are run once: %s", ", ".join(twice))
     known = available()
     unknown = [n for n in names if n not in known]
     for n in unknown:
@@ -520,9 +758,16 @@ def compare(
     out_dir = out_dir or default_compare_dir(field, objective)
     check_output_dir(out_dir, force, (field, fleet))
     problem = build_problem(field, fleet, width_m=width, headland_m=headland)
-    with err.status("comparing solvers…") if err.is_terminal else _nullcontext():
-        rows = compare_solvers(problem, objective, names, seed=seed, time_limit_s=time_limit,
-                               progress=lambda name: log.debug("%s done", name), allow_fallback=not no_fallback)
+    with err.status("comparing solvers…") if err.is_terminal else contextlib.nullcontext():
+        rows = compare_solvers(
+            problem,
+            objective,
+            names,
+            seed=seed,
+            time_limit_s=time_limit,
+            progress=lambda name: log.debug("%s done", name),
+            allow_fallback=not no_fallback,
+        )
     for r in rows:
         if r.error:
             log.warning("solver %s failed: %s", r.solver, r.error)
@@ -537,18 +782,14 @@ def compare(
     log.info("wrote %s: %s", out_dir, ", ".join(sorted(p.name for p in Path(out_dir).iterdir())))
 
 
-class _nullcontext:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
-
-
 def _print_compare_table(rows, objective: str) -> None:
     ok = [r for r in rows if r.evaluation is not None]
-    cols = {"distance (m)": [r.evaluation.distance_m for r in ok], "time (s)": [r.evaluation.makespan_s for r in ok],
-            "fuel (L)": [r.evaluation.total_fuel_l for r in ok], "runtime (s)": [r.runtime_s for r in ok]}
+    cols = {
+        "distance (m)": [r.evaluation.distance_m for r in ok],
+        "time (s)": [r.evaluation.makespan_s for r in ok],
+        "fuel (L)": [r.evaluation.total_fuel_l for r in ok],
+        "runtime (s)": [r.runtime_s for r in ok],
+    }
     best = {c: min(v) for c, v in cols.items() if v}
     t = Table(title=f"Solvers compared — objective {objective} (best in bold)")
     t.add_column("solver")
@@ -574,14 +815,20 @@ def _print_compare_table(rows, objective: str) -> None:
 def generate(
     out_dir: Annotated[Path, typer.Option("--out", help="Output folder (new, or --force).")],
     count: Annotated[int, typer.Option("--count", min=1, help="Number of scenarios.")] = 25,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed ≥ 0 (same seed, same set, byte for byte).")] = 0,
+    seed: SeedOpt = 0,
     plots: Annotated[str, typer.Option("--plots", help="Plots per farm, a count or a range (1-6).")] = "2-6",
     vehicles: Annotated[str, typer.Option("--vehicles", help="Vehicles per fleet, a count or a range (1-10).")] = "2-6",
-    width: Annotated[str, typer.Option("--width", help="Working widths to draw from, comma-separated metres.")] = "12,24",
-    depot: Annotated[str, typer.Option("--depot", help="shared | per-vehicle | shared-end (random starts, one end).")] = "shared",
-    source: Annotated[str, typer.Option("--source", help="synthetic (the papers' farms) or real (cut from real field maps).")] = "synthetic",
+    width: Annotated[
+        str, typer.Option("--width", help="Working widths to draw from, comma-separated metres.")
+    ] = "12,24",
+    depot: Annotated[
+        str, typer.Option("--depot", help="shared | per-vehicle | shared-end (random starts, one end).")
+    ] = "shared",
+    source: Annotated[
+        str, typer.Option("--source", help="synthetic (the papers' farms) or real (cut from real field maps).")
+    ] = "synthetic",
     workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 2,
-    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only a scenario set.")] = False,
+    force: ForceOpt = False,
 ):
     """Generate a scenario set with the papers' distribution (or real-shaped farms).
 
@@ -598,7 +845,9 @@ def generate(
     from farmroute.scenarios.generator import DEPOT_MODES, ScenarioSpec, parse_range
 
     if depot not in DEPOT_MODES:
-        raise InputError(f"unknown depot setting {depot!r}", item="--depot", fix=f"choose one of {', '.join(DEPOT_MODES)}")
+        raise InputError(
+            f"unknown depot setting {depot!r}", item="--depot", fix=f"choose one of {', '.join(DEPOT_MODES)}"
+        )
     if source not in ("synthetic", "real"):
         raise InputError(f"unknown source {source!r}", item="--source", fix="choose synthetic or real")
     try:
@@ -607,8 +856,9 @@ def generate(
         raise InputError(f"cannot read {width!r}", item="--width", fix="give metres, e.g. 12,24") from None
     if not widths or any(not (0 < w < 100) for w in widths):
         raise InputError(f"{width} is not a list of working widths", item="--width", fix="give metres, e.g. 12,24")
-    spec = ScenarioSpec(parse_range(plots, "--plots", 1, 6), parse_range(vehicles, "--vehicles", 1, 10),
-                        widths, depot, source)
+    spec = ScenarioSpec(
+        parse_range(plots, "--plots", 1, 6), parse_range(vehicles, "--vehicles", 1, 10), widths, depot, source
+    )
     from farmroute.outputs.atomic import atomic_output_dir
 
     t0 = _time.perf_counter()
@@ -616,23 +866,54 @@ def generate(
         manifest = generate_set(tmp, count, seed, spec, workers=workers)
     dt = _time.perf_counter() - t0
     lines = [s["lines"] for s in manifest["scenarios"]]
-    log.info("wrote %s: %d scenarios (%d–%d lines) in %.1f s (%.1f scenarios/s)", out_dir, count, min(lines),
-             max(lines), dt, count / dt)
+    log.info(
+        "wrote %s: %d scenarios (%d–%d lines) in %.1f s (%.1f scenarios/s)",
+        out_dir,
+        count,
+        min(lines),
+        max(lines),
+        dt,
+        count / dt,
+    )
 
 
 @app.command()
 @handles_input_errors
 def benchmark(
     out_dir: Annotated[Path, typer.Option("--out", help="Output folder (new, or --force).")],
-    set_: Annotated[str, typer.Option("--set", help="'test' (the fixed test set) or a folder made by 'farmroute generate'.")] = "test",
-    size: Annotated[str, typer.Option("--size", help="quick (25), medium (100), standard (250) or paper (7,500) scenarios of the test set.")] = "quick",
-    solver_names: Annotated[Optional[str], typer.Option("--solvers", help="Comma-separated solver names (default random,ga,oga,ls; with --dynamic oga,ls,jpds).")] = None,
+    set_: Annotated[
+        str, typer.Option("--set", help="'test' (the fixed test set) or a folder made by 'farmroute generate'.")
+    ] = "test",
+    size: Annotated[
+        str,
+        typer.Option(
+            "--size", help="quick (25), medium (100), standard (250) or paper (7,500) scenarios of the test set."
+        ),
+    ] = "quick",
+    solver_names: Annotated[
+        Optional[str],
+        typer.Option(
+            "--solvers", help="Comma-separated solver names (default random,ga,oga,ls; with --dynamic oga,ls,jpds)."
+        ),
+    ] = None,
     objectives: Annotated[str, typer.Option("--objectives", help="Comma-separated objectives.")] = "distance,time,fuel",
-    dynamic: Annotated[Optional[str], typer.Option("--dynamic", help="field-increase or vehicle-decrease: plan, run to --at, replan (the papers' dynamic arrangement).")] = None,
-    at: Annotated[Optional[str], typer.Option("--at", help="With --dynamic: when to replan, comma-separated % of the planned makespan (default 50%; vehicle-decrease 50%,25%).")] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Solver seed ≥ 0.")] = 0,
+    dynamic: Annotated[
+        Optional[str],
+        typer.Option(
+            "--dynamic",
+            help="field-increase or vehicle-decrease: plan, run to --at, replan (the papers' dynamic arrangement).",
+        ),
+    ] = None,
+    at: Annotated[
+        Optional[str],
+        typer.Option(
+            "--at",
+            help="With --dynamic: when to replan, comma-separated % of the planned makespan (default 50%; vehicle-decrease 50%,25%).",
+        ),
+    ] = None,
+    seed: SeedOpt = 0,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 2,
-    force: Annotated[bool, typer.Option("--force", help="Replace the output folder if it holds only benchmark files.")] = False,
+    force: ForceOpt = False,
 ):
     """Every solver optimises every objective on a scenario set: the papers' Table and more.
 
@@ -645,98 +926,64 @@ def benchmark(
       farmroute benchmark --size quick --solvers random,oga,ls --out runs/bench-quick
       farmroute benchmark --size quick --dynamic vehicle-decrease --out runs/bench-dyn
     """
-    import tempfile
-    import time as _time
-
     from farmroute import benchmark as bm
     from farmroute import benchmark_dynamic as bd
     from farmroute.plan.plan import OBJECTIVES
     from farmroute.solvers import available, supports_fixed_first
 
     if dynamic is not None and dynamic not in bd.MODES:
-        raise InputError(f"unknown dynamic scenario {dynamic!r}", item="--dynamic", fix=f"choose {' or '.join(bd.MODES)}")
+        raise InputError(
+            f"unknown dynamic scenario {dynamic!r}", item="--dynamic", fix=f"choose {' or '.join(bd.MODES)}"
+        )
     if at is not None and dynamic is None:
-        raise InputError("--at is for the dynamic benchmark", item="--at", fix="add --dynamic field-increase|vehicle-decrease")
+        raise InputError(
+            "--at is for the dynamic benchmark", item="--at", fix="add --dynamic field-increase|vehicle-decrease"
+        )
     if solver_names is None:
         names = list(bd.DEFAULT_SOLVERS) if dynamic else list(bm.DEFAULT_SOLVERS)
     else:
-        names = list(dict.fromkeys(n.strip() for n in solver_names.split(",") if n.strip()))
+        names, _ = _names(solver_names)
     unknown = [n for n in names if n not in available()]
     if unknown or not names:
-        raise InputError(f"unknown solver(s) {', '.join(unknown) or '(none)'}", item="--solvers",
-                         fix=f"choose from {', '.join(sorted(available()))}")
+        raise InputError(
+            f"unknown solver(s) {', '.join(unknown) or '(none)'}",
+            item="--solvers",
+            fix=f"choose from {', '.join(sorted(available()))}",
+        )
     if dynamic:
         unable = [n for n in names if not supports_fixed_first(n)]
         if unable:
-            raise InputError(f"solver(s) {', '.join(unable)} cannot replan (keep a vehicle's first task fixed)",
-                             item="--solvers", fix=f"choose from {', '.join(sorted(n for n in available() if supports_fixed_first(n)))}")
+            raise InputError(
+                f"solver(s) {', '.join(unable)} cannot replan (keep a vehicle's first task fixed)",
+                item="--solvers",
+                fix=f"choose from {', '.join(sorted(n for n in available() if supports_fixed_first(n)))}",
+            )
         fractions = bd.DEFAULT_AT[dynamic] if at is None else _fractions(at)
-    objs = list(dict.fromkeys(o.strip() for o in objectives.split(",") if o.strip()))
+    objs, _ = _names(objectives)
     if not objs or any(o not in OBJECTIVES for o in objs):
         raise InputError(f"{objectives!r}", item="--objectives", fix=f"choose from {', '.join(OBJECTIVES)}")
     if size not in bm.SIZES:
         raise InputError(f"unknown size {size!r}", item="--size", fix=f"choose {', '.join(bm.SIZES)}")
+    from farmroute.app import benchmark as app_bench
     from farmroute.outputs.atomic import check_output_dir
 
-    # never replace the scenario set being benchmarked
-    check_output_dir(out_dir, force, () if set_ == "test" else (Path(set_) / "dataset.npz",))
-    t0 = _time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="farmroute-bench-") as tmp:
-        if set_ == "test":
-            with err.status(f"generating the {size} test set…") if err.is_terminal else _nullcontext():
-                root = bm.make_test_set(Path(tmp) / "test", size, workers)
-            dirs = sorted(p for p in root.iterdir() if p.is_dir())
-            set_name = f"test/{size}"
-        else:
-            d = Path(set_)
-            if not (d / "dataset.npz").exists():
-                raise InputError("not a scenario set (no dataset.npz)", path=d,
-                                 fix="give 'test' or a folder made by 'farmroute generate'")
-            dirs, set_name = [d], str(d)
-        bar = _solver_progress("benchmark")
-        with bar as update:
-            tick = (lambda done, total: update(done, total, float("nan"))) if update else None
-            if dynamic:
-                rows = bd.run_dynamic(bd.scenario_dirs(dirs), names, objs, dynamic, fractions, seed=seed,
-                                      workers=workers, progress=tick)
-            else:
-                rows = bm.run_benchmark(dirs, names, objs, seed=seed, workers=workers, progress=tick)
-    wall = _time.perf_counter() - t0
-    import shlex
-
-    # the command that reproduces this file (every setting spelled out, defaults included)
-    command = ["farmroute", "benchmark", "--set", str(set_), "--size", size, "--solvers", ",".join(names),
-               "--objectives", ",".join(objs), "--seed", str(seed), "--workers", str(workers), "--out", str(out_dir)]
-    if dynamic:
-        command[2:2] = ["--dynamic", dynamic, "--at", ",".join(f"{100 * f:g}%" for f in fractions)]
-    meta = bm.metadata(set_name, len({r["scenario"] for r in rows}), seed, wall, names, objs,
-                       command=shlex.join(command))
-    who = ["planned_by", "fallback", "checkpoint", "checkpoint_sha256"]  # who planned each row, and why
-    fields = ["scenario", "plots", "vehicles", "lines", "objective", "solver", "distance_m", "time_s", "fuel_l",
-              "runtime_s", *who]
-    if dynamic:
-        meta.update(mode=dynamic, at=list(fractions))
-        summary = bd.summarise_dynamic(rows, names, objs, fractions)
-        md = bd.markdown_dynamic(summary, meta)
-        doc = {"schema": "farmroute.benchmark.dynamic/1", "meta": meta, "summary": summary, "runs": rows}
-        chart = next((s for s in summary.values() if s["table"]), None)
-        fields = ["scenario", "plots", "vehicles", "lines_phase1", "added_lines", "objective", "solver", "at",
-                  "distance_m", "time_s", "fuel_l", "runtime_s", *who, "error"]
-        for r in rows:
-            for k in ("lines_phase1", "added_lines", *who):
-                r.setdefault(k, "")
-    else:
-        summary = bm.summarise(rows, names, objs)
-        md = bm.markdown(summary, meta)
-        doc = {"schema": "farmroute.benchmark/1", "meta": meta, "summary": summary, "runs": rows}
-        chart = summary
-    _write_benchmark_dir(out_dir, md, doc, rows, fields, chart, objs, force,
-                         () if set_ == "test" else (Path(set_) / "dataset.npz",))
-    for name, n in bm.fallback_count(rows).items():
-        log.warning("solver %s fell back on %d of %d runs (marked † in benchmark.md; each reason in benchmark.json)",
-                    name, n, sum(1 for r in rows if r["solver"] == name))
-    out.print(md)
-    log.info("wrote %s: benchmark.md, benchmark.csv, benchmark.json, benchmark.png (%.0f s)", out_dir, wall)
+    spec = app_bench.BenchmarkSpec(
+        set_, size, tuple(names), tuple(objs), dynamic, tuple(fractions) if dynamic else (), seed, workers
+    )
+    check_output_dir(out_dir, force, spec.inputs())  # never replace the scenario set being benchmarked
+    with _solver_progress("benchmark") as update:
+        tick = (lambda done, total: update(done, total, float("nan"))) if update else None
+        report = app_bench.run(spec, out_dir, progress=tick, status=err.status if err.is_terminal else None)
+    app_bench.write(report, out_dir, force, objs, spec.inputs())
+    for name, n in bm.fallback_count(report.rows).items():
+        log.warning(
+            "solver %s fell back on %d of %d runs (marked † in benchmark.md; each reason in benchmark.json)",
+            name,
+            n,
+            sum(1 for r in report.rows if r["solver"] == name),
+        )
+    out.print(report.md)
+    log.info("wrote %s: benchmark.md, benchmark.csv, benchmark.json, benchmark.png (%.0f s)", out_dir, report.wall_s)
 
 
 def _fractions(text: str) -> tuple[float, ...]:
@@ -747,49 +994,90 @@ def _fractions(text: str) -> tuple[float, ...]:
         except ValueError:
             value = float("nan")
         if not part.endswith("%") or not 0.0 < value < 1.0:
-            raise InputError(f"{part!r} is not a share of the makespan between 0% and 100%", item="--at",
-                             fix="give percentages, e.g. 50% or 50%,25%")
+            raise InputError(
+                f"{part!r} is not a share of the makespan between 0% and 100%",
+                item="--at",
+                fix="give percentages, e.g. 50% or 50%,25%",
+            )
         fracs.append(value)
     if not fracs:
         raise InputError("no moment given", item="--at", fix="give percentages, e.g. 50% or 50%,25%")
     return tuple(dict.fromkeys(fracs))
 
 
-def _write_benchmark_dir(out_dir: Path, md: str, doc: dict, rows: list[dict], fields: list[str], chart, objs,
-                         force: bool, inputs: tuple = ()) -> None:
-    """Write benchmark.md/.json/.csv/.png through the atomic writer: a new folder replaces
-    ``out_dir`` only once complete (``force`` as given on the command line); on any failure the
-    old folder is left as it was and no temporary folder remains."""
-    import csv
-    import json
+def _trainer_for(objective, data, val, out_dir, seed, config, steps, hours, resume, init):
+    """``train``'s Trainer (the config file read, an existing run refused); the validation's
+    baseline is the greedy heuristic."""
+    import yaml
 
-    from farmroute import benchmark as bm
-    from farmroute.outputs.atomic import atomic_output_dir
+    from farmroute.nn.checkpoint import CheckpointError
+    from farmroute.nn.train import trainer_from
+    from farmroute.solvers.greedy import greedy_routes
 
-    with atomic_output_dir(out_dir, force, inputs) as tmp_out:
-        (tmp_out / "benchmark.md").write_text(md, encoding="utf-8")
-        (tmp_out / "benchmark.json").write_text(json.dumps(doc, indent=1) + "\n")
-        with open(tmp_out / "benchmark.csv", "w", newline="", encoding="utf-8") as f:
-            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-            w.writeheader()
-            w.writerows(rows)
-        if chart is not None:
-            bm.bar_chart(tmp_out / "benchmark.png", chart, objs)
+    cfg_doc = None
+    if config is not None:
+        try:
+            cfg_doc = yaml.safe_load(config.read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise InputError(
+                f"cannot read the training config: {exc}", path=str(config), fix="give a YAML/JSON file"
+            ) from None
+    if resume is None and (out_dir / "checkpoint.pt").exists():
+        raise InputError(
+            "already holds a training run",
+            path=str(out_dir),
+            fix=f"continue it with --resume {out_dir / 'checkpoint.pt'}, or choose another --out",
+        )
+    try:
+        tr = trainer_from(
+            objective,
+            data,
+            val or [],
+            out_dir,
+            seed=seed,
+            config=cfg_doc,
+            steps=steps,
+            hours=hours,
+            resume=resume,
+            init=init,
+            baseline=greedy_routes,
+        )
+    except CheckpointError as exc:
+        raise InputError(
+            str(exc), path=str(resume or init), fix="give a checkpoint.pt written by 'farmroute train'"
+        ) from None
+    except ValueError as exc:
+        raise InputError(str(exc), item="--config/--resume", fix="check the file") from None
+    return tr
 
 
 @app.command()
 @handles_input_errors
 def train(
-    objective: Annotated[str, typer.Option("--objective", "-o", help="distance, time, fuel, or all (one network conditioned on the objective).")],
+    objective: Annotated[
+        str,
+        typer.Option(
+            "--objective", "-o", help="distance, time, fuel, or all (one network conditioned on the objective)."
+        ),
+    ],
     data: Annotated[list[Path], typer.Option("--data", help="A scenario set from 'farmroute generate' (repeatable).")],
     val: Annotated[Optional[list[Path]], typer.Option("--val", help="Validation scenario set(s) (repeatable).")] = None,
     hours: Annotated[Optional[float], typer.Option("--hours", help="Training budget in hours of wall time.")] = None,
     steps: Annotated[Optional[int], typer.Option("--steps", min=1, help="Training budget in PPO steps.")] = None,
     resume: Annotated[Optional[Path], typer.Option("--resume", help="Continue from a training checkpoint.pt.")] = None,
-    init: Annotated[Optional[Path], typer.Option("--init", help="Fine-tune: start PPO from this model's weights (e.g. models/jpds.pt for one objective).")] = None,
-    out_dir: Annotated[Path, typer.Option("--out", help="Training folder (checkpoint.pt, model.pt, train_log.csv).")] = Path("runs/train"),
+    init: Annotated[
+        Optional[Path],
+        typer.Option(
+            "--init", help="Fine-tune: start PPO from this model's weights (e.g. models/jpds.pt for one objective)."
+        ),
+    ] = None,
+    out_dir: Annotated[
+        Path, typer.Option("--out", help="Training folder (checkpoint.pt, model.pt, train_log.csv).")
+    ] = Path("runs/train"),
     seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed.")] = 0,
-    config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON with 'train' and 'model' sections.")] = None,
+    config: Annotated[
+        Optional[Path], typer.Option("--config", help="YAML/JSON with 'train' and 'model' sections.")
+    ] = None,
 ):
     """Train JPDS-NN: node-clustering pre-training, then PPO (resumable, checkpoints every few minutes).
 
@@ -805,46 +1093,33 @@ def train(
     """
     import time as _time
 
-    import yaml
-
-    from farmroute.nn.checkpoint import CheckpointError
-    from farmroute.nn.train import eta_s, trainer_from
+    from farmroute.nn.train import eta_s
     from farmroute.plan.plan import OBJECTIVES
 
     if objective not in (*OBJECTIVES, "all"):
-        raise InputError(f"unknown objective {objective!r}", item="--objective",
-                         fix=f"choose one of {', '.join(OBJECTIVES)} or all")
+        raise InputError(
+            f"unknown objective {objective!r}", item="--objective", fix=f"choose one of {', '.join(OBJECTIVES)} or all"
+        )
     if hours is not None and steps is not None:
         raise InputError("both --hours and --steps given", item="--hours/--steps", fix="give one budget")
     if hours is not None and not (hours > 0):
         raise InputError(f"--hours {hours:g} is not positive", item="--hours", fix="give a positive number of hours")
     if resume is not None and init is not None:
-        raise InputError("both --resume and --init given", item="--resume/--init",
-                         fix="--resume continues a run, --init starts a new one from a model: give one")
+        raise InputError(
+            "both --resume and --init given",
+            item="--resume/--init",
+            fix="--resume continues a run, --init starts a new one from a model: give one",
+        )
     if init is not None and not init.is_file():
         raise InputError("no such model file", path=str(init), fix="give a model.pt or checkpoint.pt")
     if hours is None and steps is None and resume is None:
         raise InputError("no training budget", item="--hours/--steps", fix="give --hours H or --steps N")
     for p in [*data, *(val or [])]:
         if not (p / "dataset.npz").is_file() and not (p.is_file() and p.suffix == ".npz"):
-            raise InputError("not a scenario set (no dataset.npz)", path=str(p),
-                             fix="create one with 'farmroute generate --out DIR'")
-    cfg_doc = None
-    if config is not None:
-        try:
-            cfg_doc = yaml.safe_load(config.read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise InputError(f"cannot read the training config: {exc}", path=str(config), fix="give a YAML/JSON file") from None
-    if resume is None and (out_dir / "checkpoint.pt").exists():
-        raise InputError("already holds a training run", path=str(out_dir),
-                         fix=f"continue it with --resume {out_dir / 'checkpoint.pt'}, or choose another --out")
-    try:
-        tr = trainer_from(objective, data, val or [], out_dir, seed=seed, config=cfg_doc, steps=steps, hours=hours,
-                          resume=resume, init=init)
-    except CheckpointError as exc:
-        raise InputError(str(exc), path=str(resume or init), fix="give a checkpoint.pt written by 'farmroute train'") from None
-    except ValueError as exc:
-        raise InputError(str(exc), item="--config/--resume", fix="check the file") from None
+            raise InputError(
+                "not a scenario set (no dataset.npz)", path=str(p), fix="create one with 'farmroute generate --out DIR'"
+            )
+    tr = _trainer_for(objective, data, val, out_dir, seed, config, steps, hours, resume, init)
     t_start, s_start = _time.perf_counter(), tr.state.step + tr.state.pretrain_step
     last = [0.0]
 
@@ -856,9 +1131,11 @@ def train(
         done = trainer.state.step + trainer.state.pretrain_step - s_start
         rate = done / max(now - t_start, 1e-9)
         v = trainer.state.last_val.get("val_vs_greedy")
-        msg = (f"{phase} step {trainer.state.step} (pre {trainer.state.pretrain_step}) | "
-               f"{trainer.cfg.instances_per_batch * rate:.1f} inst/s | loss {stats.get('loss', float('nan')):.4g} | "
-               f"validation / greedy heuristic {'-' if v is None else f'{v:.3f}'} | ETA {eta_s(trainer, rate) / 60:.0f} min")
+        msg = (
+            f"{phase} step {trainer.state.step} (pre {trainer.state.pretrain_step}) | "
+            f"{trainer.cfg.instances_per_batch * rate:.1f} inst/s | loss {stats.get('loss', float('nan')):.4g} | "
+            f"validation / greedy heuristic {'-' if v is None else f'{v:.3f}'} | ETA {eta_s(trainer, rate) / 60:.0f} min"
+        )
         if err.is_terminal:
             err.print(msg, end="\r")
         else:
@@ -869,12 +1146,19 @@ def train(
     except KeyboardInterrupt:  # checkpoints are written atomically: the last complete one survives
         ckpt = out_dir / "checkpoint.pt"
         if ckpt.is_file():
-            raise Interrupted(f"interrupted; the last checkpoint is kept in {ckpt} (continue with --resume {ckpt})") from None
+            raise Interrupted(
+                f"interrupted; the last checkpoint is kept in {ckpt} (continue with --resume {ckpt})"
+            ) from None
         kept = [n for n in ("config.json", "train_log.csv") if (out_dir / n).is_file()]
-        raise Interrupted(f"interrupted before the first checkpoint; {out_dir} holds only {' and '.join(kept)}"
-                          if kept else INTERRUPTED) from None
-    out.print(f"trained {state.step} PPO steps ({state.instances} instances, {state.pretrain_step} pre-training steps) "
-              f"in {state.wall_s / 60:.1f} min; validation {tr.state.last_val}")
+        raise Interrupted(
+            f"interrupted before the first checkpoint; {out_dir} holds only {' and '.join(kept)}"
+            if kept
+            else INTERRUPTED
+        ) from None
+    out.print(
+        f"trained {state.step} PPO steps ({state.instances} instances, {state.pretrain_step} pre-training steps) "
+        f"in {state.wall_s / 60:.1f} min; validation {tr.state.last_val}"
+    )
     log.info("wrote %s: checkpoint.pt, model.pt, train_log.csv, config.json", out_dir)
 
 
@@ -893,7 +1177,9 @@ def train_report(
 
     log_path = run_dir / "train_log.csv"
     if not log_path.is_file():
-        raise InputError(f"{run_dir}: no train_log.csv", path=str(run_dir), fix="give a folder written by 'farmroute train'")
+        raise InputError(
+            f"{run_dir}: no train_log.csv", path=str(run_dir), fix="give a folder written by 'farmroute train'"
+        )
     plot_report(log_path, run_dir / "training.png")
     out.print(f"wrote {run_dir / 'training.png'}")
 

@@ -12,8 +12,9 @@ class InputError(Exception):
     The message is complete on its own; the CLI prints it as is and exits with code 2.
     """
 
-    def __init__(self, message: str, *, path: str | Path | None = None, item: str | None = None,
-                 fix: str | None = None):
+    def __init__(
+        self, message: str, *, path: str | Path | None = None, item: str | None = None, fix: str | None = None
+    ):
         self.path = str(path) if path is not None else None
         self.item = item
         self.fix = fix
@@ -30,8 +31,9 @@ class FallbackRefused(RuntimeError):
 
     def __init__(self, asked: str, to: str, reason: str):
         self.asked, self.to, self.reason = asked, to, reason
-        super().__init__(f"solver {asked} did not plan: {reason} (it would have fallen back to {to}; "
-                         "--no-fallback refuses that)")
+        super().__init__(
+            f"solver {asked} did not plan: {reason} (it would have fallen back to {to}; --no-fallback refuses that)"
+        )
 
 
 def summarise_error(exc: BaseException | str, limit: int = 240) -> str:

@@ -87,11 +87,15 @@ class _WorkerPool(ProcessPoolExecutor):
         for p in processes:
             if p.is_alive():
                 p.terminate()
-        for p in processes:
-            p.join(5)
+        deadline = time.monotonic() + 5.0
+        for p in processes:  # the executor's own thread may be joining them too: wait until gone
+            while p.is_alive() and time.monotonic() < deadline:
+                p.join(0.1)
 
 
-def worker_pool(max_workers: int | None = None, initializer=None, initargs: tuple = (), **kwargs) -> ProcessPoolExecutor:
+def worker_pool(
+    max_workers: int | None = None, initializer=None, initargs: tuple = (), **kwargs
+) -> ProcessPoolExecutor:
     """A ``ProcessPoolExecutor`` (same arguments) whose workers end when this process ends.
 
     ``initializer(*initargs)`` still runs in each worker, after the watch is set up. The pool must
@@ -102,5 +106,9 @@ def worker_pool(max_workers: int | None = None, initializer=None, initargs: tupl
         # fork where there is one (as Python 3.11 does on Linux; 3.14 changed the default): the
         # workers start at once with the parent's imports and settings
         kwargs["mp_context"] = multiprocessing.get_context("fork")
-    return _WorkerPool(max_workers=max_workers, initializer=_init_worker,
-                       initargs=(os.getpid(), initializer, tuple(initargs)), **kwargs)
+    return _WorkerPool(
+        max_workers=max_workers,
+        initializer=_init_worker,
+        initargs=(os.getpid(), initializer, tuple(initargs)),
+        **kwargs,
+    )

@@ -32,10 +32,12 @@ def to_local(lonlat) -> np.ndarray:
 
 def _ll_geom(geom) -> dict:
     m = mapping(geom)
+
     def conv(c):
         if isinstance(c[0], (int, float)):
             return to_lonlat([c])[0]
         return [conv(x) for x in c]
+
     return {"type": m["type"], "coordinates": conv(m["coordinates"])}
 
 
@@ -48,8 +50,13 @@ def write_field(path: Path, plots: dict, roads=(), depot=None, props=None) -> Pa
     for r in roads:
         feats.append({"type": "Feature", "properties": {"role": "road"}, "geometry": _ll_geom(r)})
     if depot is not None:
-        feats.append({"type": "Feature", "properties": {"role": "depot"},
-                      "geometry": {"type": "Point", "coordinates": to_lonlat([depot])[0]}})
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {"role": "depot"},
+                "geometry": {"type": "Point", "coordinates": to_lonlat([depot])[0]},
+            }
+        )
     path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
     return path
 
@@ -61,12 +68,26 @@ def write_fleet(path: Path, width=12.0, headland=None, radius=0.0, vehicles=None
     doc = {"operation": op, **extra}
     if depot is not None:
         doc["depot"] = to_lonlat([depot])[0]
-    doc["vehicles"] = vehicles if vehicles is not None else [
-        {"name": "T1", "work_speed_kmh": 8.0, "transfer_speed_kmh": 20.0, "work_fuel_lph": 30.0,
-         "transfer_fuel_lph": 20.0},
-        {"name": "T2", "work_speed_kmh": 10.0, "transfer_speed_kmh": 25.0, "work_fuel_lph": 36.0,
-         "transfer_fuel_lph": 22.0},
-    ]
+    doc["vehicles"] = (
+        vehicles
+        if vehicles is not None
+        else [
+            {
+                "name": "T1",
+                "work_speed_kmh": 8.0,
+                "transfer_speed_kmh": 20.0,
+                "work_fuel_lph": 30.0,
+                "transfer_fuel_lph": 20.0,
+            },
+            {
+                "name": "T2",
+                "work_speed_kmh": 10.0,
+                "transfer_speed_kmh": 25.0,
+                "work_fuel_lph": 36.0,
+                "transfer_fuel_lph": 22.0,
+            },
+        ]
+    )
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
 
@@ -129,8 +150,19 @@ def dk_plan_dir(tmp_path_factory) -> Path:
     from farmroute.cli import app
 
     out = tmp_path_factory.mktemp("dk") / "plan"
-    r = CliRunner().invoke(app, ["plan", str(SAMPLES / "dk_farm" / "fields.geojson"),
-                                 str(SAMPLES / "dk_farm" / "fleet.yaml"), "-o", "time",
-                                 "--format", "geojson,isoxml,kml", "--out", str(out)])
+    r = CliRunner().invoke(
+        app,
+        [
+            "plan",
+            str(SAMPLES / "dk_farm" / "fields.geojson"),
+            str(SAMPLES / "dk_farm" / "fleet.yaml"),
+            "-o",
+            "time",
+            "--format",
+            "geojson,isoxml,kml",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
     return out

@@ -8,11 +8,17 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from farmroute.cli import _write_benchmark_dir, app
+from farmroute.app import benchmark as app_bench
+from farmroute.cli import app
 from farmroute.errors import InputError
 from farmroute.outputs.atomic import atomic_output_dir, check_output_dir, foreign_entries
 
 runner = CliRunner()
+
+
+def _write_benchmark_dir(out, md, doc, rows, fields, chart, objs, force):
+    """The benchmark folder writer (farmroute.app.benchmark.write) with a report of these parts."""
+    app_bench.write(app_bench.BenchmarkReport(md, doc, rows, fields, chart, 0.0), out, force, objs)
 
 
 def _scenario_set(out: Path, ids=("0000", "0001", "0002", "0003")) -> Path:
@@ -54,16 +60,23 @@ def test_a_user_file_inside_a_scenario_folder_is_refused_and_nothing_deleted(tmp
     assert _snapshot(out) == before and _no_temp_beside(out)
 
 
-@pytest.mark.parametrize("make, name", [
-    (lambda o: (o / "map.png").mkdir(), "map.png/"),                          # an output name, as a folder
-    (lambda o: (o / "scenarios" / "0001" / "fleet.yaml").unlink()
-     or (o / "scenarios" / "0001" / "fleet.yaml").mkdir(), "scenarios/0001/fleet.yaml/"),
-    (lambda o: (o / "scenarios" / "0002.txt").write_text(""), "scenarios/0002.txt"),
-    (lambda o: (o / "scenarios" / "best").mkdir(), "scenarios/best/"),
-    (lambda o: (o / "scenarios" / "007").mkdir(), "scenarios/007/"),          # not what generate names
-    (lambda o: (o / "scenarios" / "0001" / "sub").mkdir(), "scenarios/0001/sub/"),
-    (lambda o: (o / "mine.txt").write_text(""), "mine.txt"),
-])
+@pytest.mark.parametrize(
+    "make, name",
+    [
+        (lambda o: (o / "map.png").mkdir(), "map.png/"),  # an output name, as a folder
+        (
+            lambda o: (
+                (o / "scenarios" / "0001" / "fleet.yaml").unlink() or (o / "scenarios" / "0001" / "fleet.yaml").mkdir()
+            ),
+            "scenarios/0001/fleet.yaml/",
+        ),
+        (lambda o: (o / "scenarios" / "0002.txt").write_text(""), "scenarios/0002.txt"),
+        (lambda o: (o / "scenarios" / "best").mkdir(), "scenarios/best/"),
+        (lambda o: (o / "scenarios" / "007").mkdir(), "scenarios/007/"),  # not what generate names
+        (lambda o: (o / "scenarios" / "0001" / "sub").mkdir(), "scenarios/0001/sub/"),
+        (lambda o: (o / "mine.txt").write_text(""), "mine.txt"),
+    ],
+)
 def test_anything_else_is_refused(tmp_path, make, name):
     out = _scenario_set(tmp_path / "set")
     make(out)

@@ -14,8 +14,11 @@ from pathlib import Path
 import pytest
 
 GOLDEN = Path(__file__).parent / "data" / "golden_routes.json"
-RUNS = [(solver, objective) for solver in ("greedy", "random", "oga", "ga", "jpds-greedy")
-        for objective in ("distance", "time", "fuel")]
+RUNS = [
+    (solver, objective)
+    for solver in ("greedy", "random", "oga", "ga", "jpds-greedy")
+    for objective in ("distance", "time", "fuel")
+]
 
 
 def routes_digest(graph, solver: str, objective: str) -> str:
@@ -33,7 +36,9 @@ def _graphs():
     from farmroute.problem.build import build_problem
 
     root = Path(__file__).resolve().parents[1] / "samples"
-    return {s: build_problem(root / s / "fields.geojson", root / s / "fleet.yaml").graph for s in ("dk_farm", "synthetic")}
+    return {
+        s: build_problem(root / s / "fields.geojson", root / s / "fleet.yaml").graph for s in ("dk_farm", "synthetic")
+    }
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +55,9 @@ def test_deterministic_solvers_give_the_recorded_routes(graphs, solver, objectiv
 
 
 if __name__ == "__main__" and "--write" in sys.argv:
+    import os
+
+    os.environ.pop("FARMROUTE_MODELS", None)  # the shipped checkpoints, as the test uses
     gs = _graphs()
     doc = {f"{s}/{solver}/{o}": routes_digest(g, solver, o) for s, g in gs.items() for solver, o in RUNS}
     GOLDEN.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")

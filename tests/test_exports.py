@@ -41,8 +41,11 @@ def _docs(plan: Path):
 
 def _plot_polygons(plots_fc) -> dict[str, list]:
     """plot id -> [shapely Polygon parts] from plots.geojson."""
-    return {f["properties"]["plot"]: list(shapely.get_parts(shape(f["geometry"])))
-            for f in plots_fc["features"] if f["properties"]["kind"] == "plot"}
+    return {
+        f["properties"]["plot"]: list(shapely.get_parts(shape(f["geometry"])))
+        for f in plots_fc["features"]
+        if f["properties"]["kind"] == "plot"
+    }
 
 
 def _same_polygon(a, b, atol=1e-7):
@@ -73,8 +76,11 @@ def test_taskdata_round_trip_fields_holes_guidance_lines(dk_plan, tmp_path):
 
     # one partfield per plot with its area, boundary rings (holes too) within 1e-7°
     want = _plot_polygons(plots_fc)
-    areas = {f["properties"]["plot"]: f["properties"]["area_ha"] for f in plots_fc["features"]
-             if f["properties"]["kind"] == "plot"}
+    areas = {
+        f["properties"]["plot"]: f["properties"]["area_ha"]
+        for f in plots_fc["features"]
+        if f["properties"]["kind"] == "plot"
+    }
     assert [p.designator for p in td.partfields] == list(want)
     n_holes = 0
     for pfd in td.partfields:
@@ -126,13 +132,30 @@ def test_isoxml_points_are_latitude_first(tmp_path):
     lon0, lat0 = -60.61, -33.12
     ring = [[lon0, lat0], [lon0 + 0.005, lat0], [lon0 + 0.005, lat0 + 0.003], [lon0, lat0 + 0.003], [lon0, lat0]]
     field = tmp_path / "ar.geojson"
-    field.write_text(json.dumps({"type": "FeatureCollection", "features": [
-        {"type": "Feature", "properties": {"field_id": "AR1"}, "geometry": {"type": "Polygon", "coordinates": [ring]}},
-        {"type": "Feature", "properties": {"role": "depot"},
-         "geometry": {"type": "Point", "coordinates": [lon0 - 0.001, lat0 - 0.001]}}]}))
+    field.write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "properties": {"field_id": "AR1"},
+                        "geometry": {"type": "Polygon", "coordinates": [ring]},
+                    },
+                    {
+                        "type": "Feature",
+                        "properties": {"role": "depot"},
+                        "geometry": {"type": "Point", "coordinates": [lon0 - 0.001, lat0 - 0.001]},
+                    },
+                ],
+            }
+        )
+    )
     fleet = tmp_path / "fleet.yaml"
-    fleet.write_text("operation: {working_width_m: 12}\nvehicles:\n  - {name: A, work_speed_kmh: 8, "
-                     "transfer_speed_kmh: 20, work_fuel_lph: 30, transfer_fuel_lph: 20}\n")
+    fleet.write_text(
+        "operation: {working_width_m: 12}\nvehicles:\n  - {name: A, work_speed_kmh: 8, "
+        "transfer_speed_kmh: 20, work_fuel_lph: 30, transfer_fuel_lph: 20}\n"
+    )
     out = tmp_path / "plan"
     r = run("plan", field, fleet, "--format", "isoxml", "--out", out)
     assert r.exit_code == 0, r.stderr
@@ -175,15 +198,32 @@ def _hand_made_taskdata(path: Path, plot, hole, a_lonlat, b_lonlat, version_dir:
 
     conv = ShapelyConverterV4()
     poly = shapely.Polygon(plot, [hole])
-    gpn = iso.GuidancePattern(id="GPN1", type=iso.GuidancePatternType.AB, line_strings=[iso.LineString(
-        type=iso.LineStringType.GuidancePattern,
-        points=[conv.to_iso_point(shapely.Point(a_lonlat), iso.PointType.GuidanceReferenceA),
-                conv.to_iso_point(shapely.Point(b_lonlat), iso.PointType.GuidanceReferenceB)])])
-    pfd = iso.Partfield(id="PFD1", designator="Kirkemarken", area=1,
-                        polygons=[conv.to_iso_polygon(poly, iso.PolygonType.PartfieldBoundary)],
-                        guidance_groups=[iso.GuidanceGroup(id="GGP1", guidance_patterns=[gpn])])
-    td = iso.Iso11783TaskData(management_software_manufacturer="test", management_software_version="1",
-                              data_transfer_origin=iso.Iso11783TaskDataDataTransferOrigin.FMIS, partfields=[pfd])
+    gpn = iso.GuidancePattern(
+        id="GPN1",
+        type=iso.GuidancePatternType.AB,
+        line_strings=[
+            iso.LineString(
+                type=iso.LineStringType.GuidancePattern,
+                points=[
+                    conv.to_iso_point(shapely.Point(a_lonlat), iso.PointType.GuidanceReferenceA),
+                    conv.to_iso_point(shapely.Point(b_lonlat), iso.PointType.GuidanceReferenceB),
+                ],
+            )
+        ],
+    )
+    pfd = iso.Partfield(
+        id="PFD1",
+        designator="Kirkemarken",
+        area=1,
+        polygons=[conv.to_iso_polygon(poly, iso.PolygonType.PartfieldBoundary)],
+        guidance_groups=[iso.GuidanceGroup(id="GGP1", guidance_patterns=[gpn])],
+    )
+    td = iso.Iso11783TaskData(
+        management_software_manufacturer="test",
+        management_software_version="1",
+        data_transfer_origin=iso.Iso11783TaskDataDataTransferOrigin.FMIS,
+        partfields=[pfd],
+    )
     isoxml_to_zip(path, td, include_folder=version_dir)
 
 
@@ -204,9 +244,20 @@ def test_isoxml_field_input_equals_geojson(tmp_path, layout):
         with zipfile.ZipFile(zpath) as z:
             src.write_bytes(z.read("TASKDATA/TASKDATA.XML"))
     gj = tmp_path / "f.geojson"
-    gj.write_text(json.dumps({"type": "FeatureCollection", "features": [{
-        "type": "Feature", "properties": {"field_id": "Kirkemarken", "swath_angle_deg": bearing},
-        "geometry": {"type": "Polygon", "coordinates": [plot, hole]}}]}))
+    gj.write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "properties": {"field_id": "Kirkemarken", "swath_angle_deg": bearing},
+                        "geometry": {"type": "Polygon", "coordinates": [plot, hole]},
+                    }
+                ],
+            }
+        )
+    )
     fleet = write_fleet(tmp_path / "fleet.yaml", width=12, depot=(-30, -30))
     fi = read_field_file(src)
     assert [p.id for p in fi.plots] == ["Kirkemarken"] and len(fi.plots[0].polygon.interiors) == 1
@@ -220,12 +271,14 @@ def test_isoxml_field_input_equals_geojson(tmp_path, layout):
 def test_isoxml_v3_partfield(tmp_path):
     """ISOXML v3 (no guidance patterns; rings closed implicitly): the boundary, lat first."""
     path = tmp_path / "TASKDATA.XML"
-    path.write_text('<?xml version="1.0" encoding="UTF-8"?>\n<ISO11783_TaskData VersionMajor="3" VersionMinor="3" '
-                    'ManagementSoftwareManufacturer="x" ManagementSoftwareVersion="1" DataTransferOrigin="1">'
-                    '<PFD A="PFD1" C="Old field" D="120000"><PLN A="1"><LSG A="1">'
-                    '<PNT A="2" C="56.99" D="9.9"/><PNT A="2" C="56.99" D="9.906"/>'
-                    '<PNT A="2" C="56.993" D="9.906"/><PNT A="2" C="56.993" D="9.9"/>'
-                    '</LSG></PLN></PFD></ISO11783_TaskData>')
+    path.write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n<ISO11783_TaskData VersionMajor="3" VersionMinor="3" '
+        'ManagementSoftwareManufacturer="x" ManagementSoftwareVersion="1" DataTransferOrigin="1">'
+        '<PFD A="PFD1" C="Old field" D="120000"><PLN A="1"><LSG A="1">'
+        '<PNT A="2" C="56.99" D="9.9"/><PNT A="2" C="56.99" D="9.906"/>'
+        '<PNT A="2" C="56.993" D="9.906"/><PNT A="2" C="56.993" D="9.9"/>'
+        "</LSG></PLN></PFD></ISO11783_TaskData>"
+    )
     fi = read_field_file(path)
     assert [p.id for p in fi.plots] == ["Old field"] and fi.plots[0].swath_angle_deg is None
     assert fi.plots[0].polygon.normalize().equals_exact(box(9.9, 56.99, 9.906, 56.993).normalize(), 1e-12)
@@ -244,8 +297,10 @@ def _bad(tmp_path, name: str, content: bytes | None, zipped: str | None = None):
 
 
 def test_bad_isoxml_is_a_clear_error(tmp_path):
-    head = b'<?xml version="1.0"?>\n<ISO11783_TaskData VersionMajor="4" VersionMinor="3" ' \
-           b'ManagementSoftwareManufacturer="x" ManagementSoftwareVersion="1" DataTransferOrigin="1">'
+    head = (
+        b'<?xml version="1.0"?>\n<ISO11783_TaskData VersionMajor="4" VersionMinor="3" '
+        b'ManagementSoftwareManufacturer="x" ManagementSoftwareVersion="1" DataTransferOrigin="1">'
+    )
     msg = _bad(tmp_path, "TASKDATA.XML", head + b'\n<PFD A="PFD1" C="x" D="1"><PLN A="1"><LSG')
     assert "cannot read the ISOXML TaskData" in msg
     msg = _bad(tmp_path, "broken.zip", head + b"<CTR", zipped="TASKDATA/TASKDATA.XML")
@@ -275,8 +330,10 @@ def test_routes_kml_read_back(dk_plan):
     for pm in fields:
         rings = []
         for poly in pm.iter(f"{KML}Polygon"):
-            rs = [np.array([[float(x) for x in c.split(",")[:2]] for c in el.text.split()])
-                  for el in poly.iter(f"{KML}coordinates")]
+            rs = [
+                np.array([[float(x) for x in c.split(",")[:2]] for c in el.text.split()])
+                for el in poly.iter(f"{KML}coordinates")
+            ]
             rings.append(shapely.Polygon(rs[0], rs[1:]))
         if rings:
             polys[pm.findtext(f"{KML}name")] = rings
@@ -290,8 +347,9 @@ def test_routes_kml_read_back(dk_plan):
         folder = folders[v["name"]]
         sub = {f.findtext(f"{KML}name"): f.findall(f"{KML}Placemark") for f in folder.findall(f"{KML}Folder")}
         works, transfers = sub["Working lines"], sub["Transfers"]
-        lines = [next(d.findtext(f"{KML}value") for d in pm.iter(f"{KML}Data") if d.get("name") == "line")
-                 for pm in works]
+        lines = [
+            next(d.findtext(f"{KML}value") for d in pm.iter(f"{KML}Data") if d.get("name") == "line") for pm in works
+        ]
         assert lines == [s["line"] for s in v["route"]]
         assert len(transfers) == (len(v["route"]) + 1 if v["route"] else 0)
         w = {pm.findtext(f"{KML}styleUrl") for pm in works}
@@ -350,9 +408,14 @@ def test_google_earth_kml_field_input_equals_geojson(tmp_path, fmt):
 
     def kml_coords(xy):
         return " ".join(f"{lon:.9f},{lat:.9f},0" for lon, lat in to_lonlat(xy))
-    text = GOOGLE_EARTH_KML.format(outer=kml_coords(list(north.exterior.coords)), inner=kml_coords(hole),
-                                   south=kml_coords(list(south.exterior.coords)), depot=kml_coords([(-30, 180)]),
-                                   track=kml_coords([(-30, 180), (-30, 0)]))
+
+    text = GOOGLE_EARTH_KML.format(
+        outer=kml_coords(list(north.exterior.coords)),
+        inner=kml_coords(hole),
+        south=kml_coords(list(south.exterior.coords)),
+        depot=kml_coords([(-30, 180)]),
+        track=kml_coords([(-30, 180), (-30, 0)]),
+    )
     path = tmp_path / "farm.kml"
     path.write_text(text, encoding="utf-8")
     if fmt == "kmz":
@@ -360,8 +423,11 @@ def test_google_earth_kml_field_input_equals_geojson(tmp_path, fmt):
         with zipfile.ZipFile(kmz, "w") as z:
             z.write(path, "doc.kml")
         path = kmz
-    gj = write_field(tmp_path / "f.geojson", {"North field": shapely.Polygon(north.exterior.coords, [hole]),
-                                              "South field": south}, depot=(-30, 180))
+    gj = write_field(
+        tmp_path / "f.geojson",
+        {"North field": shapely.Polygon(north.exterior.coords, [hole]), "South field": south},
+        depot=(-30, 180),
+    )
     fleet = write_fleet(tmp_path / "fleet.yaml", width=12)
     fi = read_field_file(path)
     assert [p.id for p in fi.plots] == ["North field", "South field"]
@@ -404,6 +470,11 @@ def test_export_existing_plan_folder(dk_plan, tmp_path):
     assert_refused(run("export", plan, "--format", "shp"), plan, "--format", "unknown format(s) shp", before=snap)
     (plan / "plots.geojson").unlink()
     snap = tree(plan)
-    assert_refused(run("export", plan, "--format", "isoxml", "--force"), plan, "plots.geojson is missing", "plan again",
-                   before=snap)
+    assert_refused(
+        run("export", plan, "--format", "isoxml", "--force"),
+        plan,
+        "plots.geojson is missing",
+        "plan again",
+        before=snap,
+    )
     assert_refused(run("export", tmp_path / "nowhere"), tmp_path / "nowhere", "nowhere", "no such plan folder")

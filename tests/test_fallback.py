@@ -53,12 +53,13 @@ def garbage_models(tmp_path, monkeypatch):
 
 # ---- messages never cut mid-word ----
 
+
 @given(st.lists(st.text(alphabet="abcdefghij", min_size=1, max_size=30), min_size=1, max_size=60))
 def test_summarise_error_cuts_only_between_words(words):
     text = " ".join(words)
     out = summarise_error(RuntimeError(text), limit=80)
     assert out.startswith("RuntimeError: ")
-    body = out[len("RuntimeError: "):]
+    body = out[len("RuntimeError: ") :]
     if body.endswith(" …"):
         kept = body[:-2]
         assert len(kept) <= 80 and text.startswith(kept) and text[len(kept)] == " "
@@ -85,7 +86,7 @@ def test_a_damaged_checkpoint_is_reported_whole_words(tmp_path):
     msg = str(info.value)
     assert msg.startswith(f"{bad}: ") and msg.endswith(")")
     if original is not None:  # the library's words, whole or shortened between words
-        inner = msg[msg.index("(") + 1:-1].split(": ", 1)[1]
+        inner = msg[msg.index("(") + 1 : -1].split(": ", 1)[1]
         if inner.endswith(" …"):
             inner = inner[:-2]
             assert original.startswith(inner) and original[len(inner)] == " "
@@ -94,6 +95,7 @@ def test_a_damaged_checkpoint_is_reported_whole_words(tmp_path):
 
 
 # ---- plan: garbage in models/jpds.pt ----
+
 
 def test_plan_with_a_garbage_checkpoint_falls_back_and_says_so(garbage_models, tmp_path):
     out = tmp_path / "p"
@@ -117,8 +119,21 @@ def test_plan_with_a_garbage_checkpoint_falls_back_and_says_so(garbage_models, t
 
 def test_polish_keeps_the_fallback_and_the_maps_name_it(no_models, tmp_path):
     out = tmp_path / "p"
-    r = run("plan", *SYN, "-o", "distance", "--solver", "jpds", "--polish", "--time-limit", "0.3",
-            "--format", "geojson,kml", "--out", out)
+    r = run(
+        "plan",
+        *SYN,
+        "-o",
+        "distance",
+        "--solver",
+        "jpds",
+        "--polish",
+        "--time-limit",
+        "0.3",
+        "--format",
+        "geojson,kml",
+        "--out",
+        out,
+    )
     assert r.exit_code == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["solver"] == "jpds+ls" and s["planned_by"] == "oga+ls" and s["fallback"]["to"] == "oga"
@@ -129,8 +144,20 @@ def test_polish_keeps_the_fallback_and_the_maps_name_it(no_models, tmp_path):
 
 def test_benchmark_never_replaces_the_set_it_reads(tiny_set):
     before = sorted(p.relative_to(tiny_set).as_posix() for p in tiny_set.rglob("*"))
-    r = run("benchmark", "--set", tiny_set, "--solvers", "greedy", "--objectives", "time", "--workers", "1",
-            "--out", tiny_set, "--force")
+    r = run(
+        "benchmark",
+        "--set",
+        tiny_set,
+        "--solvers",
+        "greedy",
+        "--objectives",
+        "time",
+        "--workers",
+        "1",
+        "--out",
+        tiny_set,
+        "--force",
+    )
     assert r.exit_code == 2 and "holds the input file dataset.npz" in r.stderr
     assert sorted(p.relative_to(tiny_set).as_posix() for p in tiny_set.rglob("*")) == before
 
@@ -146,6 +173,7 @@ def test_plan_with_the_shipped_models_has_no_fallback(tmp_path):
 
 
 # ---- ortools: no solution is a recorded fallback to the greedy plan ----
+
 
 def test_ortools_without_a_solution_falls_back_to_greedy(monkeypatch, caplog):
     from farmroute.solvers import ortools_solver
@@ -172,6 +200,7 @@ def test_ortools_really_plans_in_ci():
 
 # ---- compare and replan ----
 
+
 def test_compare_marks_and_refuses_fallbacks(no_models, tmp_path):
     out = tmp_path / "c"
     r = run("compare", *SYN, "-o", "distance", "--solvers", "jpds,greedy", "--time-limit", "0.3", "--out", out)
@@ -184,8 +213,19 @@ def test_compare_marks_and_refuses_fallbacks(no_models, tmp_path):
     assert doc["solvers"][0]["fallback"]["to"] == "oga"
 
     out2 = tmp_path / "c2"
-    r = run("compare", *SYN, "-o", "distance", "--solvers", "jpds,greedy", "--time-limit", "0.3", "--out", out2,
-            "--no-fallback")
+    r = run(
+        "compare",
+        *SYN,
+        "-o",
+        "distance",
+        "--solvers",
+        "jpds,greedy",
+        "--time-limit",
+        "0.3",
+        "--out",
+        out2,
+        "--no-fallback",
+    )
     assert r.exit_code == 0, r.stderr
     rows = {row["solver"]: row for row in csv.DictReader((out2 / "compare.csv").open())}
     assert rows["jpds"]["planned_by"] == "" and "--no-fallback refuses" in rows["jpds"]["error"]
@@ -196,12 +236,37 @@ def test_replan_records_and_refuses_a_phase2_fallback(no_models, tmp_path):
     plan_dir = tmp_path / "p"
     assert run("plan", *SYN, "-o", "time", "--solver", "greedy", "--out", plan_dir).exit_code == 0
     out = tmp_path / "r"
-    r = run("replan", plan_dir, "--at", "50%", "--remove-vehicle", "T2", "--solver", "jpds", "--time-limit", "0.3",
-            "--out", out, "--no-fallback")
+    r = run(
+        "replan",
+        plan_dir,
+        "--at",
+        "50%",
+        "--remove-vehicle",
+        "T2",
+        "--solver",
+        "jpds",
+        "--time-limit",
+        "0.3",
+        "--out",
+        out,
+        "--no-fallback",
+    )
     assert r.exit_code == 1 and len(error_lines(r)) == 1 and "solver jpds did not plan" in r.stderr
     assert not out.exists()
-    r = run("replan", plan_dir, "--at", "50%", "--remove-vehicle", "T2", "--solver", "jpds", "--time-limit", "0.3",
-            "--out", out)
+    r = run(
+        "replan",
+        plan_dir,
+        "--at",
+        "50%",
+        "--remove-vehicle",
+        "T2",
+        "--solver",
+        "jpds",
+        "--time-limit",
+        "0.3",
+        "--out",
+        out,
+    )
     assert r.exit_code == 0, r.stderr
     rep = json.loads((out / "replan.json").read_text())
     assert rep["phase2"]["fallback"]["from"] == "jpds" and rep["phase2"]["fallback"]["to"] == "oga"
@@ -211,11 +276,13 @@ def test_replan_records_and_refuses_a_phase2_fallback(no_models, tmp_path):
 
 # ---- the benchmarks record who planned each row ----
 
+
 @pytest.fixture(scope="module")
 def tiny_set(tmp_path_factory):
     out = tmp_path_factory.mktemp("set") / "s"
-    r = run("generate", "--count", "2", "--plots", "2", "--vehicles", "3", "--seed", "4", "--workers", "1",
-            "--out", out)
+    r = run(
+        "generate", "--count", "2", "--plots", "2", "--vehicles", "3", "--seed", "4", "--workers", "1", "--out", out
+    )
     assert r.exit_code == 0, r.stderr
     return out
 
@@ -223,13 +290,24 @@ def tiny_set(tmp_path_factory):
 @pytest.fixture
 def quick_budgets(monkeypatch):
     """jpds (and its oga fallback) at 0.5 s instead of the benchmark's 10 s (forked workers inherit it)."""
-    monkeypatch.setattr("farmroute.benchmark.DEFAULT_SECONDS", 0.5)
+    monkeypatch.setattr("farmroute.solvers.budgets.BENCHMARK_DEFAULT_S", 0.5)
 
 
 def test_benchmark_records_fallbacks_and_checkpoints(tiny_set, tmp_path, monkeypatch, quick_budgets):
     out = tmp_path / "b"
-    r = run("benchmark", "--set", tiny_set, "--solvers", "jpds,oga", "--objectives", "distance", "--workers", "1",
-            "--out", out)
+    r = run(
+        "benchmark",
+        "--set",
+        tiny_set,
+        "--solvers",
+        "jpds,oga",
+        "--objectives",
+        "distance",
+        "--workers",
+        "1",
+        "--out",
+        out,
+    )
     assert r.exit_code == 0, r.stderr
     doc = json.loads((out / "benchmark.json").read_text())
     sha = hashlib.sha256((ROOT / "models" / "jpds-distance.pt").read_bytes()).hexdigest()
@@ -239,8 +317,10 @@ def test_benchmark_records_fallbacks_and_checkpoints(tiny_set, tmp_path, monkeyp
             assert row["checkpoint"] == "jpds-distance.pt" and row["checkpoint_sha256"] == sha
         else:
             assert row["checkpoint"] is None
-    assert doc["meta"]["command"] == (f"farmroute benchmark --set {tiny_set} --size quick --solvers jpds,oga "
-                                      f"--objectives distance --seed 0 --workers 1 --out {out}")
+    assert doc["meta"]["command"] == (
+        f"farmroute benchmark --set {tiny_set} --size quick --solvers jpds,oga "
+        f"--objectives distance --seed 0 --workers 1 --out {out}"
+    )
     assert doc["meta"]["budgets"]["oga"] == "100 x 100 generations"
     md = (out / "benchmark.md").read_text()
     assert "†" not in md and f"jpds-distance.pt {sha[:12]}" in md and "Made by: `farmroute benchmark" in md
@@ -249,8 +329,19 @@ def test_benchmark_records_fallbacks_and_checkpoints(tiny_set, tmp_path, monkeyp
     empty.mkdir()
     monkeypatch.setenv("FARMROUTE_MODELS", str(empty))
     out2 = tmp_path / "b2"
-    r = run("benchmark", "--set", tiny_set, "--solvers", "jpds,oga", "--objectives", "distance", "--workers", "1",
-            "--out", out2)
+    r = run(
+        "benchmark",
+        "--set",
+        tiny_set,
+        "--solvers",
+        "jpds,oga",
+        "--objectives",
+        "distance",
+        "--workers",
+        "1",
+        "--out",
+        out2,
+    )
     assert r.exit_code == 0, r.stderr
     runs = json.loads((out2 / "benchmark.json").read_text())["runs"]
     jp = [row for row in runs if row["solver"] == "jpds"]
@@ -275,8 +366,23 @@ def test_benchmark_oga_runs_through_solve_with_the_papers_budget():
 
 def test_dynamic_benchmark_keeps_both_phases_fallbacks(tiny_set, no_models, tmp_path, quick_budgets):
     out = tmp_path / "d"
-    r = run("benchmark", "--set", tiny_set, "--dynamic", "vehicle-decrease", "--at", "50%", "--solvers", "jpds",
-            "--objectives", "time", "--workers", "1", "--out", out)
+    r = run(
+        "benchmark",
+        "--set",
+        tiny_set,
+        "--dynamic",
+        "vehicle-decrease",
+        "--at",
+        "50%",
+        "--solvers",
+        "jpds",
+        "--objectives",
+        "time",
+        "--workers",
+        "1",
+        "--out",
+        out,
+    )
     assert r.exit_code == 0, r.stderr
     runs = json.loads((out / "benchmark.json").read_text())["runs"]
     assert runs and all(row["error"] is None for row in runs)

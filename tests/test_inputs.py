@@ -19,15 +19,32 @@ from tests.conftest import SAMPLES, to_local, write_field, write_fleet
 
 def test_fleet_units_are_converted_to_si(tmp_path):
     path = tmp_path / "fleet.yaml"
-    path.write_text(yaml.safe_dump({
-        "operation": {"working_width_m": 12},
-        "depot": [9.9, 57.0],
-        "vehicles": [
-            {"name": "A", "work_speed_kmh": 9.0, "transfer_speed_kmh": 36.0, "work_fuel_lph": 36.0,
-             "transfer_fuel_lph": 18.0},
-            {"name": "B", "work_speed_mps": 2.0, "transfer_speed_mps": 5.0, "work_fuel_lps": 0.01,
-             "transfer_fuel_lps": 0.005, "start": [9.91, 57.01], "end": "depot"},
-        ]}))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "operation": {"working_width_m": 12},
+                "depot": [9.9, 57.0],
+                "vehicles": [
+                    {
+                        "name": "A",
+                        "work_speed_kmh": 9.0,
+                        "transfer_speed_kmh": 36.0,
+                        "work_fuel_lph": 36.0,
+                        "transfer_fuel_lph": 18.0,
+                    },
+                    {
+                        "name": "B",
+                        "work_speed_mps": 2.0,
+                        "transfer_speed_mps": 5.0,
+                        "work_fuel_lps": 0.01,
+                        "transfer_fuel_lps": 0.005,
+                        "start": [9.91, 57.01],
+                        "end": "depot",
+                    },
+                ],
+            }
+        )
+    )
     fleet = load_fleet(path)
     a, b = fleet.vehicles
     assert a.work_speed_mps == pytest.approx(2.5) and a.transfer_speed_mps == pytest.approx(10.0)
@@ -46,8 +63,12 @@ def test_default_headland_is_twice_the_width(tmp_path):
 
 
 def test_per_plot_overrides(tmp_path):
-    field = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300), "B": box(500, 0, 900, 300)},
-                        depot=(450, -30), props={"A": {"headland_width_m": 30}, "B": {"swath_angle_deg": 0}})
+    field = write_field(
+        tmp_path / "f.geojson",
+        {"A": box(0, 0, 400, 300), "B": box(500, 0, 900, 300)},
+        depot=(450, -30),
+        props={"A": {"headland_width_m": 30}, "B": {"swath_angle_deg": 0}},
+    )
     p = build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12))
     plots = {x["id"]: x for x in p.graph.plots}
     assert plots["A"]["headland_width_m"] == 30.0
@@ -116,8 +137,12 @@ def test_other_formats_give_the_same_lines(tmp_path, gdf_field, fmt):
         with zipfile.ZipFile(path, "w") as z:
             for f in shp_dir.iterdir():
                 z.write(f, f.name)
-        fl = write_fleet(tmp_path / "fl.yaml", width=12, radius=5,
-                         depot=to_local([read_field_file(SAMPLES / "synthetic" / "fields.geojson").depot_lonlat])[0])
+        fl = write_fleet(
+            tmp_path / "fl.yaml",
+            width=12,
+            radius=5,
+            depot=to_local([read_field_file(SAMPLES / "synthetic" / "fields.geojson").depot_lonlat])[0],
+        )
         want = _reference_counts(SAMPLES / "synthetic" / "fields.geojson", fleet)
         got = build_problem(path, fl)
         assert got.graph.n_lines == want[0]
@@ -136,9 +161,14 @@ def test_task_graph_is_immutable(synthetic_problem):
 
 def test_mode_roads_requires_reachability(tmp_path):
     # a plot far from the only road cannot be reached: clear error
-    field = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300), "FAR": box(2000, 2000, 2400, 2300)},
-                        roads=[LineString([(-20, -10), (420, -10)])], depot=(0, -10))
+    field = write_field(
+        tmp_path / "f.geojson",
+        {"A": box(0, 0, 400, 300), "FAR": box(2000, 2000, 2400, 2300)},
+        roads=[LineString([(-20, -10), (420, -10)])],
+        depot=(0, -10),
+    )
     from farmroute.errors import InputError
+
     with pytest.raises(InputError, match="FAR"):
         build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12))
 
@@ -146,11 +176,15 @@ def test_mode_roads_requires_reachability(tmp_path):
 def test_concave_real_field_lines_stay_inside(dk_problem):
     model = dk_problem.model
     import shapely
+
     for plot in model.active_plots:
         area = shapely.union_all(plot.pieces).buffer(1e-6)
         segs = shapely.linestrings(plot.lines.ends_xy)
         assert shapely.contains(area, segs).all(), plot.id
-        holes = [Polygon(r) for p in plot.polygon.geoms for r in p.interiors] \
-            if plot.polygon.geom_type == "MultiPolygon" else [Polygon(r) for r in plot.polygon.interiors]
+        holes = (
+            [Polygon(r) for p in plot.polygon.geoms for r in p.interiors]
+            if plot.polygon.geom_type == "MultiPolygon"
+            else [Polygon(r) for r in plot.polygon.interiors]
+        )
         for h in holes:
             assert not shapely.intersects(h.buffer(plot.headland_m - 0.01), segs).any(), plot.id

@@ -16,7 +16,6 @@ from typer.testing import CliRunner
 
 from farmroute.cli import INTERRUPTED, app
 from farmroute.parallel import worker_pool
-
 from tests.conftest import SAMPLES
 
 linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc, sends POSIX signals")
@@ -31,8 +30,14 @@ def _farmroute() -> list[str]:
 
 def _start(args, exe=None, **kw) -> subprocess.Popen:
     # SIGINT back to its default: a shell's background job (or nohup) would have it ignored
-    return subprocess.Popen([*(exe or _farmroute()), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL), **kw)
+    return subprocess.Popen(
+        [*(exe or _farmroute()), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        **kw,
+    )
 
 
 def _stat(pid: int) -> tuple[str, int, int] | None:
@@ -41,7 +46,7 @@ def _stat(pid: int) -> tuple[str, int, int] | None:
         text = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
-    fields = text[text.rindex(")") + 2:].split()
+    fields = text[text.rindex(")") + 2 :].split()
     return fields[0], int(fields[1]), int(fields[19])
 
 
@@ -78,9 +83,22 @@ def _interrupt_lines(stderr: str) -> list[str]:
 @linux
 def test_ctrl_c_while_planning_writes_nothing(tmp_path):
     out = tmp_path / "plan"
-    p = _start(["plan", str(SAMPLES / "dk_farm" / "fields.geojson"), str(SAMPLES / "dk_farm" / "fleet.yaml"),
-                "-o", "time", "--solver", "ls", "--time-limit", "20", "--out", str(out)],
-               exe=[sys.executable, "-m", "farmroute"])  # the entry point, farmroute.__main__.main
+    p = _start(
+        [
+            "plan",
+            str(SAMPLES / "dk_farm" / "fields.geojson"),
+            str(SAMPLES / "dk_farm" / "fleet.yaml"),
+            "-o",
+            "time",
+            "--solver",
+            "ls",
+            "--time-limit",
+            "20",
+            "--out",
+            str(out),
+        ],
+        exe=[sys.executable, "-m", "farmroute"],
+    )  # the entry point, farmroute.__main__.main
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(p.stderr), daemon=True)
     reader.start()
@@ -170,6 +188,9 @@ def test_worker_pool_terminates_its_workers_when_the_block_fails():
             procs = list(pool._processes.values())
             raise KeyboardInterrupt
     assert time.monotonic() - t0 < 10
+    gone = time.monotonic() + 5  # the executor's thread reaps them concurrently
+    while any(p.is_alive() for p in procs) and time.monotonic() < gone:
+        time.sleep(0.05)
     assert procs and not any(p.is_alive() for p in procs)
     import concurrent.futures
 
@@ -179,6 +200,7 @@ def test_worker_pool_terminates_its_workers_when_the_block_fails():
 
 # ---------------------------------------------------------------- the messages (CliRunner)
 
+
 def test_interrupt_message_and_exit_code(tmp_path, monkeypatch):
     import farmroute.pipeline as pipeline
 
@@ -187,8 +209,16 @@ def test_interrupt_message_and_exit_code(tmp_path, monkeypatch):
 
     monkeypatch.setattr(pipeline, "plan_field", interrupted)
     out = tmp_path / "p"
-    r = runner.invoke(app, ["plan", str(SAMPLES / "dk_farm" / "fields.geojson"), str(SAMPLES / "dk_farm" / "fleet.yaml"),
-                            "--out", str(out)])
+    r = runner.invoke(
+        app,
+        [
+            "plan",
+            str(SAMPLES / "dk_farm" / "fields.geojson"),
+            str(SAMPLES / "dk_farm" / "fleet.yaml"),
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 130, (r.stdout, r.stderr, r.exception)
     assert r.stderr == INTERRUPTED + "\n"
     assert not out.exists()
@@ -211,5 +241,7 @@ def test_interrupted_training_says_the_checkpoint_is_kept(tmp_path, monkeypatch)
     monkeypatch.setattr(train, "trainer_from", lambda *a, **kw: fake)
     r = runner.invoke(app, ["train", "-o", "time", "--steps", "5", "--data", str(data), "--out", str(out)])
     assert r.exit_code == 130, (r.stdout, r.stderr, r.exception)
-    assert r.stderr == f"interrupted; the last checkpoint is kept in {out / 'checkpoint.pt'} " \
-                       f"(continue with --resume {out / 'checkpoint.pt'})\n"
+    assert (
+        r.stderr == f"interrupted; the last checkpoint is kept in {out / 'checkpoint.pt'} "
+        f"(continue with --resume {out / 'checkpoint.pt'})\n"
+    )

@@ -123,8 +123,15 @@ def assert_no_worse(chosen, other) -> None:
     the area as too-short pieces: no direction that drops no more (1 µm tolerance) has fewer
     lines; one that drops more may have fewer lines only by the stubs it drops (not fewer
     passes in all, lines + dropped stubs)."""
-    why = (chosen.bearing_deg, chosen.count, chosen.dropped_length_m,
-           other.bearing_deg, other.count, other.dropped_count, other.dropped_length_m)
+    why = (
+        chosen.bearing_deg,
+        chosen.count,
+        chosen.dropped_length_m,
+        other.bearing_deg,
+        other.count,
+        other.dropped_count,
+        other.dropped_length_m,
+    )
     if other.dropped_length_m <= chosen.dropped_length_m + 1e-6:
         assert chosen.count <= other.count, why
     else:

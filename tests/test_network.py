@@ -32,8 +32,7 @@ def _by_y(ends, x_end, y):
 @pytest.fixture(scope="module")
 def two_plots_free(tmp_path_factory):
     d = tmp_path_factory.mktemp("free")
-    field = write_field(d / "f.geojson", {"P1": box(0, 0, 200, 100), "P2": box(300, 0, 500, 100)},
-                        depot=(250, -50))
+    field = write_field(d / "f.geojson", {"P1": box(0, 0, 200, 100), "P2": box(300, 0, 500, 100)}, depot=(250, -50))
     fleet = write_fleet(d / "fleet.yaml", width=12, headland=24)
     return build_problem(field, fleet)
 
@@ -80,8 +79,9 @@ def test_entrance_index_is_explicit_on_every_table(two_plots_free):
 @pytest.fixture(scope="module")
 def road_plot(tmp_path_factory):
     d = tmp_path_factory.mktemp("road")
-    field = write_field(d / "f.geojson", {"A": box(0, 0, 400, 300)},
-                        roads=[LineString([(-20, -10), (420, -10)])], depot=(200, -10))
+    field = write_field(
+        d / "f.geojson", {"A": box(0, 0, 400, 300)}, roads=[LineString([(-20, -10), (420, -10)])], depot=(200, -10)
+    )
     fleet = write_fleet(d / "fleet.yaml", width=12, headland=24)
     return build_problem(field, fleet)
 
@@ -124,8 +124,10 @@ def _check_metric(problem):
 def test_samples_metric_properties(sample, request, tmp_path):
     problem = request.getfixturevalue(sample)
     if problem.graph.turning_radius_m > 0:  # rebuild the same field without turning
-        from farmroute.problem.build import problem_from
         import dataclasses
+
+        from farmroute.problem.build import problem_from
+
         fleet = dataclasses.replace(problem.fleet, turning_radius_m=0.0)
         problem = problem_from(problem.field, fleet)
     _check_metric(problem)
@@ -175,7 +177,9 @@ def test_island_around_a_hole_is_reached_along_a_working_line(synthetic_problem)
     xy = model.paths.path_xy(int(g.start_node[0]), int(ent[i, e]))
     path = LineString(xy)
     # the path reaches the island through the working area only along working lines
-    lines = shapely.union_all([LineString(p) for p in model.frame.xy(g.entrances_lonlat.reshape(-1, 2)).reshape(-1, 2, 2)])
+    lines = shapely.union_all(
+        [LineString(p) for p in model.frame.xy(g.entrances_lonlat.reshape(-1, 2)).reshape(-1, 2, 2)]
+    )
     pieces = shapely.union_all([p for plot in model.active_plots for p in plot.pieces])
     inside = path.intersection(pieces.buffer(-0.6))
     assert inside.length > 0
@@ -234,9 +238,12 @@ def test_no_transfer_crosses_a_hole(tmp_path, roads):
 
 
 def test_road_across_a_field_is_not_a_shortcut(tmp_path):
-    field = write_field(tmp_path / "f.geojson", {"A": box(0, 0, 400, 300)},
-                        roads=[LineString([(-20, -10), (420, -10)]), LineString([(200, -10), (200, 310)])],
-                        depot=(0, -10))
+    field = write_field(
+        tmp_path / "f.geojson",
+        {"A": box(0, 0, 400, 300)},
+        roads=[LineString([(-20, -10), (420, -10)]), LineString([(200, -10), (200, 310)])],
+        depot=(0, -10),
+    )
     p = build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12, headland=24))
     inner = shapely.union_all([pc.buffer(-0.6) for pc in p.model.active_plots[0].pieces])
     ent = p.model.network.entrance_node.reshape(-1)

@@ -46,8 +46,14 @@ def net():
     return JPDSNet(SMALL).eval()
 
 
-GRAPHS = [random_graph(1, 1, 1), random_graph(2, 3, 2), random_graph(7, 6, 3), shared_depot(random_graph(40, 4, 4)),
-          random_graph(25, 1, 5), shared_depot(random_graph(13, 2, 6))]
+GRAPHS = [
+    random_graph(1, 1, 1),
+    random_graph(2, 3, 2),
+    random_graph(7, 6, 3),
+    shared_depot(random_graph(40, 4, 4)),
+    random_graph(25, 1, 5),
+    shared_depot(random_graph(13, 2, 6)),
+]
 
 
 def figures(g, plan):
@@ -55,11 +61,13 @@ def figures(g, plan):
     return {"distance": sum(s), "time": max(t), "fuel": sum(c)}
 
 
-@pytest.mark.parametrize("strategy", [Greedy(), Sampling(3, seed=2), MultiStart(4), Augmented(Greedy(), 3),
-                                      SplitSearch((0.5, 1.0))],
-                         ids=lambda s: s.name)
+@pytest.mark.parametrize(
+    "strategy",
+    [Greedy(), Sampling(3, seed=2), MultiStart(4), Augmented(Greedy(), 3), SplitSearch((0.5, 1.0))],
+    ids=lambda s: s.name,
+)
 def test_plans_valid_and_costs_equal_the_formulas(net, strategy):
-    """Mixed sizes in one padded batch; the per-step costs summed equal EDVRP.md's figures."""
+    """Mixed sizes in one padded batch; the per-step costs summed equal docs/PROBLEM.md's figures."""
     with torch.no_grad():
         r = strategy.run(net, from_graphs(GRAPHS), "time")
     plans = row_plans(r, GRAPHS)
@@ -94,7 +102,7 @@ def test_masks_along_a_sampled_episode(net, n, m):
             assert not opts[m:].any() and opts[:m, 0].any()
         else:
             assert not opts[:m].any(), "no start node inside a route"
-            ends = torch.nonzero(opts[m:2 * m, 0]).flatten().tolist()
+            ends = torch.nonzero(opts[m : 2 * m, 0]).flatten().tolist()
             assert ends in ([], [int(veh[t])]), "only the vehicle's own end node"
             used_after = set(veh[: t + 1][veh[: t + 1] >= 0].tolist())
             if len(used_after) == m:
@@ -103,7 +111,7 @@ def test_masks_along_a_sampled_episode(net, n, m):
             j = int(node[t]) - 2 * m
             assert j not in worked
             worked.add(j)
-            assert not mask[t + 1:, node[t]].any() if t + 1 < rec.steps else True
+            assert not mask[t + 1 :, node[t]].any() if t + 1 < rec.steps else True
     assert worked == set(range(n))
 
 
@@ -147,7 +155,9 @@ def test_teacher_forced_gradients_flow(net):
 def test_augmented_instance_same_objectives_for_the_same_plan():
     g = random_graph(12, 3, seed=9)
     inst = from_graphs([g])
-    plan = Plan.from_lists([[(0, 1), (5, 0), (3, 1)], [(1, 0), (2, 0), (4, 1), (6, 0)], [(7, 1), (8, 0), (9, 1), (10, 0), (11, 1)]])
+    plan = Plan.from_lists(
+        [[(0, 1), (5, 0), (3, 1)], [(1, 0), (2, 0), (4, 1), (6, 0)], [(7, 1), (8, 0), (9, 1), (10, 0), (11, 1)]]
+    )
     flip = torch.zeros((1, 12), dtype=torch.bool)
     flip[0, [0, 2, 3, 9]] = True
     aug = relabel_entrances(rotate_headings(inst, 1.1, reflect=True), flip)
@@ -163,7 +173,9 @@ def test_augmented_instance_same_objectives_for_the_same_plan():
             acts_node.append(3 + k)
             acts_ent.append(0)
     node, ent = torch.tensor([acts_node]), torch.tensor([acts_ent])
-    base = replay(inst, node, torch.tensor([[e ^ int(flip[0, n - 6]) if n >= 6 else 0 for n, e in zip(acts_node, acts_ent)]]))
+    base = replay(
+        inst, node, torch.tensor([[e ^ int(flip[0, n - 6]) if n >= 6 else 0 for n, e in zip(acts_node, acts_ent)]])
+    )
     other = replay(aug, node, ent)
     f = figures(g, plan)
     assert base.costs.sum(1)[0].tolist() == pytest.approx([f["distance"], f["time"], f["fuel"]])
@@ -204,6 +216,7 @@ def test_checkpoint_errors(tmp_path, net):
 
 # ---- the jpds solver ----
 
+
 @pytest.fixture
 def models(tmp_path, monkeypatch):
     monkeypatch.setenv("FARMROUTE_MODELS", str(tmp_path))
@@ -213,6 +226,7 @@ def models(tmp_path, monkeypatch):
 def _solve(name, g, objective="distance", seconds=5.0):
     from farmroute.solvers import solve
     from farmroute.solvers.stop import MaxRuntime
+
     return solve(g, objective, MaxRuntime(seconds), seed=0, solver=name)
 
 
@@ -223,8 +237,9 @@ def test_jpds_with_a_checkpoint(models, net):
     for obj in OBJECTIVES:
         plan = _solve("jpds", g, obj)
         assert plan.fallback is None and plan.solver == "jpds"
-        assert plan.stats["jpds"]["decoding"] == ["greedy", "multistart x8"] + (["split x7"] if obj == "time" else []) \
-            + ["augmented x8"]
+        assert plan.stats["jpds"]["decoding"] == ["greedy", "multistart x8"] + (
+            ["split x7"] if obj == "time" else []
+        ) + ["augmented x8"]
         greedy_only = _solve("jpds-greedy", g, obj)
         assert greedy_only.stats["jpds"]["decoding"] == ["greedy"]
         assert plan.stats["jpds"]["objective"] <= greedy_only.stats["jpds"]["objective"] + 1e-9
@@ -262,6 +277,7 @@ def test_jpds_falls_back_to_oga(models, net, case, monkeypatch, caplog):
     assert "solver auto did not plan" in caplog.text
     from farmroute.solvers import FallbackRefused, solve
     from farmroute.solvers.stop import MaxRuntime
+
     for name in ("jpds", "jpds-greedy", "auto"):  # refused: the reason, and no other solver runs
         with pytest.raises(FallbackRefused, match="did not plan") as exc:
             solve(g, "distance", MaxRuntime(0.2), solver=name, allow_fallback=False)
@@ -275,9 +291,22 @@ def test_plan_cli_reports_the_fallback(models, tmp_path):
 
     from farmroute.cli import app
     from tests.conftest import SAMPLES
+
     out = tmp_path / "p"
-    r = CliRunner().invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
-                                 "--solver", "jpds", "--time-limit", "0.5", "--out", str(out)])
+    r = CliRunner().invoke(
+        app,
+        [
+            "plan",
+            str(SAMPLES / "synthetic" / "fields.geojson"),
+            str(SAMPLES / "synthetic" / "fleet.yaml"),
+            "--solver",
+            "jpds",
+            "--time-limit",
+            "0.5",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
     assert "solver jpds did not plan: no JPDS-NN checkpoint" in r.stderr and "FARMROUTE_MODELS" in r.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -298,8 +327,14 @@ def test_no_empty_routes_rows_give_every_started_vehicle_a_line(net):
     g = random_graph(20, 4, seed=3)
     inst = from_graphs([g, g])
     with torch.no_grad():
-        rec, _ = rollout(net, inst, net.encode(inst, "time"), "time", SampleChoice(torch.Generator().manual_seed(1)),
-                         no_empty_routes=torch.tensor([True, False]))
+        rec, _ = rollout(
+            net,
+            inst,
+            net.encode(inst, "time"),
+            "time",
+            SampleChoice(torch.Generator().manual_seed(1)),
+            no_empty_routes=torch.tensor([True, False]),
+        )
     plans = plans_from_record(inst, rec, [4, 4])
     for p in plans:
         validate(g, p)
@@ -316,8 +351,15 @@ def test_forced_split_ends_routes_at_the_threshold(net):
     g = random_graph(30, 3, seed=8)
     inst = from_graphs([g, g])
     with torch.no_grad():
-        rec, logp = rollout(net, inst, net.encode(inst, "time"), "time", greedy_choice_for_test,
-                            no_empty_routes=torch.tensor([True, True]), end_after=torch.tensor([0.5, float("inf")]))
+        rec, logp = rollout(
+            net,
+            inst,
+            net.encode(inst, "time"),
+            "time",
+            greedy_choice_for_test,
+            no_empty_routes=torch.tensor([True, True]),
+            end_after=torch.tensor([0.5, float("inf")]),
+        )
     plans = plans_from_record(inst, rec, [3, 3])
     for p in plans:
         validate(g, p)
@@ -334,8 +376,15 @@ def test_forced_split_threshold_hides_early_ends(net):
     g = random_graph(40, 2, seed=2)
     inst = from_graphs([g])
     with torch.no_grad():
-        rec, logp = rollout(net, inst, net.encode(inst, "time"), "time", greedy_choice_for_test,
-                            no_empty_routes=torch.tensor([True]), end_after=torch.tensor([0.8]))
+        rec, logp = rollout(
+            net,
+            inst,
+            net.encode(inst, "time"),
+            "time",
+            greedy_choice_for_test,
+            no_empty_routes=torch.tensor([True]),
+            end_after=torch.tensor([0.8]),
+        )
         lp, _, _ = TeacherForced().score(net, inst, net.encode(inst, "time"), rec)
     assert (lp - logp).abs().max() <= 1e-5
     ends = [t for t in range(rec.steps) if rec.alive[0, t] and 2 <= int(rec.node[0, t]) < 4]
@@ -343,8 +392,9 @@ def test_forced_split_threshold_hides_early_ends(net):
     assert torch.isfinite(lp[rec.alive]).all()
 
 
-@pytest.mark.parametrize("strategy", [Greedy(), MultiStart(4), SplitSearch((0.8,)), Augmented(Greedy(), 3)],
-                         ids=lambda s: s.name)
+@pytest.mark.parametrize(
+    "strategy", [Greedy(), MultiStart(4), SplitSearch((0.8,)), Augmented(Greedy(), 3)], ids=lambda s: s.name
+)
 def test_forced_first_tasks_are_kept_and_reserved(net, strategy):
     g = random_graph(15, 3, seed=12)
     fixed = {0: (7, 1), 2: (3, 0)}
@@ -360,6 +410,7 @@ def test_jpds_and_auto_keep_forced_first_tasks(models, net):
     save_checkpoint(models / "jpds.pt", net, {"objective": "all"})
     from farmroute.solvers import solve
     from farmroute.solvers.stop import MaxRuntime
+
     g = random_graph(20, 3, seed=5)
     fixed = {1: (4, 0)}
     for name in ("jpds", "jpds-greedy", "auto"):
@@ -371,6 +422,7 @@ def test_jpds_and_auto_keep_forced_first_tasks(models, net):
 def shipped():
     """The objective-conditioned network shipped in the repository's models/."""
     from tests.conftest import ROOT
+
     return load_model(ROOT / "models" / "jpds.pt")[0]
 
 
@@ -382,8 +434,8 @@ def test_a_failing_decoding_stage_keeps_the_best_plan_so_far(shipped, failing, m
     """A later decoding stage that raises RuntimeError (a strategy's run) or PlanError (its plan
     does not fit the task graph) is skipped with a warning; the other stages still run and the
     best plan so far comes back, valid."""
+    from farmroute.nn import pipeline as jpds
     from farmroute.plan.plan import PlanError
-    from farmroute.solvers import jpds
 
     g = random_graph(10, 2, seed=4)
     calls = []
@@ -395,6 +447,7 @@ def test_a_failing_decoding_stage_keeps_the_best_plan_so_far(shipped, failing, m
             if len(calls) == STAGES.index(failing):
                 raise PlanError("line 3 appears twice")
             return real_validate(graph, plan)
+
         monkeypatch.setattr(jpds, "validate", validate_)
         reason = "PlanError: line 3 appears twice"
     else:
@@ -403,6 +456,7 @@ def test_a_failing_decoding_stage_keeps_the_best_plan_so_far(shipped, failing, m
         def broken(self, *a, **kw):
             calls.append(None)
             raise RuntimeError("not enough memory")
+
         monkeypatch.setattr(cls, "run", broken)
         reason = "RuntimeError: not enough memory"
     with caplog.at_level("WARNING", logger="farmroute"):
@@ -415,7 +469,8 @@ def test_a_failing_decoding_stage_keeps_the_best_plan_so_far(shipped, failing, m
     assert failing not in stats["after"] and list(stats["after"]) == stats["decoding"]
     warned = [r for r in caplog.records if r.name == "farmroute" and r.levelname == "WARNING"]
     assert [r.getMessage() for r in warned] == [
-        f"jpds: {failing} decoding failed ({reason}); kept the best plan so far"]
+        f"jpds: {failing} decoding failed ({reason}); kept the best plan so far"
+    ]
 
 
 def test_split_search_with_forced_tasks_never_dead_ends(net):
@@ -430,8 +485,16 @@ def test_split_search_with_forced_tasks_never_dead_ends(net):
     forced = torch.tensor([[0, -1]])  # vehicle 0 first
     with torch.no_grad():
         for thr in (1.3, 0.7, 3.0):
-            rec, _ = rollout(net, inst, net.encode(inst, "time"), "time", greedy_choice_for_test, forced=forced,
-                             no_empty_routes=torch.tensor([True]), end_after=torch.tensor([thr]))
+            rec, _ = rollout(
+                net,
+                inst,
+                net.encode(inst, "time"),
+                "time",
+                greedy_choice_for_test,
+                forced=forced,
+                no_empty_routes=torch.tensor([True]),
+                end_after=torch.tensor([thr]),
+            )
             (p,) = plans_from_record(inst, rec, [3])
             validate(g, p)
             assert p.routes[2][0] == (5, 0)
@@ -442,8 +505,9 @@ def test_unsplit_rows_may_end_routes_themselves(net):
     inst = from_graphs([g])
     env_mask_rows = []
     with torch.no_grad():
-        rec, _ = rollout(net, inst, net.encode(inst, "time"), "time", greedy_choice_for_test,
-                         end_after=torch.tensor([float("inf")]))
+        rec, _ = rollout(
+            net, inst, net.encode(inst, "time"), "time", greedy_choice_for_test, end_after=torch.tensor([float("inf")])
+        )
     in_route = rec.alive[0] & (rec.veh_before[0] >= 0)
     ends_open = rec.mask[0, :, 3:6, 0].any(-1)
     env_mask_rows.append(bool((ends_open & in_route).any()))

@@ -38,14 +38,24 @@ def random_graph(n: int, m: int, seed: int = 0) -> TaskGraph:
     cf = rng.uniform(0.005, 0.008, m)
     cw = rng.uniform(np.maximum(0.007, cf), 0.01)
     vehicles = tuple(Vehicle(f"V{k}", vw[k], vf[k], cw[k], cf[k], (0.0, 0.0), (0.0, 0.0)) for k in range(m))
-    return TaskGraph(crs="EPSG:32632", line_ids=tuple(f"L{i}" for i in range(n)), line_plot=("P",) * n,
-                     length_m=np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1), heading_deg=np.zeros(n),
-                     entrances_lonlat=np.zeros((n, 2, 2)), vehicles=vehicles, D=dd, O=O, E=E,
-                     working_width_m=12.0, turning_radius_m=0.0)
+    return TaskGraph(
+        crs="EPSG:32632",
+        line_ids=tuple(f"L{i}" for i in range(n)),
+        line_plot=("P",) * n,
+        length_m=np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1),
+        heading_deg=np.zeros(n),
+        entrances_lonlat=np.zeros((n, 2, 2)),
+        vehicles=vehicles,
+        D=dd,
+        O=O,
+        E=E,
+        working_width_m=12.0,
+        turning_radius_m=0.0,
+    )
 
 
 def by_hand(g: TaskGraph, routes) -> tuple[list, list, list, list]:
-    """The EDVRP.md formulas written out with plain loops (independent of the evaluator)."""
+    """The formulas of docs/PROBLEM.md written out with plain loops (independent of the evaluator)."""
     S, L, T, C = [], [], [], []
     for k, r in enumerate(routes):
         v = g.vehicles[k]
@@ -224,11 +234,28 @@ def test_transfer_paths_follow_the_network_and_join(dk_plan):
 @pytest.mark.parametrize("objective", ["distance", "time", "fuel"])
 def test_plan_cli_files_recomputed_independently(objective, tmp_path):
     out = tmp_path / "plan"
-    r = runner.invoke(app, ["plan", str(SAMPLES / "dk_farm" / "fields.geojson"), str(SAMPLES / "dk_farm" / "fleet.yaml"),
-                            "--objective", objective, "--out", str(out)])
+    r = runner.invoke(
+        app,
+        [
+            "plan",
+            str(SAMPLES / "dk_farm" / "fields.geojson"),
+            str(SAMPLES / "dk_farm" / "fleet.yaml"),
+            "--objective",
+            objective,
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
-    assert {p.name for p in out.iterdir()} == {"summary.json", "task_graph.json", "routes.geojson", "plan.csv",
-                                              "plots.geojson", "map.png", "map.html"}
+    assert {p.name for p in out.iterdir()} == {
+        "summary.json",
+        "task_graph.json",
+        "routes.geojson",
+        "plan.csv",
+        "plots.geojson",
+        "map.png",
+        "map.html",
+    }
     summary = json.loads((out / "summary.json").read_text())
     tg = json.loads((out / "task_graph.json").read_text())
     assert summary["schema"] == "farmroute.plan/1" and summary["objective"] == objective
@@ -279,8 +306,13 @@ def test_plan_cli_files_recomputed_independently(objective, tmp_path):
             np.testing.assert_allclose(c[0], ent[lid][e], atol=2e-7)
             np.testing.assert_allclose(c[-1], ent[lid][1 - e], atol=2e-7)
         idx = [(lines[lid][0], e) for lid, e in route]
-        want = [O[k][idx[0][0]][idx[0][1]]] + [D[a[0]][b[0]][1 - a[1]][b[1]] for a, b in zip(idx[:-1], idx[1:])] \
-            + [E[k][idx[-1][0]][1 - idx[-1][1]]] if idx else []
+        want = (
+            [O[k][idx[0][0]][idx[0][1]]]
+            + [D[a[0]][b[0]][1 - a[1]][b[1]] for a, b in zip(idx[:-1], idx[1:])]
+            + [E[k][idx[-1][0]][1 - idx[-1][1]]]
+            if idx
+            else []
+        )
         np.testing.assert_allclose([f["properties"]["length_m"] for f in transfers], want, atol=0.01)
         if feats:
             assert feats[-1]["properties"]["end_s"] == pytest.approx(v["time_s"], abs=0.01)
@@ -293,8 +325,18 @@ def test_plan_cli_files_recomputed_independently(objective, tmp_path):
 
 def test_simulate_cli(tmp_path):
     out = tmp_path / "plan"
-    r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"),
-                            str(SAMPLES / "synthetic" / "fleet.yaml"), "--objective", "time", "--out", str(out)])
+    r = runner.invoke(
+        app,
+        [
+            "plan",
+            str(SAMPLES / "synthetic" / "fields.geojson"),
+            str(SAMPLES / "synthetic" / "fleet.yaml"),
+            "--objective",
+            "time",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
     r = runner.invoke(app, ["simulate", str(out), "--at", "50%", "--json"])
     assert r.exit_code == 0, r.stderr
@@ -313,23 +355,42 @@ def test_simulate_cli(tmp_path):
     assert_refused(r, tmp_path / "nothing", "nothing", "no such plan folder")
 
 
-@pytest.mark.parametrize("args, needles", [
-    (["--objective", "speed"], ["--objective", "unknown objective 'speed'", "choose one of distance, time, fuel"]),
-    (["--solver", "magic"], ["--solver", "unknown solver 'magic'", "choose one of "
-                             + ", ".join(sorted(__import__("farmroute.solvers", fromlist=["x"]).available()))]),
-    (["--time-limit", "-1"], ["--time-limit", "negative"]),
-    (["--time-limit", "nan"], ["--time-limit", "not a number"]),
-    (["--seed", "-1"], ["--seed", "greater than or equal to 0"]),
-])
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["--objective", "speed"], ["--objective", "unknown objective 'speed'", "choose one of distance, time, fuel"]),
+        (
+            ["--solver", "magic"],
+            [
+                "--solver",
+                "unknown solver 'magic'",
+                "choose one of " + ", ".join(sorted(__import__("farmroute.solvers", fromlist=["x"]).available())),
+            ],
+        ),
+        (["--time-limit", "-1"], ["--time-limit", "negative"]),
+        (["--time-limit", "nan"], ["--time-limit", "not a number"]),
+        (["--seed", "-1"], ["--seed", "greater than or equal to 0"]),
+    ],
+)
 def test_plan_bad_options(tmp_path, args, needles):
     out = tmp_path / "p"
-    r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"),
-                            str(SAMPLES / "synthetic" / "fleet.yaml"), "--out", str(out), *args])
+    r = runner.invoke(
+        app,
+        [
+            "plan",
+            str(SAMPLES / "synthetic" / "fields.geojson"),
+            str(SAMPLES / "synthetic" / "fleet.yaml"),
+            "--out",
+            str(out),
+            *args,
+        ],
+    )
     assert_refused(r, out, *needles)
 
 
 def test_plan_default_out_and_json(tmp_path):
     import shutil
+
     field = tmp_path / "farm.geojson"
     shutil.copy(SAMPLES / "synthetic" / "fields.geojson", field)
     args = ["plan", str(field), str(SAMPLES / "synthetic" / "fleet.yaml"), "--objective", "fuel", "--json"]
@@ -344,13 +405,25 @@ def test_plan_default_out_and_json(tmp_path):
 
 def test_simulate_refuses_damaged_or_edited_plan_folders(tmp_path):
     out = tmp_path / "plan"
-    r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"),
-                            str(SAMPLES / "synthetic" / "fleet.yaml"), "--objective", "time", "--out", str(out)])
+    r = runner.invoke(
+        app,
+        [
+            "plan",
+            str(SAMPLES / "synthetic" / "fields.geojson"),
+            str(SAMPLES / "synthetic" / "fleet.yaml"),
+            "--objective",
+            "time",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
     routes = json.loads((out / "routes.geojson").read_text())
+
     def refused(*needles, args=()):  # simulate writes nothing: the plan folder stays as it was
         snap = tree(out)
         assert_refused(runner.invoke(app, ["simulate", str(out), *args]), out, *needles, before=snap)
+
     for bad in ("nan", "nan%", "inf"):
         refused("--at", bad, args=("--at", bad))
     cut = dict(routes, features=routes["features"][:5])
@@ -368,7 +441,9 @@ def test_simulate_refuses_damaged_or_edited_plan_folders(tmp_path):
 def test_transfer_geometry_has_the_length_of_the_table(dk_problem):
     # without turning correction a transfer's drawn path is as long as its D/O/E entry
     import dataclasses
+
     from farmroute.problem.build import problem_from
+
     p = problem_from(dk_problem.field, dataclasses.replace(dk_problem.fleet, turning_radius_m=0.0))
     g = p.graph
     plan = solve(g, "time", solver="greedy")

@@ -14,8 +14,8 @@ from shapely.geometry import box
 from typer.testing import CliRunner
 
 from farmroute.cli import app
+from farmroute.dynamic import Phase1, build_phase2, solve_phase2
 from farmroute.plan.plan import Plan, validate
-from farmroute.plan.replan import Phase1, build_phase2, solve_phase2
 from farmroute.plan.timeline import build_timeline
 from farmroute.problem.build import build_problem
 from farmroute.problem.task_graph import TaskGraph
@@ -35,8 +35,9 @@ def load(folder: Path, name: str):
 
 # ------------------------------------------------------------------ independent recomputation
 
+
 def by_formula(tg: dict, summary: dict) -> dict:
-    """EDVRP.md's formulas in plain Python on task_graph.json + summary.json (not the evaluator)."""
+    """docs/PROBLEM.md's formulas in plain Python on task_graph.json + summary.json (not the evaluator)."""
     idx = {x["id"]: k for k, x in enumerate(tg["lines"])}
     D, O, E = tg["D"], tg["O"], tg["E"]
     out = {}
@@ -47,8 +48,12 @@ def by_formula(tg: dict, summary: dict) -> dict:
             s += O[k][route[0][0]][route[0][1]] + E[k][route[-1][0]][1 - route[-1][1]]
         work = sum(tg["lines"][i]["length_m"] for i, _ in route)
         vf, vw = vt["transfer_speed_mps"], vt["work_speed_mps"]
-        out[v["name"]] = {"transfer": s, "work": work, "time": s / vf + work / vw,
-                          "fuel": vt["transfer_fuel_lps"] * s / vf + vt["work_fuel_lps"] * work / vw}
+        out[v["name"]] = {
+            "transfer": s,
+            "work": work,
+            "time": s / vf + work / vw,
+            "fuel": vt["transfer_fuel_lps"] * s / vf + vt["work_fuel_lps"] * work / vw,
+        }
     return out
 
 
@@ -58,8 +63,9 @@ def phase1_from_routes(routes: dict, t: float) -> dict:
     out = {}
     for f in routes["features"]:
         p = f["properties"]
-        v = out.setdefault(p["vehicle"], {"transfer": 0.0, "work": 0.0, "fuel": 0.0, "done": [], "working": None,
-                                          "segments": []})
+        v = out.setdefault(
+            p["vehicle"], {"transfer": 0.0, "work": 0.0, "fuel": 0.0, "done": [], "working": None, "segments": []}
+        )
         v["segments"].append(f)
         a, b = p["start_s"], p["end_s"]
         share = 1.0 if b <= t else (t - a) / (b - a) if a < t else 0.0
@@ -77,8 +83,12 @@ def moment_with(routes: dict, kinds=("work", "transfer")) -> float:
     feats = routes["features"]
     span = max(f["properties"]["end_s"] for f in feats)
     for t in np.linspace(0.2, 0.8, 61) * span:
-        running = {f["properties"]["kind"] for f in feats if f["properties"]["start_s"] < t < f["properties"]["end_s"]
-                   and f["properties"]["end_s"] - f["properties"]["start_s"] > 5}
+        running = {
+            f["properties"]["kind"]
+            for f in feats
+            if f["properties"]["start_s"] < t < f["properties"]["end_s"]
+            and f["properties"]["end_s"] - f["properties"]["start_s"] > 5
+        }
         if running >= set(kinds):
             return float(t)
     raise AssertionError("no such moment")
@@ -90,13 +100,24 @@ def plans(tmp_path_factory):
     out = {}
     for sample in ("dk_farm", "synthetic"):
         d = root / sample
-        r = run("plan", SAMPLES / sample / "fields.geojson", SAMPLES / sample / "fleet.yaml", "-o", "time", "--solver", "greedy", "--out", d)
+        r = run(
+            "plan",
+            SAMPLES / sample / "fields.geojson",
+            SAMPLES / sample / "fleet.yaml",
+            "-o",
+            "time",
+            "--solver",
+            "greedy",
+            "--out",
+            d,
+        )
         assert r.exit_code == 0, r.stderr
         out[sample] = d
     return out
 
 
 # ------------------------------------------------------------------ end to end, checked from the files
+
 
 @pytest.mark.parametrize("sample, remove", [("dk_farm", ["T2"]), ("synthetic", ["T1", "T3"])])
 def test_replan_files_against_truth(plans, sample, remove, tmp_path):
@@ -105,11 +126,30 @@ def test_replan_files_against_truth(plans, sample, remove, tmp_path):
     tg1 = load(plan_dir, "task_graph.json")
     t = moment_with(routes1)
     out = tmp_path / "re"
-    r = run("replan", plan_dir, "--at", f"{t:.3f}s", *[a for n in remove for a in ("--remove-vehicle", n)],
-            "--solver", "ls", "--time-limit", "0.5", "--out", out)
+    r = run(
+        "replan",
+        plan_dir,
+        "--at",
+        f"{t:.3f}s",
+        *[a for n in remove for a in ("--remove-vehicle", n)],
+        "--solver",
+        "ls",
+        "--time-limit",
+        "0.5",
+        "--out",
+        out,
+    )
     assert r.exit_code == 0, r.stderr
-    assert {p.name for p in out.iterdir()} == {"summary.json", "task_graph.json", "routes.geojson", "plan.csv",
-                                              "plots.geojson", "map.png", "map.html", "replan.json"}
+    assert {p.name for p in out.iterdir()} == {
+        "summary.json",
+        "task_graph.json",
+        "routes.geojson",
+        "plan.csv",
+        "plots.geojson",
+        "map.png",
+        "map.html",
+        "replan.json",
+    }
     rep, summary, tg2 = load(out, "replan.json"), load(out, "summary.json"), load(out, "task_graph.json")
     assert rep["schema"] == "farmroute.replan/1" and rep["t_s"] == pytest.approx(t, abs=1e-3)
     p1 = phase1_from_routes(routes1, t)
@@ -132,12 +172,17 @@ def test_replan_files_against_truth(plans, sample, remove, tmp_path):
         assert first["entrance"] == 0
         rest = lines2[lid + "@T"]
         assert rest["length_m"] == pytest.approx((1 - share) * lines1[lid]["length_m"], abs=2e-3)
-        np.testing.assert_allclose(rest["entrances_lonlat"][1], lines1[lid]["entrances_lonlat"][1 - entrance], atol=1e-7)
+        np.testing.assert_allclose(
+            rest["entrances_lonlat"][1], lines1[lid]["entrances_lonlat"][1 - entrance], atol=1e-7
+        )
         here = np.asarray(coords[0]) + share * (np.asarray(coords[-1]) - np.asarray(coords[0]))
         np.testing.assert_allclose(rest["entrances_lonlat"][0], here, atol=2e-6)
     for name, v in p1.items():  # a vehicle on a transfer starts from its point (a task of length 0)
-        running = [f for f in v["segments"] if f["properties"]["kind"] == "transfer"
-                   and f["properties"]["start_s"] < t < f["properties"]["end_s"]]
+        running = [
+            f
+            for f in v["segments"]
+            if f["properties"]["kind"] == "transfer" and f["properties"]["start_s"] < t < f["properties"]["end_s"]
+        ]
         if running:
             assert route2[name][0] == name + "@T" and lines2[name + "@T"]["length_m"] == 0
     # a withdrawn vehicle takes nothing new; it ends at its end point
@@ -157,11 +202,13 @@ def test_replan_files_against_truth(plans, sample, remove, tmp_path):
         assert v["phase2"]["time_s"] == pytest.approx(b["time"], abs=1e-3)
         assert v["total"]["fuel_l"] == pytest.approx(a["fuel"] + b["fuel"], abs=2e-4)
     tot = rep["total"]
-    assert tot["transfer_distance_m"] == pytest.approx(sum(v["transfer"] for v in p1.values())
-                                                       + sum(v["transfer"] for v in f2.values()), abs=0.05)
+    assert tot["transfer_distance_m"] == pytest.approx(
+        sum(v["transfer"] for v in p1.values()) + sum(v["transfer"] for v in f2.values()), abs=0.05
+    )
     assert tot["work_distance_m"] == pytest.approx(sum(x["length_m"] for x in tg1["lines"]), abs=0.05)
-    assert tot["fuel_l"] == pytest.approx(sum(v["fuel"] for v in p1.values()) + sum(v["fuel"] for v in f2.values()),
-                                          abs=1e-3)
+    assert tot["fuel_l"] == pytest.approx(
+        sum(v["fuel"] for v in p1.values()) + sum(v["fuel"] for v in f2.values()), abs=1e-3
+    )
     assert tot["makespan_s"] == pytest.approx(t + max(v["time"] for v in f2.values()), abs=0.01)
     assert rep["phase1"]["time_s"] == pytest.approx(t, abs=1e-3)
     # phase-2 routes.geojson runs on the operation's clock, from T
@@ -172,8 +219,12 @@ def test_replan_files_against_truth(plans, sample, remove, tmp_path):
     # the phase-2 folder reads back (simulate), but is not replanned again
     assert run("simulate", out, "--at", "75%").exit_code == 0
     snap = tree(out)
-    assert_bad(run("replan", out, "--at", "10%", "--out", tmp_path / "again"), str(out), "replanning a replan",
-               out=tmp_path / "again")
+    assert_bad(
+        run("replan", out, "--at", "10%", "--out", tmp_path / "again"),
+        str(out),
+        "replanning a replan",
+        out=tmp_path / "again",
+    )
     assert tree(out) == snap
 
 
@@ -218,15 +269,20 @@ def test_continuing_the_plan_costs_what_was_planned(sample):
         p2 = build_phase2(phase1, t)
         g2 = p2.graph
         idx = {lid: i for i, lid in enumerate(g2.line_ids)}
-        routes = [([p2.fixed_first[k]] if k in p2.fixed_first else [])
-                  + [(idx[g.line_ids[i]], e) for i, e in r if g.line_ids[i] in idx] for k, r in enumerate(plan.routes)]
+        routes = [
+            ([p2.fixed_first[k]] if k in p2.fixed_first else [])
+            + [(idx[g.line_ids[i]], e) for i, e in r if g.line_ids[i] in idx]
+            for k, r in enumerate(plan.routes)
+        ]
         cont = Plan.from_lists(routes)
         validate(g2, cont)
         after = by_formula(g2.to_json_dict(), _summary(g2, cont))
         before = tl.until(t)
         for k, name in enumerate(g.vehicle_names):
             b = before.vehicle_totals(k)
-            assert b["transfer_distance_m"] + after[name]["transfer"] == pytest.approx(planned[name]["transfer"], abs=0.01)
+            assert b["transfer_distance_m"] + after[name]["transfer"] == pytest.approx(
+                planned[name]["transfer"], abs=0.01
+            )
             assert b["work_distance_m"] + after[name]["work"] == pytest.approx(planned[name]["work"], abs=0.01)
             assert b["fuel_l"] + after[name]["fuel"] == pytest.approx(planned[name]["fuel"], abs=1e-4)
             if cont.routes[k]:
@@ -236,18 +292,36 @@ def test_continuing_the_plan_costs_what_was_planned(sample):
 
 
 def _summary(g, plan) -> dict:
-    return {"vehicles": [{"name": v.name, "route": [{"line": g.line_ids[i], "entrance": e} for i, e in plan.routes[k]]}
-                         for k, v in enumerate(g.vehicles)]}
+    return {
+        "vehicles": [
+            {"name": v.name, "route": [{"line": g.line_ids[i], "entrance": e} for i, e in plan.routes[k]]}
+            for k, v in enumerate(g.vehicles)
+        ]
+    }
 
 
 # ------------------------------------------------------------------ field increase
 
+
 @pytest.fixture(scope="module")
 def farm(tmp_path_factory):
     d = tmp_path_factory.mktemp("farm")
-    fleet = write_fleet(d / "fleet.yaml", width=12, depot=(-40, -40), radius=4.0, vehicles=[
-        {"name": n, "work_speed_kmh": w, "transfer_speed_kmh": 20.0, "work_fuel_lph": 30.0, "transfer_fuel_lph": 20.0}
-        for n, w in (("T1", 8.0), ("T2", 10.0), ("T3", 9.0))])
+    fleet = write_fleet(
+        d / "fleet.yaml",
+        width=12,
+        depot=(-40, -40),
+        radius=4.0,
+        vehicles=[
+            {
+                "name": n,
+                "work_speed_kmh": w,
+                "transfer_speed_kmh": 20.0,
+                "work_fuel_lph": 30.0,
+                "transfer_fuel_lph": 20.0,
+            }
+            for n, w in (("T1", 8.0), ("T2", 10.0), ("T3", 9.0))
+        ],
+    )
     plots = {"A": box(0, 0, 300, 200), "B": box(340, 0, 600, 240), "C": box(0, 260, 280, 480)}
     full = write_field(d / "full.geojson", plots, depot=(-40, -40))
     first = write_field(d / "first.geojson", {k: plots[k] for k in "AB"}, depot=(-40, -40))
@@ -261,8 +335,20 @@ def farm(tmp_path_factory):
 
 def test_added_plots_join_the_problem(farm, tmp_path):
     out = tmp_path / "re"
-    r = run("replan", farm["plan"], "--at", "50%", "--add-plots", farm["added"], "--solver", "ls", "--time-limit",
-            "0.5", "--out", out)
+    r = run(
+        "replan",
+        farm["plan"],
+        "--at",
+        "50%",
+        "--add-plots",
+        farm["added"],
+        "--solver",
+        "ls",
+        "--time-limit",
+        "0.5",
+        "--out",
+        out,
+    )
     assert r.exit_code == 0, r.stderr
     rep, s2, tg2 = load(out, "replan.json"), load(out, "summary.json"), load(out, "task_graph.json")
     t = rep["t_s"]
@@ -280,7 +366,8 @@ def test_added_plots_join_the_problem(farm, tmp_path):
             assert lines2[lid]["length_m"] == pytest.approx(truth.length_m[i], abs=1e-3)
             np.testing.assert_allclose(lines2[lid]["entrances_lonlat"], truth.entrances_lonlat[i], atol=1e-7)
     assert rep["changes"]["added_plots"] == ["C"] and rep["changes"]["added_lines"] == sum(
-        lid.startswith("C-") for lid in truth.line_ids)
+        lid.startswith("C-") for lid in truth.line_ids
+    )
     assert [p["id"] for p in tg2["plots"] if p["added"]] == ["C"]
     f2 = by_formula(tg2, s2)
     assert rep["phase2"]["transfer_distance_m"] == pytest.approx(sum(v["transfer"] for v in f2.values()), abs=0.01)
@@ -288,23 +375,29 @@ def test_added_plots_join_the_problem(farm, tmp_path):
 
 # ------------------------------------------------------------------ bad input: one message, exit 2, nothing written
 
+
 def assert_bad(r, *needles, out, before=None):
     """Exit 2, every needle in the one message on stderr, no traceback, nothing written to
     ``out`` (see tests.conftest.assert_refused)."""
     return assert_refused(r, out, *needles, before=before)
 
 
-@pytest.mark.parametrize("args, needles", [
-    (["--at", "50%", "--remove-vehicle", "T9"], ["--remove-vehicle", "unknown vehicle 'T9'", "T1, T2, T3"]),
-    (["--at", "50%", "--remove-vehicle", "T1", "--remove-vehicle", "T2", "--remove-vehicle", "T3"],
-     ["--remove-vehicle", "removing every vehicle"]),
-    (["--at", "150%"], ["--at", "outside the plan"]),
-    (["--at", "99h"], ["--at", "356,400 s is outside the plan"]),
-    (["--at", "soon"], ["--at", "cannot read the moment 'soon'"]),
-    (["--at", "100%"], ["--at", "nothing to replan"]),
-    (["--at", "50%", "--solver", "nope"], ["--solver", "unknown solver 'nope'"]),
-    (["--at", "50%", "--objective", "speed"], ["--objective", "unknown objective 'speed'"]),
-])
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["--at", "50%", "--remove-vehicle", "T9"], ["--remove-vehicle", "unknown vehicle 'T9'", "T1, T2, T3"]),
+        (
+            ["--at", "50%", "--remove-vehicle", "T1", "--remove-vehicle", "T2", "--remove-vehicle", "T3"],
+            ["--remove-vehicle", "removing every vehicle"],
+        ),
+        (["--at", "150%"], ["--at", "outside the plan"]),
+        (["--at", "99h"], ["--at", "356,400 s is outside the plan"]),
+        (["--at", "soon"], ["--at", "cannot read the moment 'soon'"]),
+        (["--at", "100%"], ["--at", "nothing to replan"]),
+        (["--at", "50%", "--solver", "nope"], ["--solver", "unknown solver 'nope'"]),
+        (["--at", "50%", "--objective", "speed"], ["--objective", "unknown objective 'speed'"]),
+    ],
+)
 def test_bad_replan_options(farm, tmp_path, args, needles):
     out = tmp_path / "re"
     assert_bad(run("replan", farm["plan"], *args, "--out", out), *needles, out=out)
@@ -312,19 +405,26 @@ def test_bad_replan_options(farm, tmp_path, args, needles):
 
 def test_added_plots_overlapping_the_plan_are_refused(farm, tmp_path):
     out = tmp_path / "re"
-    assert_bad(run("replan", farm["plan"], "--at", "50%", "--add-plots", farm["overlap"], "--out", out),
-               "overlap.geojson", "plot X overlaps plot A of the plan", out=out)
+    assert_bad(
+        run("replan", farm["plan"], "--at", "50%", "--add-plots", farm["overlap"], "--out", out),
+        "overlap.geojson",
+        "plot X overlaps plot A of the plan",
+        out=out,
+    )
     same_id = write_field(tmp_path / "same.geojson", {"A": box(0, 600, 200, 800)})
-    assert_bad(run("replan", farm["plan"], "--at", "50%", "--add-plots", same_id, "--out", out),
-               "plot id 'A' is already a plot of the plan", out=out)
+    assert_bad(
+        run("replan", farm["plan"], "--at", "50%", "--add-plots", same_id, "--out", out),
+        "plot id 'A' is already a plot of the plan",
+        out=out,
+    )
 
 
 def test_neighbouring_added_plots_may_share_a_boundary(farm, tmp_path):
     """A sliver along a shared boundary (rounded coordinates) is no overlap; a real one is."""
+    from farmroute.dynamic.phase2 import _merge_fields
     from farmroute.errors import InputError
     from farmroute.geometry.projection import FarmFrame
     from farmroute.io.fields import read_field_file
-    from farmroute.plan.replan import _merge_fields
 
     plan = read_field_file(farm["full"].parent / "first.geojson")
     frame = FarmFrame.for_crs("EPSG:32632")
@@ -338,6 +438,7 @@ def test_neighbouring_added_plots_may_share_a_boundary(farm, tmp_path):
 
 def test_plan_folders_of_another_schema_or_without_inputs(farm, tmp_path):
     import shutil
+
     out = tmp_path / "re"
     other = tmp_path / "other"
     shutil.copytree(farm["plan"], other)
@@ -357,12 +458,21 @@ def test_plan_folders_of_another_schema_or_without_inputs(farm, tmp_path):
     assert r.exit_code == 0, r.stderr
     # inputs that no longer give the plan's lines, or more plots than the plan has
     out2 = tmp_path / "re2"
-    moved = write_field(tmp_path / "moved.geojson", {"A": box(0, 0, 330, 200), "B": box(340, 0, 600, 240)},
-                        depot=(-40, -40))
-    assert_bad(run("replan", other, "--at", "50%", "--field", moved, "--fleet", farm["fleet"], "--out", out2),
-               "moved.geojson", "the inputs changed since the plan", out=out2)
-    assert_bad(run("replan", other, "--at", "50%", "--field", farm["full"], "--fleet", farm["fleet"], "--out", out2),
-               "plot(s) C that the plan does not", "--add-plots", out=out2)
+    moved = write_field(
+        tmp_path / "moved.geojson", {"A": box(0, 0, 330, 200), "B": box(340, 0, 600, 240)}, depot=(-40, -40)
+    )
+    assert_bad(
+        run("replan", other, "--at", "50%", "--field", moved, "--fleet", farm["fleet"], "--out", out2),
+        "moved.geojson",
+        "the inputs changed since the plan",
+        out=out2,
+    )
+    assert_bad(
+        run("replan", other, "--at", "50%", "--field", farm["full"], "--fleet", farm["fleet"], "--out", out2),
+        "plot(s) C that the plan does not",
+        "--add-plots",
+        out=out2,
+    )
 
 
 def test_solve_phase2_keeps_withdrawn_vehicles_out():
@@ -388,14 +498,31 @@ def test_solve_phase2_keeps_withdrawn_vehicles_out():
 
 # ------------------------------------------------------------------ the dynamic benchmark
 
+
 def test_dynamic_benchmark_on_a_small_set(tmp_path):
     from farmroute.benchmark_dynamic import dynamic_case
     from farmroute.io.fields import read_field_file
     from farmroute.io.fleet import load_fleet
 
     sets = tmp_path / "set"
-    assert run("generate", "--count", "2", "--seed", "4", "--plots", "4", "--vehicles", "3-4", "--out", sets,
-               "--workers", "1").exit_code == 0
+    assert (
+        run(
+            "generate",
+            "--count",
+            "2",
+            "--seed",
+            "4",
+            "--plots",
+            "4",
+            "--vehicles",
+            "3-4",
+            "--out",
+            sets,
+            "--workers",
+            "1",
+        ).exit_code
+        == 0
+    )
     scen = min((sets / "scenarios").iterdir())
     field, fleet = read_field_file(scen / "fields.geojson"), load_fleet(scen / "fleet.yaml")
     first, added, removed = dynamic_case(field, fleet, "field-increase", "x", 0)
@@ -407,17 +534,37 @@ def test_dynamic_benchmark_on_a_small_set(tmp_path):
 
     for mode, at in (("field-increase", "50%"), ("vehicle-decrease", "50%,25%")):
         out = tmp_path / mode
-        r = run("benchmark", "--set", sets, "--dynamic", mode, "--at", at, "--solvers", "greedy,random",
-                "--objectives", "time", "--workers", "1", "--out", out)
+        r = run(
+            "benchmark",
+            "--set",
+            sets,
+            "--dynamic",
+            mode,
+            "--at",
+            at,
+            "--solvers",
+            "greedy,random",
+            "--objectives",
+            "time",
+            "--workers",
+            "1",
+            "--out",
+            out,
+        )
         assert r.exit_code == 0, r.stderr
         doc = load(out, "benchmark.json")
         assert doc["schema"] == "farmroute.benchmark.dynamic/1" and doc["meta"]["mode"] == mode
         runs = doc["runs"]
         assert len(runs) == 2 * 2 * len(at.split(",")) and not any(x["error"] for x in runs)
         for x in runs:  # two-phase totals: phase 1 + phase 2, makespan from T on
-            assert x["distance_m"] == pytest.approx(x["phase1"]["transfer_distance_m"]
-                                                    + x["phase2"]["transfer_distance_m"], abs=0.01)
+            assert x["distance_m"] == pytest.approx(
+                x["phase1"]["transfer_distance_m"] + x["phase2"]["transfer_distance_m"], abs=0.01
+            )
             assert x["time_s"] == pytest.approx(x["t_s"] + x["phase2"]["makespan_s"], abs=0.01)
         assert "greedy-t" in (out / "benchmark.md").read_text() and (out / "benchmark.png").exists()
-    assert_bad(run("benchmark", "--set", sets, "--dynamic", "vehicle-decrease", "--at", "120%", "--out", tmp_path / "x"),
-               "--at", "120%", out=tmp_path / "x")
+    assert_bad(
+        run("benchmark", "--set", sets, "--dynamic", "vehicle-decrease", "--at", "120%", "--out", tmp_path / "x"),
+        "--at",
+        "120%",
+        out=tmp_path / "x",
+    )

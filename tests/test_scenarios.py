@@ -66,8 +66,9 @@ def test_same_seed_same_bytes_whatever_the_workers(tmp_path, small_set):
             assert (again / "scenarios" / d.name / f).read_bytes() == (d / f).read_bytes()
     other = tmp_path / "other"
     generate_set(other, 3, 8, ScenarioSpec(), workers=1)
-    assert (other / "scenarios" / "0000" / "fields.geojson").read_bytes() != \
-        (out / "scenarios" / "0000" / "fields.geojson").read_bytes()
+    assert (other / "scenarios" / "0000" / "fields.geojson").read_bytes() != (
+        out / "scenarios" / "0000" / "fields.geojson"
+    ).read_bytes()
 
 
 def test_scenario_round_trips_through_the_field_model(small_set):
@@ -108,17 +109,35 @@ def test_real_source(tmp_path):
 
 def test_generate_cli_and_bad_options(tmp_path):
     out = tmp_path / "g"
-    r = runner.invoke(app, ["generate", "--count", "3", "--seed", "5", "--plots", "3", "--vehicles", "2-3",
-                            "--workers", "1", "--out", str(out)])
+    r = runner.invoke(
+        app,
+        [
+            "generate",
+            "--count",
+            "3",
+            "--seed",
+            "5",
+            "--plots",
+            "3",
+            "--vehicles",
+            "2-3",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
     m = json.loads((out / "manifest.json").read_text())
     assert [s["plots"] for s in m["scenarios"]] == [3, 3, 3]  # odd count: two neighbours merged
     assert "scenarios/s" in r.stderr
     snap = tree(out)  # every refusal below leaves the set as it was
-    for args, needles in ((["--depot", "nowhere"], ["--depot", "unknown depot setting 'nowhere'"]),
-                          (["--plots", "0-9"], ["--plots", "0-9 is outside 1-6"]),
-                          (["--width", "abc"], ["--width", "cannot read 'abc'"]),
-                          ([], [str(out), "already exists", "--force"])):
+    for args, needles in (
+        (["--depot", "nowhere"], ["--depot", "unknown depot setting 'nowhere'"]),
+        (["--plots", "0-9"], ["--plots", "0-9 is outside 1-6"]),
+        (["--width", "abc"], ["--width", "cannot read 'abc'"]),
+        ([], [str(out), "already exists", "--force"]),
+    ):
         r = runner.invoke(app, ["generate", "--count", "1", "--out", str(out), *args])
         assert_refused(r, out, *needles, before=snap)
     (out / "mine.txt").write_text("x")
@@ -129,6 +148,7 @@ def test_generate_cli_and_bad_options(tmp_path):
 
 def test_benchmark_quick_run_with_two_solvers(tmp_path):
     import csv
+
     out = tmp_path / "bench"
     r = runner.invoke(app, ["benchmark", "--size", "quick", "--solvers", "random,greedy", "--out", str(out)])
     assert r.exit_code == 0, r.stderr

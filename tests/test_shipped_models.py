@@ -53,9 +53,13 @@ def test_shipped_models_plan_the_samples_with_no_fallback(sample, request):
         path = checkpoint_path(objective)
         sha = hashlib.sha256(path.read_bytes()).hexdigest()
         got = ratios(graph, objective)
-        for name, (ratio, plan) in got.items():
+        for name, (_ratio, plan) in got.items():
             assert plan.fallback is None and plan.planned_by == name, (name, objective, plan.fallback)
-            assert plan.stats["checkpoint"] == {"file": path.name, "sha256": sha, "name": plan.stats["checkpoint"]["name"]}
+            assert plan.stats["checkpoint"] == {
+                "file": path.name,
+                "sha256": sha,
+                "name": plan.stats["checkpoint"]["name"],
+            }
         jr, jp = got["jpds"]
         assert jp.stats["jpds"]["decoding"][0] == "greedy" and len(jp.stats["jpds"]["decoding"]) >= 3
         assert jr <= JPDS_FLOOR, (sample, objective, "jpds", jr)

@@ -23,6 +23,7 @@ runner = CliRunner()
 
 def with_plots(g: TaskGraph, plots) -> TaskGraph:
     import dataclasses
+
     return dataclasses.replace(g, line_plot=tuple(plots))
 
 
@@ -35,6 +36,7 @@ def lines_of(child):
 
 
 # ------------------------------------------------------------------ OGA operators
+
 
 def test_sorting_gives_back_and_forth_per_plot_run():
     g = with_plots(random_graph(8, 1), ["A"] * 4 + ["B"] * 4)
@@ -57,7 +59,7 @@ def test_crossover_keeps_every_line_exactly_once():
     g = random_graph(30, 4)
     o = oga(g, seed=3)
     pop = _Population(*__import__("farmroute.solvers.random", fromlist=["x"]).random_arrays(g, o.rng, 20), 4)
-    for t in range(200):
+    for _t in range(200):
         a, b = o.rng.integers(20, size=2)
         child = o.crossover(pop.routes(int(a)), pop.routes(int(b)))
         assert len(child) == 4
@@ -75,8 +77,11 @@ def test_crossover_takes_whole_routes_from_the_parents():
         # each vehicle's route is its route in one parent, order preserved (less lines the other
         # vehicle took, plus missing lines inserted at random places)
         for k in range(2):
-            assert any([x for x in child[k] if x in p[k]] == [x for x in p[k] if x in child[k]]
-                       and len([x for x in child[k] if x in p[k]]) >= len(child[k]) - 3 for p in (a, b))
+            assert any(
+                [x for x in child[k] if x in p[k]] == [x for x in p[k] if x in child[k]]
+                and len([x for x in child[k] if x in p[k]]) >= len(child[k]) - 3
+                for p in (a, b)
+            )
 
 
 def test_move_exchange_inversion_reversal():
@@ -101,13 +106,14 @@ def test_move_exchange_inversion_reversal():
     k = next(k for k in range(3) if c[k] != base[k])
     diff = [p for p in range(3) if c[k][p] != base[k][p]]
     lo, hi = diff[0], diff[-1]
-    assert c[k][lo:hi + 1] == base[k][lo:hi + 1][::-1]  # entrances travel with their lines, unflipped
+    assert c[k][lo : hi + 1] == base[k][lo : hi + 1][::-1]  # entrances travel with their lines, unflipped
 
 
 def test_greedy_entrances_pick_the_nearer_entrance():
     g = random_graph(12, 3, seed=5)
     o = oga(g, seed=0)
     from farmroute.solvers.random import random_arrays
+
     pop = _Population(*random_arrays(g, o.rng, 10), 3)
     o.greedy_entrances(pop, np.arange(10))
     for p in range(10):
@@ -140,9 +146,11 @@ def test_oga_beats_ga_and_random_on_a_farm(synthetic_problem):
 
 # ------------------------------------------------------------------ ls against brute force
 
+
 def brute_force(g, objective):
     """The best objective over every plan (orders × entrances × splits), enumerated in numpy."""
     import itertools
+
     n, m = g.n_lines, g.n_vehicles
     perms = np.array(list(itertools.permutations(range(n))))
     ents = np.array(list(itertools.product((0, 1), repeat=n)))
@@ -181,8 +189,14 @@ def test_ls_finds_the_optimum_with_six_lines():
 
 # ------------------------------------------------------------------ every solver
 
-FAST = {"oga": MaxIterations(3), "ga": MaxIterations(3), "ls": MaxRuntime(0.1), "ortools": MaxRuntime(0.3),
-        "jpds": MaxIterations(3), "auto": MaxRuntime(0.1)}
+FAST = {
+    "oga": MaxIterations(3),
+    "ga": MaxIterations(3),
+    "ls": MaxRuntime(0.1),
+    "ortools": MaxRuntime(0.3),
+    "jpds": MaxIterations(3),
+    "auto": MaxRuntime(0.1),
+}
 
 
 @pytest.mark.parametrize("n, m", [(1, 1), (1, 3), (2, 6), (17, 4), (80, 6), (300, 2)])
@@ -198,8 +212,15 @@ def test_every_solver_returns_a_valid_plan(n, m):
             assert plan.fallback is None or (name == "ortools" and n >= 300), (name, objective, plan.fallback)
 
 
-@pytest.mark.parametrize("name, stop", [("oga", lambda: MaxIterations(8)), ("ga", lambda: MaxIterations(8)),
-                                        ("ls", lambda: MaxIterations(15)), ("random", lambda: None)])
+@pytest.mark.parametrize(
+    "name, stop",
+    [
+        ("oga", lambda: MaxIterations(8)),
+        ("ga", lambda: MaxIterations(8)),
+        ("ls", lambda: MaxIterations(15)),
+        ("random", lambda: None),
+    ],
+)
 def test_determinism_for_a_fixed_seed(name, stop):
     g = random_graph(40, 3, seed=2)
     a = solve(g, "fuel", stop=stop(), seed=9, solver=name)
@@ -218,6 +239,7 @@ def test_ls_beats_greedy_and_oga(synthetic_problem):
 
 def test_ls_respects_a_forced_first_task():
     from farmroute.solvers.ls import iterated_local_search
+
     g = random_graph(12, 2, seed=3)
     routes = [[(i, 0) for i in range(6)], [(i, 1) for i in range(6, 12)]]
     out, _ = iterated_local_search(g, "time", routes, MaxRuntime(0.3), 0, fixed_first={0: (0, 0), 1: (6, 1)})
@@ -229,6 +251,7 @@ def test_ortools_model_agrees_with_the_evaluator():
     # the OR-Tools arc costs (line work folded into the outgoing arc, entrance 1 - e on exit)
     # must add up to the evaluator's figures for the plan it returns
     from farmroute.solvers.ortools_solver import SCALE  # the test extra installs OR-Tools
+
     g = random_graph(10, 3, seed=1)
     for objective in ("distance", "fuel"):
         plan = solve(g, objective, stop=MaxRuntime(0.5), solver="ortools")
@@ -244,6 +267,7 @@ def test_ortools_model_agrees_with_the_evaluator():
 
 def test_ortools_missing_is_a_clear_message(monkeypatch, tmp_path):
     import builtins
+
     real = builtins.__import__
 
     def fake(name, *a, **kw):
@@ -252,17 +276,42 @@ def test_ortools_missing_is_a_clear_message(monkeypatch, tmp_path):
         return real(name, *a, **kw)
 
     monkeypatch.setattr(builtins, "__import__", fake)
-    r = runner.invoke(app, ["plan", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
-                            "--solver", "ortools", "--out", str(tmp_path / "o")])
+    r = runner.invoke(
+        app,
+        [
+            "plan",
+            str(SAMPLES / "synthetic" / "fields.geojson"),
+            str(SAMPLES / "synthetic" / "fleet.yaml"),
+            "--solver",
+            "ortools",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+    )
     assert r.exit_code == 2 and "farmroute[ortools]" in r.stderr
 
 
 # ------------------------------------------------------------------ CLI: compare, --polish, --plot-convergence
 
+
 def test_compare_cli(tmp_path):
     out = tmp_path / "cmp"
-    r = runner.invoke(app, ["compare", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
-                            "-o", "fuel", "--solvers", "random,greedy,bogus,ls", "--time-limit", "0.5", "--out", str(out)])
+    r = runner.invoke(
+        app,
+        [
+            "compare",
+            str(SAMPLES / "synthetic" / "fields.geojson"),
+            str(SAMPLES / "synthetic" / "fleet.yaml"),
+            "-o",
+            "fuel",
+            "--solvers",
+            "random,greedy,bogus,ls",
+            "--time-limit",
+            "0.5",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
     assert "bogus" in r.stderr and "skipped" in r.stderr
     assert {p.name for p in out.iterdir()} == {"compare.csv", "compare.json", "compare.png"}
@@ -272,38 +321,73 @@ def test_compare_cli(tmp_path):
     assert fuel["ls"] <= fuel["greedy"] < fuel["random"]
     for line in ("random", "greedy", "ls"):
         assert line in r.stdout
-    r = runner.invoke(app, ["compare", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
-                            "--solvers", "bogus", "--out", str(tmp_path / "c2")])
+    r = runner.invoke(
+        app,
+        [
+            "compare",
+            str(SAMPLES / "synthetic" / "fields.geojson"),
+            str(SAMPLES / "synthetic" / "fleet.yaml"),
+            "--solvers",
+            "bogus",
+            "--out",
+            str(tmp_path / "c2"),
+        ],
+    )
     assert r.exit_code == 2 and "no known solver" in r.stderr
-    r = runner.invoke(app, ["compare", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"),
-                            "--solvers", "greedy,greedy", "--out", str(tmp_path / "c3")])
+    r = runner.invoke(
+        app,
+        [
+            "compare",
+            str(SAMPLES / "synthetic" / "fields.geojson"),
+            str(SAMPLES / "synthetic" / "fleet.yaml"),
+            "--solvers",
+            "greedy,greedy",
+            "--out",
+            str(tmp_path / "c3"),
+        ],
+    )
     assert r.exit_code == 0 and "named twice" in r.stderr
     assert len(json.loads((tmp_path / "c3" / "compare.json").read_text())["solvers"]) == 1
 
 
 def test_plan_polish_and_convergence(tmp_path):
-    base = ["plan", str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml"), "-o", "distance"]
+    base = [
+        "plan",
+        str(SAMPLES / "synthetic" / "fields.geojson"),
+        str(SAMPLES / "synthetic" / "fleet.yaml"),
+        "-o",
+        "distance",
+    ]
     r = runner.invoke(app, base + ["--solver", "random", "--out", str(tmp_path / "a")])
     assert r.exit_code == 0, r.stderr
-    r = runner.invoke(app, base + ["--solver", "random", "--polish", "--time-limit", "0.5", "--out", str(tmp_path / "b")])
+    r = runner.invoke(
+        app, base + ["--solver", "random", "--polish", "--time-limit", "0.5", "--out", str(tmp_path / "b")]
+    )
     assert r.exit_code == 0, r.stderr
     a = json.loads((tmp_path / "a" / "summary.json").read_text())
     b = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert b["solver"] == "random+ls"
     assert b["totals"]["transfer_distance_m"] < 0.5 * a["totals"]["transfer_distance_m"]
-    r = runner.invoke(app, base + ["--solver", "oga", "--time-limit", "1", "--plot-convergence", "--out", str(tmp_path / "c")])
+    r = runner.invoke(
+        app, base + ["--solver", "oga", "--time-limit", "1", "--plot-convergence", "--out", str(tmp_path / "c")]
+    )
     assert r.exit_code == 0, r.stderr
     assert (tmp_path / "c" / "convergence.png").stat().st_size > 5000
     assert "convergence.png" in r.stderr
-    r = runner.invoke(app, base + ["--solver", "greedy", "--polish", "--time-limit", "0.3", "--plot-convergence",
-                                   "--out", str(tmp_path / "d")])
+    r = runner.invoke(
+        app,
+        base
+        + ["--solver", "greedy", "--polish", "--time-limit", "0.3", "--plot-convergence", "--out", str(tmp_path / "d")],
+    )
     assert r.exit_code == 0 and (tmp_path / "d" / "convergence.png").exists()
 
 
 def test_two_opt_stays_exact_on_an_asymmetric_table():
     # D need not be symmetric (e.g. after replanning); a move must never make the plan worse
     import dataclasses
+
     from farmroute.solvers.ls import RouteSearch
+
     rng = np.random.default_rng(0)
     for seed in range(10):
         g = random_graph(7, 1, seed=seed)
@@ -318,9 +402,11 @@ def test_two_opt_stays_exact_on_an_asymmetric_table():
 
 # ------------------------------------------------------------------ forced first tasks (replanning)
 
+
 def brute_force_fixed(g, objective, fixed: dict):
     """The best objective over every plan whose vehicle k starts with ``fixed[k]`` (line, entrance)."""
     import itertools
+
     n, m = g.n_lines, g.n_vehicles
     perms = np.array(list(itertools.permutations(range(n))))
     ents = np.array(list(itertools.product((0, 1), repeat=n)))
@@ -343,8 +429,10 @@ def brute_force_fixed(g, objective, fixed: dict):
     return best
 
 
-@pytest.mark.parametrize("n, m, seed, fixed", [(4, 2, 5, {0: (2, 1)}), (5, 2, 6, {1: (0, 0)}),
-                                               (5, 2, 7, {0: (3, 0), 1: (1, 1)}), (4, 3, 8, {2: (0, 1)})])
+@pytest.mark.parametrize(
+    "n, m, seed, fixed",
+    [(4, 2, 5, {0: (2, 1)}), (5, 2, 6, {1: (0, 0)}), (5, 2, 7, {0: (3, 0), 1: (1, 1)}), (4, 3, 8, {2: (0, 1)})],
+)
 @pytest.mark.parametrize("objective", ["distance", "time", "fuel"])
 def test_ls_finds_the_optimum_with_forced_first_tasks(n, m, seed, fixed, objective):
     g = random_graph(n, m, seed=seed)
@@ -378,8 +466,17 @@ def test_a_solver_without_forced_first_tasks_is_refused(monkeypatch):
     from farmroute.solvers.base import SolverInfo
 
     available()
-    monkeypatch.setitem(SOLVERS, "plain", SolverInfo("plain", lambda g, o, stop, seed: Plan.from_lists(
-        [[(i, 0) for i in range(g.n_lines)]] + [[] for _ in range(g.n_vehicles - 1)]), "test"))
+    monkeypatch.setitem(
+        SOLVERS,
+        "plain",
+        SolverInfo(
+            "plain",
+            lambda g, o, stop, seed: Plan.from_lists(
+                [[(i, 0) for i in range(g.n_lines)]] + [[] for _ in range(g.n_vehicles - 1)]
+            ),
+            "test",
+        ),
+    )
     g = random_graph(4, 2)
     assert not supports_fixed_first("plain") and supports_fixed_first("ls")
     validate(g, solve(g, "time", solver="plain"))
@@ -412,5 +509,42 @@ def test_portfolio_chain_zero_is_ls_own_chain():
         k = chains[0]["iterations"]
         ls_k = one["convergence"][k]
         if st["winner"] == 0:
-            assert st["convergence"] == one["convergence"][:k + 1]
+            assert st["convergence"] == one["convergence"][: k + 1]
         assert chains[0]["objective"] == pytest.approx(ls_k, abs=1e-9)
+
+
+def test_capabilities_are_declared_at_registration_and_checked_in_one_place():
+    from farmroute.solvers import UnsupportedSolver
+    from farmroute.solvers.base import able, register, supports
+
+    # every built-in solver keeps forced first tasks; only oga/ga take parameters
+    assert able("fixed_first") == sorted(available())
+    assert able("params") == ["ga", "oga"]
+    assert supports("ls", "progress") and not supports("greedy", "params")
+    g = random_graph(4, 2)
+    with pytest.raises(UnsupportedSolver, match="does not support solver parameters"):
+        solve(g, "time", solver="greedy", params={"population": 3})
+    with pytest.raises(ValueError, match="unknown OGA parameter"):
+        solve(g, "time", stop=MaxIterations(1), solver="oga", params={"populations": 3})
+    with pytest.raises(ValueError, match="declares \\['fixed_first'\\] but its function takes no such keyword"):
+        register("broken", "test", capabilities=("fixed_first",))(lambda g, o, stop, seed: None)
+    with pytest.raises(ValueError, match="unknown capabilities"):
+        register("broken", "test", capabilities=("teleport",))(lambda g, o, stop, seed, teleport=None: None)
+
+
+def test_stopping_criteria_say_how_much_is_left():
+    import time
+
+    from farmroute.solvers.stop import MaxIterations, MaxRuntime, MultipleCriteria, NoImprovement
+
+    t = MaxRuntime(0.2)
+    assert t.deadline() == pytest.approx(time.perf_counter() + 0.2, abs=0.05)
+    assert 0.7 < t.fraction_remaining() <= 1.0
+    time.sleep(0.25)
+    assert t.fraction_remaining() == 0.0 and t(0.0)
+    it = MaxIterations(4)
+    it(0.0)
+    assert it.fraction_remaining() == 0.75 and it.deadline() is None
+    both = MultipleCriteria([MaxIterations(10), MaxRuntime(100.0)])
+    assert both.fraction_remaining() == pytest.approx(1.0, abs=1e-3) and both.deadline() is not None
+    assert NoImprovement(3).fraction_remaining() is None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+from functools import partial
 
 import pytest
 import torch
@@ -12,10 +13,14 @@ from typer.testing import CliRunner
 from farmroute.cli import app
 from farmroute.nn.checkpoint import load_model
 from farmroute.nn.config import ModelConfig
-from farmroute.nn.train import TrainConfig, Trainer
+from farmroute.nn.train import TrainConfig
+from farmroute.nn.train import Trainer as _Trainer
 from farmroute.scenarios.dataset import generate_set
 from farmroute.scenarios.generator import ScenarioSpec
+from farmroute.solvers.greedy import greedy_routes
 from tests.conftest import assert_refused, tree
+
+Trainer = partial(_Trainer, baseline=greedy_routes)  # the CLI's baseline (nn imports no solver)
 
 TINY = ModelConfig(d_model=16, n_heads=2, n_layers=1, ffn_dim=32, vehicle_layers=1)
 
@@ -29,8 +34,15 @@ def data(tmp_path_factory):
 
 
 def cfg(**kw):
-    base = dict(objective="distance", instances_per_batch=3, group=2, pretrain_steps=2, freeze_encoder_steps=1,
-                checkpoint_every_s=1e9, seed=3)
+    base = dict(
+        objective="distance",
+        instances_per_batch=3,
+        group=2,
+        pretrain_steps=2,
+        freeze_encoder_steps=1,
+        checkpoint_every_s=1e9,
+        seed=3,
+    )
     return TrainConfig(**{**base, **kw})
 
 
@@ -47,8 +59,22 @@ def test_ppo_lowers_the_policy_loss_on_a_fixed_batch(data, tmp_path, monkeypatch
     epoch back-propagates (with no value or entropy term: the clipped surrogate alone) is read
     where it is back-propagated, one value per epoch, all on the same batch."""
     epochs = 6
-    tr = Trainer(cfg(ppo_epochs=epochs, lr=3e-3, lr_max=3e-3, freeze_encoder_steps=0, entropy_coef=0.0,
-                     value_coef=0.0, group_weight=1.0), TINY, [data / "train"], [], tmp_path, budget_steps=10)
+    tr = Trainer(
+        cfg(
+            ppo_epochs=epochs,
+            lr=3e-3,
+            lr_max=3e-3,
+            freeze_encoder_steps=0,
+            entropy_coef=0.0,
+            value_coef=0.0,
+            group_weight=1.0,
+        ),
+        TINY,
+        [data / "train"],
+        [],
+        tmp_path,
+        budget_steps=10,
+    )
     tr.state.pretrain_step = tr.cfg.pretrain_steps
     torch.manual_seed(0)
     losses, steps = [], []
@@ -57,12 +83,14 @@ def test_ppo_lowers_the_policy_loss_on_a_fixed_batch(data, tmp_path, monkeypatch
     def spy_backward(self, *a, **kw):
         losses.append(self.item())
         return backward(self, *a, **kw)
+
     monkeypatch.setattr(torch.Tensor, "backward", spy_backward)
     step = tr.opt.step
 
     def spy_step(*a, **kw):
         steps.append(None)
         return step(*a, **kw)
+
     tr.opt.step = spy_step
     stats = tr.ppo_step()
     assert len(losses) == len(steps) == epochs and stats["loss"] == pytest.approx(losses[-1])
@@ -96,7 +124,9 @@ def test_checkpoint_and_resume_continue_exactly(data, tmp_path):
 
 
 def test_conditioned_network_cycles_objectives(data, tmp_path):
-    tr = Trainer(cfg(objective="all", pretrain_steps=0), TINY, [data / "train"], [data / "val"], tmp_path, budget_steps=3)
+    tr = Trainer(
+        cfg(objective="all", pretrain_steps=0), TINY, [data / "train"], [data / "val"], tmp_path, budget_steps=3
+    )
     seen = []
     tr.run(lambda t, phase, stats: seen.append(stats["objective"]))
     assert seen == ["distance", "time", "fuel"] and tr.model.cfg.objective_conditioned
@@ -105,34 +135,68 @@ def test_conditioned_network_cycles_objectives(data, tmp_path):
 
 def test_train_cli_and_report(data, tmp_path):
     conf = tmp_path / "c.yaml"
-    conf.write_text("train:\n  pretrain_steps: 1\n  instances_per_batch: 2\n  group: 2\nmodel:\n  d_model: 16\n"
-                    "  n_heads: 2\n  n_layers: 1\n  ffn_dim: 32\n  vehicle_layers: 1\n")
+    conf.write_text(
+        "train:\n  pretrain_steps: 1\n  instances_per_batch: 2\n  group: 2\nmodel:\n  d_model: 16\n"
+        "  n_heads: 2\n  n_layers: 1\n  ffn_dim: 32\n  vehicle_layers: 1\n"
+    )
     out = tmp_path / "run"
-    args = ["train", "-o", "time", "--data", str(data / "train"), "--val", str(data / "val"), "--steps", "2",
-            "--out", str(out), "--config", str(conf)]
+    args = [
+        "train",
+        "-o",
+        "time",
+        "--data",
+        str(data / "train"),
+        "--val",
+        str(data / "val"),
+        "--steps",
+        "2",
+        "--out",
+        str(out),
+        "--config",
+        str(conf),
+    ]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.stderr
     assert {p.name for p in out.iterdir()} >= {"checkpoint.pt", "model.pt", "train_log.csv", "config.json"}
     snap = tree(out)
     r = CliRunner().invoke(app, args)
     assert_refused(r, out, str(out), "already holds a training run", "--resume", before=snap)  # never overwrites a run
-    r = CliRunner().invoke(app, ["train", "-o", "time", "--data", str(data / "train"), "--resume",
-                                 str(out / "checkpoint.pt"), "--steps", "3", "--out", str(out)])
+    r = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "-o",
+            "time",
+            "--data",
+            str(data / "train"),
+            "--resume",
+            str(out / "checkpoint.pt"),
+            "--steps",
+            "3",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
     assert load_model(out / "model.pt")[1]["ppo_steps"] == 3
     r = CliRunner().invoke(app, ["train-report", str(out)])
     assert r.exit_code == 0 and (out / "training.png").stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("args, needles", [
-    (["-o", "speed", "--steps", "1"], ["--objective", "unknown objective 'speed'"]),
-    (["-o", "time"], ["no training budget", "--steps", "--hours"]),
-    (["-o", "time", "--steps", "1", "--hours", "1"], ["both --hours and --steps given", "one budget"]),
-])
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["-o", "speed", "--steps", "1"], ["--objective", "unknown objective 'speed'"]),
+        (["-o", "time"], ["no training budget", "--steps", "--hours"]),
+        (["-o", "time", "--steps", "1", "--hours", "1"], ["both --hours and --steps given", "one budget"]),
+    ],
+)
 def test_train_cli_bad_input(data, tmp_path, args, needles):
     r = CliRunner().invoke(app, ["train", "--data", str(data / "train"), "--out", str(tmp_path / "x"), *args])
     assert_refused(r, tmp_path / "x", *needles)
-    r = CliRunner().invoke(app, ["train", "-o", "time", "--steps", "1", "--data", str(tmp_path), "--out", str(tmp_path / "y")])
+    r = CliRunner().invoke(
+        app, ["train", "-o", "time", "--steps", "1", "--data", str(tmp_path), "--out", str(tmp_path / "y")]
+    )
     assert_refused(r, tmp_path / "y", str(tmp_path), "not a scenario set", "dataset.npz")
 
 
@@ -144,8 +208,23 @@ def test_fine_tune_from_a_model(data, tmp_path):
     conf = tmp_path / "ft.yaml"
     conf.write_text("train:\n  instances_per_batch: 2\n  group: 2\n  checkpoint_every_s: 1.0e9\n")
     out = tmp_path / "ft"
-    args = ["train", "-o", "distance", "--data", str(data / "train"), "--val", str(data / "val"), "--steps", "2",
-            "--init", str(tmp_path / "base" / "model.pt"), "--out", str(out), "--config", str(conf)]
+    args = [
+        "train",
+        "-o",
+        "distance",
+        "--data",
+        str(data / "train"),
+        "--val",
+        str(data / "val"),
+        "--steps",
+        "2",
+        "--init",
+        str(tmp_path / "base" / "model.pt"),
+        "--out",
+        str(out),
+        "--config",
+        str(conf),
+    ]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.stderr
     model, card = load_model(out / "model.pt")
@@ -156,9 +235,93 @@ def test_fine_tune_from_a_model(data, tmp_path):
     assert rows[0]["phase"] == "init"
     base_val = base.state.last_val["val_distance_m"]
     assert float(rows[0]["val_distance_m"]) == pytest.approx(base_val, rel=1e-5)
-    r = CliRunner().invoke(app, ["train", "-o", "distance", "--data", str(data / "train"), "--resume",
-                                 str(out / "checkpoint.pt"), "--steps", "3", "--out", str(out)])
+    r = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "-o",
+            "distance",
+            "--data",
+            str(data / "train"),
+            "--resume",
+            str(out / "checkpoint.pt"),
+            "--steps",
+            "3",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.stderr
     assert load_model(out / "model.pt")[1]["init_from"]["objective"] == "all"
     r = CliRunner().invoke(app, [*args[:-4], "--resume", str(out / "checkpoint.pt"), "--out", str(tmp_path / "z")])
     assert_refused(r, tmp_path / "z", "both --resume and --init given")
+
+
+def test_imitation_lowers_the_loss_and_writes_its_card(data, tmp_path):
+    """A few imitation steps on greedy-heuristic plans of a tiny set: the teacher-forced loss goes
+    down, the best model on validation is written, its card holds its own figures at the top
+    level and the parent's under init_from."""
+    from farmroute.nn import imitation
+    from farmroute.nn.checkpoint import save_checkpoint
+    from farmroute.nn.data import TrainData
+    from farmroute.nn.model import JPDSNet
+    from farmroute.plan.plan import Plan
+
+    torch.manual_seed(0)
+    init = tmp_path / "parent.pt"
+    save_checkpoint(
+        init,
+        JPDSNet(TINY).eval(),
+        {
+            "name": "jpds",
+            "objective": "all",
+            "ppo_steps": 7,
+            "model_config": TINY.to_dict(),
+            "validation": {"val_objective": 1.0},
+        },
+    )
+    train = TrainData([data / "train"])
+    names = [str(data / "train")]
+    plans = tmp_path / "plans.jsonl"
+
+    def teacher(g, o):
+        return Plan.from_lists(greedy_routes(g, o))
+
+    assert imitation.make_plans(train, names, "distance", teacher, plans, limit=4) == 4
+    assert imitation.make_plans(train, names, "distance", teacher, plans) == 2  # resumes: the rest only
+    items = imitation.read_plans([plans], train, names, "distance")
+    assert len(items) == 6
+    model, card = load_model(init)
+    val = TrainData([data / "val"])
+    cfg = imitation.ImitationConfig(objective="distance", steps=20, lr=3e-3, batch=3, every_s=1e9, teacher="greedy")
+    res = imitation.imitate(
+        model,
+        card,
+        init,
+        train,
+        items,
+        [val.graph(i) for i in range(len(val))],
+        cfg,
+        tmp_path / "out",
+        names,
+        [str(data / "val")],
+    )
+    losses = res["losses"]
+    assert res["steps"] == len(losses) == 20 and res["examples"] == 60
+    assert sum(losses[-5:]) / 5 < 0.8 * sum(losses[:5]) / 5, losses
+    rows = list(csv.DictReader(open(tmp_path / "out" / "imitate_log.csv")))
+    assert len(rows) == 2 and float(rows[0]["val_greedy"]) == pytest.approx(res["val_start"], rel=1e-5)
+    if res["val_best"] < res["val_start"]:
+        _, c = load_model(tmp_path / "out" / "model.pt")
+        assert c["name"] == "jpds-distance" and c["objective"] == "distance"
+        assert c["validation"]["val_objective"] == pytest.approx(res["val_best"])
+        assert c["imitation"]["plans"] == 6 and c["imitation"]["teacher"] == "greedy"
+        assert "ppo_steps" not in c  # the parent's figures only under init_from
+        assert c["init_from"]["name"] == "jpds" and c["init_from"]["ppo_steps"] == 7
+        assert c["init_from"]["validation"] == {"val_objective": 1.0} and c["init_from"]["path"] == "parent.pt"
+    else:
+        assert not (tmp_path / "out" / "model.pt").exists()  # nothing better than the start
+    c = imitation.imitation_card(card, init, cfg, 0.9, 1.0, 20, 60, 3.0, 6, names, [str(data / "val")])
+    assert c["validation"]["val_objective"] == 0.9 and c["imitation"]["validation_greedy_start"] == 1.0
+    assert c["imitation"]["steps"] == 20 and "ppo_steps" not in c and c["init_from"]["ppo_steps"] == 7
+    assert c["init_from"]["validation"] == {"val_objective": 1.0} and c["model_config"] == TINY.to_dict()

@@ -69,16 +69,31 @@ def _browser() -> str:
 def _render(html_path: Path, tmp: Path) -> tuple[str, str, Path]:
     """(DOM after the scripts ran, console log, screenshot) from headless Chromium, offline."""
     browser = _browser()
-    flags = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--no-first-run",
-             f"--user-data-dir={tmp / 'profile'}", "--host-resolver-rules=MAP * ~NOTFOUND",
-             "--virtual-time-budget=5000", "--window-size=1400,1000"]
+    flags = [
+        browser,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--hide-scrollbars",
+        "--no-first-run",
+        f"--user-data-dir={tmp / 'profile'}",
+        "--host-resolver-rules=MAP * ~NOTFOUND",
+        "--virtual-time-budget=5000",
+        "--window-size=1400,1000",
+    ]
     url = html_path.resolve().as_uri()
-    dom = subprocess.run(flags + ["--enable-logging=stderr", "--v=0", "--dump-dom", url], capture_output=True,
-                         text=True, timeout=120, check=False)
+    dom = subprocess.run(
+        flags + ["--enable-logging=stderr", "--v=0", "--dump-dom", url],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert dom.returncode == 0, dom.stderr[-2000:]
     png = tmp / "map.png"
-    shot = subprocess.run(flags + [f"--screenshot={png}", url], capture_output=True, text=True, timeout=120,
-                          check=False)
+    shot = subprocess.run(
+        flags + [f"--screenshot={png}", url], capture_output=True, text=True, timeout=120, check=False
+    )
     assert shot.returncode == 0 and png.exists(), shot.stderr[-2000:]
     console = "\n".join(line for line in dom.stderr.splitlines() if "CONSOLE" in line)
     return dom.stdout, console, png
@@ -87,14 +102,16 @@ def _render(html_path: Path, tmp: Path) -> tuple[str, str, Path]:
 def test_map_html_fetches_nothing(dk_plan_dir, tmp_path):
     _assert_fetches_nothing((dk_plan_dir / "map.html").read_text())
     # a basemap only when asked for: then the tiles are the one thing fetched
-    r = runner.invoke(app, ["export", str(dk_plan_dir), "--format", "html", "--basemap", "osm",
-                            "--out", str(tmp_path / "web")])
+    r = runner.invoke(
+        app, ["export", str(dk_plan_dir), "--format", "html", "--basemap", "osm", "--out", str(tmp_path / "web")]
+    )
     assert r.exit_code == 0, r.stderr
     text = (tmp_path / "web" / "map.html").read_text()
     assert "tile.openstreetmap.org/{z}/{x}/{y}" in text
     assert _refs(text).fetches == []
-    r = runner.invoke(app, ["export", str(dk_plan_dir), "--format", "html", "--basemap", "google",
-                            "--out", str(tmp_path / "web2")])
+    r = runner.invoke(
+        app, ["export", str(dk_plan_dir), "--format", "html", "--basemap", "google", "--out", str(tmp_path / "web2")]
+    )
     assert r.exit_code == 2 and "--basemap" in r.stderr and not (tmp_path / "web2").exists()
 
 
@@ -106,8 +123,11 @@ def test_map_html_renders_every_layer_in_a_browser(dk_plan_dir, tmp_path):
     assert "Uncaught" not in console and "Error" not in console, console
     paths = _refs(dom).paths
     n_lines = sum(v["lines"] for v in summary["vehicles"])
-    n_plot_parts = sum(1 if f["geometry"]["type"] == "Polygon" else len(f["geometry"]["coordinates"])
-                       for f in plots if f["properties"]["kind"] == "plot")
+    n_plot_parts = sum(
+        1 if f["geometry"]["type"] == "Polygon" else len(f["geometry"]["coordinates"])
+        for f in plots
+        if f["properties"]["kind"] == "plot"
+    )
     assert paths["fr-work"] == n_lines
     assert paths["fr-transfer"] == sum(1 for f in routes if f["properties"]["kind"] == "transfer")
     assert paths["fr-entrance"] == 2 * n_lines
@@ -125,7 +145,7 @@ def test_map_html_replan_phases(dk_plan_dir, tmp_path):
     plots = json.loads((dk_plan_dir / "plots.geojson").read_text())
     routes = json.loads((dk_plan_dir / "routes.geojson").read_text())
     # names from the user's field file go into popups and tooltips: quotes, backticks, tags
-    odd = "Bob's `F1` ${x} </script><b>\"x\""
+    odd = 'Bob\'s `F1` ${x} </script><b>"x"'
     for f in routes["features"][:4]:
         f["properties"]["plot"] = odd
         if f["properties"]["kind"] == "work":
@@ -149,11 +169,14 @@ def test_map_html_replan_phases(dk_plan_dir, tmp_path):
 
 # ------------------------------------------------------------------ the replan folder's map.html
 
+
 @pytest.fixture(scope="module")
 def dk_replan_dir(dk_plan_dir, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("dk-replan") / "replan"
-    r = runner.invoke(app, ["replan", str(dk_plan_dir), "--at", "50%", "--remove-vehicle", "T3", "--solver", "greedy",
-                            "--out", str(out)])
+    r = runner.invoke(
+        app,
+        ["replan", str(dk_plan_dir), "--at", "50%", "--remove-vehicle", "T3", "--solver", "greedy", "--out", str(out)],
+    )
     assert r.exit_code == 0, r.stderr
     return out
 
@@ -197,8 +220,14 @@ def test_replan_map_html_draws_both_phases(dk_plan_dir, dk_replan_dir):
         return k, ("work" if "fr-work" in cls else "transfer"), json.dumps(pts)
 
     # phase 2: exactly the replan's routes, each in its vehicle's colour
-    want2 = sorted((names.index(f["properties"]["vehicle"]), f["properties"]["kind"],
-                    json.dumps([[c[1], c[0]] for c in f["geometry"]["coordinates"]])) for f in routes)
+    want2 = sorted(
+        (
+            names.index(f["properties"]["vehicle"]),
+            f["properties"]["kind"],
+            json.dumps([[c[1], c[0]] for c in f["geometry"]["coordinates"]]),
+        )
+        for f in routes
+    )
     assert sorted(key(pts, o) for pts, o in phase2) == want2
     for pts, o in phase2:
         assert o["color"] == vehicle_hex(key(pts, o)[0])
@@ -252,6 +281,7 @@ def test_replan_map_html_renders_in_a_browser(dk_plan_dir, dk_replan_dir, tmp_pa
         assert len(mine) == sum(1 for f in routes if f["properties"]["vehicle"] == v["name"])
         assert set(mine) <= {vehicle_hex(k)}
         assert sum(1 for cls, _ in drawn if {f"fr-v{k}", "fr-phase1"} <= cls) == sum(
-            1 for f in want1 if f["properties"]["vehicle"] == v["name"])
+            1 for f in want1 if f["properties"]["vehicle"] == v["name"]
+        )
         assert f"phase 2: {v['name']}" in dom
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000

@@ -67,13 +67,16 @@ class FieldModel:
 
 
 def _check_holes(plot: PlotInput, path: str) -> None:
-    for k, poly in enumerate(polygon_pieces(plot.polygon)):
+    for _k, poly in enumerate(polygon_pieces(plot.polygon)):
         ext = LinearRing(poly.exterior.coords)
         for h, ring in enumerate(poly.interiors):
             if LinearRing(ring.coords).intersects(ext):
                 raise InputError(
-                    f"hole {h + 1} touches the outer boundary", path=path, item=f"{plot.feature}",
-                    fix="draw the obstacle as a notch in the outline, or keep the hole strictly inside")
+                    f"hole {h + 1} touches the outer boundary",
+                    path=path,
+                    item=f"{plot.feature}",
+                    fix="draw the obstacle as a notch in the outline, or keep the hole strictly inside",
+                )
 
 
 def _repair(plot: PlotInput, poly_utm, path: str):
@@ -86,72 +89,147 @@ def _repair(plot: PlotInput, poly_utm, path: str):
     # a bow-tie's signed area can be ~0; compare against the repaired area too
     if fixed.is_empty or change > MAX_REPAIR_AREA_CHANGE:
         raise InputError(
-            f"invalid polygon ({reason}); repairing it would change its area by more than "
-            f"{MAX_REPAIR_AREA_CHANGE:.0%}", path=path, item=plot.feature,
-            fix="redraw the boundary without self-intersections")
-    log.warning("%s: %s was invalid (%s); repaired (area change %.2f%%)", path, plot.feature, reason,
-                100 * change)
+            f"invalid polygon ({reason}); repairing it would change its area by more than {MAX_REPAIR_AREA_CHANGE:.0%}",
+            path=path,
+            item=plot.feature,
+            fix="redraw the boundary without self-intersections",
+        )
+    log.warning("%s: %s was invalid (%s); repaired (area change %.2f%%)", path, plot.feature, reason, 100 * change)
     return fixed
 
 
-def build_field_model(field: FieldInput, working_width_m: float, headland_width_m: float | None,
-                      turning_radius_m: float, min_line_length_m: float | None,
-                      points_lonlat: list[tuple[float, float]], depot_index: int | None,
-                      point_labels: list[tuple[str, str]] | None = None, tolerance_m: float = 0.5,
-                      frame: FarmFrame | None = None) -> FieldModel:
+def build_field_model(
+    field: FieldInput,
+    working_width_m: float,
+    headland_width_m: float | None,
+    turning_radius_m: float,
+    min_line_length_m: float | None,
+    points_lonlat: list[tuple[float, float]],
+    depot_index: int | None,
+    point_labels: list[tuple[str, str]] | None = None,
+    tolerance_m: float = 0.5,
+    frame: FarmFrame | None = None,
+) -> FieldModel:
     """Run the geometry: working areas, lines per plot, the network and its shortest paths.
 
     ``points_lonlat`` are the depot and every vehicle start/end point (deduplicated). ``frame``
     forces the metric frame (default: the UTM zone of the plots' centre).
     """
     if working_width_m <= 0:
-        raise InputError(f"must be > 0 (got {working_width_m:g})", item="working width",
-                         fix="give a positive working width in metres")
-    labels = point_labels or [("the depot" if q == depot_index else "a vehicle start/end point", field.path)
-                              for q in range(len(points_lonlat))]
+        raise InputError(
+            f"must be > 0 (got {working_width_m:g})",
+            item="working width",
+            fix="give a positive working width in metres",
+        )
+    labels = point_labels or [
+        ("the depot" if q == depot_index else "a vehicle start/end point", field.path)
+        for q in range(len(points_lonlat))
+    ]
     t0 = time.perf_counter()
     coords = shapely.get_coordinates([p.polygon for p in field.plots])
     lon0, lat0 = (coords.min(axis=0) + coords.max(axis=0)) / 2.0  # robust to invalid polygons
     frame = frame or FarmFrame.for_lonlat(float(lon0), float(lat0))
     min_len = working_width_m if min_line_length_m is None else min_line_length_m
-
-    plots: list[PlotGeometry] = []
-    for plot in field.plots:
-        _check_holes(plot, field.path)
-        poly = _repair(plot, frame.project(plot.polygon), field.path)
-        h = plot.headland_width_m or headland_width_m or 2.0 * working_width_m
-        wa = poly.buffer(-h, join_style="mitre")
-        pieces = tuple(p for p in polygon_pieces(wa) if p.area >= MIN_PIECE_AREA_M2)
-        if not pieces:
-            plots.append(PlotGeometry(plot.id, poly, h, (), None, None, None,
-                                      skipped=f"too small for its {h:g} m headland"))
-            continue
-        pc = poly.representative_point()
-        pc = shapely.Point(frame.lonlat([pc.x, pc.y])[0])
-        try:
-            if plot.swath_angle_deg is not None:
-                grid = frame.true_to_grid_bearing(plot.swath_angle_deg, pc.x, pc.y) % 180.0
-                lines = sweep(list(pieces), grid, working_width_m, min_len)
-            else:
-                lines = best_direction(list(pieces), working_width_m, min_len)
-                grid = lines.bearing_deg
-        except ValueError as exc:  # absurdly many passes: a width in the wrong unit
-            raise InputError(f"a working width of {working_width_m:g} m gives {exc}", path=field.path,
-                             item=f"plot {plot.id}", fix="give the working width in metres") from None
-        true = frame.grid_to_true_bearing(grid, pc.x, pc.y)  # of entrance 0 -> 1, [0, 360)
-        skipped = None if lines.count else "no working line is longer than the minimum"
-        plots.append(PlotGeometry(plot.id, poly, h, pieces, grid, true, lines, skipped=skipped))
-    active = [p for p in plots if p.skipped is None]
-    if not active:
-        raise InputError(f"no plot has any working line left after the headland "
-                         f"({len(plots)} plot(s), e.g. {plots[0].id}: {plots[0].skipped})", path=field.path,
-                         fix="use a narrower --headland or --width, or check the plot outlines")
-    for p in plots:
-        if p.skipped:
-            log.warning("%s: plot %s (%.2f ha) %s; skipped", field.path, p.id, p.area_ha, p.skipped)
+    plots = [
+        _plot_geometry(plot, frame, field.path, working_width_m, headland_width_m, min_len) for plot in field.plots
+    ]
+    active = _active_plots(plots, field.path)
     _report_extent(frame, active, float(lon0), float(lat0), field.path)
     t1 = time.perf_counter()
 
+    pieces, piece_plot, ends_xy, line_piece = _working_pieces(active)
+    if len(ends_xy) > MAX_LINES:
+        raise InputError(
+            f"{len(ends_xy)} working lines at a width of {working_width_m:g} m: more than farmroute "
+            f"plans at once ({MAX_LINES})",
+            path=field.path,
+            fix="check the working width (metres), or plan the farm in parts",
+        )
+    points_xy = frame.xy(points_lonlat)
+    _check_points(points_xy, points_lonlat, active, labels, tolerance_m)
+    roads = _clip_roads([frame.project(r) for r in field.roads], active, field.path)
+    holes = [Polygon(r) for p in active for poly in polygon_pieces(p.polygon) for r in poly.interiors]
+    net = build_network(
+        pieces,
+        piece_plot,
+        [p.polygon for p in active],
+        [p.headland_m for p in active],
+        ends_xy,
+        line_piece,
+        points_xy,
+        roads,
+        tolerance_m=tolerance_m,
+        holes=holes,
+    )
+    t2 = time.perf_counter()
+    paths = NetworkPaths.compute(net)
+    t3 = time.perf_counter()
+    return FieldModel(
+        frame=frame,
+        source=field.path,
+        working_width_m=working_width_m,
+        turning_radius_m=turning_radius_m,
+        plots=plots,
+        roads=roads,
+        points_xy=points_xy,
+        points_lonlat=list(points_lonlat),
+        depot_index=depot_index,
+        network=net,
+        paths=paths,
+        timings_s={"geometry": t1 - t0, "network": t2 - t1, "shortest_paths": t3 - t2},
+    )
+
+
+def _plot_geometry(
+    plot: PlotInput, frame: FarmFrame, path: str, working_width_m: float, headland_width_m: float | None, min_len: float
+) -> PlotGeometry:
+    """One plot: repaired polygon, headland, working-area pieces and working lines (or why none)."""
+    _check_holes(plot, path)
+    poly = _repair(plot, frame.project(plot.polygon), path)
+    h = plot.headland_width_m or headland_width_m or 2.0 * working_width_m
+    wa = poly.buffer(-h, join_style="mitre")
+    pieces = tuple(p for p in polygon_pieces(wa) if p.area >= MIN_PIECE_AREA_M2)
+    if not pieces:
+        return PlotGeometry(plot.id, poly, h, (), None, None, None, skipped=f"too small for its {h:g} m headland")
+    pc = poly.representative_point()
+    pc = shapely.Point(frame.lonlat([pc.x, pc.y])[0])
+    try:
+        if plot.swath_angle_deg is not None:
+            grid = frame.true_to_grid_bearing(plot.swath_angle_deg, pc.x, pc.y) % 180.0
+            lines = sweep(list(pieces), grid, working_width_m, min_len)
+        else:
+            lines = best_direction(list(pieces), working_width_m, min_len)
+            grid = lines.bearing_deg
+    except ValueError as exc:  # absurdly many passes: a width in the wrong unit
+        raise InputError(
+            f"a working width of {working_width_m:g} m gives {exc}",
+            path=path,
+            item=f"plot {plot.id}",
+            fix="give the working width in metres",
+        ) from None
+    true = frame.grid_to_true_bearing(grid, pc.x, pc.y)  # of entrance 0 -> 1, [0, 360)
+    skipped = None if lines.count else "no working line is longer than the minimum"
+    return PlotGeometry(plot.id, poly, h, pieces, grid, true, lines, skipped=skipped)
+
+
+def _active_plots(plots: list[PlotGeometry], path: str) -> list[PlotGeometry]:
+    """The plots with working lines; the others are reported as skipped (an error when none is left)."""
+    active = [p for p in plots if p.skipped is None]
+    if not active:
+        raise InputError(
+            f"no plot has any working line left after the headland "
+            f"({len(plots)} plot(s), e.g. {plots[0].id}: {plots[0].skipped})",
+            path=path,
+            fix="use a narrower --headland or --width, or check the plot outlines",
+        )
+    for p in plots:
+        if p.skipped:
+            log.warning("%s: plot %s (%.2f ha) %s; skipped", path, p.id, p.area_ha, p.skipped)
+    return active
+
+
+def _working_pieces(active: list[PlotGeometry]) -> tuple[list, list, np.ndarray, np.ndarray]:
+    """Working-area pieces of all plots, the plot of each, the line ends and the piece of each line."""
     pieces, piece_plot, ends, line_piece = [], [], [], []
     for pi, p in enumerate(active):
         base = len(pieces)
@@ -159,26 +237,7 @@ def build_field_model(field: FieldInput, working_width_m: float, headland_width_
         piece_plot.extend([pi] * len(p.pieces))
         ends.append(p.lines.ends_xy)
         line_piece.append(p.lines.piece + base)
-    ends_xy = np.concatenate(ends)
-    if len(ends_xy) > MAX_LINES:
-        raise InputError(f"{len(ends_xy)} working lines at a width of {working_width_m:g} m: more than farmroute "
-                         f"plans at once ({MAX_LINES})", path=field.path,
-                         fix="check the working width (metres), or plan the farm in parts")
-    points_xy = frame.xy(points_lonlat)
-    _check_points(points_xy, points_lonlat, active, labels, tolerance_m)
-    roads = _clip_roads([frame.project(r) for r in field.roads], active, field.path)
-    holes = [Polygon(r) for p in active for poly in polygon_pieces(p.polygon) for r in poly.interiors]
-    net = build_network(pieces, piece_plot, [p.polygon for p in active], [p.headland_m for p in active],
-                        ends_xy, np.concatenate(line_piece), points_xy, roads, tolerance_m=tolerance_m,
-                        holes=holes)
-    t2 = time.perf_counter()
-    paths = NetworkPaths.compute(net)
-    t3 = time.perf_counter()
-    return FieldModel(frame=frame, source=field.path, working_width_m=working_width_m,
-                      turning_radius_m=turning_radius_m, plots=plots, roads=roads,
-                      points_xy=points_xy, points_lonlat=list(points_lonlat), depot_index=depot_index,
-                      network=net, paths=paths,
-                      timings_s={"geometry": t1 - t0, "network": t2 - t1, "shortest_paths": t3 - t2})
+    return pieces, piece_plot, np.concatenate(ends), np.concatenate(line_piece)
 
 
 def _clip_roads(roads, plots, path) -> list:
@@ -190,8 +249,12 @@ def _clip_roads(roads, plots, path) -> list:
     for k, r in enumerate(roads):
         crossing = [p.id for p in plots for piece in p.pieces if r.crosses(piece) or r.within(piece)]
         if crossing:
-            log.warning("%s: road %d crosses the working area of plot %s; only its parts outside "
-                        "working areas are used", path, k + 1, ", ".join(sorted(set(crossing))))
+            log.warning(
+                "%s: road %d crosses the working area of plot %s; only its parts outside working areas are used",
+                path,
+                k + 1,
+                ", ".join(sorted(set(crossing))),
+            )
             outside = r.difference(shapely.union_all([piece for p in plots for piece in p.pieces]))
             out.extend(g for g in shapely.get_parts(shapely.line_merge(outside)) if g.length > 0.5)
         else:
@@ -212,19 +275,38 @@ def _check_points(points_xy, points_lonlat, plots, labels, tolerance_m) -> None:
         lon, lat = points_lonlat[q]
         dist = every.distance(pt)
         if dist > MAX_POINT_DISTANCE_M:
-            raise InputError(f"{what} at [{lon:.6f}, {lat:.6f}] is {dist / 1000:,.0f} km from the nearest plot",
-                             path=path, fix="check it is [lon, lat] (longitude first) and belongs to this farm")
+            raise InputError(
+                f"{what} at [{lon:.6f}, {lat:.6f}] is {dist / 1000:,.0f} km from the nearest plot",
+                path=path,
+                fix="check it is [lon, lat] (longitude first) and belongs to this farm",
+            )
         for p in plots:
             if any(piece.buffer(-tolerance_m).contains(pt) for piece in p.pieces):
-                raise InputError(f"{what} at [{lon:.6f}, {lat:.6f}] lies inside the working area of plot {p.id}",
-                                 path=path, fix="move it to the yard, a road or a headland")
+                raise InputError(
+                    f"{what} at [{lon:.6f}, {lat:.6f}] lies inside the working area of plot {p.id}",
+                    path=path,
+                    fix="move it to the yard, a road or a headland",
+                )
 
 
 def _report_extent(frame, plots, lon0, lat0, path) -> None:
     xmin, ymin, xmax, ymax = shapely.union_all([p.polygon for p in plots]).bounds
     span = max(xmax - xmin, ymax - ymin)
-    log.info("%s: %d plot(s) around %.4f°%s %.4f°%s, %s, spanning %.1f km", path, len(plots), abs(lat0),
-             "N" if lat0 >= 0 else "S", abs(lon0), "E" if lon0 >= 0 else "W", frame.epsg, span / 1000)
+    log.info(
+        "%s: %d plot(s) around %.4f°%s %.4f°%s, %s, spanning %.1f km",
+        path,
+        len(plots),
+        abs(lat0),
+        "N" if lat0 >= 0 else "S",
+        abs(lon0),
+        "E" if lon0 >= 0 else "W",
+        frame.epsg,
+        span / 1000,
+    )
     if span > WIDE_FARM_M:
-        log.warning("%s: the plots span %.0f km; they are planned as one farm, with travel between them "
-                    "on the network (straight lines around the fields when no roads are given)", path, span / 1000)
+        log.warning(
+            "%s: the plots span %.0f km; they are planned as one farm, with travel between them "
+            "on the network (straight lines around the fields when no roads are given)",
+            path,
+            span / 1000,
+        )

@@ -80,11 +80,16 @@ def _split(net: Network, e: int, offset_m: float, foot: np.ndarray, node: int | 
         return np.concatenate([arr[keep], np.asarray([x, y], dtype=arr.dtype)])
 
     net2 = replace(
-        net, node_xy=np.vstack([net.node_xy, foot[None]]) if node is None else net.node_xy,
-        edge_u=cat(net.edge_u, u, q), edge_v=cat(net.edge_v, q, v),
+        net,
+        node_xy=np.vstack([net.node_xy, foot[None]]) if node is None else net.node_xy,
+        edge_u=cat(net.edge_u, u, q),
+        edge_v=cat(net.edge_v, q, v),
         edge_length_m=cat(net.edge_length_m, offset_m, length - offset_m),
         edge_kind=cat(net.edge_kind, net.edge_kind[e], net.edge_kind[e]),
-        edge_chain=cat(net.edge_chain, c, c), edge_s0=cat(net.edge_s0, s0, sq), edge_s1=cat(net.edge_s1, sq, s1))
+        edge_chain=cat(net.edge_chain, c, c),
+        edge_s0=cat(net.edge_s0, s0, sq),
+        edge_s1=cat(net.edge_s1, sq, s1),
+    )
     return net2, q
 
 
@@ -93,11 +98,16 @@ def _connect(net: Network, xy: np.ndarray, q: int) -> tuple[Network, int]:
     p = net.n_nodes
     length = float(np.linalg.norm(net.node_xy[q] - xy))
     return replace(
-        net, node_xy=np.vstack([net.node_xy, xy[None]]),
-        edge_u=np.append(net.edge_u, p), edge_v=np.append(net.edge_v, q),
+        net,
+        node_xy=np.vstack([net.node_xy, xy[None]]),
+        edge_u=np.append(net.edge_u, p),
+        edge_v=np.append(net.edge_v, q),
         edge_length_m=np.append(net.edge_length_m, length),
-        edge_kind=np.append(net.edge_kind, np.int8(EDGE_STRAIGHT)), edge_chain=np.append(net.edge_chain, -1),
-        edge_s0=np.append(net.edge_s0, 0.0), edge_s1=np.append(net.edge_s1, 0.0)), p
+        edge_kind=np.append(net.edge_kind, np.int8(EDGE_STRAIGHT)),
+        edge_chain=np.append(net.edge_chain, -1),
+        edge_s0=np.append(net.edge_s0, 0.0),
+        edge_s1=np.append(net.edge_s1, 0.0),
+    ), p
 
 
 def join_point(net: Network, xy, blocker: Blocker, what: str = "a point") -> tuple[Network, int, float]:
@@ -116,13 +126,13 @@ def join_point(net: Network, xy, blocker: Blocker, what: str = "a point") -> tup
     on = on or [c for c in cands if c[0] <= ON_EDGE_M]  # a corridor only for a vehicle on it
     if on:
         q = None
-        for d, e, o, f in sorted(on, key=lambda c: -c[1]):  # highest id first: the others keep theirs
+        for _d, e, o, f in sorted(on, key=lambda c: -c[1]):  # highest id first: the others keep theirs
             net, q = _split(net, e, o, f, q)
         return replace(net, point_node=np.append(net.point_node, q)), q, 0.0
     # nearest first; at equal distance an edge outside the fields before a corridor (a working line)
     cands.sort(key=lambda c: (c[0], bool(corridor[c[1]])))
     chosen, connector = None, True
-    for d, e, o, f in cands[:MAX_TRIES]:
+    for _d, e, o, f in cands[:MAX_TRIES]:
         if corridor[e]:
             continue  # a working line is a corridor only for a vehicle already on it
         if not blocker.blocked(xy[None], f[None])[0]:
@@ -131,8 +141,14 @@ def join_point(net: Network, xy, blocker: Blocker, what: str = "a point") -> tup
     if chosen is None:
         d, e, o, f = next(c for c in cands if not corridor[c[1]])
         chosen = (e, o, f)
-        log.warning("%s at (%.1f, %.1f) lies inside a working area or obstacle; it drives straight out to "
-                    "the nearest network point (%.0f m)", what, xy[0], xy[1], d)
+        log.warning(
+            "%s at (%.1f, %.1f) lies inside a working area or obstacle; it drives straight out to "
+            "the nearest network point (%.0f m)",
+            what,
+            xy[0],
+            xy[1],
+            d,
+        )
     e, o, f = chosen
     net, q = _split(net, e, o, f)
     length = 0.0

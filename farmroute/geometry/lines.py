@@ -71,8 +71,13 @@ FINAL_PASS_MIN_STRIP = 0.02  # × width: a narrower uncovered strip gets no extr
 MAX_SWEEPS = 20_000
 
 
-def sweep(pieces: list[Polygon], bearing_deg: float, width_m: float, min_length_m: float,
-          final_pass_min_strip: float = FINAL_PASS_MIN_STRIP) -> SweepLines:
+def sweep(
+    pieces: list[Polygon],
+    bearing_deg: float,
+    width_m: float,
+    min_length_m: float,
+    final_pass_min_strip: float = FINAL_PASS_MIN_STRIP,
+) -> SweepLines:
     """Cut the working-area pieces into lines along ``bearing_deg`` spaced ``width_m``.
 
     When the strip left after the last whole pass is wider than ``final_pass_min_strip`` × w,
@@ -139,8 +144,9 @@ def _segments(geom) -> list:
     return list(shapely.get_parts(merged))
 
 
-def best_direction(pieces: list[Polygon], width_m: float, min_length_m: float,
-                   step_deg: float = 1.0, refine: int = 6) -> SweepLines:
+def best_direction(
+    pieces: list[Polygon], width_m: float, min_length_m: float, step_deg: float = 1.0, refine: int = 6
+) -> SweepLines:
     """Direction with the fewest lines: estimate over all bearings, count the best few exactly.
 
     Candidates are the best local minima of the crossing estimate and the bearings of the
@@ -161,8 +167,11 @@ def best_direction(pieces: list[Polygon], width_m: float, min_length_m: float,
     tried = [sweep(pieces, b, width_m, min_length_m) for b in dict.fromkeys(round(c, 6) for c in cands)]
     reference = sum(p.area for p in pieces) / width_m
     least = min(t.dropped_length_m for t in tried)
-    fair = [(t.count == 0, t.count, t.dropped_length_m, t.bearing_deg, k) for k, t in enumerate(tried)
-            if t.dropped_length_m <= least + 0.02 * reference]
+    fair = [
+        (t.count == 0, t.count, t.dropped_length_m, t.bearing_deg, k)
+        for k, t in enumerate(tried)
+        if t.dropped_length_m <= least + 0.02 * reference
+    ]
     return tried[min(fair)[4]]
 
 

@@ -102,23 +102,37 @@ class _Builder:
         pos, nodes = np.asarray(pos)[order], np.asarray(nodes)[order]
         for k in range(len(nodes) - 1):
             if nodes[k] != nodes[k + 1]:
-                self.edges.append((int(nodes[k]), int(nodes[k + 1]), float(pos[k + 1] - pos[k]),
-                                   EDGE_CHAIN, c, float(pos[k]), float(pos[k + 1])))
+                self.edges.append(
+                    (
+                        int(nodes[k]),
+                        int(nodes[k + 1]),
+                        float(pos[k + 1] - pos[k]),
+                        EDGE_CHAIN,
+                        c,
+                        float(pos[k]),
+                        float(pos[k + 1]),
+                    )
+                )
         if closed and len(nodes) > 1 and nodes[-1] != nodes[0]:
             gap = geom.length - pos[-1] + pos[0]
-            self.edges.append((int(nodes[-1]), int(nodes[0]), float(gap), EDGE_CHAIN, c,
-                               float(pos[-1]), float(pos[0])))
+            self.edges.append((int(nodes[-1]), int(nodes[0]), float(gap), EDGE_CHAIN, c, float(pos[-1]), float(pos[0])))
 
     def build(self, entrance_node, point_node, mode) -> Network:
         e = np.array(self.edges, dtype=float).reshape(-1, 7)
         return Network(
             node_xy=np.asarray(self.node_xy, dtype=float).reshape(-1, 2),
-            edge_u=e[:, 0].astype(np.int64), edge_v=e[:, 1].astype(np.int64),
-            edge_length_m=e[:, 2], edge_kind=e[:, 3].astype(np.int8),
-            edge_chain=e[:, 4].astype(np.int64), edge_s0=e[:, 5], edge_s1=e[:, 6],
-            chains=self.chains, chain_closed=self.chain_closed,
+            edge_u=e[:, 0].astype(np.int64),
+            edge_v=e[:, 1].astype(np.int64),
+            edge_length_m=e[:, 2],
+            edge_kind=e[:, 3].astype(np.int8),
+            edge_chain=e[:, 4].astype(np.int64),
+            edge_s0=e[:, 5],
+            edge_s1=e[:, 6],
+            chains=self.chains,
+            chain_closed=self.chain_closed,
             entrance_node=np.asarray(entrance_node, dtype=np.int64).reshape(-1, 2),
-            point_node=np.asarray(point_node, dtype=np.int64), mode=mode,
+            point_node=np.asarray(point_node, dtype=np.int64),
+            mode=mode,
         )
 
 
@@ -175,10 +189,19 @@ def _ring_of(points: np.ndarray, rings: list[LineString]) -> tuple[np.ndarray, n
     return which, pos
 
 
-def build_network(pieces: list[Polygon], piece_plot: list[int], plot_polygons: list[Polygon],
-                  plot_headland_m: list[float], ends_xy: np.ndarray, line_piece: np.ndarray,
-                  points_xy: np.ndarray, roads: list[LineString], tolerance_m: float = 0.5,
-                  road_snap_m: float = 25.0, holes: list[Polygon] = ()) -> Network:
+def build_network(
+    pieces: list[Polygon],
+    piece_plot: list[int],
+    plot_polygons: list[Polygon],
+    plot_headland_m: list[float],
+    ends_xy: np.ndarray,
+    line_piece: np.ndarray,
+    points_xy: np.ndarray,
+    roads: list[LineString],
+    tolerance_m: float = 0.5,
+    road_snap_m: float = 25.0,
+    holes: list[Polygon] = (),
+) -> Network:
     """Build the drivable network.
 
     ``ends_xy`` (N, 2, 2) are the line entrances, ``line_piece`` the working-area piece of each
@@ -205,8 +228,9 @@ def build_network(pieces: list[Polygon], piece_plot: list[int], plot_polygons: l
             nodes, at = flat_nodes[m][sel], pos[sel]
             if not roads:
                 cpos = _convex_positions(ring, tolerance_m)
-                corner_nodes = b.add_nodes(np.asarray(shapely.get_coordinates(
-                    shapely.line_interpolate_point(ring, cpos))).reshape(-1, 2))
+                corner_nodes = b.add_nodes(
+                    np.asarray(shapely.get_coordinates(shapely.line_interpolate_point(ring, cpos))).reshape(-1, 2)
+                )
                 free_nodes.append(corner_nodes)
                 free_normals.append(np.full((len(corner_nodes), 2), np.nan))
                 nodes, at = np.concatenate([nodes, corner_nodes]), np.concatenate([at, cpos])
@@ -216,8 +240,22 @@ def build_network(pieces: list[Polygon], piece_plot: list[int], plot_polygons: l
             b.add_chain(ring, True, at, nodes)
 
     if roads:
-        _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, line_piece,
-                   entrance_node, point_node, points_xy, roads, blocker, road_snap_m, tolerance_m)
+        _add_roads(
+            b,
+            pieces,
+            piece_plot,
+            plot_polygons,
+            plot_headland_m,
+            ends_xy,
+            line_piece,
+            entrance_node,
+            point_node,
+            points_xy,
+            roads,
+            blocker,
+            road_snap_m,
+            tolerance_m,
+        )
         mode = "roads"
     else:
         for hole in holes:  # drive round an obstacle by its corners
@@ -266,9 +304,59 @@ def _add_visibility(b: _Builder, nodes: np.ndarray, normals: np.ndarray, blocker
         b.add_straight(int(a), int(c), kind=EDGE_VISIBILITY)
 
 
-def _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, line_piece,
-               entrance_node, point_node, points_xy, roads, blocker, road_snap_m, tolerance_m):
-    # headland centre-line rings per plot
+@dataclass
+class _Rings:
+    """Headland centre-line rings, the plot of each, and the (position, node) pairs on each."""
+
+    rings: list[LineString]
+    plot: list[int]
+    nodes: list[list]
+
+
+@dataclass
+class _Roads:
+    """Road chains (noded, merged), the (position, node) pairs on each, and their end nodes by
+    rounded coordinates."""
+
+    chains: list
+    nodes: list[list]
+    key_node: dict[tuple, int]
+
+
+def _add_roads(
+    b,
+    pieces,
+    piece_plot,
+    plot_polygons,
+    plot_headland_m,
+    ends_xy,
+    line_piece,
+    entrance_node,
+    point_node,
+    points_xy,
+    roads,
+    blocker,
+    road_snap_m,
+    tolerance_m,
+):
+    rings = _headland_rings(plot_polygons, plot_headland_m)
+    _connect_entrances(b, rings, piece_plot, line_piece, ends_xy, entrance_node, blocker)
+    rd = _road_chains(b, roads)
+    _connect_rings_to_roads(b, rings, rd, plot_headland_m, blocker, road_snap_m, tolerance_m)
+    _connect_road_ends(b, rings, rd, plot_headland_m, blocker, road_snap_m)
+    _connect_points(b, rings, rd, points_xy, point_node)
+    for c, g in enumerate(rd.chains):
+        if rd.nodes[c]:
+            s, nds = zip(*rd.nodes[c])
+            b.add_chain(g, False, np.asarray(s), np.asarray(nds))
+    for r, ring in enumerate(rings.rings):
+        if rings.nodes[r]:
+            s, nds = zip(*rings.nodes[r])
+            b.add_chain(ring, True, np.asarray(s), np.asarray(nds))
+
+
+def _headland_rings(plot_polygons, plot_headland_m) -> _Rings:
+    """Headland centre-line rings per plot."""
     head_rings: list[LineString] = []
     ring_plot: list[int] = []
     for p, (poly, h) in enumerate(zip(plot_polygons, plot_headland_m)):
@@ -278,10 +366,12 @@ def _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, l
                 for r in oriented_rings(part):
                     head_rings.append(r)
                     ring_plot.append(p)
-    ring_plot_arr = np.asarray(ring_plot)
-    ring_nodes: list[list] = [[] for _ in head_rings]  # (pos, node)
+    return _Rings(head_rings, ring_plot, [[] for _ in head_rings])
 
-    # entrances -> their plot's nearest headland ring, straight across the headland
+
+def _connect_entrances(b, rings: _Rings, piece_plot, line_piece, ends_xy, entrance_node, blocker) -> None:
+    """Entrances -> their plot's nearest headland ring, straight across the headland."""
+    head_rings, ring_plot_arr = rings.rings, np.asarray(rings.plot)
     line_plot = np.asarray(piece_plot)[line_piece]
     for p in np.unique(line_plot):
         rids = np.flatnonzero(ring_plot_arr == p)
@@ -291,15 +381,18 @@ def _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, l
         pts = ends_xy[lines_p].reshape(-1, 2)
         which, pos = _ring_of(pts, [head_rings[r] for r in rids])
         foot = shapely.get_coordinates(
-            [shapely.line_interpolate_point(head_rings[rids[w]], s) for w, s in zip(which, pos)])
+            [shapely.line_interpolate_point(head_rings[rids[w]], s) for w, s in zip(which, pos)]
+        )
         ok = ~blocker.blocked(pts, foot)
         feet = b.add_nodes(foot)
         for q in np.flatnonzero(ok):
             line, ent = divmod(q, 2)
-            ring_nodes[rids[which[q]]].append((pos[q], feet[q]))
+            rings.nodes[rids[which[q]]].append((pos[q], feet[q]))
             b.add_straight(int(entrance_node[lines_p[line], ent]), int(feet[q]))
 
-    # roads: noded where they cross, merged between junctions
+
+def _road_chains(b, roads) -> _Roads:
+    """Roads: noded where they cross, merged between junctions; a node at each chain end."""
     noded = shapely.line_merge(shapely.node(MultiLineString([r for r in roads])))
     road_chains = [g for g in shapely.get_parts(noded) if g.length > 0]
     key_node: dict[tuple, int] = {}
@@ -310,14 +403,19 @@ def _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, l
             if key not in key_node:
                 key_node[key] = int(b.add_nodes(xy)[0])
             road_nodes[c].append((s, key_node[key]))
-    road_tree = shapely.STRtree(road_chains)
+    return _Roads(road_chains, road_nodes, key_node)
 
-    # ring <-> road connectors: from ring corners and entrance feet to the nearest road
-    for r, ring in enumerate(head_rings):
-        h = plot_headland_m[ring_plot[r]]
+
+def _connect_rings_to_roads(b, rings: _Rings, rd: _Roads, plot_headland_m, blocker, road_snap_m, tolerance_m) -> None:
+    """Ring <-> road connectors: from ring corners and entrance feet to the nearest road."""
+    road_chains = rd.chains
+    road_tree = shapely.STRtree(road_chains)
+    for r, ring in enumerate(rings.rings):
+        h = plot_headland_m[rings.plot[r]]
         corners = np.asarray(shapely.simplify(ring, tolerance_m).coords)[:-1]
-        cand_pos = np.concatenate([shapely.line_locate_point(ring, shapely.points(corners)),
-                                   np.array([s for s, _ in ring_nodes[r]])])
+        cand_pos = np.concatenate(
+            [shapely.line_locate_point(ring, shapely.points(corners)), np.array([s for s, _ in rings.nodes[r]])]
+        )
         cand_xy = shapely.get_coordinates(shapely.line_interpolate_point(ring, cand_pos))
         idx, dist = road_tree.query_nearest(shapely.points(cand_xy), return_distance=True, all_matches=False)
         pt_i, road_i = idx
@@ -325,52 +423,49 @@ def _add_roads(b, pieces, piece_plot, plot_polygons, plot_headland_m, ends_xy, l
         pt_i, road_i = pt_i[near], road_i[near]
         if len(pt_i) == 0:
             continue
-        rs = np.array([shapely.line_locate_point(road_chains[c], shapely.Point(cand_xy[q]))
-                       for q, c in zip(pt_i, road_i)])
-        rxy = shapely.get_coordinates([shapely.line_interpolate_point(road_chains[c], s)
-                                       for c, s in zip(road_i, rs)])
+        rs = np.array(
+            [shapely.line_locate_point(road_chains[c], shapely.Point(cand_xy[q])) for q, c in zip(pt_i, road_i)]
+        )
+        rxy = shapely.get_coordinates([shapely.line_interpolate_point(road_chains[c], s) for c, s in zip(road_i, rs)])
         ok = ~blocker.blocked(cand_xy[pt_i], rxy)
         ring_side = b.add_nodes(cand_xy[pt_i])
         road_side = b.add_nodes(rxy)
         for q in np.flatnonzero(ok):
-            ring_nodes[r].append((cand_pos[pt_i[q]], ring_side[q]))
-            road_nodes[road_i[q]].append((rs[q], road_side[q]))
+            rings.nodes[r].append((cand_pos[pt_i[q]], ring_side[q]))
+            rd.nodes[road_i[q]].append((rs[q], road_side[q]))
             b.add_straight(int(ring_side[q]), int(road_side[q]))
 
-    # road ends near a headland ring (a track leading to a field gate)
-    if head_rings:
-        ring_tree = shapely.STRtree(head_rings)
-        for c, g in enumerate(road_chains):
-            for s, xy in ((0.0, g.coords[0]), (g.length, g.coords[-1])):
-                r, dist = ring_tree.query_nearest(shapely.Point(xy), return_distance=True, all_matches=False)
-                r, dist = int(r[0]), float(dist[0])
-                if dist > plot_headland_m[ring_plot[r]] / 2.0 + road_snap_m:
-                    continue
-                rp = shapely.line_locate_point(head_rings[r], shapely.Point(xy))
-                foot = shapely.get_coordinates(shapely.line_interpolate_point(head_rings[r], rp))
-                if blocker.blocked(np.asarray([xy]), foot)[0]:
-                    continue
-                fn = int(b.add_nodes(foot)[0])
-                ring_nodes[r].append((rp, fn))
-                end_node = key_node[(round(xy[0], 2), round(xy[1], 2))]
-                b.add_straight(end_node, fn)
 
-    # depot / start / end points onto the nearest road or headland ring
-    targets = road_chains + head_rings
+def _connect_road_ends(b, rings: _Rings, rd: _Roads, plot_headland_m, blocker, road_snap_m) -> None:
+    """Road ends near a headland ring (a track leading to a field gate)."""
+    head_rings = rings.rings
+    if not head_rings:
+        return
+    ring_tree = shapely.STRtree(head_rings)
+    for _c, g in enumerate(rd.chains):
+        for _s, xy in ((0.0, g.coords[0]), (g.length, g.coords[-1])):
+            r, dist = ring_tree.query_nearest(shapely.Point(xy), return_distance=True, all_matches=False)
+            r, dist = int(r[0]), float(dist[0])
+            if dist > plot_headland_m[rings.plot[r]] / 2.0 + road_snap_m:
+                continue
+            rp = shapely.line_locate_point(head_rings[r], shapely.Point(xy))
+            foot = shapely.get_coordinates(shapely.line_interpolate_point(head_rings[r], rp))
+            if blocker.blocked(np.asarray([xy]), foot)[0]:
+                continue
+            fn = int(b.add_nodes(foot)[0])
+            rings.nodes[r].append((rp, fn))
+            end_node = rd.key_node[(round(xy[0], 2), round(xy[1], 2))]
+            b.add_straight(end_node, fn)
+
+
+def _connect_points(b, rings: _Rings, rd: _Roads, points_xy, point_node) -> None:
+    """Depot / start / end points onto the nearest road or headland ring."""
+    targets = rd.chains + rings.rings
     t_tree = shapely.STRtree(targets)
     for q, xy in enumerate(points_xy):
         t = int(t_tree.query_nearest(shapely.Point(xy), all_matches=False)[0])
         s = shapely.line_locate_point(targets[t], shapely.Point(xy))
         foot = shapely.get_coordinates(shapely.line_interpolate_point(targets[t], s))
         fn = int(b.add_nodes(foot)[0])
-        (road_nodes[t] if t < len(road_chains) else ring_nodes[t - len(road_chains)]).append((s, fn))
+        (rd.nodes[t] if t < len(rd.chains) else rings.nodes[t - len(rd.chains)]).append((s, fn))
         b.add_straight(int(point_node[q]), fn)
-
-    for c, g in enumerate(road_chains):
-        if road_nodes[c]:
-            s, nds = zip(*road_nodes[c])
-            b.add_chain(g, False, np.asarray(s), np.asarray(nds))
-    for r, ring in enumerate(head_rings):
-        if ring_nodes[r]:
-            s, nds = zip(*ring_nodes[r])
-            b.add_chain(ring, True, np.asarray(s), np.asarray(nds))

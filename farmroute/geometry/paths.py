@@ -30,8 +30,7 @@ def _graph(net: Network, with_corridors: bool):
     a, c, w, ids = a[first], c[first], w[first], ids[first]
     w = np.maximum(w, 1e-9)  # zero-length edges must stay edges
     n = net.n_nodes
-    g = coo_matrix((np.concatenate([w, w]), (np.concatenate([a, c]), np.concatenate([c, a]))),
-                   shape=(n, n)).tocsr()
+    g = coo_matrix((np.concatenate([w, w]), (np.concatenate([a, c]), np.concatenate([c, a]))), shape=(n, n)).tocsr()
     edge_of = {(int(x), int(y)): int(e) for x, y, e in zip(a, c, ids)}
     return g, edge_of
 
@@ -54,7 +53,7 @@ class NetworkPaths:
     edge_of1: dict
 
     @classmethod
-    def compute(cls, net: Network) -> "NetworkPaths":
+    def compute(cls, net: Network) -> NetworkPaths:
         sources = np.unique(np.concatenate([net.entrance_node.reshape(-1), net.point_node]))
         g0, e0 = _graph(net, False)
         dist0, pred0 = dijkstra(g0, directed=False, indices=sources, return_predecessors=True)
@@ -69,8 +68,20 @@ class NetworkPaths:
         else:
             dist1 = np.zeros((0, net.n_nodes))
             pred1 = np.zeros((0, net.n_nodes), dtype=np.int32)
-        return cls(net, sources, {int(s): k for k, s in enumerate(sources)}, dist0, pred0, comp, main,
-                   dist1, pred1, {int(s): k for k, s in enumerate(outside)}, e0, e1)
+        return cls(
+            net,
+            sources,
+            {int(s): k for k, s in enumerate(sources)},
+            dist0,
+            pred0,
+            comp,
+            main,
+            dist1,
+            pred1,
+            {int(s): k for k, s in enumerate(outside)},
+            e0,
+            e1,
+        )
 
     def distances(self, a_nodes: np.ndarray, b_nodes: np.ndarray) -> np.ndarray:
         """Matrix (len(a), len(b)) of shortest distances between source nodes."""
@@ -160,8 +171,14 @@ def turn_length_m(spacing_m: np.ndarray, radius_m: float) -> np.ndarray:
     return np.where(d >= 2 * r, pi_turn, omega)
 
 
-def distance_tables(paths: NetworkPaths, line_plot: np.ndarray, line_offset_m: np.ndarray,
-                    start_node: np.ndarray, end_node: np.ndarray, turning_radius_m: float):
+def distance_tables(
+    paths: NetworkPaths,
+    line_plot: np.ndarray,
+    line_offset_m: np.ndarray,
+    start_node: np.ndarray,
+    end_node: np.ndarray,
+    turning_radius_m: float,
+):
     """D (N,N,2,2), O (M,N,2), E (M,N,2) in metres, with the turning correction on D."""
     ent = paths.net.entrance_node  # (N, 2)
     n = len(ent)

@@ -21,12 +21,12 @@ class FarmFrame:
     to_lonlat: Transformer
 
     @classmethod
-    def for_lonlat(cls, lon: float, lat: float) -> "FarmFrame":
+    def for_lonlat(cls, lon: float, lat: float) -> FarmFrame:
         """The UTM zone of (lon, lat) from PROJ's database (Norway/Svalbard exceptions included)."""
         return _frame_for_epsg(_utm_epsg(round(lon, 3), round(lat, 3)))
 
     @classmethod
-    def for_crs(cls, crs: str) -> "FarmFrame":
+    def for_crs(cls, crs: str) -> FarmFrame:
         """The frame of a CRS written as ``EPSG:xxxxx`` (a task graph's ``crs``)."""
         return _frame_for_epsg(int(str(crs).split(":")[-1]))
 
@@ -73,5 +73,8 @@ def _utm_epsg(lon: float, lat: float) -> int:
 @lru_cache(maxsize=64)
 def _frame_for_epsg(code: int) -> FarmFrame:
     crs = CRS.from_epsg(code)
-    return FarmFrame(crs=crs, to_utm=Transformer.from_crs(4326, crs, always_xy=True),
-                     to_lonlat=Transformer.from_crs(crs, 4326, always_xy=True))
+    return FarmFrame(
+        crs=crs,
+        to_utm=Transformer.from_crs(4326, crs, always_xy=True),
+        to_lonlat=Transformer.from_crs(crs, 4326, always_xy=True),
+    )

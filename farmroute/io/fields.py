@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -59,8 +59,12 @@ def _legacy_crs(doc: dict, path: Path) -> CRS | None:
         name = crs["properties"]["name"]
         return CRS.from_user_input(name)
     except Exception:
-        raise InputError(f"the 'crs' member {crs!r} is not understood", path=path, item="crs",
-                         fix="remove it (RFC 7946 GeoJSON is WGS84 lon/lat) or name an EPSG code") from None
+        raise InputError(
+            f"the 'crs' member {crs!r} is not understood",
+            path=path,
+            item="crs",
+            fix="remove it (RFC 7946 GeoJSON is WGS84 lon/lat) or name an EPSG code",
+        ) from None
 
 
 def _number(props: dict, key: str, where: str, path: Path, positive: bool) -> float | None:
@@ -69,14 +73,23 @@ def _number(props: dict, key: str, where: str, path: Path, positive: bool) -> fl
     try:
         val = float(props[key])
     except (TypeError, ValueError):
-        raise InputError(f"property {key}={props[key]!r} is not a number", path=path, item=where,
-                         fix=f"give {key} in {'metres' if key.endswith('_m') else 'degrees'}") from None
+        raise InputError(
+            f"property {key}={props[key]!r} is not a number",
+            path=path,
+            item=where,
+            fix=f"give {key} in {'metres' if key.endswith('_m') else 'degrees'}",
+        ) from None
     if not math.isfinite(val):
-        raise InputError(f"property {key}={props[key]!r} is not a finite number", path=path, item=where,
-                         fix=f"give a number or remove {key}")
+        raise InputError(
+            f"property {key}={props[key]!r} is not a finite number",
+            path=path,
+            item=where,
+            fix=f"give a number or remove {key}",
+        )
     if positive and val <= 0:
-        raise InputError(f"property {key}={val} must be > 0", path=path, item=where,
-                         fix=f"give a positive {key} or remove it")
+        raise InputError(
+            f"property {key}={val} must be > 0", path=path, item=where, fix=f"give a positive {key} or remove it"
+        )
     return val
 
 
@@ -84,24 +97,33 @@ def _read_geojson(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise InputError(f"cannot read the field file ({exc.strerror})", path=path,
-                         fix="check the path") from None
+        raise InputError(f"cannot read the field file ({exc.strerror})", path=path, fix="check the path") from None
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"not JSON ({exc.msg} at line {exc.lineno})", path=path,
-                         fix="give a GeoJSON FeatureCollection (or KML/KMZ, zipped shapefile, GeoPackage)") from None
+        raise InputError(
+            f"not JSON ({exc.msg} at line {exc.lineno})",
+            path=path,
+            fix="give a GeoJSON FeatureCollection (or KML/KMZ, zipped shapefile, GeoPackage)",
+        ) from None
     if not isinstance(doc, dict) or doc.get("type") not in ("FeatureCollection", "Feature"):
-        raise InputError("JSON but not GeoJSON: expected a FeatureCollection", path=path,
-                         fix='the top level must be {"type": "FeatureCollection", "features": [...]}')
+        raise InputError(
+            "JSON but not GeoJSON: expected a FeatureCollection",
+            path=path,
+            fix='the top level must be {"type": "FeatureCollection", "features": [...]}',
+        )
     feats = doc.get("features") if doc["type"] == "FeatureCollection" else [doc]
     if not isinstance(feats, list):
         raise InputError("'features' is missing or not a list", path=path, fix="give a list of GeoJSON features")
     out = []
     for i, f in enumerate(feats):
         if not isinstance(f, dict) or not isinstance(f.get("properties") or {}, dict):
-            raise InputError("is not a GeoJSON Feature (an object with 'geometry' and 'properties')",
-                             path=path, item=f"feature {i}", fix="correct or remove it")
+            raise InputError(
+                "is not a GeoJSON Feature (an object with 'geometry' and 'properties')",
+                path=path,
+                item=f"feature {i}",
+                fix="correct or remove it",
+            )
         props = f.get("properties") or {}
         geom = f.get("geometry")
         if geom is None:
@@ -110,8 +132,9 @@ def _read_geojson(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
         try:
             g = shape(geom)
         except Exception as exc:
-            raise InputError(f"geometry is malformed ({exc})", path=path, item=f"feature {i}",
-                             fix="correct its coordinates") from None
+            raise InputError(
+                f"geometry is malformed ({exc})", path=path, item=f"feature {i}", fix="correct its coordinates"
+            ) from None
         out.append((g, props))
     return out, _legacy_crs(doc, path)
 
@@ -130,8 +153,9 @@ def _read_ogr(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
         except zipfile.BadZipFile:
             kml = None
         if kml is None:
-            raise InputError("not a KMZ file (a zip with a .kml inside)", path=path,
-                             fix="export the boundaries again as KMZ or KML")
+            raise InputError(
+                "not a KMZ file (a zip with a .kml inside)", path=path, fix="export the boundaries again as KMZ or KML"
+            )
         target = f"/vsizip/{path}/{kml}"
     try:
         if path.suffix.lower() in (".kml", ".kmz"):
@@ -145,8 +169,11 @@ def _read_ogr(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
         else:
             gdf = gpd.read_file(target)
     except Exception as exc:
-        raise InputError(f"cannot read as a vector file ({exc})", path=path,
-                         fix="give GeoJSON, KML/KMZ, a zipped shapefile or a GeoPackage") from None
+        raise InputError(
+            f"cannot read as a vector file ({exc})",
+            path=path,
+            fix="give GeoJSON, KML/KMZ, a zipped shapefile or a GeoPackage",
+        ) from None
     crs = gdf.crs
     records = []
     cols = [c for c in gdf.columns if c != "geometry"]
@@ -172,95 +199,159 @@ def read_field_file(path: str | Path, source_crs: str | None = None) -> FieldInp
     path = Path(path)
     if not path.exists():
         raise InputError("no such file", path=path, fix="check the path")
-    from farmroute.io.isoxml_fields import is_isoxml_zip, read_isoxml
-
-    suffix = path.suffix.lower()
-    if suffix == ".xml" or path.is_dir() or (suffix == ".zip" and is_isoxml_zip(path)):
-        records, crs = read_isoxml(path), None
-    elif suffix in OGR_SUFFIXES:
-        records, crs = _read_ogr(path)
-    else:
-        records, crs = _read_geojson(path)
+    records, crs = _read_records(path)
     if source_crs:
-        try:
-            given = CRS.from_user_input(source_crs)
-        except Exception:
-            raise InputError(f"--crs {source_crs!r} is not a CRS", path=path,
-                             fix="name an EPSG code such as EPSG:25832") from None
-        if crs is not None and not crs.equals(given):
-            raise InputError(f"the file declares its CRS ({crs.to_string()}); --crs {source_crs} disagrees",
-                             path=path, fix="leave --crs out")
-        geoms = [g for g, _ in records if g is not None and not g.is_empty]
-        if given.is_projected and geoms and not any(_looks_projected(g) for g in geoms):
-            raise InputError(f"the coordinates look like WGS84 lon/lat, not {source_crs} metres", path=path,
-                             item="--crs", fix="leave --crs out; it is for files with projected coordinates")
-        crs = given
-
+        crs = _given_crs(records, crs, source_crs, path)
     to_wgs84 = None
     if crs is not None and not crs.equals(CRS.from_epsg(4326)) and not crs.equals(CRS("OGC:CRS84")):
         to_wgs84 = Transformer.from_crs(crs, 4326, always_xy=True)
 
-    plots: list[PlotInput] = []
-    roads: list[LineString] = []
-    depots: list[tuple[float, float]] = []
-    used_ids: set[str] = set()
-    ignored: dict[str, list[str]] = {}  # why -> features (one warning per reason, not per feature)
+    found = _Found()
     for i, (geom, props) in enumerate(records):
         if geom is None or geom.is_empty:
-            ignored.setdefault("without geometry", []).append(f"feature {i}")
+            found.ignore("without geometry", f"feature {i}")
             continue
-        geom = shapely.force_2d(geom)
-        if to_wgs84 is not None:
-            geom = shapely.transform(
-                geom, lambda xy: np.column_stack(to_wgs84.transform(xy[:, 0], xy[:, 1])))
-        elif _looks_projected(geom):
-            raise InputError(
-                "coordinates look projected (|x| > 180 or |y| > 90) but the file declares no CRS",
-                path=path, item=f"feature {i}",
-                fix="export the file as WGS84 lon/lat, or name the source CRS with --crs EPSG:xxxx")
+        found.add(_in_wgs84(geom, to_wgs84, path, i), props, i, path)
+    for why, items in found.ignored.items():
+        log.warning(
+            "%s: %d feature(s) %s ignored (%s%s)",
+            path,
+            len(items),
+            why,
+            ", ".join(items[:3]),
+            ", …" if len(items) > 3 else "",
+        )
+    if not found.plots:
+        raise InputError(
+            "no plot polygons found",
+            path=path,
+            fix="the file needs at least one Polygon or MultiPolygon feature (a plot)",
+        )
+    if len(found.depots) > 1:
+        raise InputError(
+            f"{len(found.depots)} depot points found",
+            path=path,
+            fix="keep one Point with role 'depot' (or give per-vehicle start/end in the fleet file)",
+        )
+    return FieldInput(
+        path=str(path),
+        plots=tuple(found.plots),
+        roads=tuple(found.roads),
+        depot_lonlat=found.depots[0] if found.depots else None,
+    )
+
+
+def _read_records(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
+    """(geometry, properties) of every feature and the CRS the file declares, by file type."""
+    from farmroute.io.isoxml_fields import is_isoxml_zip, read_isoxml
+
+    suffix = path.suffix.lower()
+    if suffix == ".xml" or path.is_dir() or (suffix == ".zip" and is_isoxml_zip(path)):
+        return read_isoxml(path), None
+    if suffix in OGR_SUFFIXES:
+        return _read_ogr(path)
+    return _read_geojson(path)
+
+
+def _given_crs(records: list, crs: CRS | None, source_crs: str, path: Path) -> CRS:
+    """The CRS named by ``--crs``, checked against the file's own and against its coordinates."""
+    try:
+        given = CRS.from_user_input(source_crs)
+    except Exception:
+        raise InputError(
+            f"--crs {source_crs!r} is not a CRS", path=path, fix="name an EPSG code such as EPSG:25832"
+        ) from None
+    if crs is not None and not crs.equals(given):
+        raise InputError(
+            f"the file declares its CRS ({crs.to_string()}); --crs {source_crs} disagrees",
+            path=path,
+            fix="leave --crs out",
+        )
+    geoms = [g for g, _ in records if g is not None and not g.is_empty]
+    if given.is_projected and geoms and not any(_looks_projected(g) for g in geoms):
+        raise InputError(
+            f"the coordinates look like WGS84 lon/lat, not {source_crs} metres",
+            path=path,
+            item="--crs",
+            fix="leave --crs out; it is for files with projected coordinates",
+        )
+    return given
+
+
+def _in_wgs84(geom, to_wgs84: Transformer | None, path: Path, i: int):
+    """Feature ``i``'s geometry, 2D, in lon/lat."""
+    geom = shapely.force_2d(geom)
+    if to_wgs84 is not None:
+        return shapely.transform(geom, lambda xy: np.column_stack(to_wgs84.transform(xy[:, 0], xy[:, 1])))
+    if _looks_projected(geom):
+        raise InputError(
+            "coordinates look projected (|x| > 180 or |y| > 90) but the file declares no CRS",
+            path=path,
+            item=f"feature {i}",
+            fix="export the file as WGS84 lon/lat, or name the source CRS with --crs EPSG:xxxx",
+        )
+    return geom
+
+
+@dataclass
+class _Found:
+    """Plots, roads and depots found so far, and the features ignored (by reason)."""
+
+    plots: list[PlotInput] = field(default_factory=list)
+    roads: list[LineString] = field(default_factory=list)
+    depots: list[tuple[float, float]] = field(default_factory=list)
+    used_ids: set[str] = field(default_factory=set)
+    ignored: dict[str, list[str]] = field(default_factory=dict)  # why -> features (one warning per reason)
+
+    def ignore(self, why: str, where: str) -> None:
+        self.ignored.setdefault(why, []).append(where)
+
+    def add(self, geom, props: dict, i: int, path: Path) -> None:
+        """Feature ``i`` (geometry in lon/lat) as a plot, road or depot, or ignored."""
         role = props.get("role")
         role = "" if role is None or _isna(role) else str(role).strip().lower()
         fid = next((str(props[k]) for k in ID_KEYS if props.get(k) not in (None, "")), None)
         where = props.pop("__item__", None) or (f"feature {i}" + (f" ({fid})" if fid else ""))
         if isinstance(geom, (Polygon, MultiPolygon)):
             if role and role not in ("plot", "field"):
-                ignored.setdefault(f"polygons with role {role!r}", []).append(where)
-                continue
-            pid = fid or f"P{len(plots) + 1:02d}"
-            if pid in used_ids:
-                raise InputError(f"plot id {pid!r} is used twice", path=path, item=where,
-                                 fix="give every plot a unique field_id")
-            used_ids.add(pid)
-            swath = _number(props, "swath_angle_deg", where, path, positive=False)
-            if swath is not None and not 0.0 <= swath <= 360.0:
-                raise InputError(f"swath_angle_deg={swath:g} is not a bearing", path=path, item=where,
-                                 fix="give the working direction as a true-north bearing from 0 to 360 degrees")
-            plots.append(PlotInput(
-                id=pid, polygon=geom, feature=where,
-                swath_angle_deg=swath,
-                headland_width_m=_number(props, "headland_width_m", where, path, positive=True),
-            ))
+                self.ignore(f"polygons with role {role!r}", where)
+                return
+            self._add_plot(geom, props, fid, where, path)
         elif isinstance(geom, (LineString, MultiLineString)):
             if role != "road":
-                ignored.setdefault("lines without role 'road'", []).append(where)
-                continue
-            roads.extend(shapely.get_parts(geom).tolist())
+                self.ignore("lines without role 'road'", where)
+                return
+            self.roads.extend(shapely.get_parts(geom).tolist())
         elif isinstance(geom, Point):
             # a Point named 'depot' (e.g. a Google Earth placemark) needs no role
             if role == "depot" or (not role and (fid or "").strip().lower() == "depot"):
-                depots.append((geom.x, geom.y))
+                self.depots.append((geom.x, geom.y))
             else:
-                ignored.setdefault("points without role 'depot'", []).append(where)
+                self.ignore("points without role 'depot'", where)
         else:
-            ignored.setdefault(f"{geom.geom_type} geometries", []).append(where)
-    for why, items in ignored.items():
-        log.warning("%s: %d feature(s) %s ignored (%s%s)", path, len(items), why, ", ".join(items[:3]),
-                    ", …" if len(items) > 3 else "")
-    if not plots:
-        raise InputError("no plot polygons found", path=path,
-                         fix="the file needs at least one Polygon or MultiPolygon feature (a plot)")
-    if len(depots) > 1:
-        raise InputError(f"{len(depots)} depot points found", path=path,
-                         fix="keep one Point with role 'depot' (or give per-vehicle start/end in the fleet file)")
-    return FieldInput(path=str(path), plots=tuple(plots), roads=tuple(roads),
-                      depot_lonlat=depots[0] if depots else None)
+            self.ignore(f"{geom.geom_type} geometries", where)
+
+    def _add_plot(self, geom, props: dict, fid: str | None, where: str, path: Path) -> None:
+        pid = fid or f"P{len(self.plots) + 1:02d}"
+        if pid in self.used_ids:
+            raise InputError(
+                f"plot id {pid!r} is used twice", path=path, item=where, fix="give every plot a unique field_id"
+            )
+        self.used_ids.add(pid)
+        swath = _number(props, "swath_angle_deg", where, path, positive=False)
+        if swath is not None and not 0.0 <= swath <= 360.0:
+            raise InputError(
+                f"swath_angle_deg={swath:g} is not a bearing",
+                path=path,
+                item=where,
+                fix="give the working direction as a true-north bearing from 0 to 360 degrees",
+            )
+        self.plots.append(
+            PlotInput(
+                id=pid,
+                polygon=geom,
+                feature=where,
+                swath_angle_deg=swath,
+                headland_width_m=_number(props, "headland_width_m", where, path, positive=True),
+            )
+        )

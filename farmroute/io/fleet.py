@@ -59,8 +59,12 @@ class VehicleSpec(BaseModel):
 
     @model_validator(mode="after")
     def _one_unit_each(self):
-        for base, farmer, si in (("work_speed", "kmh", "mps"), ("transfer_speed", "kmh", "mps"),
-                                 ("work_fuel", "lph", "lps"), ("transfer_fuel", "lph", "lps")):
+        for base, farmer, si in (
+            ("work_speed", "kmh", "mps"),
+            ("transfer_speed", "kmh", "mps"),
+            ("work_fuel", "lph", "lps"),
+            ("transfer_fuel", "lph", "lps"),
+        ):
             a, b = getattr(self, f"{base}_{farmer}"), getattr(self, f"{base}_{si}")
             if a is None and b is None:
                 raise ValueError(f"{base}_{farmer} is missing (or give {base}_{si})")
@@ -70,7 +74,8 @@ class VehicleSpec(BaseModel):
             raise ValueError(
                 f"transfer speed ({self.transfer_speed_mps_si / KMH_TO_MPS:.1f} km/h) is below the "
                 f"working speed ({self.work_speed_mps_si / KMH_TO_MPS:.1f} km/h); road travel is "
-                "never slower than working")
+                "never slower than working"
+            )
         return self
 
     @property
@@ -79,8 +84,7 @@ class VehicleSpec(BaseModel):
 
     @property
     def transfer_speed_mps_si(self) -> float:
-        return (self.transfer_speed_mps if self.transfer_speed_mps is not None
-                else self.transfer_speed_kmh * KMH_TO_MPS)
+        return self.transfer_speed_mps if self.transfer_speed_mps is not None else self.transfer_speed_kmh * KMH_TO_MPS
 
     @property
     def work_fuel_lps_si(self) -> float:
@@ -88,8 +92,7 @@ class VehicleSpec(BaseModel):
 
     @property
     def transfer_fuel_lps_si(self) -> float:
-        return (self.transfer_fuel_lps if self.transfer_fuel_lps is not None
-                else self.transfer_fuel_lph * LPH_TO_LPS)
+        return self.transfer_fuel_lps if self.transfer_fuel_lps is not None else self.transfer_fuel_lph * LPH_TO_LPS
 
 
 class FleetSpec(BaseModel):
@@ -195,8 +198,7 @@ def load_fleet(path: str | Path) -> Fleet:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise InputError(f"cannot read the fleet file ({exc.strerror})", path=path,
-                         fix="check the path") from None
+        raise InputError(f"cannot read the fleet file ({exc.strerror})", path=path, fix="check the path") from None
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -205,11 +207,17 @@ def load_fleet(path: str | Path) -> Fleet:
         problem = getattr(exc, "problem", None) or "syntax error"
         raise InputError(f"not valid YAML: {problem}{where}", path=path, fix="correct the YAML syntax") from None
     if not isinstance(raw, dict):
-        raise InputError("a fleet file is a YAML mapping with 'operation' and 'vehicles'", path=path,
-                         fix="see the fleet file format in the README")
+        raise InputError(
+            "a fleet file is a YAML mapping with 'operation' and 'vehicles'",
+            path=path,
+            fix="see the fleet file format in the README",
+        )
     if raw.get("type") in ("FeatureCollection", "Feature"):
-        raise InputError("this is a GeoJSON field file, not a fleet file", path=path,
-                         fix="give the field file first and the fleet YAML second")
+        raise InputError(
+            "this is a GeoJSON field file, not a fleet file",
+            path=path,
+            fix="give the field file first and the fleet YAML second",
+        )
     if "vehicles" in raw and not raw["vehicles"]:
         raise InputError("no vehicles", path=path, item="vehicles", fix="list at least one vehicle")
     try:

@@ -53,7 +53,7 @@ def _stage(path: Path, tmp: Path) -> Path:
                 main = min(names, key=lambda n: n.count("/"))  # the outermost one
                 folder = main[: len(main) - len(Path(main).name)]
                 for n in z.namelist():
-                    if n.startswith(folder) and "/" not in n[len(folder):] and n.upper().endswith(".XML"):
+                    if n.startswith(folder) and "/" not in n[len(folder) :] and n.upper().endswith(".XML"):
                         target = MAIN if n == main else Path(n).name
                         (tmp / target).write_bytes(z.read(n))
         except zipfile.BadZipFile:
@@ -134,8 +134,12 @@ def _swath_angle(guidance: list, boundary, frame, where: str, path: Path) -> flo
         return None
     best = bearings[int(np.argmax(lengths))]
     if any(min(abs(x - best) % 180.0, 180.0 - abs(x - best) % 180.0) > 1.0 for x in bearings):
-        log.warning("%s: %s has guidance lines in several directions; the longest AB line (%.1f°) sets the "
-                    "working direction", path, where, best)
+        log.warning(
+            "%s: %s has guidance lines in several directions; the longest AB line (%.1f°) sets the working direction",
+            path,
+            where,
+            best,
+        )
     return float(best) % 360.0
 
 
@@ -144,8 +148,11 @@ def read_isoxml(path: Path) -> list[tuple]:
     task_data = _load(path)
     conv = _converter(task_data)
     if not task_data.partfields:
-        raise InputError("the TaskData holds no partfield (PFD)", path=path,
-                         fix="export the fields (partfields with boundaries) from the farm software, not only tasks")
+        raise InputError(
+            "the TaskData holds no partfield (PFD)",
+            path=path,
+            fix="export the fields (partfields with boundaries) from the farm software, not only tasks",
+        )
     found = []
     seen: set[str] = set()
     for pfd in task_data.partfields:
@@ -161,16 +168,23 @@ def read_isoxml(path: Path) -> list[tuple]:
             try:
                 polys.append(conv.to_shapely_polygon(pln))
             except Exception as exc:  # noqa: BLE001 - the converter raises bare errors (e.g. no exterior ring)
-                raise InputError(f"its boundary cannot be read ({exc})", path=path, item=where,
-                                 fix="check the boundary's LSG rings (type 1 outer, type 2 holes)") from None
+                raise InputError(
+                    f"its boundary cannot be read ({exc})",
+                    path=path,
+                    item=where,
+                    fix="check the boundary's LSG rings (type 1 outer, type 2 holes)",
+                ) from None
         if not polys:
             log.warning("%s: %s has no boundary (PLN type 1); ignored", path, where)
             continue
         geom = polys[0] if len(polys) == 1 else shapely.MultiPolygon(polys)
         found.append((geom, {"field_id": name, "__item__": where}, _guidance(pfd)))
     if not found:
-        raise InputError(f"none of its {len(task_data.partfields)} partfield(s) has a boundary (PLN type 1)",
-                         path=path, fix="export the partfields with their boundaries")
+        raise InputError(
+            f"none of its {len(task_data.partfields)} partfield(s) has a boundary (PLN type 1)",
+            path=path,
+            fix="export the partfields with their boundaries",
+        )
     # the farm's frame as the field model picks it: the UTM zone of the middle of every plot
     coords = shapely.get_coordinates([g for g, _, _ in found])
     lon0, lat0 = (coords.min(axis=0) + coords.max(axis=0)) / 2.0

@@ -49,8 +49,10 @@ def read_checkpoint(path: str | Path) -> dict:
     import zipfile
 
     if not zipfile.is_zipfile(path):  # torch.save writes a zip archive; anything else is damaged
-        raise CheckpointError(f"{path}: not a readable checkpoint (not a PyTorch zip archive: the file is damaged, "
-                              "cut short or not a checkpoint)")
+        raise CheckpointError(
+            f"{path}: not a readable checkpoint (not a PyTorch zip archive: the file is damaged, "
+            "cut short or not a checkpoint)"
+        )
     try:
         doc = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds on damaged files

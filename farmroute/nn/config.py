@@ -10,7 +10,7 @@ N_CONTEXT = 6  # decoder context features, see env.EDVRPEnv.context
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Sizes of JPDS-NN (defaults chosen for CPU training, JPDS-NN.md; the paper ran 8 layers)."""
+    """Sizes of JPDS-NN (defaults chosen for CPU training, docs/JPDS-NN.md; the paper ran 8 layers)."""
 
     d_model: int = 64
     n_heads: int = 4

@@ -30,10 +30,18 @@ class Rollout:
     source: torch.Tensor  # (rows,) index of the instance each row decodes
 
 
-def rollout(model: JPDSNet, inst: InstanceBatch, cache: Cache, objective: str, choose,
-            forced: torch.Tensor | None = None, temperature: float = 1.0,
-            no_empty_routes: torch.Tensor | None = None,
-            end_after: torch.Tensor | None = None, need_logp: bool = True) -> tuple[Record, torch.Tensor]:
+def rollout(
+    model: JPDSNet,
+    inst: InstanceBatch,
+    cache: Cache,
+    objective: str,
+    choose,
+    forced: torch.Tensor | None = None,
+    temperature: float = 1.0,
+    no_empty_routes: torch.Tensor | None = None,
+    end_after: torch.Tensor | None = None,
+    need_logp: bool = True,
+) -> tuple[Record, torch.Tensor]:
     """Step the environment to the end. ``choose(logp_flat, t)`` → option index per row;
     ``forced`` (rows, F) option indices override the first F choices (−1 = not forced);
     ``no_empty_routes`` (rows,) see :class:`EDVRPEnv`; ``end_after`` (rows,) hides a vehicle's
@@ -57,13 +65,15 @@ def rollout(model: JPDSNet, inst: InstanceBatch, cache: Cache, objective: str, c
         if end_after is not None:  # the split rows: no end before the threshold, the end at it
             end_node = inst.n_vehicles + veh.clamp(min=0)
             end_ok = mask[torch.arange(b), end_node, 0]
-            has_line = mask[:, 2 * inst.n_vehicles:].flatten(1).any(1)
+            has_line = mask[:, 2 * inst.n_vehicles :].flatten(1).any(1)
             early = end_ok & (ctx[:, 0] < end_after) & has_line & split_rows
             mask = mask.clone()
             mask[torch.arange(b), end_node, 0] = end_ok & ~early
         h = model.gru_step(x, h)
         score = model.actor_logp if need_logp else model.actor_logits  # greedy: the argmax of the logits
-        flat = score(cache, h[:, None], veh[:, None], ctx[:, None], legs[:, None], mask[:, None], temperature)[:, 0].flatten(1)
+        flat = score(cache, h[:, None], veh[:, None], ctx[:, None], legs[:, None], mask[:, None], temperature)[
+            :, 0
+        ].flatten(1)
         a = choose(flat, t)
         was_forced = torch.zeros(b, dtype=torch.bool)
         if forced is not None and t < forced.shape[1]:
@@ -132,8 +142,7 @@ class Sampling:
         cache = cache if cache is not None else model.encode(inst, objective)
         idx = torch.arange(inst.batch_size).repeat_interleave(self.samples)
         rows, rcache = inst.index(idx), cache.index(idx)
-        rec, logp = rollout(model, rows, rcache, objective, SampleChoice(self.generator),
-                            temperature=self.temperature)
+        rec, logp = rollout(model, rows, rcache, objective, SampleChoice(self.generator), temperature=self.temperature)
         return _finish(rows, rec, logp, idx)
 
 
@@ -154,13 +163,17 @@ class MultiStart:
         env = EDVRPEnv(inst)
         h = model.gru_step(model.seq_start.expand(b, -1), cache.h0)
         mask, legs, ctx = env.observe()
-        lp = model.actor_logp(cache, h[:, None], env.cur_veh[:, None], ctx[:, None], legs[:, None], mask[:, None])[:, 0].flatten(1)
+        lp = model.actor_logp(cache, h[:, None], env.cur_veh[:, None], ctx[:, None], legs[:, None], mask[:, None])[
+            :, 0
+        ].flatten(1)
         first = lp.argmax(1)
         node = first // 2
         env.step(node, first % 2)
         h = model.gru_step(model.action_input(cache, node, first % 2, node), h)
         mask, legs, ctx = env.observe()
-        lp2 = model.actor_logp(cache, h[:, None], env.cur_veh[:, None], ctx[:, None], legs[:, None], mask[:, None])[:, 0].flatten(1)
+        lp2 = model.actor_logp(cache, h[:, None], env.cur_veh[:, None], ctx[:, None], legs[:, None], mask[:, None])[
+            :, 0
+        ].flatten(1)
         kk = min(k, lp2.shape[1])
         top_v, top_i = lp2.topk(kk, 1)
         top_i = torch.where(torch.isfinite(top_v), top_i, top_i[:, :1])  # fewer options than starts
@@ -188,9 +201,16 @@ class SplitSearch:
         idx = torch.arange(inst.batch_size).repeat_interleave(k)
         rows, rcache = inst.index(idx), cache.index(idx)
         thr = self.thresholds.repeat(inst.batch_size)
-        rec, logp = rollout(model, rows, rcache, objective, greedy_choice,
-                            no_empty_routes=torch.ones(len(idx), dtype=torch.bool), end_after=thr,
-                            need_logp=self.need_logp)
+        rec, logp = rollout(
+            model,
+            rows,
+            rcache,
+            objective,
+            greedy_choice,
+            no_empty_routes=torch.ones(len(idx), dtype=torch.bool),
+            end_after=thr,
+            need_logp=self.need_logp,
+        )
         return _finish(rows, rec, logp, idx)
 
 

@@ -1,4 +1,4 @@
-"""The EDVRP as a batched environment in torch (the MDP of EDVRP.md, no Python loop over the batch).
+"""The EDVRP as a batched environment in torch (docs/JPDS-NN.md, environment; no Python loop over the batch).
 
 Actions are (node, entrance) with nodes ordered [M starts | M ends | N lines]. Between routes the
 policy picks an unused vehicle's start node; inside a route a (line, entrance) or the vehicle's
@@ -56,6 +56,7 @@ class EDVRPEnv:
         self.ar_n = torch.arange(n)[None]
         self.first_col = self.ar_m == 0
         self.line_node = torch.cat([torch.zeros(2 * m, dtype=torch.bool), torch.ones(n, dtype=torch.bool)])[None]
+
         # legs from every location: lines (by exit) and start points (both "exits" equal)
         def table(D, O):
             return torch.cat([D.permute(0, 1, 3, 2, 4), O[:, :, None].expand(b, m, 2, n, 2)], 1)  # (B, N+M, 2, N, 2)
@@ -123,9 +124,17 @@ class EDVRPEnv:
         zero = lines_leg.new_zeros((self.b, m))
         end_leg = torch.stack([is_cur * back[:, None], zero], -1)
         legs = torch.cat([torch.stack([zero, zero], -1), end_leg, lines_leg], 1)
-        ctx = torch.stack([self.veh_time[ar, k] * route * self.inv_tref, self.max_time * self.inv_tref,
-                           self.remaining_work * self.inv_work, self.unused.sum(1) * self.inv_nveh,
-                           route.to(torch.float64), back.to(torch.float64)], 1).to(torch.float32)
+        ctx = torch.stack(
+            [
+                self.veh_time[ar, k] * route * self.inv_tref,
+                self.max_time * self.inv_tref,
+                self.remaining_work * self.inv_work,
+                self.unused.sum(1) * self.inv_nveh,
+                route.to(torch.float64),
+                back.to(torch.float64),
+            ],
+            1,
+        ).to(torch.float32)
         return mask, legs, ctx
 
     # ---- transition ----
@@ -142,8 +151,9 @@ class EDVRPEnv:
         self.unused = self.unused & ~((self.ar_m == node[:, None]) & is_start[:, None])
         k = self.cur_veh.clamp(min=0)
         j = (node - 2 * m).clamp(0, n - 1)
-        leg = torch.where(is_line, self.legs64[ar, self.loc, self.exit, j, entrance],
-                          self.back64[ar, k, self.loc, self.exit] * is_end)
+        leg = torch.where(
+            is_line, self.legs64[ar, self.loc, self.exit, j, entrance], self.back64[ar, k, self.loc, self.exit] * is_end
+        )
         work = inst.length_m[ar, j] * is_line
         # a line: worked from entrance e, left at 1 - e; the last one closes the route
         self.free = self.free & ~((self.ar_n == j[:, None]) & is_line[:, None])
@@ -232,8 +242,8 @@ def plan_actions(inst: InstanceBatch, plans: list[Plan]) -> tuple[torch.Tensor, 
     node = torch.zeros((len(seqs), t), dtype=torch.long)
     ent = torch.zeros((len(seqs), t), dtype=torch.long)
     for b, seq in enumerate(seqs):
-        node[b, :len(seq)] = torch.tensor([a for a, _ in seq])
-        ent[b, :len(seq)] = torch.tensor([e for _, e in seq])
+        node[b, : len(seq)] = torch.tensor([a for a, _ in seq])
+        ent[b, : len(seq)] = torch.tensor([e for _, e in seq])
     return node, ent
 
 

@@ -109,11 +109,11 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         vm[r, :gm] = True
         veh[r, :gm] = np.stack([g.work_speed_mps, g.transfer_speed_mps, g.work_fuel_lps, g.transfer_fuel_lps], 1)
         plots = {p: i for i, p in enumerate(dict.fromkeys(g.line_plot))}
-        cluster[r, m:2 * m] = 1
-        cluster[r, 2 * m:2 * m + gn] = [2 + plots[p] for p in g.line_plot]
-        cluster[r, 2 * m + gn:] = -1  # padding: no cluster
+        cluster[r, m : 2 * m] = 1
+        cluster[r, 2 * m : 2 * m + gn] = [2 + plots[p] for p in g.line_plot]
+        cluster[r, 2 * m + gn :] = -1  # padding: no cluster
         cluster[r, gm:m] = -1
-        cluster[r, m + gm:2 * m] = -1
+        cluster[r, m + gm : 2 * m] = -1
         scale[r] = _scale(g)
     fl = np.full((b, m), -1, dtype=np.int64)
     fe = np.zeros((b, m), dtype=np.int64)
@@ -131,16 +131,26 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         O=torch.tensor(O / s[:, None, None, None], dtype=torch.float32),
         E=torch.tensor(E / s[:, None, None, None], dtype=torch.float32),
         veh_feat=torch.tensor(veh / vmax, dtype=torch.float32),
-        line_mask=torch.from_numpy(lm), veh_mask=torch.from_numpy(vm), cluster=torch.from_numpy(cluster),
-        scale_m=t64(scale), D_m=t64(D), O_m=t64(O), E_m=t64(E), length_m=t64(length),
-        work_speed_mps=t64(veh[..., 0]), transfer_speed_mps=t64(veh[..., 1]),
-        work_fuel_lps=t64(veh[..., 2]), transfer_fuel_lps=t64(veh[..., 3]),
+        line_mask=torch.from_numpy(lm),
+        veh_mask=torch.from_numpy(vm),
+        cluster=torch.from_numpy(cluster),
+        scale_m=t64(scale),
+        D_m=t64(D),
+        O_m=t64(O),
+        E_m=t64(E),
+        length_m=t64(length),
+        work_speed_mps=t64(veh[..., 0]),
+        transfer_speed_mps=t64(veh[..., 1]),
+        work_fuel_lps=t64(veh[..., 2]),
+        transfer_fuel_lps=t64(veh[..., 3]),
         flipped=torch.zeros((b, n), dtype=torch.bool),
-        fixed_line=torch.from_numpy(fl), fixed_entrance=torch.from_numpy(fe),
+        fixed_line=torch.from_numpy(fl),
+        fixed_entrance=torch.from_numpy(fe),
     )
 
 
 # ---- exact symmetries (test-time augmentation) ----
+
 
 def rotate_headings(inst: InstanceBatch, angle_rad: float, reflect: bool = False) -> InstanceBatch:
     """Rotate (and optionally mirror) every heading; distances, hence objectives, are unchanged."""
@@ -178,10 +188,19 @@ def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
     def oe(a):
         return _flip_lines(a, flip, 2, 3)
 
-    return replace(inst, line_feat=feat, D=dd(inst.D), D_m=dd(inst.D_m), O=oe(inst.O), O_m=oe(inst.O_m),
-                   E=oe(inst.E), E_m=oe(inst.E_m), flipped=inst.flipped ^ flip,
-                   fixed_entrance=inst.fixed_entrance ^ (flip.gather(1, inst.fixed_line.clamp(min=0))
-                                                        & (inst.fixed_line >= 0)).long())
+    return replace(
+        inst,
+        line_feat=feat,
+        D=dd(inst.D),
+        D_m=dd(inst.D_m),
+        O=oe(inst.O),
+        O_m=oe(inst.O_m),
+        E=oe(inst.E),
+        E_m=oe(inst.E_m),
+        flipped=inst.flipped ^ flip,
+        fixed_entrance=inst.fixed_entrance
+        ^ (flip.gather(1, inst.fixed_line.clamp(min=0)) & (inst.fixed_line >= 0)).long(),
+    )
 
 
 def augmentations(inst: InstanceBatch, count: int, generator: torch.Generator | None = None) -> InstanceBatch:

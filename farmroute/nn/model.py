@@ -40,12 +40,12 @@ def edge_tokens(inst: InstanceBatch) -> tuple[torch.Tensor, torch.Tensor, torch.
     F = inst.D.new_zeros((b, nn_, nn_, 2, 2))
     has = torch.zeros((b, nn_, nn_), dtype=torch.bool)
     lm, vm = inst.line_mask, inst.veh_mask
-    F[:, 2 * m:, 2 * m:] = inst.D
-    has[:, 2 * m:, 2 * m:] = lm[:, :, None] & lm[:, None, :]
-    F[:, :m, 2 * m:] = inst.O[:, :, :, None, :].expand(b, m, n, 2, 2)  # start k → line j
-    has[:, :m, 2 * m:] = vm[:, :, None] & lm[:, None, :]
-    F[:, 2 * m:, m:2 * m] = inst.E.transpose(1, 2)[..., None].expand(b, n, m, 2, 2)  # line i → end k
-    has[:, 2 * m:, m:2 * m] = lm[:, :, None] & vm[:, None, :]
+    F[:, 2 * m :, 2 * m :] = inst.D
+    has[:, 2 * m :, 2 * m :] = lm[:, :, None] & lm[:, None, :]
+    F[:, :m, 2 * m :] = inst.O[:, :, :, None, :].expand(b, m, n, 2, 2)  # start k → line j
+    has[:, :m, 2 * m :] = vm[:, :, None] & lm[:, None, :]
+    F[:, 2 * m :, m : 2 * m] = inst.E.transpose(1, 2)[..., None].expand(b, n, m, 2, 2)  # line i → end k
+    has[:, 2 * m :, m : 2 * m] = lm[:, :, None] & vm[:, None, :]
     f = F.reshape(b, nn_, nn_, 4)
     ft = F.transpose(1, 2).transpose(-1, -2).reshape(b, nn_, nn_, 4)  # f_ji[b, a] at [i, j, a, b]
     hf = has.to(F.dtype)
@@ -96,7 +96,7 @@ class GraphLayer(nn.Module):
         s = s + (qe @ f.transpose(-1, -2)).transpose(1, 2)  # (B, N, H, N) → (B, H, N, N)
         s = (s / math.sqrt(self.dh)).masked_fill(~adj[:, None], float("-inf"))
         a = self.drop(torch.softmax(s, -1))
-        af = (a.transpose(1, 2) @ f)  # (B, N, H, de)
+        af = a.transpose(1, 2) @ f  # (B, N, H, de)
         o = a @ v + torch.einsum("bihe,hed->bhid", af, self.edge_v)
         x = self.ln1(x + self.drop(self.out(o.transpose(1, 2).reshape(b, n, d))))
         return self.ln2(x + self.drop(self.ffn(x)))
@@ -146,7 +146,8 @@ class JPDSNet(nn.Module):
         self.veh_in = mlp(4, d, d)
         self.veh_layers = nn.ModuleList(
             nn.TransformerEncoderLayer(d, h, cfg.ffn_dim, cfg.dropout, batch_first=True)
-            for _ in range(cfg.vehicle_layers))
+            for _ in range(cfg.vehicle_layers)
+        )
         self.cross = nn.MultiheadAttention(d, h, dropout=cfg.dropout, batch_first=True)
         self.cross_ln = nn.LayerNorm(d)
         self.readout_m = mlp(2 * d, d, d)
@@ -176,8 +177,9 @@ class JPDSNet(nn.Module):
     def encode_graph(self, inst: InstanceBatch) -> torch.Tensor:
         b, m, n = inst.batch_size, inst.n_vehicles, inst.n_lines
         feat = torch.cat([inst.line_feat.new_zeros((b, 2 * m, 3)), inst.line_feat], 1)
-        types = torch.cat([torch.zeros(m, dtype=torch.long), torch.ones(m, dtype=torch.long),
-                           torch.full((n,), 2, dtype=torch.long)])
+        types = torch.cat(
+            [torch.zeros(m, dtype=torch.long), torch.ones(m, dtype=torch.long), torch.full((n,), 2, dtype=torch.long)]
+        )
         x = self.node_in(feat) + self.node_type(types)[None]
         tok, _, adj = edge_tokens(inst)
         f = self.edge_block(tok)
@@ -196,10 +198,10 @@ class JPDSNet(nn.Module):
             z = layer(z, src_key_padding_mask=~inst.veh_mask)
         # vehicle k sees the line nodes and only its own start and end node
         allowed = torch.zeros((b, m, 2 * m + n), dtype=torch.bool)
-        allowed[:, :, 2 * m:] = inst.line_mask[:, None, :]
+        allowed[:, :, 2 * m :] = inst.line_mask[:, None, :]
         eye = torch.eye(m, dtype=torch.bool)[None]
         allowed[:, :, :m] = eye
-        allowed[:, :, m:2 * m] = eye
+        allowed[:, :, m : 2 * m] = eye
         attn_mask = (~allowed).repeat_interleave(nh, 0)
         c, _ = self.cross(z, x, x, attn_mask=attn_mask, need_weights=False)
         z = self.cross_ln(z + c)
@@ -208,19 +210,31 @@ class JPDSNet(nn.Module):
         fixed = self.fixed(torch.cat([g_n, g_m, obj.expand(b, d)], -1))
         node = x + torch.cat([z, z, x.new_zeros((b, n, d))], 1)
         gk, gv = self.glimpse_kv(node).view(b, -1, 2, nh, d // nh).permute(2, 0, 3, 1, 4)
-        ent = torch.cat([node[:, :, None, :].expand(-1, -1, 2, -1),
-                         self.entrance_emb[None, None].expand(b, node.shape[1], 2, d)], -1)
+        ent = torch.cat(
+            [node[:, :, None, :].expand(-1, -1, 2, -1), self.entrance_emb[None, None].expand(b, node.shape[1], 2, d)],
+            -1,
+        )
         rd = 1 / math.sqrt(d)
         w = self.seq_in.weight
-        return Cache(seq_node=node @ w[:, :d].T, seq_veh=z @ w[:, d + 2:].T, seq_ent=w[:, d:d + 2].T + self.seq_in.bias,
-                     node=node, veh=z, veh_table=torch.cat([z, self.select_veh.expand(b, 1, d)], 1), fixed=fixed,
-                     glimpse_kt=gk.transpose(-1, -2) / math.sqrt(d // nh), glimpse_v=gv,
-                     pointer_kt=self.pointer_k(node).transpose(1, 2) * rd,
-                     entrance_kt=self.entrance_k(ent).flatten(1, 2).transpose(1, 2) * rd, h0=torch.tanh(self.h0(g_n)))
+        return Cache(
+            seq_node=node @ w[:, :d].T,
+            seq_veh=z @ w[:, d + 2 :].T,
+            seq_ent=w[:, d : d + 2].T + self.seq_in.bias,
+            node=node,
+            veh=z,
+            veh_table=torch.cat([z, self.select_veh.expand(b, 1, d)], 1),
+            fixed=fixed,
+            glimpse_kt=gk.transpose(-1, -2) / math.sqrt(d // nh),
+            glimpse_v=gv,
+            pointer_kt=self.pointer_k(node).transpose(1, 2) * rd,
+            entrance_kt=self.entrance_k(ent).flatten(1, 2).transpose(1, 2) * rd,
+            h0=torch.tanh(self.h0(g_n)),
+        )
 
     # ---- sequence encoder ----
-    def action_input(self, cache: Cache, node: torch.Tensor, entrance: torch.Tensor,
-                     acting: torch.Tensor) -> torch.Tensor:
+    def action_input(
+        self, cache: Cache, node: torch.Tensor, entrance: torch.Tensor, acting: torch.Tensor
+    ) -> torch.Tensor:
         """GRU inputs (…, d) for actions (B, …): the linear map of [z_node, one-hot(entrance),
         z_vehicle], its three parts precomputed in the cache."""
         bi = torch.arange(node.shape[0]).view(-1, *([1] * (node.dim() - 1)))
@@ -237,14 +251,30 @@ class JPDSNet(nn.Module):
         return cache.veh_table[torch.arange(veh.shape[0])[:, None], veh]  # −1 → the last row
 
     # ---- actor / critic on (B, T) ----
-    def actor_logp(self, cache: Cache, hidden: torch.Tensor, veh: torch.Tensor, ctx: torch.Tensor,
-                   legs: torch.Tensor, mask: torch.Tensor, temperature: float = 1.0) -> torch.Tensor:
+    def actor_logp(
+        self,
+        cache: Cache,
+        hidden: torch.Tensor,
+        veh: torch.Tensor,
+        ctx: torch.Tensor,
+        legs: torch.Tensor,
+        mask: torch.Tensor,
+        temperature: float = 1.0,
+    ) -> torch.Tensor:
         """log p(node, entrance) (B, T, N', 2), −inf where invalid; sums to one over (N', 2)."""
         logits = self.actor_logits(cache, hidden, veh, ctx, legs, mask, temperature)
         return torch.log_softmax(logits.flatten(-2), -1).view_as(logits)
 
-    def actor_logits(self, cache: Cache, hidden: torch.Tensor, veh: torch.Tensor, ctx: torch.Tensor,
-                     legs: torch.Tensor, mask: torch.Tensor, temperature: float = 1.0) -> torch.Tensor:
+    def actor_logits(
+        self,
+        cache: Cache,
+        hidden: torch.Tensor,
+        veh: torch.Tensor,
+        ctx: torch.Tensor,
+        legs: torch.Tensor,
+        mask: torch.Tensor,
+        temperature: float = 1.0,
+    ) -> torch.Tensor:
         """The joint logits (B, T, N', 2), −inf where invalid (greedy decoding needs no softmax)."""
         b, t = hidden.shape[:2]
         d, nh = self.cfg.d_model, self.cfg.n_heads
@@ -262,22 +292,66 @@ class JPDSNet(nn.Module):
             logits = logits / temperature
         return logits.masked_fill(~mask, float("-inf"))
 
-    def value(self, cache: Cache, hidden: torch.Tensor, veh: torch.Tensor, ctx: torch.Tensor,
-              node_ok: torch.Tensor) -> torch.Tensor:
+    def value(
+        self, cache: Cache, hidden: torch.Tensor, veh: torch.Tensor, ctx: torch.Tensor, node_ok: torch.Tensor
+    ) -> torch.Tensor:
         """V(s) (B, T) from the critic's own attention over the (detached) node embeddings."""
         b, t = hidden.shape[:2]
         d = self.cfg.d_model
         node = cache.node.detach()
-        q = self.critic_query(torch.cat([cache.fixed.detach()[:, None].expand(b, t, d), hidden.detach(),
-                                         self.vehicle_of(cache, veh).detach(), ctx], -1))
+        q = self.critic_query(
+            torch.cat(
+                [
+                    cache.fixed.detach()[:, None].expand(b, t, d),
+                    hidden.detach(),
+                    self.vehicle_of(cache, veh).detach(),
+                    ctx,
+                ],
+                -1,
+            )
+        )
         k, v = self.critic_kv(node).chunk(2, -1)
         s = (q @ k.transpose(-1, -2)) / math.sqrt(d)
         a = torch.softmax(s.masked_fill(~node_ok, float("-inf")), -1)
         return self.critic_head(torch.cat([a @ v, q], -1)).squeeze(-1)
 
+    # ---- one query of one instance (the one-instance greedy decoder, farmroute.nn.fast) ----
+    def first_input(self) -> torch.Tensor:
+        """The GRU input (d,) before the first action."""
+        return self.seq_start
+
+    def query_logits(
+        self,
+        fixed: torch.Tensor,
+        hidden: torch.Tensor,
+        veh: torch.Tensor,
+        ctx: torch.Tensor,
+        legs: torch.Tensor,
+        mask: torch.Tensor,
+        keys: tuple[torch.Tensor, ...],
+    ) -> torch.Tensor:
+        """The joint logits (N', 2) for one query, −inf where invalid: the arithmetic of
+        :meth:`actor_logits` at B = T = 1 in about a third of the operations. ``fixed`` (d,),
+        ``hidden`` (d,), ``veh`` (d,) the acting vehicle's row of ``veh_table``, ``ctx``
+        (N_CONTEXT,), ``legs`` (N', 2); ``keys``: the instance's (glimpse_kt, glimpse_v,
+        pointer_kt, entrance_kt) from the cache, without the batch dimension."""
+        d, nh = self.cfg.d_model, self.cfg.n_heads
+        gkt, gv, pkt, ekt = keys
+        q = self.query[2](torch.relu(self.query[0](torch.cat([fixed, hidden, veh, ctx]))))
+        gq = self.glimpse_q(q).view(nh, 1, d // nh)
+        s = (gq @ gkt).masked_fill(~mask.any(-1), float("-inf"))
+        g = torch.softmax(s, -1) @ gv  # (H, 1, dh)
+        qh = self.glimpse_o(g.reshape(d))
+        u = self.cfg.clip_c * torch.tanh(qh @ pkt)
+        be = (qh @ ekt).view(-1, 2)
+        w1, b1 = self.local[0].weight[:, 0], self.local[0].bias
+        local = torch.relu(legs[..., None] * w1 + b1) @ self.local[2].weight[0] + self.local[2].bias
+        return (u[:, None] + be + local).masked_fill(~mask, float("-inf"))
+
     # ---- teacher forcing ----
-    def hidden_for(self, cache: Cache, node: torch.Tensor, entrance: torch.Tensor,
-                   veh_before: torch.Tensor) -> torch.Tensor:
+    def hidden_for(
+        self, cache: Cache, node: torch.Tensor, entrance: torch.Tensor, veh_before: torch.Tensor
+    ) -> torch.Tensor:
         """GRU states (B, T, d) the decoder had before each of the given actions (one pass)."""
         b = node.shape[0]
         acting = torch.where(node < cache.veh.shape[1], node, veh_before)

@@ -15,6 +15,7 @@ def read_log(path: Path) -> list[dict]:
             return float(v)
         except (TypeError, ValueError):
             return float("nan")
+
     return [{k: (v if k == "phase" else num(v)) for k, v in r.items()} for r in rows]
 
 
@@ -22,15 +23,21 @@ def plot_report(log_path: Path, out_png: Path, title: str = "") -> None:
     """The papers' Fig. 5 shape: the three metrics (greedy, validation set) over instances seen,
     plus the training cost, KL and learning rate."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rows = read_log(log_path)
     x = [r["instances"] for r in rows]
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), constrained_layout=True)
-    panels = [("val_distance_m", "validation transfer distance (m)"), ("val_time_s", "validation makespan (s)"),
-              ("val_fuel_l", "validation fuel (L)"), ("train_cost", "last training batch, its objective (m, s or L)"),
-              ("val_vs_greedy", "validation objective / greedy heuristic"), ("kl", "KL (old ‖ new) per step")]
+    panels = [
+        ("val_distance_m", "validation transfer distance (m)"),
+        ("val_time_s", "validation makespan (s)"),
+        ("val_fuel_l", "validation fuel (L)"),
+        ("train_cost", "last training batch, its objective (m, s or L)"),
+        ("val_vs_greedy", "validation objective / greedy heuristic"),
+        ("kl", "KL (old ‖ new) per step"),
+    ]
     for ax, (key, label) in zip(axes.ravel(), panels):
         ax.plot(x, [r.get(key, float("nan")) for r in rows], marker="o", ms=3, lw=1.2)
         ax.set_title(label, fontsize=10)

@@ -2,7 +2,7 @@
 
 PPO as the paper describes (clip 0.2, lr 1e-4 adapted by KL towards 0.01, batch 64 rollouts,
 value loss, grad-norm 0.5, sampling temperature annealed, the distance bonus for time and fuel,
-the encoder frozen at first), with the CPU measures of JPDS-NN.md: rollouts under ``no_grad`` and
+the encoder frozen at first), with the CPU measures of docs/JPDS-NN.md: rollouts under ``no_grad`` and
 ONE teacher-forced re-scoring pass per inner epoch; a group baseline (several samples of the same
 instance, POMO-style) blended with the critic's GAE advantage; a size curriculum; bucketed
 batches (instances of similar line counts together). γ = 1 by default: the objectives are
@@ -21,6 +21,7 @@ import json
 import math
 import platform
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,16 +31,33 @@ from torch import nn
 
 from farmroute.nn.checkpoint import read_checkpoint, save_checkpoint
 from farmroute.nn.config import OBJECTIVE_INDEX, ModelConfig
+from farmroute.nn.data import TrainData, sample_batch, vary_fleet  # noqa: F401 - TrainData, vary_fleet re-exported
 from farmroute.nn.decode import Greedy, SampleChoice, TeacherForced, best_plans, rollout
 from farmroute.nn.instance import from_graphs
 from farmroute.nn.model import JPDSNet, mlp, node_valid
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan
-from farmroute.problem.task_graph import TaskGraph, Vehicle
+from farmroute.problem.task_graph import TaskGraph
 
-LOG_FIELDS = ["step", "phase", "instances", "wall_s", "loss", "train_cost", "kl", "lr", "temperature",
-              "val_distance_m", "val_time_s", "val_fuel_l", "val_objective", "val_vs_greedy"]
+LOG_FIELDS = [
+    "step",
+    "phase",
+    "instances",
+    "wall_s",
+    "loss",
+    "train_cost",
+    "kl",
+    "lr",
+    "temperature",
+    "val_distance_m",
+    "val_time_s",
+    "val_fuel_l",
+    "val_objective",
+    "val_vs_greedy",
+]
 ALL = "all"  # one network conditioned on the objective, batches cycling through the three
+# (graph, objective) → routes [[(line, entrance), …] per vehicle] of the validation's reference heuristic
+Baseline = Callable[[TaskGraph, str], Sequence[Sequence[tuple[int, int]]]]
 
 
 @dataclass(frozen=True)
@@ -55,7 +73,7 @@ class TrainConfig:
     ppo_epochs: int = 2
     clip: float = 0.2
     grad_norm: float = 0.5
-    gamma: float = 1.0  # total-cost objectives: no discount (JPDS-NN.md)
+    gamma: float = 1.0  # total-cost objectives: no discount (docs/JPDS-NN.md, training)
     gae_lambda: float = 0.95
     group_weight: float = 0.8  # advantage = w · group baseline + (1 − w) · critic GAE
     value_coef: float = 0.5
@@ -69,7 +87,7 @@ class TrainConfig:
     freeze_encoder_steps: int = 100
     curriculum: tuple[tuple[float, int], ...] = ((0.0, 50), (0.2, 80), (0.45, 100000))
     bucket_width: int = 8  # lines: instances of a batch differ by at most this
-    resample_vehicles: float = 0.5  # probability of fresh vehicle parameters (SCENARIOS.md ranges)
+    resample_vehicles: float = 0.5  # probability of fresh vehicle parameters (docs/PROBLEM.md ranges)
     subset_vehicles: float = 0.3  # probability of dropping some vehicles
     # exploration of the split: in this share of each group's samples a vehicle may not end its
     # route before its first line; the group baseline then compares splitting with skipping
@@ -92,7 +110,7 @@ class TrainConfig:
         return d
 
     @classmethod
-    def from_dict(cls, doc: dict) -> "TrainConfig":
+    def from_dict(cls, doc: dict) -> TrainConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(doc) - known)
         if unknown:
@@ -115,61 +133,8 @@ class TrainConfig:
         return cfg
 
 
-# ---- data ----
-
-class TrainData:
-    """Task graphs from generated scenario sets, drawn in buckets of similar line counts, with
-    fleet variations (fresh vehicle parameters, vehicle subsets) that leave the geometry exact."""
-
-    def __init__(self, paths: list[Path]):
-        from farmroute.scenarios.dataset import Dataset
-
-        self.sets = []
-        for p in paths:
-            p = Path(p)
-            npz = p / "dataset.npz" if p.is_dir() else p
-            self.sets.append(Dataset(npz))
-        self.items = [(s, i) for s in range(len(self.sets)) for i in range(len(self.sets[s]))]
-        if not self.items:
-            raise ValueError("no training scenarios")
-        self.n_lines = np.array([int(self.sets[s].n_lines[i]) for s, i in self.items])
-        self._cache: dict = {}
-
-    def __len__(self) -> int:
-        return len(self.items)
-
-    def graph(self, k: int) -> TaskGraph:
-        g = self._cache.get(k)
-        if g is None:
-            s, i = self.items[k]
-            g = self._cache[k] = self.sets[s].graph(i)
-        return g
-
-    def sample(self, rng: np.random.Generator, count: int, max_lines: int, bucket_width: int) -> list[int]:
-        ok = np.flatnonzero(self.n_lines <= max_lines)
-        if len(ok) == 0:
-            ok = np.array([int(np.argmin(self.n_lines))])
-        anchor = self.n_lines[rng.choice(ok)]
-        near = ok[np.abs(self.n_lines[ok] - anchor) <= bucket_width // 2]
-        return rng.choice(near, size=count, replace=len(near) < count).tolist()
-
-
-def vary_fleet(g: TaskGraph, rng: np.random.Generator, resample: float, subset: float) -> TaskGraph:
-    from farmroute.scenarios.generator import sample_vehicle
-
-    m = g.n_vehicles
-    keep = np.arange(m)
-    if m > 1 and rng.random() < subset:
-        keep = np.sort(rng.choice(m, size=int(rng.integers(1, m + 1)), replace=False))
-    vehicles = [g.vehicles[k] for k in keep]
-    if rng.random() < resample:
-        vehicles = [Vehicle(v.name, *sample_vehicle(rng), v.start_lonlat, v.end_lonlat) for v in vehicles]
-    if len(keep) == m and vehicles == list(g.vehicles):
-        return g
-    return dataclasses.replace(g, vehicles=tuple(vehicles), O=g.O[keep], E=g.E[keep])
-
-
 # ---- the trainer ----
+
 
 @dataclass
 class State:
@@ -182,8 +147,20 @@ class State:
 
 
 class Trainer:
-    def __init__(self, cfg: TrainConfig, model_cfg: ModelConfig, train_paths: list[Path], val_paths: list[Path],
-                 out: Path, budget_steps: int | None = None, budget_s: float | None = None):
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        model_cfg: ModelConfig,
+        train_paths: list[Path],
+        val_paths: list[Path],
+        out: Path,
+        budget_steps: int | None = None,
+        budget_s: float | None = None,
+        baseline: Baseline | None = None,
+    ):
+        """``baseline(graph, objective)``: the routes of the heuristic the validation compares
+        with (``val_vs_greedy``; the CLI passes the greedy heuristic's ``greedy_routes``);
+        without one the ratio is left out."""
         self.cfg, self.model_cfg = cfg, model_cfg
         self.objectives = tuple(OBJECTIVE_INDEX) if cfg.objective == ALL else (cfg.objective,)
         if len(self.objectives) > 1 and not model_cfg.objective_conditioned:
@@ -197,7 +174,9 @@ class Trainer:
         self.model = JPDSNet(model_cfg)
         self.proj = mlp(model_cfg.d_model, model_cfg.d_model, model_cfg.d_model)  # pre-training head
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
-        self.pre_opt = torch.optim.Adam(list(self.model.parameters()) + list(self.proj.parameters()), lr=cfg.pretrain_lr)
+        self.pre_opt = torch.optim.Adam(
+            list(self.model.parameters()) + list(self.proj.parameters()), lr=cfg.pretrain_lr
+        )
         self.rng = np.random.default_rng(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.state = State(lr=cfg.lr)
@@ -205,9 +184,14 @@ class Trainer:
         self.data = TrainData([Path(p) for p in train_paths])
         val = TrainData([Path(p) for p in val_paths]) if val_paths else None
         self.val_graphs = [val.graph(i) for i in range(len(val))] if val else []
-        from farmroute.solvers.greedy import greedy_routes
-        self.val_greedy = {o: np.array([evaluate(g, Plan.from_lists(greedy_routes(g, o))).objective(o)
-                                        for g in self.val_graphs]) for o in self.objectives}
+        self.val_greedy = (
+            {}
+            if baseline is None
+            else {
+                o: np.array([evaluate(g, Plan.from_lists(baseline(g, o))).objective(o) for g in self.val_graphs])
+                for o in self.objectives
+            }
+        )
 
     # ---- schedules ----
     def progress(self) -> float:
@@ -246,9 +230,15 @@ class Trainer:
 
     # ---- batches ----
     def batch(self, count: int) -> list[TaskGraph]:
-        idx = self.data.sample(self.rng, count, self.max_lines(), self.cfg.bucket_width)
-        return [vary_fleet(self.data.graph(k), self.rng, self.cfg.resample_vehicles, self.cfg.subset_vehicles)
-                for k in idx]
+        return sample_batch(
+            self.data,
+            self.rng,
+            count,
+            self.max_lines(),
+            self.cfg.bucket_width,
+            self.cfg.resample_vehicles,
+            self.cfg.subset_vehicles,
+        )
 
     def pretrain_step(self) -> float:
         inst = from_graphs(self.batch(self.cfg.instances_per_batch))
@@ -288,21 +278,18 @@ class Trainer:
                 split = pos >= g - round(cfg.split_share * g)
                 thr = cfg.split_low + (cfg.split_high - cfg.split_low) * torch.rand(rows.batch_size, generator=self.gen)
                 end_after = torch.where(split, thr, torch.inf).to(torch.float32)
-            rec, logp_old = rollout(model, rows, cache.index(idx), obj, SampleChoice(self.gen), temperature=tau,
-                                    no_empty_routes=no_empty, end_after=end_after)
+            rec, logp_old = rollout(
+                model,
+                rows,
+                cache.index(idx),
+                obj,
+                SampleChoice(self.gen),
+                temperature=tau,
+                no_empty_routes=no_empty,
+                end_after=end_after,
+            )
         alive = rec.alive
-        # costs relative to the group's mean: scale-free across instance sizes
-        step_obj = rec.costs[..., oi]
-        step_dist = rec.costs[..., 0]
-        tot_obj, tot_dist = step_obj.sum(1), step_dist.sum(1)
-        gm_obj = tot_obj.view(-1, g).mean(1).repeat_interleave(g).clamp(min=1e-9)
-        gm_dist = tot_dist.view(-1, g).mean(1).repeat_interleave(g).clamp(min=1e-9)
-        w = self.distance_bonus(obj)
-        step_cost = step_obj / gm_obj[:, None] + w * step_dist / gm_dist[:, None]  # (R, T)
-        rel = step_cost.sum(1)
-        adv_group = (rel.view(-1, g).mean(1).repeat_interleave(g) - rel).float()
-        rewards = (-step_cost).float() * alive
-        returns = torch.flip(torch.cumsum(torch.flip(rewards, [1]), 1), [1]) if cfg.gamma == 1.0 else _discounted(rewards, cfg.gamma)
+        tot_obj, adv_group, rewards, returns = _group_costs(rec, g, oi, self.distance_bonus(obj), cfg.gamma)
         tf = TeacherForced(tau)
         if self.state.step < cfg.freeze_encoder_steps:
             for p in self._encoder_params():
@@ -337,15 +324,7 @@ class Trainer:
             logp_new, _, _ = tf.score(model, rows, model.encode(inst, obj).index(idx), rec)
             real = alive & (rec.mask.flatten(-2).sum(-1) > 1)
             stats["kl"] = float((logp_old - logp_new)[real].mean()) if bool(real.any()) else 0.0
-        # KL-adapted learning rate
-        lr = self.state.lr
-        if stats["kl"] > 2 * cfg.kl_target:
-            lr = max(cfg.lr_min, lr / 1.5)
-        elif stats["kl"] < cfg.kl_target / 2:
-            lr = min(cfg.lr_max, lr * 1.5)
-        self.state.lr = lr
-        for grp in self.opt.param_groups:
-            grp["lr"] = lr
+        lr = self._adapt_lr(stats["kl"])
         self.state.step += 1
         self.state.instances += inst.batch_size
         stats["train_cost"] = float(tot_obj.mean())
@@ -353,6 +332,18 @@ class Trainer:
         stats["temperature"] = tau
         stats["lr"] = lr
         return stats
+
+    def _adapt_lr(self, kl: float) -> float:
+        """The KL-adapted learning rate, set on the optimiser."""
+        cfg, lr = self.cfg, self.state.lr
+        if kl > 2 * cfg.kl_target:
+            lr = max(cfg.lr_min, lr / 1.5)
+        elif kl < cfg.kl_target / 2:
+            lr = min(cfg.lr_max, lr * 1.5)
+        self.state.lr = lr
+        for grp in self.opt.param_groups:
+            grp["lr"] = lr
+        return lr
 
     # ---- validation, checkpoints ----
     def validate(self) -> dict:
@@ -369,7 +360,7 @@ class Trainer:
                 vals = {"distance": [], "time": [], "fuel": []}
                 ov = []
                 for lo in range(0, len(self.val_graphs), 32):
-                    gs = self.val_graphs[lo:lo + 32]
+                    gs = self.val_graphs[lo : lo + 32]
                     plans, v = best_plans(Greedy().run(model, from_graphs(gs), o), gs, o)
                     ov.extend(v.tolist())
                     for gr, p in zip(gs, plans):
@@ -377,15 +368,18 @@ class Trainer:
                         vals["distance"].append(ev.distance_m)
                         vals["time"].append(ev.makespan_s)
                         vals["fuel"].append(ev.total_fuel_l)
-                ratios.append(float(np.mean(np.array(ov) / self.val_greedy[o])))
+                if o in self.val_greedy:
+                    ratios.append(float(np.mean(np.array(ov) / self.val_greedy[o])))
                 objs.append(float(np.mean(ov)))
                 if len(self.objectives) == 1:
                     res = {metric[k]: float(np.mean(x)) for k, x in vals.items()}
                 else:
                     res[metric[o]] = float(np.mean(vals[o]))
-                    res[f"val_vs_greedy_{o}"] = ratios[-1]
+                    if o in self.val_greedy:
+                        res[f"val_vs_greedy_{o}"] = ratios[-1]
         res["val_objective"] = objs[0] if len(objs) == 1 else float("nan")
-        res["val_vs_greedy"] = float(np.mean(ratios))
+        if ratios:
+            res["val_vs_greedy"] = float(np.mean(ratios))
         self.state.last_val = res
         return res
 
@@ -397,16 +391,24 @@ class Trainer:
             "objective": self.cfg.objective,
             "model_config": self.model_cfg.to_dict(),
             "training_config": self.cfg.to_dict(),
-            "training_data": {"train": self.train_paths, "validation": self.val_paths,
-                              "train_scenarios": len(self.data), "validation_scenarios": len(self.val_graphs),
-                              "lines": [int(self.data.n_lines.min()), int(self.data.n_lines.max())]},
+            "training_data": {
+                "train": self.train_paths,
+                "validation": self.val_paths,
+                "train_scenarios": len(self.data),
+                "validation_scenarios": len(self.val_graphs),
+                "lines": [int(self.data.n_lines.min()), int(self.data.n_lines.max())],
+            },
             "pretrain_steps": self.state.pretrain_step,
             "ppo_steps": self.state.step,
             "instances_seen": self.state.instances,
             "rollouts_seen": self.state.instances * self.cfg.group,
             "wall_s": round(self.state.wall_s, 1),
-            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                        "torch": str(torch.__version__), "threads": self.cfg.threads},
+            "machine": {
+                "platform": platform.platform(),
+                "processor": platform.processor() or platform.machine(),
+                "torch": str(torch.__version__),
+                "threads": self.cfg.threads,
+            },
             "farmroute": farmroute.__version__,
             "validation": self.state.last_val,
             "init_from": self.init_from,
@@ -414,10 +416,15 @@ class Trainer:
 
     def save(self) -> None:
         training = {
-            "optimizer": self.opt.state_dict(), "pre_optimizer": self.pre_opt.state_dict(),
-            "proj": self.proj.state_dict(), "torch_rng": torch.get_rng_state(), "generator": self.gen.get_state(),
-            "numpy_rng": json.dumps(self.rng.bit_generator.state), "state": dataclasses.asdict(self.state),
-            "budget_steps": self.budget_steps, "budget_s": self.budget_s,
+            "optimizer": self.opt.state_dict(),
+            "pre_optimizer": self.pre_opt.state_dict(),
+            "proj": self.proj.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "generator": self.gen.get_state(),
+            "numpy_rng": json.dumps(self.rng.bit_generator.state),
+            "state": dataclasses.asdict(self.state),
+            "budget_steps": self.budget_steps,
+            "budget_s": self.budget_s,
         }
         card = self.card()
         save_checkpoint(self.out / "checkpoint.pt", self.model, card, training)
@@ -451,11 +458,21 @@ class Trainer:
         """Train until the budget is spent (or PPO step ``stop_at_step``, as if interrupted there);
         checkpoint + validate every few minutes and at the end."""
         self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "config.json").write_text(json.dumps({"train": self.cfg.to_dict(), "model": self.model_cfg.to_dict(),
-                                                          "data": self.train_paths, "validation": self.val_paths}, indent=2))
+        (self.out / "config.json").write_text(
+            json.dumps(
+                {
+                    "train": self.cfg.to_dict(),
+                    "model": self.model_cfg.to_dict(),
+                    "data": self.train_paths,
+                    "validation": self.val_paths,
+                },
+                indent=2,
+            )
+        )
         last_ckpt = time.perf_counter()
         if self.state.step == 0 and not (self.out / "train_log.csv").exists():
             self.log({"step": 0, "phase": "init", "instances": 0, "wall_s": 0.0, **self.validate()})
+
         def finished():
             return self.done() or (stop_at_step is not None and self.state.step >= stop_at_step)
 
@@ -473,11 +490,39 @@ class Trainer:
                 t1 = time.perf_counter()
                 val = self.validate()
                 self.state.wall_s += time.perf_counter() - t1
-                self.log({"step": self.state.step, "phase": phase, "instances": self.state.instances,
-                          "wall_s": self.state.wall_s, **stats, **val})
+                self.log(
+                    {
+                        "step": self.state.step,
+                        "phase": phase,
+                        "instances": self.state.instances,
+                        "wall_s": self.state.wall_s,
+                        **stats,
+                        **val,
+                    }
+                )
                 self.save()
                 last_ckpt = time.perf_counter()
         return self.state
+
+
+def _group_costs(rec, g: int, oi: int, w: float, gamma: float):
+    """(total objective (R,), group advantage (R,), rewards (R, T), returns (R, T)) of rollouts in
+    groups of ``g``: costs relative to the group's mean (scale-free across instance sizes), the
+    objective's plus ``w`` × the distance's."""
+    alive = rec.alive
+    step_obj = rec.costs[..., oi]
+    step_dist = rec.costs[..., 0]
+    tot_obj, tot_dist = step_obj.sum(1), step_dist.sum(1)
+    gm_obj = tot_obj.view(-1, g).mean(1).repeat_interleave(g).clamp(min=1e-9)
+    gm_dist = tot_dist.view(-1, g).mean(1).repeat_interleave(g).clamp(min=1e-9)
+    step_cost = step_obj / gm_obj[:, None] + w * step_dist / gm_dist[:, None]  # (R, T)
+    rel = step_cost.sum(1)
+    adv_group = (rel.view(-1, g).mean(1).repeat_interleave(g) - rel).float()
+    rewards = (-step_cost).float() * alive
+    returns = (
+        torch.flip(torch.cumsum(torch.flip(rewards, [1]), 1), [1]) if gamma == 1.0 else _discounted(rewards, gamma)
+    )
+    return tot_obj, adv_group, rewards, returns
 
 
 def _discounted(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -501,14 +546,25 @@ def _gae(rewards: torch.Tensor, values: torch.Tensor, alive: torch.Tensor, gamma
     return out
 
 
-def trainer_from(objective: str, data: list[Path], val: list[Path], out: Path, seed: int = 0,
-                 config: dict | None = None, steps: int | None = None, hours: float | None = None,
-                 resume: Path | None = None, init: Path | None = None) -> Trainer:
+def trainer_from(
+    objective: str,
+    data: list[Path],
+    val: list[Path],
+    out: Path,
+    seed: int = 0,
+    config: dict | None = None,
+    steps: int | None = None,
+    hours: float | None = None,
+    resume: Path | None = None,
+    init: Path | None = None,
+    baseline: Baseline | None = None,
+) -> Trainer:
     """A trainer from CLI-level inputs (``config`` = {"train": {...}, "model": {...}}).
 
     ``init``: fine-tune — start PPO from the weights of a model (``model.pt`` or a checkpoint,
     e.g. the objective-conditioned network specialised to one objective) with fresh optimiser
-    state; its pre-training is not repeated and its history goes into the card."""
+    state; its pre-training is not repeated and its history goes into the card. ``baseline``: as
+    for :class:`Trainer`."""
     config = config or {}
     unknown = sorted(set(config) - {"train", "model"})
     if unknown:
@@ -532,7 +588,7 @@ def trainer_from(objective: str, data: list[Path], val: list[Path], out: Path, s
         base = read_checkpoint(init)
         mcfg = ModelConfig.from_dict(base["config"])
         tcfg = dataclasses.replace(tcfg, pretrain_steps=0)  # the encoder is trained already
-    tr = Trainer(tcfg, mcfg, data, val, out, budget_steps=steps, budget_s=budget_s)
+    tr = Trainer(tcfg, mcfg, data, val, out, budget_steps=steps, budget_s=budget_s, baseline=baseline)
     if resume is not None:
         tr.load(resume)
     if base is not None:
@@ -543,9 +599,15 @@ def trainer_from(objective: str, data: list[Path], val: list[Path], out: Path, s
 
 def lineage(path: Path, card: dict) -> dict:
     """What a fine-tuned model's card says of the model it started from (``init_from``)."""
-    return {"path": Path(path).name, "name": card.get("name"), "objective": card.get("objective"),
-            "ppo_steps": card.get("ppo_steps"), "instances_seen": card.get("instances_seen"),
-            "wall_s": card.get("wall_s"), "init_from": card.get("init_from")}
+    return {
+        "path": Path(path).name,
+        "name": card.get("name"),
+        "objective": card.get("objective"),
+        "ppo_steps": card.get("ppo_steps"),
+        "instances_seen": card.get("instances_seen"),
+        "wall_s": card.get("wall_s"),
+        "init_from": card.get("init_from"),
+    }
 
 
 def eta_s(tr: Trainer, rate_steps_per_s: float) -> float:

@@ -7,24 +7,42 @@ import os
 import re
 import shutil
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 from farmroute.errors import InputError
-
 
 # Every file name any farmroute command writes into an output folder (``scenarios`` is the one
 # folder, checked inside by ``foreign_entries``). ``--force`` replaces a folder only if it holds
 # nothing else, so that it never deletes a user's own files.
-OUTPUT_NAMES = frozenset({
-    "lines.geojson", "task_graph.json", "lines.png",
-    "summary.json", "routes.geojson", "plan.csv", "map.png", "convergence.png", "replan.json",
-    "plots.geojson", "map.html", "taskdata.zip", "routes.kml",
-    "compare.csv", "compare.json", "compare.png",
-    "scenarios", "manifest.json", "dataset.npz",
-    "benchmark.md", "benchmark.csv", "benchmark.json", "benchmark.png",
-})
+OUTPUT_NAMES = frozenset(
+    {
+        "lines.geojson",
+        "task_graph.json",
+        "lines.png",
+        "summary.json",
+        "routes.geojson",
+        "plan.csv",
+        "map.png",
+        "convergence.png",
+        "replan.json",
+        "plots.geojson",
+        "map.html",
+        "taskdata.zip",
+        "routes.kml",
+        "compare.csv",
+        "compare.json",
+        "compare.png",
+        "scenarios",
+        "manifest.json",
+        "dataset.npz",
+        "benchmark.md",
+        "benchmark.csv",
+        "benchmark.json",
+        "benchmark.png",
+    }
+)
 
 
 # What ``farmroute generate`` writes under scenarios/: numbered folders (0000, 0001, …; at least
@@ -49,6 +67,7 @@ def foreign_entries(out: Path) -> list[str]:
     ``farmroute generate`` writes it. Anything else is foreign: other names, a folder (or link) with
     an output file's name, a file named ``scenarios``, a user's file inside ``scenarios/0003/``.
     """
+
     def name(p: Path) -> str:
         rel = p.relative_to(out).as_posix()
         return rel + "/" if p.is_dir() and not p.is_symlink() else rel
@@ -83,21 +102,27 @@ def check_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Path:
     if not out.is_dir():
         raise InputError("output path exists and is not a folder", path=out, fix="choose another --out")
     if not force:
-        raise InputError("output folder already exists", path=out,
-                         fix="choose another --out or add --force to replace it")
+        raise InputError(
+            "output folder already exists", path=out, fix="choose another --out or add --force to replace it"
+        )
     resolved = out.resolve()
     if resolved == Path.cwd().resolve() or resolved in Path.cwd().resolve().parents:
-        raise InputError("refusing to replace the current folder (or one above it)", path=out,
-                         fix="give --out a new folder")
+        raise InputError(
+            "refusing to replace the current folder (or one above it)", path=out, fix="give --out a new folder"
+        )
     for f in inputs:
         if f is not None and resolved in Path(f).resolve().parents:
-            raise InputError(f"the output folder holds the input file {Path(f).name}", path=out,
-                             fix="give --out a folder of its own")
+            raise InputError(
+                f"the output folder holds the input file {Path(f).name}", path=out, fix="give --out a folder of its own"
+            )
     foreign = foreign_entries(out)
     if foreign:
-        raise InputError(f"--force would delete files farmroute did not write ({', '.join(foreign[:3])}"
-                         f"{', …' if len(foreign) > 3 else ''})", path=out,
-                         fix="give --out a folder of its own")
+        raise InputError(
+            f"--force would delete files farmroute did not write ({', '.join(foreign[:3])}"
+            f"{', …' if len(foreign) > 3 else ''})",
+            path=out,
+            fix="give --out a folder of its own",
+        )
     return out
 
 
@@ -132,8 +157,9 @@ def atomic_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Itera
         shutil.rmtree(tmp, ignore_errors=True)
         if not isinstance(exc, OSError):
             raise
-        raise InputError(f"cannot write the output folder ({exc.strerror})", path=out,
-                         fix="choose another --out") from None
+        raise InputError(
+            f"cannot write the output folder ({exc.strerror})", path=out, fix="choose another --out"
+        ) from None
     finally:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)

@@ -19,8 +19,11 @@ def parse_formats(text: str, allowed: tuple[str, ...], option: str = "--format")
     names = list(dict.fromkeys(n.strip().lower() for n in text.split(",") if n.strip()))
     bad = [n for n in names if n not in allowed]
     if bad or not names:
-        raise InputError(f"unknown format(s) {', '.join(bad) or '(none)'}", item=option,
-                         fix=f"give a comma-separated list of {', '.join(allowed)}")
+        raise InputError(
+            f"unknown format(s) {', '.join(bad) or '(none)'}",
+            item=option,
+            fix=f"give a comma-separated list of {', '.join(allowed)}",
+        )
     return names
 
 
@@ -28,14 +31,24 @@ def plan_title(farm: str, summary: dict) -> str:
     t = summary["totals"]
     solver, by = summary.get("solver"), summary.get("planned_by") or summary.get("solver")
     who = solver if by == solver else f"{by} (fallback from {solver})"
-    return (f"{farm}: {who}, objective {summary.get('objective')} — transfer "
-            f"{t['transfer_distance_m'] / 1000:.2f} km, makespan {t['makespan_s'] / 3600:.2f} h, "
-            f"fuel {t['fuel_l']:.1f} L")
+    return (
+        f"{farm}: {who}, objective {summary.get('objective')} — transfer "
+        f"{t['transfer_distance_m'] / 1000:.2f} km, makespan {t['makespan_s'] / 3600:.2f} h, "
+        f"fuel {t['fuel_l']:.1f} L"
+    )
 
 
-def write_exports(folder: Path, formats: list[str], graph: TaskGraph, summary: dict, plots_fc: dict,
-                  routes_fc: dict, farm: str, basemap: str | None = None,
-                  phase1_routes_fc: dict | None = None) -> list[str]:
+def write_exports(
+    folder: Path,
+    formats: list[str],
+    graph: TaskGraph,
+    summary: dict,
+    plots_fc: dict,
+    routes_fc: dict,
+    farm: str,
+    basemap: str | None = None,
+    phase1_routes_fc: dict | None = None,
+) -> list[str]:
     """Write the files of ``formats`` (keys of EXPORT_FILES) into ``folder``; returns their names."""
     written = []
     title = plan_title(farm, summary)
@@ -53,9 +66,20 @@ def write_exports(folder: Path, formats: list[str], graph: TaskGraph, summary: d
             from farmroute.plotting.web_map import save_web_map
 
             ends = np.round(np.asarray(graph.entrances_lonlat, dtype=float), 7)
-            entrances = [(lid, e, float(ends[i, e, 0]), float(ends[i, e, 1]))
-                         for i, lid in enumerate(graph.line_ids) for e in (0, 1)]
-            save_web_map(folder / name, plots_fc, routes_fc, summary["vehicles"], entrances, title,
-                         phase1_routes_fc=phase1_routes_fc, basemap=basemap)
+            entrances = [
+                (lid, e, float(ends[i, e, 0]), float(ends[i, e, 1]))
+                for i, lid in enumerate(graph.line_ids)
+                for e in (0, 1)
+            ]
+            save_web_map(
+                folder / name,
+                plots_fc,
+                routes_fc,
+                summary["vehicles"],
+                entrances,
+                title,
+                phase1_routes_fc=phase1_routes_fc,
+                basemap=basemap,
+            )
         written.append(name)
     return written

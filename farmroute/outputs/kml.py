@@ -13,7 +13,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from farmroute.plan.timeline import format_duration
+from farmroute.plan.timeline import format_duration, format_hms
 from farmroute.plotting.colours import vehicle_hex
 
 KML_NS = "http://www.opengis.net/kml/2.2"
@@ -51,17 +51,16 @@ def _polygon(parent, rings: list) -> None:
         _sub(_sub(b, "LinearRing"), "coordinates", _coords(ring))
 
 
-def _hms(seconds: float) -> str:
-    s = round(max(0.0, seconds))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
 def routes_kml(plots_fc: dict, routes_fc: dict, summary: dict, title: str) -> ET.Element:
     root = ET.Element("kml", xmlns=KML_NS)
     doc = _sub(root, "Document")
     _sub(doc, "name", title)
-    _sub(doc, "description", "Working lines and transfers per vehicle, planned by farmroute. "
-                             "Times are from the start of the plan (h:mm:ss).")
+    _sub(
+        doc,
+        "description",
+        "Working lines and transfers per vehicle, planned by farmroute. "
+        "Times are from the start of the plan (h:mm:ss).",
+    )
     style = _sub(doc, "Style", id="field")
     _sub(_sub(style, "LineStyle"), "color", "ff3a6ba8")
     _sub(_sub(style, "PolyStyle"), "color", "4067b3c8")
@@ -85,8 +84,9 @@ def routes_kml(plots_fc: dict, routes_fc: dict, summary: dict, title: str) -> ET
         pm = _sub(fields, "Placemark")
         _sub(pm, "name", p["plot"])
         _sub(pm, "styleUrl", "#field")
-        _extended(pm, {"field_id": p["plot"], "headland_width_m": p.get("headland_width_m"),
-                       "area_ha": p.get("area_ha")})
+        _extended(
+            pm, {"field_id": p["plot"], "headland_width_m": p.get("headland_width_m"), "area_ha": p.get("area_ha")}
+        )
         polys = [g["coordinates"]] if g["type"] == "Polygon" else g["coordinates"]
         parent = _sub(pm, "MultiGeometry") if len(polys) > 1 else pm
         for rings in polys:
@@ -103,8 +103,13 @@ def routes_kml(plots_fc: dict, routes_fc: dict, summary: dict, title: str) -> ET
     for k, v in enumerate(summary["vehicles"]):
         folder = _sub(doc, "Folder")
         feats = sorted(by_vehicle[v["name"]], key=lambda f: f["properties"]["seq"])
-        _sub(folder, "name", f"{v['name']} — {v['lines']} lines, {format_duration(v['time_s'])} h, "
-                             f"{v['fuel_l']:.1f} L" if v["lines"] else f"{v['name']} — unused")
+        _sub(
+            folder,
+            "name",
+            f"{v['name']} — {v['lines']} lines, {format_duration(v['time_s'])} h, {v['fuel_l']:.1f} L"
+            if v["lines"]
+            else f"{v['name']} — unused",
+        )
         sub = {}
         for kind, label in (("work", "Working lines"), ("transfer", "Transfers")):
             sub[kind] = _sub(folder, "Folder")
@@ -116,19 +121,40 @@ def routes_kml(plots_fc: dict, routes_fc: dict, summary: dict, title: str) -> ET
             if p["kind"] == "work":
                 n_line += 1
                 name = f"{n_line:02d} {p['line']}"
-                desc = (f"{v['name']}, line {n_line}: {p['line']} (plot {p.get('plot')}), entered at entrance "
-                        f"{p.get('entrance')}; {_hms(p['start_s'])} → {_hms(p['end_s'])}, "
-                        f"{p['length_m']:.0f} m, {p['fuel_l']:.2f} L")
+                desc = (
+                    f"{v['name']}, line {n_line}: {p['line']} (plot {p.get('plot')}), entered at entrance "
+                    f"{p.get('entrance')}; {format_hms(p['start_s'])} → {format_hms(p['end_s'])}, "
+                    f"{p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
+                )
             else:
                 to = p.get("to_line")
                 name = f"→ {to}" if to else "→ end"
-                desc = (f"{v['name']}, transfer to {to or 'the end point'}; {_hms(p['start_s'])} → "
-                        f"{_hms(p['end_s'])}, {p['length_m']:.0f} m, {p['fuel_l']:.2f} L")
+                desc = (
+                    f"{v['name']}, transfer to {to or 'the end point'}; {format_hms(p['start_s'])} → "
+                    f"{format_hms(p['end_s'])}, {p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
+                )
             _sub(pm, "name", name)
             _sub(pm, "description", desc)
             _sub(pm, "styleUrl", f"#{p['kind']}-{k}")
-            _extended(pm, {key: p.get(key) for key in ("vehicle", "seq", "kind", "line", "plot", "entrance",
-                                                        "to_line", "start_s", "end_s", "length_m", "fuel_l")})
+            _extended(
+                pm,
+                {
+                    key: p.get(key)
+                    for key in (
+                        "vehicle",
+                        "seq",
+                        "kind",
+                        "line",
+                        "plot",
+                        "entrance",
+                        "to_line",
+                        "start_s",
+                        "end_s",
+                        "length_m",
+                        "fuel_l",
+                    )
+                },
+            )
             ls = _sub(pm, "LineString")
             _sub(ls, "tessellate", "1")
             _sub(ls, "coordinates", _coords(f["geometry"]["coordinates"]))

@@ -15,10 +15,13 @@ DECIMALS = 7
 
 
 def _geom(g) -> dict:
-    g = shapely.set_precision(g, 10 ** -DECIMALS)
+    g = shapely.set_precision(g, 10**-DECIMALS)
     if g.geom_type in ("Polygon", "MultiPolygon"):
-        g = shapely.MultiPolygon([orient(p, 1.0) for p in shapely.get_parts(g)]) \
-            if g.geom_type == "MultiPolygon" else orient(g, 1.0)
+        g = (
+            shapely.MultiPolygon([orient(p, 1.0) for p in shapely.get_parts(g)])
+            if g.geom_type == "MultiPolygon"
+            else orient(g, 1.0)
+        )
     return mapping(g)
 
 
@@ -30,16 +33,34 @@ def lines_feature_collection(model: FieldModel, graph: TaskGraph) -> dict:
     fr = model.frame
     feats = []
     for p in model.plots:
-        feats.append(_feature(fr.unproject(p.polygon), kind="plot", plot=p.id, area_ha=round(p.area_ha, 4),
-                              headland_width_m=p.headland_m, skipped=p.skipped))
+        feats.append(
+            _feature(
+                fr.unproject(p.polygon),
+                kind="plot",
+                plot=p.id,
+                area_ha=round(p.area_ha, 4),
+                headland_width_m=p.headland_m,
+                skipped=p.skipped,
+            )
+        )
         for k, piece in enumerate(p.pieces):
-            feats.append(_feature(fr.unproject(piece), kind="working_area", plot=p.id, piece=k,
-                                  area_ha=round(piece.area / 1e4, 4)))
+            feats.append(
+                _feature(
+                    fr.unproject(piece), kind="working_area", plot=p.id, piece=k, area_ha=round(piece.area / 1e4, 4)
+                )
+            )
     for i, lid in enumerate(graph.line_ids):
         ent = graph.entrances_lonlat[i]
-        feats.append(_feature(shapely.LineString(ent), kind="working_line", id=lid, plot=graph.line_plot[i],
-                              length_m=round(float(graph.length_m[i]), 3),
-                              heading_deg=round(float(graph.heading_deg[i]), 3)))
+        feats.append(
+            _feature(
+                shapely.LineString(ent),
+                kind="working_line",
+                id=lid,
+                plot=graph.line_plot[i],
+                length_m=round(float(graph.length_m[i]), 3),
+                heading_deg=round(float(graph.heading_deg[i]), 3),
+            )
+        )
         for e in (0, 1):
             feats.append(_feature(shapely.Point(ent[e]), kind="entrance", line=lid, entrance=e))
     net = model.network
@@ -47,8 +68,9 @@ def lines_feature_collection(model: FieldModel, graph: TaskGraph) -> dict:
         if net.edge_kind[e] == EDGE_CORRIDOR:
             continue
         xy = net.edge_geometry(int(e))
-        feats.append(_feature(shapely.LineString(fr.lonlat(xy)), kind="network",
-                              length_m=round(float(net.edge_length_m[e]), 3)))
+        feats.append(
+            _feature(shapely.LineString(fr.lonlat(xy)), kind="network", length_m=round(float(net.edge_length_m[e]), 3))
+        )
     for q, (lon, lat) in enumerate(model.points_lonlat):
         kind = "depot" if q == model.depot_index else "vehicle_point"
         feats.append(_feature(shapely.Point(lon, lat), kind=kind))
@@ -62,13 +84,23 @@ def plots_feature_collection(model: FieldModel) -> dict:
     fr = model.frame
     feats = []
     for p in model.plots:
-        feats.append(_feature(fr.unproject(p.polygon), kind="plot", plot=p.id, area_ha=round(p.area_ha, 4),
-                              headland_width_m=p.headland_m,
-                              heading_deg=None if p.bearing_true_deg is None else round(p.bearing_true_deg, 3),
-                              skipped=p.skipped))
+        feats.append(
+            _feature(
+                fr.unproject(p.polygon),
+                kind="plot",
+                plot=p.id,
+                area_ha=round(p.area_ha, 4),
+                headland_width_m=p.headland_m,
+                heading_deg=None if p.bearing_true_deg is None else round(p.bearing_true_deg, 3),
+                skipped=p.skipped,
+            )
+        )
         for k, piece in enumerate(p.pieces):
-            feats.append(_feature(fr.unproject(piece), kind="working_area", plot=p.id, piece=k,
-                                  area_ha=round(piece.area / 1e4, 4)))
+            feats.append(
+                _feature(
+                    fr.unproject(piece), kind="working_area", plot=p.id, piece=k, area_ha=round(piece.area / 1e4, 4)
+                )
+            )
     for q, (lon, lat) in enumerate(model.points_lonlat):
         kind = "depot" if q == model.depot_index else "vehicle_point"
         feats.append(_feature(shapely.Point(lon, lat), kind=kind))
@@ -80,12 +112,17 @@ def plot_summary_rows(model: FieldModel) -> list[dict]:
     rows = []
     for p in model.plots:
         lines = p.lines
-        rows.append({
-            "plot": p.id, "area_ha": p.area_ha, "headland_m": p.headland_m, "worked_ha": p.working_area_ha,
-            "heading_deg": None if p.bearing_true_deg is None else p.bearing_true_deg % 180.0,
-            "lines": 0 if lines is None else lines.count,
-            "length_m": 0.0 if lines is None else float(np.sum(lines.length_m)),
-            "dropped_m": 0.0 if lines is None else lines.dropped_length_m,
-            "skipped": p.skipped,
-        })
+        rows.append(
+            {
+                "plot": p.id,
+                "area_ha": p.area_ha,
+                "headland_m": p.headland_m,
+                "worked_ha": p.working_area_ha,
+                "heading_deg": None if p.bearing_true_deg is None else p.bearing_true_deg % 180.0,
+                "lines": 0 if lines is None else lines.count,
+                "length_m": 0.0 if lines is None else float(np.sum(lines.length_m)),
+                "dropped_m": 0.0 if lines is None else lines.dropped_length_m,
+                "skipped": p.skipped,
+            }
+        )
     return rows

@@ -28,16 +28,24 @@ def summary_dict(graph: TaskGraph, plan: Plan, ev: Evaluation) -> dict:
     return {
         "schema": PLAN_SCHEMA,
         # the solver asked for, the one that planned, and why they differ (null: no fallback)
-        "objective": plan.objective, "solver": plan.solver, "planned_by": plan.planned_by, "fallback": plan.fallback,
+        "objective": plan.objective,
+        "solver": plan.solver,
+        "planned_by": plan.planned_by,
+        "fallback": plan.fallback,
         "checkpoint": plan.stats.get("checkpoint"),  # the network's file and SHA-256, when one planned
-        "runtime_s": r(plan.runtime_s, 4), "seed": plan.seed,
+        "runtime_s": r(plan.runtime_s, 4),
+        "seed": plan.seed,
         "totals": {k: r(v, 4 if k == "fuel_l" else 3) for k, v in ev.totals().items()},
         "vehicles": [
-            {"name": v.name,
-             "route": [{"line": graph.line_ids[i], "entrance": e} for i, e in plan.routes[k]],
-             "lines": len(plan.routes[k]),
-             "transfer_distance_m": r(ev.transfer_m[k]), "work_distance_m": r(ev.work_m[k]),
-             "time_s": r(ev.time_s[k]), "fuel_l": r(ev.fuel_l[k], 4)}
+            {
+                "name": v.name,
+                "route": [{"line": graph.line_ids[i], "entrance": e} for i, e in plan.routes[k]],
+                "lines": len(plan.routes[k]),
+                "transfer_distance_m": r(ev.transfer_m[k]),
+                "work_distance_m": r(ev.work_m[k]),
+                "time_s": r(ev.time_s[k]),
+                "fuel_l": r(ev.fuel_l[k], 4),
+            }
             for k, v in enumerate(graph.vehicles)
         ],
         **({"stats": plan.stats} if plan.stats else {}),
@@ -46,22 +54,37 @@ def summary_dict(graph: TaskGraph, plan: Plan, ev: Evaluation) -> dict:
 
 def plan_from_summary(graph: TaskGraph, doc: dict, path: str = "summary.json") -> Plan:
     if doc.get("schema") != PLAN_SCHEMA:
-        raise InputError(f"not a {PLAN_SCHEMA} document (schema {doc.get('schema')!r})", path=path,
-                         fix="give a plan folder written by 'farmroute plan'")
+        raise InputError(
+            f"not a {PLAN_SCHEMA} document (schema {doc.get('schema')!r})",
+            path=path,
+            fix="give a plan folder written by 'farmroute plan'",
+        )
     index = {lid: i for i, lid in enumerate(graph.line_ids)}
     names = graph.vehicle_names
     routes = [[] for _ in names]
     for v in doc["vehicles"]:
         if v["name"] not in names:
-            raise InputError(f"vehicle {v['name']!r} is not in the task graph", path=path,
-                             fix="the summary and task_graph.json must come from the same plan")
+            raise InputError(
+                f"vehicle {v['name']!r} is not in the task graph",
+                path=path,
+                fix="the summary and task_graph.json must come from the same plan",
+            )
         try:
             routes[names.index(v["name"])] = [(index[s["line"]], int(s["entrance"])) for s in v["route"]]
         except KeyError as exc:
-            raise InputError(f"line {exc.args[0]!r} is not in the task graph", path=path,
-                             fix="the summary and task_graph.json must come from the same plan") from None
-    plan = Plan.from_lists(routes, solver=doc.get("solver", ""), objective=doc.get("objective", ""),
-                           seed=doc.get("seed"), runtime_s=doc.get("runtime_s", 0.0), fallback=doc.get("fallback"))
+            raise InputError(
+                f"line {exc.args[0]!r} is not in the task graph",
+                path=path,
+                fix="the summary and task_graph.json must come from the same plan",
+            ) from None
+    plan = Plan.from_lists(
+        routes,
+        solver=doc.get("solver", ""),
+        objective=doc.get("objective", ""),
+        seed=doc.get("seed"),
+        runtime_s=doc.get("runtime_s", 0.0),
+        fallback=doc.get("fallback"),
+    )
     try:
         validate(graph, plan)
     except PlanError as exc:
@@ -78,17 +101,28 @@ def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
             coords = np.round(np.column_stack([lon, lat]), 7)
             if len(coords) < 2:
                 coords = np.vstack([coords, coords])
-            props = {"vehicle": graph.vehicle_names[s.vehicle], "seq": s.seq, "kind": s.kind,
-                     "line": graph.line_ids[s.line] if s.kind == "work" else None,
-                     "length_m": round(s.length_m, 3), "start_s": round(s.start_s, 3),
-                     "end_s": round(s.end_s, 3), "fuel_l": round(s.fuel_l, 5)}
+            props = {
+                "vehicle": graph.vehicle_names[s.vehicle],
+                "seq": s.seq,
+                "kind": s.kind,
+                "line": graph.line_ids[s.line] if s.kind == "work" else None,
+                "length_m": round(s.length_m, 3),
+                "start_s": round(s.start_s, 3),
+                "end_s": round(s.end_s, 3),
+                "fuel_l": round(s.fuel_l, 5),
+            }
             if s.kind == "work":
                 props["entrance"] = s.entrance
                 props["plot"] = graph.line_plot[s.line]
             else:
                 props["to_line"] = graph.line_ids[s.line] if s.line is not None else None
-            feats.append({"type": "Feature", "properties": props,
-                          "geometry": {"type": "LineString", "coordinates": coords.tolist()}})
+            feats.append(
+                {
+                    "type": "Feature",
+                    "properties": props,
+                    "geometry": {"type": "LineString", "coordinates": coords.tolist()},
+                }
+            )
     return {"type": "FeatureCollection", "features": feats}
 
 
@@ -109,9 +143,19 @@ def write_plan_csv(path: Path, graph: TaskGraph, timeline: Timeline) -> None:
                 if b.kind != "work":
                     continue
                 n += 1
-                w.writerow([graph.vehicle_names[b.vehicle], n, graph.line_ids[b.line], graph.line_plot[b.line],
-                            b.entrance, f"{b.start_s:.3f}", f"{b.end_s:.3f}", f"{a.length_m:.3f}",
-                            f"{a.fuel_l + b.fuel_l:.5f}"])
+                w.writerow(
+                    [
+                        graph.vehicle_names[b.vehicle],
+                        n,
+                        graph.line_ids[b.line],
+                        graph.line_plot[b.line],
+                        b.entrance,
+                        f"{b.start_s:.3f}",
+                        f"{b.end_s:.3f}",
+                        f"{a.length_m:.3f}",
+                        f"{a.fuel_l + b.fuel_l:.5f}",
+                    ]
+                )
 
 
 @dataclass
@@ -138,13 +182,17 @@ def load_plan_dir(path: str | Path) -> PlanDir:
             raise InputError(f"not JSON ({exc.msg})", path=f, fix="the plan folder is damaged; plan again") from None
     tg = docs["task_graph.json"]
     if tg.get("schema") != TASK_GRAPH_SCHEMA:
-        raise InputError(f"schema {tg.get('schema')!r} is not {TASK_GRAPH_SCHEMA}", path=path / "task_graph.json",
-                         fix="plan again with this version of farmroute")
+        raise InputError(
+            f"schema {tg.get('schema')!r} is not {TASK_GRAPH_SCHEMA}",
+            path=path / "task_graph.json",
+            fix="plan again with this version of farmroute",
+        )
     try:
         graph = TaskGraph.from_json_dict(tg)
     except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"damaged task graph ({type(exc).__name__}: {exc})", path=path / "task_graph.json",
-                         fix="plan again") from None
+        raise InputError(
+            f"damaged task graph ({type(exc).__name__}: {exc})", path=path / "task_graph.json", fix="plan again"
+        ) from None
     try:
         plan = plan_from_summary(graph, docs["summary.json"], str(path / "summary.json"))
         timeline = timeline_from_routes(graph, docs["routes.geojson"])
@@ -159,5 +207,8 @@ def _check_routes_match(plan: Plan, timeline: Timeline, graph: TaskGraph, path: 
     for k, segs in enumerate(timeline.segments):
         worked = [(s.line, s.entrance) for s in segs if s.kind == "work"]
         if worked != list(plan.routes[k]) or (segs and len(segs) != 2 * len(worked) + 1):
-            raise InputError(f"routes.geojson does not match summary.json for vehicle {graph.vehicle_names[k]}",
-                             path=path, fix="the plan folder was edited or damaged; plan again")
+            raise InputError(
+                f"routes.geojson does not match summary.json for vehicle {graph.vehicle_names[k]}",
+                path=path,
+                fix="the plan folder was edited or damaged; plan again",
+            )

@@ -19,6 +19,7 @@ route. In ``PNT``, C is the latitude (north) and D the longitude (east).
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import isoxml.models.base.v4 as iso
@@ -43,7 +44,36 @@ def build_taskdata(plots_fc: dict, graph: TaskGraph, summary: dict, farm_name: s
     conv = ShapelyConverterV4()
     customer = iso.Customer(id="CTR1", last_name=_name(farm_name))
     farm = iso.Farm(id="FRM1", designator=_name(farm_name), customer_id_ref=customer.id)
+    boundary, area_m2, working = _plot_shapes(plots_fc)
+    # at the 7 decimals of task_graph.json, so that 'plan' and 'export' write the same file
+    ends = np.round(np.asarray(graph.entrances_lonlat, dtype=float), 7)
+    partfields: dict[str, iso.Partfield] = {}
+    for n, (pid, geom) in enumerate(boundary.items(), start=1):
+        pfd = iso.Partfield(
+            id=f"PFD{n}",
+            code=_name(pid),
+            designator=_name(pid),
+            area=round(area_m2[pid]),
+            customer_id_ref=customer.id,
+            farm_id_ref=farm.id,
+        )
+        _add_plot_polygons(conv, pfd, pid, geom, area_m2[pid], working.get(pid))
+        _add_field_access(conv, pfd, pid, graph, ends)
+        partfields[pid] = pfd
+    tasks = _tasks(conv, graph, summary, ends, partfields, customer, farm)
+    return iso.Iso11783TaskData(
+        management_software_manufacturer="farmroute",
+        management_software_version=__version__,
+        data_transfer_origin=iso.Iso11783TaskDataDataTransferOrigin.FMIS,
+        customers=[customer],
+        farms=[farm],
+        partfields=list(partfields.values()),
+        tasks=tasks,
+    )
 
+
+def _plot_shapes(plots_fc: dict) -> tuple[dict[str, shapely.Geometry], dict[str, float], dict[str, list]]:
+    """Boundary, area (m²) and working areas of every plot of plots.geojson."""
     boundary: dict[str, shapely.Geometry] = {}
     area_m2: dict[str, float] = {}
     working: dict[str, list] = {}
@@ -54,75 +84,121 @@ def build_taskdata(plots_fc: dict, graph: TaskGraph, summary: dict, farm_name: s
             area_m2[p["plot"]] = float(p["area_ha"]) * 1e4
         elif p.get("kind") == "working_area":
             working.setdefault(p["plot"], []).append(shape(f["geometry"]))
+    return boundary, area_m2, working
 
+
+def _add_plot_polygons(conv, pfd: iso.Partfield, pid: str, geom, area_m2: float, working: list | None) -> None:
+    """Boundary, headland (boundary minus the working areas) and one obstacle per hole."""
+    for poly in shapely.get_parts(geom):
+        pfd.polygons.append(
+            conv.to_iso_polygon(poly, iso.PolygonType.PartfieldBoundary, designator=_name(pid), area=round(area_m2))
+        )
+    if working:
+        headland = geom.difference(shapely.union_all(working))
+        for poly in shapely.get_parts(headland):
+            if poly.geom_type == "Polygon" and not poly.is_empty:
+                pfd.polygons.append(
+                    conv.to_iso_polygon(poly, iso.PolygonType.Headland, designator=_name(f"{pid} headland"))
+                )
+    for poly in shapely.get_parts(geom):
+        for h, ring in enumerate(poly.interiors, start=1):
+            pfd.polygons.append(
+                conv.to_iso_polygon(
+                    shapely.Polygon(ring), iso.PolygonType.Obstacle, designator=_name(f"{pid} obstacle {h}")
+                )
+            )
+
+
+def _add_field_access(conv, pfd: iso.Partfield, pid: str, graph: TaskGraph, ends: np.ndarray) -> None:
+    """A field access point at both entrances of every line of plot ``pid``."""
+    for i, lid in enumerate(graph.line_ids):
+        if graph.line_plot[i] != pid:
+            continue
+        for e in (0, 1):
+            lon, lat = ends[i, e]
+            pfd.points.append(
+                conv.to_iso_point(Point(lon, lat), iso.PointType.FieldAccess, designator=_name(f"{lid} entrance {e}"))
+            )
+
+
+def _visits(route: list, index: dict[str, int], graph: TaskGraph) -> list[tuple[str, list]]:
+    """A route as visits of a plot: consecutive (line, entrance) steps in one plot."""
+    visits: list[tuple[str, list]] = []
+    for step in route:
+        i = index[step["line"]]
+        plot = graph.line_plot[i]
+        if not visits or visits[-1][0] != plot:
+            visits.append((plot, []))
+        visits[-1][1].append((i, int(step["entrance"])))
+    return visits
+
+
+def _tasks(
+    conv,
+    graph: TaskGraph,
+    summary: dict,
+    ends: np.ndarray,
+    partfields: dict[str, iso.Partfield],
+    customer: iso.Customer,
+    farm: iso.Farm,
+) -> list[iso.Task]:
+    """One task per vehicle with lines; its guidance groups go into the partfields they belong to."""
     index = {lid: i for i, lid in enumerate(graph.line_ids)}
-    # at the 7 decimals of task_graph.json, so that 'plan' and 'export' write the same file
-    ends = np.round(np.asarray(graph.entrances_lonlat, dtype=float), 7)
-    partfields: dict[str, iso.Partfield] = {}
-    for n, (pid, geom) in enumerate(boundary.items(), start=1):
-        pfd = iso.Partfield(id=f"PFD{n}", code=_name(pid), designator=_name(pid), area=round(area_m2[pid]),
-                            customer_id_ref=customer.id, farm_id_ref=farm.id)
-        for poly in shapely.get_parts(geom):
-            pfd.polygons.append(conv.to_iso_polygon(poly, iso.PolygonType.PartfieldBoundary,
-                                                    designator=_name(pid), area=round(area_m2[pid])))
-        if working.get(pid):
-            headland = geom.difference(shapely.union_all(working[pid]))
-            for poly in shapely.get_parts(headland):
-                if poly.geom_type == "Polygon" and not poly.is_empty:
-                    pfd.polygons.append(conv.to_iso_polygon(poly, iso.PolygonType.Headland,
-                                                            designator=_name(f"{pid} headland")))
-        for poly in shapely.get_parts(geom):
-            for h, ring in enumerate(poly.interiors, start=1):
-                pfd.polygons.append(conv.to_iso_polygon(shapely.Polygon(ring), iso.PolygonType.Obstacle,
-                                                        designator=_name(f"{pid} obstacle {h}")))
-        for i, lid in enumerate(graph.line_ids):
-            if graph.line_plot[i] != pid:
-                continue
-            for e in (0, 1):
-                lon, lat = ends[i, e]
-                pfd.points.append(conv.to_iso_point(Point(lon, lat), iso.PointType.FieldAccess,
-                                                    designator=_name(f"{lid} entrance {e}")))
-        partfields[pid] = pfd
-
     width_mm = round(graph.working_width_m * 1000)
-    n_ggp = n_gpn = 0
+    ggp_ids, gpn_ids = itertools.count(1), itertools.count(1)
     tasks = []
-    for k, v in enumerate(summary["vehicles"]):
-        visits: list[tuple[str, list]] = []  # consecutive lines of one plot
-        for step in v["route"]:
-            i = index[step["line"]]
-            plot = graph.line_plot[i]
-            if not visits or visits[-1][0] != plot:
-                visits.append((plot, []))
-            visits[-1][1].append((i, int(step["entrance"])))
+    for v in summary["vehicles"]:
+        visits = _visits(v["route"], index, graph)
         if not visits:
             continue
         allocations = []
         for nv, (plot, steps) in enumerate(visits, start=1):
-            n_ggp += 1
-            ggp = iso.GuidanceGroup(id=f"GGP{n_ggp}", designator=_name(f"{v['name']} {nv}/{len(visits)} {plot}"))
+            ggp = iso.GuidanceGroup(
+                id=f"GGP{next(ggp_ids)}", designator=_name(f"{v['name']} {nv}/{len(visits)} {plot}")
+            )
             for i, e in steps:
-                n_gpn += 1
-                a, b = ends[i, e], ends[i, 1 - e]
-                lsg = iso.LineString(type=iso.LineStringType.GuidancePattern, width=width_mm,
-                                     length=round(float(graph.length_m[i])),
-                                     points=[conv.to_iso_point(Point(*a), iso.PointType.GuidanceReferenceA),
-                                             conv.to_iso_point(Point(*b), iso.PointType.GuidanceReferenceB)])
-                ggp.guidance_patterns.append(iso.GuidancePattern(
-                    id=f"GPN{n_gpn}", designator=_name(graph.line_ids[i]), type=iso.GuidancePatternType.AB,
-                    propagation_direction=iso.GuidancePatternPropagationDirection.NoPropagation,
-                    extension=iso.GuidancePatternExtension.NoExtensions,
-                    gnss_method=iso.GuidancePatternGNSSMethod.DesktopGeneratedData, line_strings=[lsg]))
+                ggp.guidance_patterns.append(
+                    _guidance_pattern(conv, f"GPN{next(gpn_ids)}", graph, i, e, ends, width_mm)
+                )
             partfields[plot].guidance_groups.append(ggp)
             allocations.append(iso.GuidanceAllocation(guidance_group_id_ref=ggp.id))
-        tasks.append(iso.Task(id=f"TSK{len(tasks) + 1}", designator=_name(v["name"]), customer_id_ref=customer.id,
-                              farm_id_ref=farm.id, partfield_id_ref=partfields[visits[0][0]].id,
-                              status=iso.TaskStatus.Planned, guidance_allocations=allocations))
+        tasks.append(
+            iso.Task(
+                id=f"TSK{len(tasks) + 1}",
+                designator=_name(v["name"]),
+                customer_id_ref=customer.id,
+                farm_id_ref=farm.id,
+                partfield_id_ref=partfields[visits[0][0]].id,
+                status=iso.TaskStatus.Planned,
+                guidance_allocations=allocations,
+            )
+        )
+    return tasks
 
-    return iso.Iso11783TaskData(
-        management_software_manufacturer="farmroute", management_software_version=__version__,
-        data_transfer_origin=iso.Iso11783TaskDataDataTransferOrigin.FMIS,
-        customers=[customer], farms=[farm], partfields=list(partfields.values()), tasks=tasks)
+
+def _guidance_pattern(
+    conv, gpn_id: str, graph: TaskGraph, i: int, e: int, ends: np.ndarray, width_mm: int
+) -> iso.GuidancePattern:
+    """AB line of line ``i`` entered at entrance ``e``, A → B in the working direction."""
+    a, b = ends[i, e], ends[i, 1 - e]
+    lsg = iso.LineString(
+        type=iso.LineStringType.GuidancePattern,
+        width=width_mm,
+        length=round(float(graph.length_m[i])),
+        points=[
+            conv.to_iso_point(Point(*a), iso.PointType.GuidanceReferenceA),
+            conv.to_iso_point(Point(*b), iso.PointType.GuidanceReferenceB),
+        ],
+    )
+    return iso.GuidancePattern(
+        id=gpn_id,
+        designator=_name(graph.line_ids[i]),
+        type=iso.GuidancePatternType.AB,
+        propagation_direction=iso.GuidancePatternPropagationDirection.NoPropagation,
+        extension=iso.GuidancePatternExtension.NoExtensions,
+        gnss_method=iso.GuidancePatternGNSSMethod.DesktopGeneratedData,
+        line_strings=[lsg],
+    )
 
 
 def write_taskdata_zip(path: Path, task_data: iso.Iso11783TaskData) -> None:

@@ -1,6 +1,6 @@
 """The one evaluator: transfer distance, work distance, time and fuel per vehicle and in total.
 
-For vehicle k with route (i_1, e_1) … (i_n, e_n) (EDVRP.md):
+For vehicle k with route (i_1, e_1) … (i_n, e_n) (docs/PROBLEM.md, objectives):
 
 - transfer ``s_k = O[k,i_1,e_1] + Σ D[i_j, i_{j+1}, 1-e_j, e_{j+1}] + E[k,i_n,1-e_n]``
 - time ``t_k = s_k / vf_k + Σ l_i / vw_k``
@@ -54,8 +54,9 @@ def _pick(name: str, distance, makespan, fuel):
     raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
 
 
-def evaluate_population(graph: TaskGraph, order: np.ndarray, entrance: np.ndarray,
-                        vehicle: np.ndarray) -> PopulationEvaluation:
+def evaluate_population(
+    graph: TaskGraph, order: np.ndarray, entrance: np.ndarray, vehicle: np.ndarray
+) -> PopulationEvaluation:
     """Evaluate P plans given as arrays (P, N): line at each position, its entrance, its vehicle.
 
     A vehicle's route is its positions in increasing order (they need not be contiguous).
@@ -84,8 +85,9 @@ def evaluate_population(graph: TaskGraph, order: np.ndarray, entrance: np.ndarra
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
     t_transfer = transfer / vf
     t_work = work / vw
-    return PopulationEvaluation(transfer_m=transfer, work_m=work, time_s=t_transfer + t_work,
-                                fuel_l=cf * t_transfer + cw * t_work)
+    return PopulationEvaluation(
+        transfer_m=transfer, work_m=work, time_s=t_transfer + t_work, fuel_l=cf * t_transfer + cw * t_work
+    )
 
 
 @dataclass(frozen=True)
@@ -117,8 +119,12 @@ class Evaluation:
         return _pick(name, self.distance_m, self.makespan_s, self.total_fuel_l)
 
     def totals(self) -> dict:
-        return {"transfer_distance_m": self.distance_m, "work_distance_m": self.work_distance_m,
-                "makespan_s": self.makespan_s, "fuel_l": self.total_fuel_l}
+        return {
+            "transfer_distance_m": self.distance_m,
+            "work_distance_m": self.work_distance_m,
+            "makespan_s": self.makespan_s,
+            "fuel_l": self.total_fuel_l,
+        }
 
 
 def evaluate(graph: TaskGraph, plan: Plan) -> Evaluation:

@@ -33,7 +33,7 @@ class Plan:
     def planned_by(self) -> str:
         """The solver that made the plan: the fallback's, if the one asked for handed over."""
         fb = self.fallback
-        after = self.solver[self.solver.index("+"):] if "+" in self.solver else ""  # e.g. "+ls" (--polish)
+        after = self.solver[self.solver.index("+") :] if "+" in self.solver else ""  # e.g. "+ls" (--polish)
         if isinstance(fb, dict) and fb.get("to"):
             return str(fb["to"]) + after
         if isinstance(fb, str) and fb:  # plan folders written before the record had fields
@@ -41,14 +41,13 @@ class Plan:
         return self.solver
 
     @classmethod
-    def from_lists(cls, routes, **meta) -> "Plan":
+    def from_lists(cls, routes, **meta) -> Plan:
         return cls(tuple(tuple((int(i), int(e)) for i, e in r) for r in routes), **meta)
 
     @classmethod
-    def from_arrays(cls, order: np.ndarray, entrance: np.ndarray, vehicle: np.ndarray, n_vehicles: int,
-                    **meta) -> "Plan":
+    def from_arrays(cls, order: np.ndarray, entrance: np.ndarray, vehicle: np.ndarray, n_vehicles: int, **meta) -> Plan:
         """From the population layout (one row): positions in order, each with its vehicle."""
-        routes = [[] for _ in range(n_vehicles)]
+        routes: list[list[tuple[int, int]]] = [[] for _ in range(n_vehicles)]
         for i, e, k in zip(order.tolist(), entrance.tolist(), vehicle.tolist()):
             routes[k].append((i, e))
         return cls.from_lists(routes, **meta)
@@ -63,8 +62,9 @@ class Plan:
                 veh.append(k)
         return np.array(order, dtype=np.int64), np.array(ent, dtype=np.int64), np.array(veh, dtype=np.int64)
 
-    def with_meta(self, **meta) -> "Plan":
+    def with_meta(self, **meta) -> Plan:
         from dataclasses import replace
+
         return replace(self, **meta)
 
 
@@ -78,8 +78,9 @@ def validate(graph: TaskGraph, plan: Plan) -> None:
             if not 0 <= i < graph.n_lines:
                 raise PlanError(f"vehicle {graph.vehicles[k].name}: line index {i} does not exist")
             if e not in (0, 1):
-                raise PlanError(f"vehicle {graph.vehicles[k].name}: entrance {e} of line "
-                                f"{graph.line_ids[i]} is not 0 or 1")
+                raise PlanError(
+                    f"vehicle {graph.vehicles[k].name}: entrance {e} of line {graph.line_ids[i]} is not 0 or 1"
+                )
             seen[i] += 1
     if (seen != 1).any():
         missing = [graph.line_ids[i] for i in np.flatnonzero(seen == 0)]

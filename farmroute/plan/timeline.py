@@ -88,25 +88,38 @@ class Timeline:
                     keep.append(s)
                 elif s.start_s < t:
                     frac = (t - s.start_s) / (s.end_s - s.start_s)
-                    keep.append(Segment(s.vehicle, s.seq, s.kind, s.line, s.entrance, _cut(s.xy, frac),
-                                        s.length_m * frac, s.start_s, t, s.fuel_l * frac))
+                    keep.append(
+                        Segment(
+                            s.vehicle,
+                            s.seq,
+                            s.kind,
+                            s.line,
+                            s.entrance,
+                            _cut(s.xy, frac),
+                            s.length_m * frac,
+                            s.start_s,
+                            t,
+                            s.fuel_l * frac,
+                        )
+                    )
             out.append(tuple(keep))
         return Timeline(self.vehicle_names, self.line_ids, tuple(out), self.start_xy, self.end_xy)
 
     def vehicle_totals(self, k: int) -> dict:
         """Transfer and work metres and litres of vehicle ``k``'s segments."""
         segs = self.segments[k]
-        return {"transfer_distance_m": sum(s.length_m for s in segs if s.kind == "transfer"),
-                "work_distance_m": sum(s.length_m for s in segs if s.kind == "work"),
-                "fuel_l": sum(s.fuel_l for s in segs)}
+        return {
+            "transfer_distance_m": sum(s.length_m for s in segs if s.kind == "transfer"),
+            "work_distance_m": sum(s.length_m for s in segs if s.kind == "work"),
+            "fuel_l": sum(s.fuel_l for s in segs),
+        }
 
     def totals(self) -> dict:
         """Totals recomputed from the segments (must equal the evaluator's)."""
         transfer = sum(s.length_m for v in self.segments for s in v if s.kind == "transfer")
         work = sum(s.length_m for v in self.segments for s in v if s.kind == "work")
         fuel = sum(s.fuel_l for v in self.segments for s in v)
-        return {"transfer_distance_m": transfer, "work_distance_m": work, "makespan_s": self.makespan_s,
-                "fuel_l": fuel}
+        return {"transfer_distance_m": transfer, "work_distance_m": work, "makespan_s": self.makespan_s, "fuel_l": fuel}
 
     def state_at(self, t: float) -> list[VehicleState]:
         out = []
@@ -136,7 +149,7 @@ def _cut(xy: np.ndarray, frac: float) -> np.ndarray:
     cum = np.concatenate([[0.0], np.cumsum(seg)])
     target = frac * cum[-1]
     k = int(np.searchsorted(cum, target, side="right"))
-    return np.vstack([xy[:max(k, 1)], _interpolate(xy, frac)[None]])
+    return np.vstack([xy[: max(k, 1)], _interpolate(xy, frac)[None]])
 
 
 def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeline:
@@ -159,27 +172,46 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
             nonlocal t
             xy = graph.paths.path_xy(int(a_node), int(b_node)) if net is not None else np.vstack([a_xy, b_xy])
             dur = length / vf[k]
-            segs.append(Segment(k, len(segs), "transfer", to_line, None, xy, float(length), t, t + dur,
-                                float(cf[k] * dur)))
+            segs.append(
+                Segment(k, len(segs), "transfer", to_line, None, xy, float(length), t, t + dur, float(cf[k] * dur))
+            )
             t += dur
 
         for i, e in route:
             if prev is None:
-                transfer(graph.O[k, i, e], _start_node(graph, k), _ent_node(graph, i, e), start_xy[k],
-                         ends_xy[i, e], i)
+                transfer(graph.O[k, i, e], _start_node(graph, k), _ent_node(graph, i, e), start_xy[k], ends_xy[i, e], i)
             else:
                 pi, pe = prev
-                transfer(graph.D[pi, i, pe, e], _ent_node(graph, pi, pe), _ent_node(graph, i, e),
-                         ends_xy[pi, pe], ends_xy[i, e], i)
+                transfer(
+                    graph.D[pi, i, pe, e],
+                    _ent_node(graph, pi, pe),
+                    _ent_node(graph, i, e),
+                    ends_xy[pi, pe],
+                    ends_xy[i, e],
+                    i,
+                )
             dur = graph.length_m[i] / vw[k]
-            segs.append(Segment(k, len(segs), "work", i, e, np.vstack([ends_xy[i, e], ends_xy[i, 1 - e]]),
-                                float(graph.length_m[i]), t, t + dur, float(cw[k] * dur)))
+            segs.append(
+                Segment(
+                    k,
+                    len(segs),
+                    "work",
+                    i,
+                    e,
+                    np.vstack([ends_xy[i, e], ends_xy[i, 1 - e]]),
+                    float(graph.length_m[i]),
+                    t,
+                    t + dur,
+                    float(cw[k] * dur),
+                )
+            )
             t += dur
             prev = (i, 1 - e)
         if prev is not None:
             pi, pe = prev
-            transfer(graph.E[k, pi, pe], _ent_node(graph, pi, pe), _end_node(graph, k), ends_xy[pi, pe],
-                     end_xy[k], None)
+            transfer(
+                graph.E[k, pi, pe], _ent_node(graph, pi, pe), _end_node(graph, k), ends_xy[pi, pe], end_xy[k], None
+            )
         all_segs.append(tuple(segs))
     return Timeline(graph.vehicle_names, graph.line_ids, tuple(all_segs), start_xy, end_xy)
 
@@ -221,7 +253,7 @@ def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
     tr = _transformer(graph)
     index = {lid: i for i, lid in enumerate(graph.line_ids)}
     names = graph.vehicle_names
-    per = [[] for _ in names]
+    per: list[list] = [[] for _ in names]
     for f in routes["features"]:
         p = f["properties"]
         if p["vehicle"] not in names:
@@ -230,14 +262,27 @@ def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
         ll = np.asarray(f["geometry"]["coordinates"], dtype=float).reshape(-1, 2)
         xy = np.column_stack(tr.transform(ll[:, 0], ll[:, 1]))
         line = p.get("line") if p["kind"] == "work" else p.get("to_line")
-        per[k].append(Segment(k, int(p["seq"]), p["kind"], index.get(line) if line else None, p.get("entrance"),
-                              xy, float(p["length_m"]), float(p["start_s"]), float(p["end_s"]), float(p["fuel_l"])))
+        per[k].append(
+            Segment(
+                k,
+                int(p["seq"]),
+                p["kind"],
+                index.get(line) if line else None,
+                p.get("entrance"),
+                xy,
+                float(p["length_m"]),
+                float(p["start_s"]),
+                float(p["end_s"]),
+                float(p["fuel_l"]),
+            )
+        )
     start_xy, end_xy = _points_xy(graph)
-    return Timeline(names, graph.line_ids, tuple(tuple(sorted(s, key=lambda x: x.seq)) for s in per),
-                    start_xy, end_xy)
+    return Timeline(names, graph.line_ids, tuple(tuple(sorted(s, key=lambda x: x.seq)) for s in per), start_xy, end_xy)
 
 
-_DURATION = re.compile(r"^\s*(?:(?P<h>\d+(?:\.\d+)?)h)?\s*(?:(?P<m>\d+(?:\.\d+)?)m(?:in)?)?\s*(?:(?P<s>\d+(?:\.\d+)?)s)?\s*$")
+_DURATION = re.compile(
+    r"^\s*(?:(?P<h>\d+(?:\.\d+)?)h)?\s*(?:(?P<m>\d+(?:\.\d+)?)m(?:in)?)?\s*(?:(?P<s>\d+(?:\.\d+)?)s)?\s*$"
+)
 
 
 def parse_time(spec: str, makespan_s: float) -> float:
@@ -272,3 +317,9 @@ def format_duration(seconds: float) -> str:
     seconds = max(0.0, float(seconds))
     h, rem = divmod(int(round(seconds)), 3600)
     return f"{h}:{rem // 60:02d}"
+
+
+def format_hms(seconds: float) -> str:
+    """``h:mm:ss`` (negative times as 0:00:00)."""
+    s = round(max(0.0, seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"

@@ -23,10 +23,27 @@ def map_frame(ax) -> None:
     x0, x1 = ax.get_xlim()
     length = nice_length(x1 - x0)
     label = f"{length / 1000:g} km" if length >= 1000 else f"{length:g} m"
-    ax.add_artist(AnchoredSizeBar(ax.transData, length, label, "lower left", pad=0.6, frameon=True,
-                                  size_vertical=(ax.get_ylim()[1] - ax.get_ylim()[0]) / 250))
-    ax.annotate("N", xy=(0.97, 0.97), xytext=(0.97, 0.89), xycoords="axes fraction", ha="center",
-                va="center", fontsize=11, fontweight="bold",
-                arrowprops=dict(arrowstyle="-|>", color="black", lw=1.2))
+    ax.add_artist(
+        AnchoredSizeBar(
+            ax.transData,
+            length,
+            label,
+            "lower left",
+            pad=0.6,
+            frameon=True,
+            size_vertical=(ax.get_ylim()[1] - ax.get_ylim()[0]) / 250,
+        )
+    )
+    ax.annotate(
+        "N",
+        xy=(0.97, 0.97),
+        xytext=(0.97, 0.89),
+        xycoords="axes fraction",
+        ha="center",
+        va="center",
+        fontsize=11,
+        fontweight="bold",
+        arrowprops=dict(arrowstyle="-|>", color="black", lw=1.2),
+    )
     ax.set_xticks([])
     ax.set_yticks([])

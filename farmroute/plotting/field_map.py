@@ -42,16 +42,27 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
                     ax.fill(h[:, 0], h[:, 1], color="#e8dcc0", zorder=3)
         if labels:
             c = p.polygon.representative_point()
-            ax.annotate(p.id, (c.x, c.y), fontsize=8, ha="center", va="center", color="#222222", zorder=9,
-                        bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
+            ax.annotate(
+                p.id,
+                (c.x, c.y),
+                fontsize=8,
+                ha="center",
+                va="center",
+                color="#222222",
+                zorder=9,
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7),
+            )
     for r in model.roads:
         xy = np.asarray(r.coords)
         ax.plot(xy[:, 0], xy[:, 1], color="#555555", lw=2.2, zorder=4, solid_capstyle="round")
     net = model.network
     if network:
         # the straight free-travel legs are left out: with many entrances they hide the field
-        segs = [net.edge_geometry(int(e)) for e in range(len(net.edge_u))
-                if net.edge_kind[e] not in (EDGE_CORRIDOR, EDGE_VISIBILITY)]
+        segs = [
+            net.edge_geometry(int(e))
+            for e in range(len(net.edge_u))
+            if net.edge_kind[e] not in (EDGE_CORRIDOR, EDGE_VISIBILITY)
+        ]
         ax.add_collection(LineCollection(segs, colors="#7f7f7f", linewidths=0.5, alpha=0.8, zorder=5))
     ends = [p.lines.ends_xy for p in model.active_plots]
     if ends:
@@ -67,11 +78,13 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
     if others:
         ax.scatter(pts[others, 0], pts[others, 1], marker="^", s=60, color="black", zorder=10)
 
-    handles = [Patch(fc="#e8dcc0", ec="#8a7a55", label="headland"),
-               Patch(fc="#b9dca0", label="working area"),
-               Line2D([], [], color="#2f6b1f", lw=1.2, label="working line"),
-               Line2D([], [], marker="o", ls="", color="#1f4fb4", markersize=4, label="line start (entrance 0)"),
-               Line2D([], [], marker="o", ls="", color="#c0392b", markersize=4, label="line end (entrance 1)")]
+    handles = [
+        Patch(fc="#e8dcc0", ec="#8a7a55", label="headland"),
+        Patch(fc="#b9dca0", label="working area"),
+        Line2D([], [], color="#2f6b1f", lw=1.2, label="working line"),
+        Line2D([], [], marker="o", ls="", color="#1f4fb4", markersize=4, label="line start (entrance 0)"),
+        Line2D([], [], marker="o", ls="", color="#c0392b", markersize=4, label="line end (entrance 1)"),
+    ]
     if any(p.skipped for p in model.plots):
         handles.append(Patch(fc="#dddddd", ec="#8a7a55", label="plot skipped (too small)"))
     if model.roads:
@@ -95,8 +108,10 @@ def save_field_map(model: FieldModel, path: Path, title: str = "") -> None:
     n = sum(p.lines.count for p in model.active_plots)
     src = Path(model.source)
     travel = "roads" if model.network.mode == "roads" else "free travel (straight, around the working areas)"
-    ax.set_title(title or f"{src.parent.name}/{src.name}: {n} working lines, w = {model.working_width_m:g} m; "
-                          f"travel: {travel}", fontsize=10)
+    ax.set_title(
+        title or f"{src.parent.name}/{src.name}: {n} working lines, w = {model.working_width_m:g} m; travel: {travel}",
+        fontsize=10,
+    )
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

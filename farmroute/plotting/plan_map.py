@@ -15,13 +15,13 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from farmroute.plan.evaluate import Evaluation  # noqa: E402
 from farmroute.plan.timeline import Timeline, format_duration  # noqa: E402
+from farmroute.plotting.colours import vehicle_rgb  # noqa: E402
 from farmroute.plotting.common import map_frame  # noqa: E402
-
-COLOURS = plt.get_cmap("tab10").colors
 
 
 def vehicle_colour(k: int):
-    return COLOURS[k % len(COLOURS)]
+    """matplotlib colour of vehicle ``k`` (the shared tab10 palette)."""
+    return vehicle_rgb(k)
 
 
 def draw_background(ax, plots) -> None:
@@ -46,8 +46,15 @@ def draw_background(ax, plots) -> None:
         ax.annotate(p.id, (c.x, c.y), fontsize=7, color="#555555", ha="center", zorder=3)
 
 
-def draw_routes(ax, timeline: Timeline, ev: Evaluation | None = None, colours=None, alpha: float = 1.0,
-                arrows: bool = True, label: bool = True) -> list:
+def draw_routes(
+    ax,
+    timeline: Timeline,
+    ev: Evaluation | None = None,
+    colours=None,
+    alpha: float = 1.0,
+    arrows: bool = True,
+    label: bool = True,
+) -> list:
     """Each vehicle's segments: work solid with an arrow in the working direction, transfers dashed."""
     handles = []
     for k, segs in enumerate(timeline.segments):
@@ -60,17 +67,23 @@ def draw_routes(ax, timeline: Timeline, ev: Evaluation | None = None, colours=No
                     a, b = s.xy[0], s.xy[-1]
                     mid, d = (a + b) / 2, (b - a) / np.linalg.norm(b - a)
                     size = min(0.18 * s.length_m, 25.0)
-                    ax.annotate("", xy=mid + d * size / 2, xytext=mid - d * size / 2, zorder=6,
-                                arrowprops=dict(arrowstyle="-|>", color=c, lw=0.8, alpha=alpha,
-                                                mutation_scale=7))
+                    ax.annotate(
+                        "",
+                        xy=mid + d * size / 2,
+                        xytext=mid - d * size / 2,
+                        zorder=6,
+                        arrowprops=dict(arrowstyle="-|>", color=c, lw=0.8, alpha=alpha, mutation_scale=7),
+                    )
             else:
                 ax.plot(s.xy[:, 0], s.xy[:, 1], color=c, lw=0.9, ls=(0, (3, 2)), alpha=alpha, zorder=4)
         if not label:
             continue
         name = timeline.vehicle_names[k]
         if ev is not None and n_lines:
-            text = (f"{name}: {n_lines} lines, work {ev.work_m[k] / 1000:.1f} km, transfer "
-                    f"{ev.transfer_m[k] / 1000:.1f} km, {format_duration(ev.time_s[k])} h, {ev.fuel_l[k]:.1f} L")
+            text = (
+                f"{name}: {n_lines} lines, work {ev.work_m[k] / 1000:.1f} km, transfer "
+                f"{ev.transfer_m[k] / 1000:.1f} km, {format_duration(ev.time_s[k])} h, {ev.fuel_l[k]:.1f} L"
+            )
         else:
             text = f"{name}: " + ("unused" if not n_lines else f"{n_lines} lines")
         handles.append(Line2D([], [], color=c, lw=2, label=text))
@@ -101,8 +114,10 @@ def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: 
         draw_background(ax, plots)
     handles = draw_routes(ax, timeline, ev)
     handles += draw_points(ax, timeline)
-    handles += [Line2D([], [], color="grey", lw=1.6, label="working line (arrow: direction)"),
-                Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer")]
+    handles += [
+        Line2D([], [], color="grey", lw=1.6, label="working line (arrow: direction)"),
+        Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer"),
+    ]
     map_frame(ax)
     ax.set_title(title, fontsize=10)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=2, fontsize=8, frameon=False)
@@ -128,8 +143,11 @@ def save_compare_map(path: Path, plots, runs: list, objective: str) -> None:
         draw_routes(ax, tl, ev, arrows=False, label=False)
         draw_points(ax, tl)
         map_frame(ax)
-        ax.set_title(f"{name}: {ev.distance_m / 1000:.2f} km transfer, {format_duration(ev.makespan_s)} h, "
-                     f"{ev.total_fuel_l:.1f} L", fontsize=9)
+        ax.set_title(
+            f"{name}: {ev.distance_m / 1000:.2f} km transfer, {format_duration(ev.makespan_s)} h, "
+            f"{ev.total_fuel_l:.1f} L",
+            fontsize=9,
+        )
     fig.suptitle(f"objective: {objective}", fontsize=11)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

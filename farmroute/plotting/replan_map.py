@@ -14,8 +14,8 @@ from farmroute.plan.timeline import format_duration
 from farmroute.plotting.common import map_frame
 from farmroute.plotting.plan_map import (  # sets the Agg backend
     draw_background,
-    map_figure,
     draw_routes,
+    map_figure,
     vehicle_colour,
 )
 
@@ -31,8 +31,9 @@ def save_replan_map(path: Path, result, report: dict) -> None:
     before = p1.timeline.until(t)
     after = result.timeline
     plots = p2.model.active_plots
-    xy = np.vstack([s.xy for tl in (before, after) for segs in tl.segments for s in segs]
-                   + [before.start_xy, before.end_xy])
+    xy = np.vstack(
+        [s.xy for tl in (before, after) for segs in tl.segments for s in segs] + [before.start_xy, before.end_xy]
+    )
     fig, ax = map_figure(xy, plots)
     draw_background(ax, plots)
     added = [p for p in plots if p.id in set(p2.added_plots)]
@@ -49,21 +50,42 @@ def save_replan_map(path: Path, result, report: dict) -> None:
     for s, v in zip(p2.states, report["vehicles"]):
         c = vehicle_colour(s.vehicle)
         ax.scatter([s.xy[0]], [s.xy[1]], marker="*", s=420, color=c, edgecolors="black", linewidths=0.9, zorder=12)
-        ax.annotate(s.name, (s.xy[0], s.xy[1]), xytext=(7, 7), textcoords="offset points", fontsize=9,
-                    fontweight="bold", color=c, zorder=13,
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.75})
+        ax.annotate(
+            s.name,
+            (s.xy[0], s.xy[1]),
+            xytext=(7, 7),
+            textcoords="offset points",
+            fontsize=9,
+            fontweight="bold",
+            color=c,
+            zorder=13,
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.75},
+        )
         tot, ph2 = v["total"], v["phase2"]
         where = s.status if s.line is None else f"{s.status} {p1.graph.line_ids[s.line]}"
-        text = (f"{s.name}{' (withdrawn)' if s.removed else ''}: at T {where}; after T {ph2['new_lines']} new "
-                f"lines, transfer {ph2['transfer_distance_m'] / 1000:.1f} km; total transfer "
-                f"{tot['transfer_distance_m'] / 1000:.1f} km, {tot['fuel_l']:.1f} L, back at "
-                f"{format_duration(tot['completion_s'])} h")
+        text = (
+            f"{s.name}{' (withdrawn)' if s.removed else ''}: at T {where}; after T {ph2['new_lines']} new "
+            f"lines, transfer {ph2['transfer_distance_m'] / 1000:.1f} km; total transfer "
+            f"{tot['transfer_distance_m'] / 1000:.1f} km, {tot['fuel_l']:.1f} L, back at "
+            f"{format_duration(tot['completion_s'])} h"
+        )
         handles.append(Line2D([], [], color=c, lw=2.5, label=text))
-    handles += [Line2D([], [], color=GREY, lw=1.6, label=f"driven before T = {format_duration(t)} h (phase 1)"),
-                Line2D([], [], marker="*", color="white", markeredgecolor="black", markerfacecolor=GREY, ls="",
-                       markersize=15, label="position at T"),
-                Line2D([], [], marker="s", color="black", ls="", markersize=7, label="depot / start / end"),
-                Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer (solid: work)")]
+    handles += [
+        Line2D([], [], color=GREY, lw=1.6, label=f"driven before T = {format_duration(t)} h (phase 1)"),
+        Line2D(
+            [],
+            [],
+            marker="*",
+            color="white",
+            markeredgecolor="black",
+            markerfacecolor=GREY,
+            ls="",
+            markersize=15,
+            label="position at T",
+        ),
+        Line2D([], [], marker="s", color="black", ls="", markersize=7, label="depot / start / end"),
+        Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer (solid: work)"),
+    ]
     if added:
         handles.append(Patch(facecolor="none", edgecolor=ADDED, lw=2, ls=(0, (6, 3)), label="added plot (from T)"))
     map_frame(ax)
@@ -72,15 +94,19 @@ def save_replan_map(path: Path, result, report: dict) -> None:
     if report["changes"]["removed_vehicles"]:
         changes.append("withdrawn " + ", ".join(report["changes"]["removed_vehicles"]))
     if report["changes"]["added_plots"]:
-        changes.append(f"added plots {', '.join(report['changes']['added_plots'])} "
-                       f"({report['changes']['added_lines']} lines)")
+        changes.append(
+            f"added plots {', '.join(report['changes']['added_plots'])} ({report['changes']['added_lines']} lines)"
+        )
     frac = report.get("t_fraction_of_planned_makespan")
-    ax.set_title(f"{result.plan_dir.name}: replanned at {format_duration(t)} h"
-                 f"{f' ({100 * frac:.0f}% of the plan)' if frac is not None else ''}"
-                 f"{'; ' + '; '.join(changes) if changes else ''}\n"
-                 f"phase 2: {report['phase2']['solver']}, objective {report['phase2']['objective']} — both phases: "
-                 f"transfer {tot['transfer_distance_m'] / 1000:.2f} km, makespan {tot['makespan_s'] / 3600:.2f} h, "
-                 f"fuel {tot['fuel_l']:.1f} L", fontsize=10)
+    ax.set_title(
+        f"{result.plan_dir.name}: replanned at {format_duration(t)} h"
+        f"{f' ({100 * frac:.0f}% of the plan)' if frac is not None else ''}"
+        f"{'; ' + '; '.join(changes) if changes else ''}\n"
+        f"phase 2: {report['phase2']['solver']}, objective {report['phase2']['objective']} — both phases: "
+        f"transfer {tot['transfer_distance_m'] / 1000:.2f} km, makespan {tot['makespan_s'] / 3600:.2f} h, "
+        f"fuel {tot['fuel_l']:.1f} L",
+        fontsize=10,
+    )
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=1, fontsize=8, frameon=False)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

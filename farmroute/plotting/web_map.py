@@ -27,7 +27,7 @@ import folium
 from branca.element import MacroElement
 from jinja2 import Template
 
-from farmroute.plan.timeline import format_duration
+from farmroute.plan.timeline import format_duration, format_hms
 from farmroute.plotting.colours import vehicle_hex
 
 PHASE1_GREY = "#767676"  # a replan's phase 1 (replan_map.GREY, the same grey as map.png)
@@ -85,11 +85,6 @@ def _tooltip(text: str) -> _Bind:
     return _Bind("bindTooltip", html.escape(text), sticky=True)
 
 
-def _hms(seconds: float) -> str:
-    s = round(max(0.0, seconds))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
 def _latlngs(coords) -> list:
     return [[c[1], c[0]] for c in coords]
 
@@ -111,12 +106,15 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
         if n_lines:
             span_s = feats[-1]["properties"]["end_s"] - feats[0]["properties"]["start_s"]
             transfer_km = sum(f["properties"]["length_m"] for f in feats if f["properties"]["kind"] == "transfer") / 1e3
-            info = (f"{n_lines} lines, {format_duration(span_s)} h, {sum(f['properties']['fuel_l'] for f in feats):.1f} L, "
-                    f"transfer {transfer_km:.2f} km")
+            info = (
+                f"{n_lines} lines, {format_duration(span_s)} h, {sum(f['properties']['fuel_l'] for f in feats):.1f} L, "
+                f"transfer {transfer_km:.2f} km"
+            )
         else:
             info = "unused"
-        name = (f'<span style="color:{c}">&#9632;</span> {html.escape(label)}{html.escape(v["name"])} — '
-                f"{html.escape(info)}")
+        name = (
+            f'<span style="color:{c}">&#9632;</span> {html.escape(label)}{html.escape(v["name"])} — {html.escape(info)}'
+        )
         group = folium.FeatureGroup(name=name, show=True)
         n = 0
         for f in feats:
@@ -125,34 +123,56 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
             base = f"fr-v{k}" + (" fr-phase1" if phase1 else "")
             if p["kind"] == "work":
                 n += 1
-                text = (f"<b>{html.escape(label + v['name'])}</b>, line {n}: <b>{html.escape(str(p['line']))}</b> "
-                        f"(plot {html.escape(str(p.get('plot')))})<br>{_hms(p['start_s'])} → {_hms(p['end_s'])} "
-                        f"({(p['end_s'] - p['start_s']) / 60:.1f} min)<br>{p['length_m']:.0f} m, entrance "
-                        f"{p.get('entrance')}, {p['fuel_l']:.2f} L")
-                line = folium.PolyLine(pts, color=c, weight=3 if phase1 else 4,
-                                       opacity=0.8 if phase1 else 0.95, class_name=f"fr-work {base}")
+                text = (
+                    f"<b>{html.escape(label + v['name'])}</b>, line {n}: <b>{html.escape(str(p['line']))}</b> "
+                    f"(plot {html.escape(str(p.get('plot')))})<br>"
+                    f"{format_hms(p['start_s'])} → {format_hms(p['end_s'])} "
+                    f"({(p['end_s'] - p['start_s']) / 60:.1f} min)<br>{p['length_m']:.0f} m, entrance "
+                    f"{p.get('entrance')}, {p['fuel_l']:.2f} L"
+                )
+                line = folium.PolyLine(
+                    pts,
+                    color=c,
+                    weight=3 if phase1 else 4,
+                    opacity=0.8 if phase1 else 0.95,
+                    class_name=f"fr-work {base}",
+                )
                 line.add_child(_tooltip(f"{label}{v['name']} {n}: {p['line']}"))
             else:
                 to = p.get("to_line") or "end point"
-                text = (f"<b>{html.escape(label + v['name'])}</b>: transfer to {html.escape(str(to))}<br>"
-                        f"{_hms(p['start_s'])} → {_hms(p['end_s'])}<br>{p['length_m']:.0f} m, {p['fuel_l']:.2f} L")
-                line = folium.PolyLine(pts, color=c, weight=2, opacity=0.6 if phase1 else 0.8,
-                                       dash_array="2 6" if phase1 else "6 5",
-                                       class_name=f"fr-transfer {base}")
+                text = (
+                    f"<b>{html.escape(label + v['name'])}</b>: transfer to {html.escape(str(to))}<br>"
+                    f"{format_hms(p['start_s'])} → {format_hms(p['end_s'])}<br>"
+                    f"{p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
+                )
+                line = folium.PolyLine(
+                    pts,
+                    color=c,
+                    weight=2,
+                    opacity=0.6 if phase1 else 0.8,
+                    dash_array="2 6" if phase1 else "6 5",
+                    class_name=f"fr-transfer {base}",
+                )
             line.add_child(_popup(text))
             line.add_to(group)
         group.add_to(m)
 
 
-def build_web_map(plots_fc: dict, routes_fc: dict, vehicles: list[dict], entrances: list[tuple],
-                  title: str, phase1_routes_fc: dict | None = None, basemap: str | None = None) -> folium.Map:
+def build_web_map(
+    plots_fc: dict,
+    routes_fc: dict,
+    vehicles: list[dict],
+    entrances: list[tuple],
+    title: str,
+    phase1_routes_fc: dict | None = None,
+    basemap: str | None = None,
+) -> folium.Map:
     """The map. ``vehicles`` are summary.json's vehicle entries (name, time_s, fuel_l, …);
     ``entrances`` are ``(line id, entrance 0/1, lon, lat)``; ``phase1_routes_fc`` is a routes
     feature collection (routes.geojson's schema) of a replan's first phase."""
     if basemap is not None and basemap not in BASEMAPS:
         raise ValueError(f"unknown basemap {basemap!r}")
-    m = _OfflineMap(location=[0, 0], zoom_start=2, tiles=None, control_scale=True, prefer_canvas=False,
-                    zoom_snap=0.5)
+    m = _OfflineMap(location=[0, 0], zoom_start=2, tiles=None, control_scale=True, prefer_canvas=False, zoom_snap=0.5)
     if basemap is not None:
         tiles, attr = BASEMAPS[basemap]
         folium.TileLayer(tiles, attr=attr, name=f"basemap: {basemap}", overlay=False, control=True).add_to(m)
@@ -167,20 +187,41 @@ def build_web_map(plots_fc: dict, routes_fc: dict, vehicles: list[dict], entranc
                 lats += [c[0] for c in rings[0]]
                 lons += [c[1] for c in rings[0]]
                 tip = f"plot {p['plot']}, {p.get('area_ha', 0):.2f} ha" + (
-                    f" (skipped: {p['skipped']})" if p.get("skipped") else "")
-                folium.Polygon(rings, color="#a8976b", weight=1.5, fill=True, fill_color="#efe6cf", fill_opacity=0.6,
-                               class_name="fr-field").add_child(_tooltip(tip)).add_to(fields)
+                    f" (skipped: {p['skipped']})" if p.get("skipped") else ""
+                )
+                folium.Polygon(
+                    rings,
+                    color="#a8976b",
+                    weight=1.5,
+                    fill=True,
+                    fill_color="#efe6cf",
+                    fill_opacity=0.6,
+                    class_name="fr-field",
+                ).add_child(_tooltip(tip)).add_to(fields)
         elif p.get("kind") == "working_area":
             for rings in _rings(g):
-                folium.Polygon(rings, color="#8fb878", weight=0.5, fill=True, fill_color="#dcebd0", fill_opacity=0.7,
-                               class_name="fr-working-area").add_to(fields)
+                folium.Polygon(
+                    rings,
+                    color="#8fb878",
+                    weight=0.5,
+                    fill=True,
+                    fill_color="#dcebd0",
+                    fill_opacity=0.7,
+                    class_name="fr-working-area",
+                ).add_to(fields)
         elif p.get("kind") in ("depot", "vehicle_point"):
             lon, lat = g["coordinates"]
             depot = p["kind"] == "depot"
-            folium.CircleMarker([lat, lon], radius=8 if depot else 6, color="black", weight=2, fill=True,
-                                fill_color="#ffd400" if depot else "white", fill_opacity=1.0,
-                                class_name="fr-depot" if depot else "fr-vehicle-point",
-                                ).add_child(_tooltip("depot" if depot else "vehicle start/end point")).add_to(points)
+            folium.CircleMarker(
+                [lat, lon],
+                radius=8 if depot else 6,
+                color="black",
+                weight=2,
+                fill=True,
+                fill_color="#ffd400" if depot else "white",
+                fill_opacity=1.0,
+                class_name="fr-depot" if depot else "fr-vehicle-point",
+            ).add_child(_tooltip("depot" if depot else "vehicle start/end point")).add_to(points)
     fields.add_to(m)
     if phase1_routes_fc is not None:
         _route_layers(m, phase1_routes_fc, vehicles, "phase 1: ", phase1=True)
@@ -189,25 +230,43 @@ def build_web_map(plots_fc: dict, routes_fc: dict, vehicles: list[dict], entranc
     for lid, e, lon, lat in entrances:
         lats.append(lat)
         lons.append(lon)
-        folium.CircleMarker([lat, lon], radius=2.5, color="#333333", weight=1, fill=True, fill_color="white",
-                            fill_opacity=1.0, class_name="fr-entrance").add_child(_tooltip(f"{lid} entrance {e}")).add_to(ent)
+        folium.CircleMarker(
+            [lat, lon],
+            radius=2.5,
+            color="#333333",
+            weight=1,
+            fill=True,
+            fill_color="white",
+            fill_opacity=1.0,
+            class_name="fr-entrance",
+        ).add_child(_tooltip(f"{lid} entrance {e}")).add_to(ent)
     ent.add_to(m)
     points.add_to(m)
     if lats:
         m.fit_bounds([[min(lats), min(lons)], [max(lats), max(lons)]], padding=(30, 30))
     folium.LayerControl(collapsed=False).add_to(m)
-    banner = (f'<div style="position:fixed;top:10px;left:56px;z-index:1000;background:rgba(255,255,255,.9);'
-              f'padding:6px 10px;font:13px sans-serif;border-radius:4px;box-shadow:0 1px 4px rgba(0,0,0,.3)">'
-              f"{html.escape(title)}</div>")
+    banner = (
+        f'<div style="position:fixed;top:10px;left:56px;z-index:1000;background:rgba(255,255,255,.9);'
+        f'padding:6px 10px;font:13px sans-serif;border-radius:4px;box-shadow:0 1px 4px rgba(0,0,0,.3)">'
+        f"{html.escape(title)}</div>"
+    )
     m.get_root().html.add_child(folium.Element(banner))
     return m
 
 
-def save_web_map(path: Path, plots_fc: dict, routes_fc: dict, vehicles: list[dict], entrances: list[tuple],
-                 title: str, phase1_routes_fc: dict | None = None, basemap: str | None = None) -> None:
+def save_web_map(
+    path: Path,
+    plots_fc: dict,
+    routes_fc: dict,
+    vehicles: list[dict],
+    entrances: list[tuple],
+    title: str,
+    phase1_routes_fc: dict | None = None,
+    basemap: str | None = None,
+) -> None:
     m = build_web_map(plots_fc, routes_fc, vehicles, entrances, title, phase1_routes_fc, basemap)
     js, css = leaflet_assets()
     page = m.get_root().render()
-    head = (f"<title>{html.escape(title)}</title>\n<style>{css}</style>\n<script>{js}</script>\n")
+    head = f"<title>{html.escape(title)}</title>\n<style>{css}</style>\n<script>{js}</script>\n"
     page = page.replace("<head>", "<head>\n" + head, 1)
     Path(path).write_text(page, encoding="utf-8")

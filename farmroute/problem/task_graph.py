@@ -65,9 +65,13 @@ class TaskGraph:
         for name in ("heading_deg", "entrances_lonlat"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         n, m = len(self.line_ids), len(self.vehicles)
-        checks = {"line_plot": (len(self.line_plot), n), "length_m": (self.length_m.shape, (n,)),
-                  "D": (self.D.shape, (n, n, 2, 2)), "O": (self.O.shape, (m, n, 2)),
-                  "E": (self.E.shape, (m, n, 2))}
+        checks = {
+            "line_plot": (len(self.line_plot), n),
+            "length_m": (self.length_m.shape, (n,)),
+            "D": (self.D.shape, (n, n, 2, 2)),
+            "O": (self.O.shape, (m, n, 2)),
+            "E": (self.E.shape, (m, n, 2)),
+        }
         for name, (got, want) in checks.items():
             if got != want:
                 raise ValueError(f"task graph: {name} has shape {got}, expected {want}")
@@ -115,11 +119,20 @@ class TaskGraph:
         li = np.asarray(lines, dtype=np.int64)
         vi = np.asarray(vehicles, dtype=np.int64)
         return TaskGraph(
-            crs=self.crs, line_ids=tuple(self.line_ids[i] for i in li), line_plot=tuple(self.line_plot[i] for i in li),
-            length_m=self.length_m[li], heading_deg=self.heading_deg[li], entrances_lonlat=self.entrances_lonlat[li],
-            vehicles=tuple(self.vehicles[k] for k in vi), D=self.D[np.ix_(li, li)], O=self.O[np.ix_(vi, li)],
-            E=self.E[np.ix_(vi, li)], working_width_m=self.working_width_m, turning_radius_m=self.turning_radius_m,
-            plots=self.plots)
+            crs=self.crs,
+            line_ids=tuple(self.line_ids[i] for i in li),
+            line_plot=tuple(self.line_plot[i] for i in li),
+            length_m=self.length_m[li],
+            heading_deg=self.heading_deg[li],
+            entrances_lonlat=self.entrances_lonlat[li],
+            vehicles=tuple(self.vehicles[k] for k in vi),
+            D=self.D[np.ix_(li, li)],
+            O=self.O[np.ix_(vi, li)],
+            E=self.E[np.ix_(vi, li)],
+            working_width_m=self.working_width_m,
+            turning_radius_m=self.turning_radius_m,
+            plots=self.plots,
+        )
 
     # ---- JSON (schema farmroute.task_graph/1) ----
     def to_json_dict(self) -> dict:
@@ -131,17 +144,27 @@ class TaskGraph:
             "turning_radius_m": self.turning_radius_m,
             "plots": list(self.plots),
             "lines": [
-                {"id": lid, "plot": plot, "length_m": round(float(length), 3),
-                 "heading_deg": round(float(head), 3), "entrances_lonlat": r(ent, 7)}
-                for lid, plot, length, head, ent in zip(self.line_ids, self.line_plot, self.length_m,
-                                                        self.heading_deg, self.entrances_lonlat)
+                {
+                    "id": lid,
+                    "plot": plot,
+                    "length_m": round(float(length), 3),
+                    "heading_deg": round(float(head), 3),
+                    "entrances_lonlat": r(ent, 7),
+                }
+                for lid, plot, length, head, ent in zip(
+                    self.line_ids, self.line_plot, self.length_m, self.heading_deg, self.entrances_lonlat
+                )
             ],
             "vehicles": [
-                {"name": v.name, "work_speed_mps": v.work_speed_mps,
-                 "transfer_speed_mps": v.transfer_speed_mps, "work_fuel_lps": v.work_fuel_lps,
-                 "transfer_fuel_lps": v.transfer_fuel_lps,
-                 "start_lonlat": [round(x, 7) for x in v.start_lonlat],
-                 "end_lonlat": [round(x, 7) for x in v.end_lonlat]}
+                {
+                    "name": v.name,
+                    "work_speed_mps": v.work_speed_mps,
+                    "transfer_speed_mps": v.transfer_speed_mps,
+                    "work_fuel_lps": v.work_fuel_lps,
+                    "transfer_fuel_lps": v.transfer_fuel_lps,
+                    "start_lonlat": [round(x, 7) for x in v.start_lonlat],
+                    "end_lonlat": [round(x, 7) for x in v.end_lonlat],
+                }
                 for v in self.vehicles
             ],
             "D": r(self.D, 3),
@@ -150,7 +173,7 @@ class TaskGraph:
         }
 
     @classmethod
-    def from_json_dict(cls, doc: dict) -> "TaskGraph":
+    def from_json_dict(cls, doc: dict) -> TaskGraph:
         if doc.get("schema") != SCHEMA:
             raise ValueError(f"not a {SCHEMA} document (schema {doc.get('schema')!r})")
         lines, vehicles = doc["lines"], doc["vehicles"]
@@ -159,12 +182,21 @@ class TaskGraph:
             crs=doc["crs"],
             line_ids=tuple(x["id"] for x in lines),
             line_plot=tuple(x["plot"] for x in lines),
-            length_m=[x["length_m"] for x in lines],
-            heading_deg=[x["heading_deg"] for x in lines],
+            length_m=np.asarray([x["length_m"] for x in lines], dtype=float),
+            heading_deg=np.asarray([x["heading_deg"] for x in lines], dtype=float),
             entrances_lonlat=np.array([x["entrances_lonlat"] for x in lines], dtype=float).reshape(n, 2, 2),
-            vehicles=tuple(Vehicle(v["name"], v["work_speed_mps"], v["transfer_speed_mps"], v["work_fuel_lps"],
-                                   v["transfer_fuel_lps"], tuple(v["start_lonlat"]), tuple(v["end_lonlat"]))
-                           for v in vehicles),
+            vehicles=tuple(
+                Vehicle(
+                    v["name"],
+                    v["work_speed_mps"],
+                    v["transfer_speed_mps"],
+                    v["work_fuel_lps"],
+                    v["transfer_fuel_lps"],
+                    tuple(v["start_lonlat"]),
+                    tuple(v["end_lonlat"]),
+                )
+                for v in vehicles
+            ),
             D=np.array(doc["D"], dtype=float).reshape(n, n, 2, 2),
             O=np.array(doc["O"], dtype=float).reshape(m, n, 2),
             E=np.array(doc["E"], dtype=float).reshape(m, n, 2),

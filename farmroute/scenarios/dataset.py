@@ -32,15 +32,31 @@ def _one(args):
     finally:
         log.setLevel(level)
     g = problem.graph
-    return index, field_text, fleet_text, {
-        "D": g.D.astype(np.float32), "O": g.O.astype(np.float32), "E": g.E.astype(np.float32),
-        "length_m": g.length_m.astype(np.float32), "heading_deg": g.heading_deg.astype(np.float32),
-        "plot": np.array([sorted(set(g.line_plot)).index(p) for p in g.line_plot], dtype=np.int16),
-        "vehicles": np.array([[v.work_speed_mps, v.transfer_speed_mps, v.work_fuel_lps, v.transfer_fuel_lps]
-                              for v in g.vehicles], dtype=np.float64),
-        "meta": {"lines": g.n_lines, "vehicles": g.n_vehicles, "plots": len(set(g.line_plot)),
-                 "width_m": g.working_width_m, "turning_radius_m": g.turning_radius_m, "crs": g.crs},
-    }
+    return (
+        index,
+        field_text,
+        fleet_text,
+        {
+            "D": g.D.astype(np.float32),
+            "O": g.O.astype(np.float32),
+            "E": g.E.astype(np.float32),
+            "length_m": g.length_m.astype(np.float32),
+            "heading_deg": g.heading_deg.astype(np.float32),
+            "plot": np.array([sorted(set(g.line_plot)).index(p) for p in g.line_plot], dtype=np.int16),
+            "vehicles": np.array(
+                [[v.work_speed_mps, v.transfer_speed_mps, v.work_fuel_lps, v.transfer_fuel_lps] for v in g.vehicles],
+                dtype=np.float64,
+            ),
+            "meta": {
+                "lines": g.n_lines,
+                "vehicles": g.n_vehicles,
+                "plots": len(set(g.line_plot)),
+                "width_m": g.working_width_m,
+                "turning_radius_m": g.turning_radius_m,
+                "crs": g.crs,
+            },
+        },
+    )
 
 
 def generate_set(out: Path, count: int, seed: int, spec: ScenarioSpec, workers: int = 2, progress=None) -> dict:
@@ -67,8 +83,13 @@ def generate_set(out: Path, count: int, seed: int, spec: ScenarioSpec, workers: 
         (d / "fleet.yaml").write_text(fleet_text, encoding="utf-8")
     arrays = [r[3] for r in results]
     write_dataset(out / "dataset.npz", arrays)
-    manifest = {"schema": DATASET_SCHEMA, "seed": seed, "count": count, "spec": asdict(spec),
-                "scenarios": [{"id": f"{i:0{width}d}", **a["meta"]} for i, a in enumerate(arrays)]}
+    manifest = {
+        "schema": DATASET_SCHEMA,
+        "seed": seed,
+        "count": count,
+        "spec": asdict(spec),
+        "scenarios": [{"id": f"{i:0{width}d}", **a["meta"]} for i, a in enumerate(arrays)],
+    }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
     return manifest
 
@@ -81,10 +102,12 @@ def _concat(arrays, key):
 
 def write_dataset(path: Path, arrays: list[dict]) -> None:
     """Flat arrays + offsets per field, in a zip with fixed timestamps (deterministic bytes)."""
-    payload = {"n_lines": np.array([a["meta"]["lines"] for a in arrays], dtype=np.int32),
-               "n_vehicles": np.array([a["meta"]["vehicles"] for a in arrays], dtype=np.int32),
-               "width_m": np.array([a["meta"]["width_m"] for a in arrays], dtype=np.float32),
-               "turning_radius_m": np.array([a["meta"]["turning_radius_m"] for a in arrays], dtype=np.float32)}
+    payload = {
+        "n_lines": np.array([a["meta"]["lines"] for a in arrays], dtype=np.int32),
+        "n_vehicles": np.array([a["meta"]["vehicles"] for a in arrays], dtype=np.int32),
+        "width_m": np.array([a["meta"]["width_m"] for a in arrays], dtype=np.float32),
+        "turning_radius_m": np.array([a["meta"]["turning_radius_m"] for a in arrays], dtype=np.float32),
+    }
     for key in ("D", "O", "E", "length_m", "heading_deg", "plot", "vehicles"):
         flat, offsets = _concat(arrays, key)
         payload[key] = flat
@@ -112,18 +135,23 @@ class Dataset:
 
     def _get(self, key, i):
         off = self._z[f"{key}_offsets"]
-        return self._z[key][off[i]:off[i + 1]]
+        return self._z[key][off[i] : off[i + 1]]
 
     def graph(self, i: int) -> TaskGraph:
         n, m = int(self.n_lines[i]), int(self.n_vehicles[i])
         veh = self._get("vehicles", i).reshape(m, 4)
         plots = self._get("plot", i)
         return TaskGraph(
-            crs="EPSG:32632", line_ids=tuple(f"L{j:04d}" for j in range(n)),
+            crs="EPSG:32632",
+            line_ids=tuple(f"L{j:04d}" for j in range(n)),
             line_plot=tuple(f"P{int(p) + 1}" for p in plots),
-            length_m=self._get("length_m", i).astype(float), heading_deg=self._get("heading_deg", i).astype(float),
+            length_m=self._get("length_m", i).astype(float),
+            heading_deg=self._get("heading_deg", i).astype(float),
             entrances_lonlat=np.zeros((n, 2, 2)),
             vehicles=tuple(Vehicle(f"V{k + 1}", *map(float, veh[k]), (0.0, 0.0), (0.0, 0.0)) for k in range(m)),
-            D=self._get("D", i).reshape(n, n, 2, 2).astype(float), O=self._get("O", i).reshape(m, n, 2).astype(float),
+            D=self._get("D", i).reshape(n, n, 2, 2).astype(float),
+            O=self._get("O", i).reshape(m, n, 2).astype(float),
             E=self._get("E", i).reshape(m, n, 2).astype(float),
-            working_width_m=float(self._z["width_m"][i]), turning_radius_m=float(self._z["turning_radius_m"][i]))
+            working_width_m=float(self._z["width_m"][i]),
+            turning_radius_m=float(self._z["turning_radius_m"][i]),
+        )

@@ -1,4 +1,4 @@
-"""Scenarios: a field GeoJSON and a fleet YAML each, with the papers' distribution (SCENARIOS.md)
+"""Scenarios: a field GeoJSON and a fleet YAML each, with the papers' distribution (docs/PROBLEM.md)
 or cut from real field maps.
 
 Synthetic: a convex quadrilateral farm inscribed in a square (side by plot count, doubled for
@@ -50,12 +50,14 @@ def _ll_coords(xy) -> list:
 
 def _geojson_polygon(poly: Polygon) -> dict:
     poly = shapely.geometry.polygon.orient(poly, 1.0)
-    return {"type": "Polygon", "coordinates": [_ll_coords(poly.exterior.coords)]
-            + [_ll_coords(r.coords) for r in poly.interiors]}
+    return {
+        "type": "Polygon",
+        "coordinates": [_ll_coords(poly.exterior.coords)] + [_ll_coords(r.coords) for r in poly.interiors],
+    }
 
 
 def sample_vehicle(rng: np.random.Generator) -> tuple[float, float, float, float]:
-    """One vehicle of SCENARIOS.md: (work speed m/s, transfer speed m/s, work fuel L/s, transfer fuel L/s)."""
+    """One vehicle of docs/PROBLEM.md: (work speed m/s, transfer speed m/s, work fuel L/s, transfer fuel L/s)."""
     vw = rng.uniform(1.0, 3.3)
     vf = rng.uniform(max(2.0, vw), 6.94)
     cf = rng.uniform(0.005, 0.008)
@@ -67,15 +69,25 @@ def _fleet_doc(rng: np.random.Generator, n_vehicles: int, width: float, starts, 
     vehicles = []
     for k in range(n_vehicles):
         vw, vf, cw, cf = sample_vehicle(rng)
-        v = {"name": f"V{k + 1}", "work_speed_mps": round(vw, 4), "transfer_speed_mps": round(vf, 4),
-             "work_fuel_lps": round(cw, 6), "transfer_fuel_lps": round(cf, 6)}
+        v = {
+            "name": f"V{k + 1}",
+            "work_speed_mps": round(vw, 4),
+            "transfer_speed_mps": round(vf, 4),
+            "work_fuel_lps": round(cw, 6),
+            "transfer_fuel_lps": round(cf, 6),
+        }
         if starts is not None:
             v["start"] = starts[k]
         if ends is not None:
             v["end"] = ends[k]
         vehicles.append(v)
-    doc = {"operation": {"working_width_m": width, "headland_width_m": 2 * width,
-                         "turning_radius_m": round(max(0.0, width / 2 + rng.uniform(-1, 1)), 3)}}
+    doc = {
+        "operation": {
+            "working_width_m": width,
+            "headland_width_m": 2 * width,
+            "turning_radius_m": round(max(0.0, width / 2 + rng.uniform(-1, 1)), 3),
+        }
+    }
     if depot is not None:
         doc["depot"] = depot
     doc["vehicles"] = vehicles
@@ -107,8 +119,11 @@ def synthetic_scenario(rng: np.random.Generator, n_plots: int, n_vehicles: int, 
     ys = np.sort(rng.uniform(0.3, 0.7, cy))
     xb = np.concatenate([[0.0], xs, [1.0]]) * side
     yb = np.concatenate([[0.0], ys, [1.0]]) * side
-    cells = [farm.intersection(box(xb[i], yb[j], xb[i + 1], yb[j + 1]))
-             for i in range(len(xb) - 1) for j in range(len(yb) - 1)]
+    cells = [
+        farm.intersection(box(xb[i], yb[j], xb[i + 1], yb[j + 1]))
+        for i in range(len(xb) - 1)
+        for j in range(len(yb) - 1)
+    ]
     cells = [c for c in cells if c.area > 1.0]
     if n_plots % 2 == 1 and len(cells) == n_plots + 1:  # odd counts: merge two neighbours
         a = int(rng.integers(len(cells)))
@@ -116,17 +131,26 @@ def synthetic_scenario(rng: np.random.Generator, n_plots: int, n_vehicles: int, 
         if not nb:
             return None
         b = nb[int(rng.integers(len(nb)))]
-        merged = shapely.union_all([cells[a], cells[b]]).buffer(0.01, join_style="mitre").buffer(-0.01, join_style="mitre")
+        merged = (
+            shapely.union_all([cells[a], cells[b]]).buffer(0.01, join_style="mitre").buffer(-0.01, join_style="mitre")
+        )
         cells = [c for k, c in enumerate(cells) if k not in (a, b)] + [merged]
     if len(cells) != n_plots or any(c.geom_type != "Polygon" for c in cells):
         return None
     cells = [shapely.set_precision(c, 0.01) for c in cells]
     borders = shapely.line_merge(shapely.union_all([c.boundary for c in cells]))
-    feats = [{"type": "Feature", "properties": {"field_id": f"P{k + 1}"}, "geometry": _geojson_polygon(c)}
-             for k, c in enumerate(cells)]
-    feats += [{"type": "Feature", "properties": {"role": "road"},
-               "geometry": {"type": "LineString", "coordinates": _ll_coords(g.coords)}}
-              for g in shapely.get_parts(borders)]
+    feats = [
+        {"type": "Feature", "properties": {"field_id": f"P{k + 1}"}, "geometry": _geojson_polygon(c)}
+        for k, c in enumerate(cells)
+    ]
+    feats += [
+        {
+            "type": "Feature",
+            "properties": {"role": "road"},
+            "geometry": {"type": "LineString", "coordinates": _ll_coords(g.coords)},
+        }
+        for g in shapely.get_parts(borders)
+    ]
     corners = np.unique(np.round(np.vstack([np.asarray(c.exterior.coords) for c in cells]), 2), axis=0)
     depot, starts, ends = _points(rng, [_ll_coords([c])[0] for c in corners], n_vehicles, depot_mode)
     field = {"type": "FeatureCollection", "features": feats}
@@ -160,16 +184,20 @@ def real_scenario(rng: np.random.Generator, n_plots: int, n_vehicles: int, width
     rim = hull.buffer(30 / 111_000.0).exterior
     p = rim.interpolate(float(rng.uniform(0, rim.length)))
     depot = [round(p.x, 7), round(p.y, 7)]
-    corner_pts = [[round(x, 7), round(y, 7)] for x, y in
-                  (rim.interpolate(float(rng.uniform(0, rim.length))).coords[0] for _ in range(2 * n_vehicles + 1))]
+    corner_pts = [
+        [round(x, 7), round(y, 7)]
+        for x, y in (rim.interpolate(float(rng.uniform(0, rim.length))).coords[0] for _ in range(2 * n_vehicles + 1))
+    ]
     if depot_mode == "shared":
         starts = ends = None
     else:
         depot = None
         starts = corner_pts[:n_vehicles]
-        ends = corner_pts[n_vehicles:2 * n_vehicles] if depot_mode == "per-vehicle" else [corner_pts[-1]] * n_vehicles
-    feats = [{"type": "Feature", "properties": {"field_id": f["properties"]["field_id"]}, "geometry": f["geometry"]}
-             for f in chosen]
+        ends = corner_pts[n_vehicles : 2 * n_vehicles] if depot_mode == "per-vehicle" else [corner_pts[-1]] * n_vehicles
+    feats = [
+        {"type": "Feature", "properties": {"field_id": f["properties"]["field_id"]}, "geometry": f["geometry"]}
+        for f in chosen
+    ]
     return {"type": "FeatureCollection", "features": feats}, _fleet_doc(rng, n_vehicles, w, starts, ends, depot)
 
 
@@ -215,8 +243,9 @@ def scenario_texts(seed: int, index: int, spec: ScenarioSpec, max_tries: int = 2
             (Path(tmp) / "fields.geojson").write_text(field_text)
             (Path(tmp) / "fleet.yaml").write_text(fleet_text)
             try:
-                problem = problem_from(read_field_file(Path(tmp) / "fields.geojson"),
-                                       load_fleet(Path(tmp) / "fleet.yaml"))
+                problem = problem_from(
+                    read_field_file(Path(tmp) / "fields.geojson"), load_fleet(Path(tmp) / "fleet.yaml")
+                )
             except InputError:
                 continue
         counts = [p["lines"] for p in problem.graph.plots if p["skipped"] is None]

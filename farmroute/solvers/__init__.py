@@ -11,5 +11,13 @@ from farmroute.solvers.base import (
     supports_fixed_first,
 )
 
-__all__ = ["SOLVERS", "FallbackRefused", "UnknownSolver", "UnsupportedSolver", "available", "fall_back", "solve",
-           "supports_fixed_first"]
+__all__ = [
+    "SOLVERS",
+    "FallbackRefused",
+    "UnknownSolver",
+    "UnsupportedSolver",
+    "available",
+    "fall_back",
+    "solve",
+    "supports_fixed_first",
+]

@@ -6,8 +6,8 @@ import contextvars
 import importlib
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from farmroute.errors import FallbackRefused, summarise_error  # noqa: F401 - re-exported for solvers
 from farmroute.plan.plan import OBJECTIVES, Plan, PlanError, validate
@@ -18,17 +18,34 @@ SolveFn = Callable[[TaskGraph, str, StoppingCriterion, int], Plan]
 log = logging.getLogger("farmroute")
 
 
+# What a solver may declare it supports, at registration; solve() checks a request against it in
+# one place (the next issues add precedence between tasks, tank capacity, shift limits).
+FIXED_FIRST = "fixed_first"
+CAPABILITIES = {
+    FIXED_FIRST: "keeping given (line, entrance) tasks as vehicles' first tasks (needed to replan)",
+    "params": "solver parameters (solve(params=...))",
+    "progress": "progress reports (solve(progress=...))",
+}
+
+
 @dataclass(frozen=True)
 class SolverInfo:
     name: str
     fn: SolveFn
     description: str
     prepare: Callable[[str], None] | None = None  # one-off set-up (loading a model), not timed
+    capabilities: frozenset[str] = frozenset()  # keys of CAPABILITIES, declared at registration
 
 
 SOLVERS: dict[str, SolverInfo] = {}
-_MODULES = ("farmroute.solvers.random", "farmroute.solvers.greedy", "farmroute.solvers.oga",
-            "farmroute.solvers.ls", "farmroute.solvers.ortools_solver", "farmroute.solvers.jpds")
+_MODULES = (
+    "farmroute.solvers.random",
+    "farmroute.solvers.greedy",
+    "farmroute.solvers.oga",
+    "farmroute.solvers.ls",
+    "farmroute.solvers.ortools_solver",
+    "farmroute.solvers.jpds",
+)
 
 
 class UnknownSolver(ValueError):
@@ -54,23 +71,62 @@ def fall_back(asked: str, to: str, reason: str) -> dict:
     return {"from": asked, "to": to, "reason": reason}
 
 
+def register(
+    name: str,
+    description: str,
+    prepare: Callable[[str], None] | None = None,
+    capabilities: tuple[str, ...] | frozenset[str] = (),
+):
+    """Register solver ``fn(graph, objective, stop, seed, **kw)`` under ``name``. ``capabilities``
+    (keys of CAPABILITIES) say what it supports; each is passed as the keyword of the same name
+    (``fixed_first=``, ``params=``, ``progress=``), which the function must accept (checked here,
+    once)."""
+    caps = frozenset(capabilities)
 
-def register(name: str, description: str, prepare: Callable[[str], None] | None = None):
     def deco(fn: SolveFn) -> SolveFn:
-        SOLVERS[name] = SolverInfo(name, fn, description, prepare)
+        import inspect
+
+        unknown = caps - CAPABILITIES.keys()
+        if unknown:
+            raise ValueError(f"solver {name}: unknown capabilities {sorted(unknown)}")
+        missing = sorted(c for c in caps if c not in inspect.signature(fn).parameters)
+        if missing:
+            raise ValueError(f"solver {name} declares {missing} but its function takes no such keyword")
+        SOLVERS[name] = SolverInfo(name, fn, description, prepare, caps)
         return fn
+
     return deco
 
 
-def _takes(fn, name: str) -> bool:
-    import inspect
-    return name in inspect.signature(fn).parameters
+def supports(name: str, capability: str) -> bool:
+    """Whether solver ``name`` declared ``capability``."""
+    info = available().get(name)
+    return info is not None and capability in info.capabilities
+
+
+def able(capability: str) -> list[str]:
+    """The solvers that declared ``capability``, sorted."""
+    return sorted(n for n, info in available().items() if capability in info.capabilities)
 
 
 def supports_fixed_first(name: str) -> bool:
     """Whether solver ``name`` can keep given (line, entrance) tasks as vehicles' first tasks."""
-    info = available().get(name)
-    return info is not None and _takes(info.fn, "fixed_first")
+    return supports(name, FIXED_FIRST)
+
+
+def require(name: str, needed: set[str]) -> None:
+    """The one check of a request against what solver ``name`` declared: UnsupportedSolver
+    naming what is missing and which solvers can do it."""
+    info = available()[name]
+    for cap in sorted(needed - info.capabilities):
+        if cap == FIXED_FIRST:
+            raise UnsupportedSolver(
+                f"solver {name!r} cannot keep a vehicle's first task fixed (needed to "
+                f"replan); choose one of {', '.join(able(cap))}"
+            )
+        raise UnsupportedSolver(
+            f"solver {name!r} does not support {CAPABILITIES[cap]}; choose one of {', '.join(able(cap)) or '(none)'}"
+        )
 
 
 def available() -> dict[str, SolverInfo]:
@@ -79,10 +135,17 @@ def available() -> dict[str, SolverInfo]:
     return SOLVERS
 
 
-def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = None, seed: int = 0,
-          solver: str = "greedy", progress: Callable[[int, int, float], None] | None = None,
-          fixed_first: dict[int, tuple[int, int]] | None = None, allow_fallback: bool = True,
-          params: dict | None = None) -> Plan:
+def solve(
+    graph: TaskGraph,
+    objective: str,
+    stop: StoppingCriterion | None = None,
+    seed: int = 0,
+    solver: str = "greedy",
+    progress: Callable[[int, int, float], None] | None = None,
+    fixed_first: dict[int, tuple[int, int]] | None = None,
+    allow_fallback: bool = True,
+    params: dict | None = None,
+) -> Plan:
     """Run solver ``solver`` on ``graph`` for ``objective``; the plan is validated before return.
 
     ``progress(step, total, best)`` is called by iterative solvers after each iteration.
@@ -100,27 +163,24 @@ def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = Non
     solvers = available()
     if solver not in solvers:
         raise UnknownSolver(f"unknown solver {solver!r}; choose one of {', '.join(sorted(solvers))}")
-    stop = stop if stop is not None else MaxRuntime(10.0)
+    from farmroute.solvers.budgets import SOLVE_DEFAULT_S
+
+    stop = stop if stop is not None else MaxRuntime(SOLVE_DEFAULT_S)
     info = solvers[solver]
+    needed = ({"params"} if params else set()) | ({FIXED_FIRST} if fixed_first else set())
+    require(solver, needed)
     if info.prepare is not None:
         info.prepare(objective)  # e.g. import torch and load the network: once per process
     t0 = time.perf_counter()
-    if hasattr(stop, "start"):
-        stop.start()  # a time limit counts the solver's set-up too
+    stop.start()  # a time limit counts the solver's set-up too
     fn = info.fn
-    kwargs = {}
-    if _takes(fn, "progress"):
+    kwargs: dict = {}
+    if "progress" in info.capabilities:
         kwargs["progress"] = progress
     if params:
-        if not _takes(fn, "params"):
-            raise UnsupportedSolver(f"solver {solver!r} takes no parameters (given: {', '.join(sorted(params))})")
         kwargs["params"] = params
     if fixed_first:
         fixed_first = _check_fixed_first(graph, fixed_first)
-        if not _takes(fn, "fixed_first"):
-            able = sorted(n for n in solvers if supports_fixed_first(n))
-            raise UnsupportedSolver(f"solver {solver!r} cannot keep a vehicle's first task fixed (needed to "
-                                    f"replan); choose one of {', '.join(able)}")
         kwargs["fixed_first"] = fixed_first
     token = _ALLOW_FALLBACK.set(allow_fallback)
     try:
@@ -131,8 +191,10 @@ def solve(graph: TaskGraph, objective: str, stop: StoppingCriterion | None = Non
     validate(graph, plan)
     for k, task in (fixed_first or {}).items():
         if not plan.routes[k] or plan.routes[k][0] != task:
-            raise PlanError(f"solver {solver} did not keep vehicle {graph.vehicles[k].name}'s first task "
-                            f"{graph.line_ids[task[0]]} (entrance {task[1]})")
+            raise PlanError(
+                f"solver {solver} did not keep vehicle {graph.vehicles[k].name}'s first task "
+                f"{graph.line_ids[task[0]]} (entrance {task[1]})"
+            )
     return plan.with_meta(solver=solver, objective=objective, seed=seed, runtime_s=runtime)
 
 

@@ -51,7 +51,10 @@ def greedy_routes(graph: TaskGraph, objective: str, fixed_first: dict | None = N
         if objective == "distance":
             primary, secondary = ds, dt
         elif objective == "fuel":
-            primary = cf[:, None, None] * ds / vf[:, None, None] + cw[:, None, None] * length[cand][None, :, None] / vw[:, None, None]
+            primary = (
+                cf[:, None, None] * ds / vf[:, None, None]
+                + cw[:, None, None] * length[cand][None, :, None] / vw[:, None, None]
+            )
             secondary = ds
         else:  # time: the makespan after the step, then the added time
             others = np.array([np.max(np.delete(time_k, k)) if m > 1 else 0.0 for k in range(m)])
@@ -63,6 +66,6 @@ def greedy_routes(graph: TaskGraph, objective: str, fixed_first: dict | None = N
     return routes
 
 
-@register("greedy", "cheapest insertion at the route ends (quick default)")
+@register("greedy", "cheapest insertion at the route ends (quick default)", capabilities=("fixed_first",))
 def solve_greedy(graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None) -> Plan:
     return Plan.from_lists(greedy_routes(graph, objective, fixed_first))

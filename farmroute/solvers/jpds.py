@@ -19,12 +19,11 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-import time
 from functools import lru_cache
 from pathlib import Path
 
 from farmroute.plan.evaluate import evaluate
-from farmroute.plan.plan import Plan, PlanError, validate
+from farmroute.plan.plan import Plan
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import fall_back, register, summarise_error
 from farmroute.solvers.stop import deadline_of
@@ -88,13 +87,21 @@ def _load_checked(objective: str):
     path = checkpoint_path(objective)
     if not path.is_file():
         folder = models_dir()
-        where = (f"the folder {folder} named by {MODELS_ENV}" if os.environ.get(MODELS_ENV)
-                 else f"the installed models folder {folder}")
-        fix = (f"point {MODELS_ENV} at a folder holding jpds.pt, or unset it" if os.environ.get(MODELS_ENV)
-               else "reinstall farmroute (its package carries the checkpoints), or set "
-                    f"{MODELS_ENV} to a folder holding jpds.pt")
-        raise JpdsUnavailable(f"no JPDS-NN checkpoint for objective {objective}: neither jpds-{objective}.pt "
-                              f"nor jpds.pt in {where}; {fix}")
+        where = (
+            f"the folder {folder} named by {MODELS_ENV}"
+            if os.environ.get(MODELS_ENV)
+            else f"the installed models folder {folder}"
+        )
+        fix = (
+            f"point {MODELS_ENV} at a folder holding jpds.pt, or unset it"
+            if os.environ.get(MODELS_ENV)
+            else "reinstall farmroute (its package carries the checkpoints), or set "
+            f"{MODELS_ENV} to a folder holding jpds.pt"
+        )
+        raise JpdsUnavailable(
+            f"no JPDS-NN checkpoint for objective {objective}: neither jpds-{objective}.pt "
+            f"nor jpds.pt in {where}; {fix}"
+        )
     try:
         st = path.stat()
         model, card, sha = _load(str(path), st.st_mtime_ns, st.st_size)
@@ -115,58 +122,19 @@ def check_supported(graph: TaskGraph) -> None:
         raise JpdsUnavailable(f"{graph.n_vehicles} vehicles is more than the network supports ({MAX_VEHICLES})")
 
 
-def decode(graph: TaskGraph, objective: str, model, deadline: float | None = None,
-           starts: int = MULTI_STARTS, fixed_first: dict | None = None) -> tuple[Plan, dict]:
-    """Greedy (the one-instance decoder), then multi-start (for time the split search), then
-    test-time augmentation, each while there is time; the evaluator's best plan and what was
-    run (``after``: the best objective after each stage). ``starts`` = 1: greedy only."""
-    import torch
+def _decode(
+    graph: TaskGraph,
+    objective: str,
+    model,
+    deadline: float | None = None,
+    starts: int = MULTI_STARTS,
+    fixed_first: dict | None = None,
+) -> tuple[Plan, dict]:
+    """The staged decoding on one thread (:func:`farmroute.nn.pipeline.decode`)."""
+    from farmroute.nn import pipeline
 
-    from farmroute.nn.decode import (
-        Augmented,
-        Greedy,
-        MultiStart,
-        SplitSearch,
-        best_plans,
-    )
-    from farmroute.nn.fast import greedy_plan
-    from farmroute.nn.instance import from_graphs
-
-    with torch.inference_mode():
-        inst = from_graphs([graph], [fixed_first])
-        cache = model.encode(inst, objective)
-        t0 = time.perf_counter()
-        best = greedy_plan(model, inst, cache)
-        greedy_s = time.perf_counter() - t0
-        best_val = evaluate(graph, best).objective(objective)
-        runs = ["greedy"]
-        greedy_val = best_val
-        after = {"greedy": best_val}
-        # the batched strategies (8 or 7 rows) cost about 4–6 one-instance greedy runs: only if
-        # that fits the time left
-        stages = []
-        if starts > 1:
-            stages.append((f"multistart x{starts}", MultiStart(starts, need_logp=False), 6.0))
-            if objective == "time":  # for the makespan also the searched split (the network orders)
-                stages.append(("split x7", SplitSearch(need_logp=False), 6.0))
-            # exact symmetries (heading rotations/reflections, entrance relabelling): on the
-            # validation farms worth 2.5% of distance beyond multi-start's 0.6%
-            stages.append((f"augmented x{starts}", Augmented(Greedy(need_logp=False), starts, seed=0), 6.0))
-        for name, strategy, cost in stages:
-            if deadline is not None and time.perf_counter() + cost * greedy_s >= deadline:
-                break
-            try:
-                plans, vals = best_plans(strategy.run(model, inst, objective, cache), [graph], objective)
-                validate(graph, plans[0])
-            except (RuntimeError, PlanError) as exc:  # keep the greedy plan, say what failed
-                log.warning("jpds: %s decoding failed (%s); kept the best plan so far", name,
-                            summarise_error(exc))
-                continue
-            runs.append(name)
-            if vals[0] < best_val:
-                best, best_val = plans[0], float(vals[0])
-            after[name] = best_val
-    return best, {"decoding": runs, "greedy_objective": greedy_val, "objective": best_val, "after": after}
+    with pipeline.single_thread():
+        return pipeline.decode(graph, objective, model, deadline, starts=starts, fixed_first=fixed_first)
 
 
 def _fallback(asked: str, graph, objective, stop, seed, reason: str, progress=None, fixed_first=None) -> Plan:
@@ -193,28 +161,43 @@ def network_for(graph: TaskGraph, objective: str):
     return _load_checked(objective)
 
 
-def _solve_network(name: str, graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first,
-                   starts: int) -> Plan:
+def _solve_network(
+    name: str, graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first, starts: int
+) -> Plan:
     try:
         model, card, ckpt = network_for(graph, objective)
     except JpdsUnavailable as exc:
         return _fallback(name, graph, objective, stop, seed, str(exc), progress, fixed_first)
-    with _Threads():
-        plan, stats = decode(graph, objective, model, deadline_of(stop), starts=starts, fixed_first=fixed_first)
+    plan, stats = _decode(graph, objective, model, deadline_of(stop), starts=starts, fixed_first=fixed_first)
     return plan.with_meta(stats={"jpds": {**stats, "model": ckpt["name"]}, "checkpoint": ckpt})
 
 
-@register("jpds", "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint", _prepare)
+@register(
+    "jpds",
+    "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint",
+    _prepare,
+    capabilities=("fixed_first", "progress"),
+)
 def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
     return _solve_network("jpds", graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
 
 
-@register("jpds-greedy", "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga", _prepare)
+@register(
+    "jpds-greedy",
+    "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga",
+    _prepare,
+    capabilities=("fixed_first", "progress"),
+)
 def solve_jpds_greedy(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
     return _solve_network("jpds-greedy", graph, objective, stop, seed, progress, fixed_first, 1)
 
 
-@register("auto", "jpds + local search from both jpds's plan and the greedy start; falls back to ls", _prepare)
+@register(
+    "auto",
+    "jpds + local search from both jpds's plan and the greedy start; falls back to ls",
+    _prepare,
+    capabilities=("fixed_first", "progress"),
+)
 def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
     """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
     time (the one that has used less goes next) and the best plan wins. The greedy chain is
@@ -229,8 +212,7 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
         return plan.with_meta(stats={**plan.stats, "auto": "ls"}, fallback=record)
     from farmroute.solvers.greedy import greedy_routes
 
-    with _Threads():
-        first, stats = decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
+    first, stats = _decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
     jpds_val = stats["objective"]
     greedy = [list(r) for r in greedy_routes(graph, objective, fixed_first)]
     greedy_val = evaluate(graph, Plan.from_lists(greedy)).objective(objective)
@@ -240,21 +222,13 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     routes, ls_stats = portfolio_search(graph, objective, starts, seeds, stop, progress, fixed_first=fixed_first)
     plan = Plan.from_lists(routes)
     won = "jpds+ls" if len(starts) == 2 and ls_stats["winner"] == 0 else "ls (the greedy start's chain won)"
-    return plan.with_meta(stats={"auto": won, "jpds": stats, "polish": ls_stats, "jpds_objective": jpds_val,
-                                 "greedy_objective": greedy_val, "checkpoint": ckpt})
-
-
-class _Threads:
-    """Decode on one thread: B = 1 rollouts gain nothing from more and lose to the overhead."""
-
-    def __enter__(self):
-        import torch
-
-        self.n = torch.get_num_threads()
-        torch.set_num_threads(1)
-
-    def __exit__(self, *exc):
-        import torch
-
-        torch.set_num_threads(self.n)
-
+    return plan.with_meta(
+        stats={
+            "auto": won,
+            "jpds": stats,
+            "polish": ls_stats,
+            "jpds_objective": jpds_val,
+            "greedy_objective": greedy_val,
+            "checkpoint": ckpt,
+        }
+    )

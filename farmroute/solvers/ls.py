@@ -156,8 +156,8 @@ class RouteSearch:
         if best[1] is None:
             return False
         k, p, q, d = best[1]
-        self.lines[k][p:q + 1] = self.lines[k][p:q + 1][::-1].copy()
-        self.ents[k][p:q + 1] = 1 - self.ents[k][p:q + 1][::-1]
+        self.lines[k][p : q + 1] = self.lines[k][p : q + 1][::-1].copy()
+        self.ents[k][p : q + 1] = 1 - self.ents[k][p : q + 1][::-1]
         self._refresh(k)  # recomputed, not s += d: the delta assumes a symmetric D
         return True
 
@@ -172,17 +172,20 @@ class RouteSearch:
             for L in range(1, min(max_len, na - lock) + 1):
                 inn, out = self._in_old(ka), self._out_old(ka)
                 for p in range(lock, na - L + 1):
-                    seg_l, seg_e = la[p:p + L], ea[p:p + L]
-                    rest_l = np.concatenate([la[:p], la[p + L:]])
-                    rest_e = np.concatenate([ea[:p], ea[p + L:]])
-                    internal = (self.D[seg_l[:-1], seg_l[1:], 1 - seg_e[:-1], seg_e[1:]].sum() if L > 1 else 0.0)
+                    seg_l, seg_e = la[p : p + L], ea[p : p + L]
+                    rest_l = np.concatenate([la[:p], la[p + L :]])
+                    rest_e = np.concatenate([ea[:p], ea[p + L :]])
+                    internal = self.D[seg_l[:-1], seg_l[1:], 1 - seg_e[:-1], seg_e[1:]].sum() if L > 1 else 0.0
                     # removal: transfer of A without the stretch
                     if len(rest_l):
                         if p == 0:
                             bridge = self.O[ka, rest_l[0], rest_e[0]] if p < len(rest_l) else 0.0
                         else:
-                            bridge = (self.D[la[p - 1], rest_l[p], 1 - ea[p - 1], rest_e[p]] if p < len(rest_l)
-                                      else self.E[ka, la[p - 1], 1 - ea[p - 1]])
+                            bridge = (
+                                self.D[la[p - 1], rest_l[p], 1 - ea[p - 1], rest_e[p]]
+                                if p < len(rest_l)
+                                else self.E[ka, la[p - 1], 1 - ea[p - 1]]
+                            )
                         rem = bridge - inn[p] - out[p + L - 1] - internal
                     else:
                         rem = -self.s[ka]
@@ -208,11 +211,11 @@ class RouteSearch:
         if best[1] is None:
             return False
         ka, p, L, kb, u, rev = best[1]
-        seg_l, seg_e = self.lines[ka][p:p + L].copy(), self.ents[ka][p:p + L].copy()
+        seg_l, seg_e = self.lines[ka][p : p + L].copy(), self.ents[ka][p : p + L].copy()
         if rev:
             seg_l, seg_e = seg_l[::-1].copy(), 1 - seg_e[::-1]
-        self.lines[ka] = np.concatenate([self.lines[ka][:p], self.lines[ka][p + L:]])
-        self.ents[ka] = np.concatenate([self.ents[ka][:p], self.ents[ka][p + L:]])
+        self.lines[ka] = np.concatenate([self.lines[ka][:p], self.lines[ka][p + L :]])
+        self.ents[ka] = np.concatenate([self.ents[ka][:p], self.ents[ka][p + L :]])
         self.lines[kb] = np.concatenate([self.lines[kb][:u], seg_l, self.lines[kb][u:]])
         self.ents[kb] = np.concatenate([self.ents[kb][:u], seg_e, self.ents[kb][u:]])
         self._refresh(ka, kb)
@@ -275,7 +278,7 @@ class RouteSearch:
             head[1:] = self.O[k, li[0], en[0]] + np.concatenate([[0.0], np.cumsum(legs)])
         tail = np.zeros(n + 1)
         if n > 1:
-            tail[:n - 1] = np.cumsum(legs[::-1])[::-1]
+            tail[: n - 1] = np.cumsum(legs[::-1])[::-1]
         work = np.concatenate([[0.0], np.cumsum(self.length[li])])
         return head, tail, work
 
@@ -336,7 +339,7 @@ class RouteSearch:
         total = into + outof - (inn + out)[:, None, None]
         e_best = np.argmin(total, axis=2)
         d = np.take_along_axis(total, e_best[..., None], axis=2)[..., 0]
-        d[:self._lock(k)] = np.inf
+        d[: self._lock(k)] = np.inf
         return d, e_best
 
     def _refresh(self, *ks):
@@ -346,8 +349,9 @@ class RouteSearch:
 
     def descend(self, stop=None) -> None:
         """Local search to a local optimum (or until ``stop``)."""
-        moves = ((self.two_opt, self.relocate, self.exchange, self.cross) if self.m > 1
-                 else (self.two_opt, self.relocate))
+        moves = (
+            (self.two_opt, self.relocate, self.exchange, self.cross) if self.m > 1 else (self.two_opt, self.relocate)
+        )
         while True:
             if stop is not None and stop():
                 return
@@ -375,9 +379,9 @@ class RouteSearch:
                 n_k = len(self.lines[k])
                 L = min(count, n_k - lo)
                 p = int(rng.integers(lo, n_k - L + 1))
-                removed = self.lines[k][p:p + L].tolist()
+                removed = self.lines[k][p : p + L].tolist()
         if not removed:  # random lines anywhere
-            movable = [int(x) for k in range(self.m) for x in self.lines[k][self._lock(k):]]
+            movable = [int(x) for k in range(self.m) for x in self.lines[k][self._lock(k) :]]
             if not movable:
                 return
             removed = rng.choice(movable, size=min(count, len(movable)), replace=False).tolist()
@@ -438,8 +442,9 @@ class ILSChain:
     :meth:`step` then ruins and recreates the best plan, descends, and keeps the result if it is
     no worse. ``time_s`` is the time the chain has used."""
 
-    def __init__(self, graph: TaskGraph, objective: str, routes, seed: int, fixed_first: dict | None = None,
-                 out_of_time=None):
+    def __init__(
+        self, graph: TaskGraph, objective: str, routes, seed: int, fixed_first: dict | None = None, out_of_time=None
+    ):
         self.rng = np.random.default_rng(seed)
         self.rs = RouteSearch(graph, objective, routes, fixed_first)
         self.out_of_time = out_of_time
@@ -484,8 +489,9 @@ def _out_of_time(stop):
     return (lambda: time.perf_counter() > deadline) if deadline is not None else None
 
 
-def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: int, progress=None,
-                          fixed_first: dict | None = None):
+def iterated_local_search(
+    graph: TaskGraph, objective: str, routes, stop, seed: int, progress=None, fixed_first: dict | None = None
+):
     chain = ILSChain(graph, objective, routes, seed, fixed_first, _out_of_time(stop))
     chain.begin()
     while not stop(chain.best_cost):
@@ -495,8 +501,15 @@ def iterated_local_search(graph: TaskGraph, objective: str, routes, stop, seed: 
     return chain.routes(), {"iterations": chain.iterations, "convergence": chain.curve}
 
 
-def portfolio_search(graph: TaskGraph, objective: str, starts: list, seeds: list[int], stop, progress=None,
-                     fixed_first: dict | None = None):
+def portfolio_search(
+    graph: TaskGraph,
+    objective: str,
+    starts: list,
+    seeds: list[int],
+    stop,
+    progress=None,
+    fixed_first: dict | None = None,
+):
     """ILS chains from several starts sharing the time: the chain that has used the least time
     goes next (ties: the earlier start), its first turn being its descent from the start; the
     best plan of all wins. A chain with ls's start and seed follows ls's trajectory exactly."""
@@ -510,15 +523,25 @@ def portfolio_search(graph: TaskGraph, objective: str, starts: list, seeds: list
         if progress is not None:
             progress(it, 0, min(c.best_cost for c in chains))
     win = min(range(len(chains)), key=lambda i: (chains[i].best_cost, i))
-    return chains[win].routes(), {"chains": [{"iterations": c.iterations, "time_s": round(c.time_s, 3),
-                                              "objective": c.best_cost} for c in chains],
-                                  "winner": win, "iterations": it, "convergence": chains[win].curve}
+    return chains[win].routes(), {
+        "chains": [
+            {"iterations": c.iterations, "time_s": round(c.time_s, 3), "objective": c.best_cost} for c in chains
+        ],
+        "winner": win,
+        "iterations": it,
+        "convergence": chains[win].curve,
+    }
 
 
-@register("ls", "greedy construction + local search (2-opt, or-opt, relocate, exchange) in an ILS")
+@register(
+    "ls",
+    "greedy construction + local search (2-opt, or-opt, relocate, exchange) in an ILS",
+    capabilities=("fixed_first", "progress"),
+)
 def solve_ls(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None) -> Plan:
-    routes, stats = iterated_local_search(graph, objective, greedy_routes(graph, objective, fixed_first), stop, seed,
-                                          progress, fixed_first=fixed_first)
+    routes, stats = iterated_local_search(
+        graph, objective, greedy_routes(graph, objective, fixed_first), stop, seed, progress, fixed_first=fixed_first
+    )
     return Plan.from_lists(routes, stats=stats)
 
 

@@ -1,7 +1,7 @@
 """OGA — the Ordered Genetic Algorithm of the OGA paper (the papers' baseline), and ``ga``.
 
 Chromosome: a permutation of all lines with an entrance bit each, cut into M vehicle routes.
-One generation makes every child in this order (OGA.md): roulette crossover (route-wise,
+One generation makes every child in this order (docs/OGA.md): roulette crossover (route-wise,
 order-preserving) or a roulette copy, move, exchange, entrance inversion, reversal,
 intra-group sorting, greedy path strategy; then the whole population is evaluated at once
 (numpy) and replaced by the children, with elitism. ``ga`` is the same without inversion,
@@ -50,10 +50,10 @@ class _Population:
 
     def routes(self, p: int) -> list[Route]:
         o, e, b = self.order[p].tolist(), self.ent[p].tolist(), self.bounds[p].tolist()
-        return [list(zip(o[b[k]:b[k + 1]], e[b[k]:b[k + 1]])) for k in range(self.m)]
+        return [list(zip(o[b[k] : b[k + 1]], e[b[k] : b[k + 1]])) for k in range(self.m)]
 
     @classmethod
-    def from_routes(cls, children: list[list[Route]], m: int) -> "_Population":
+    def from_routes(cls, children: list[list[Route]], m: int) -> _Population:
         order = np.array([[i for r in c for i, _ in r] for c in children], dtype=np.int64)
         ent = np.array([[e for r in c for _, e in r] for c in children], dtype=np.int64)
         veh = np.array([[k for k, r in enumerate(c) for _ in r] for c in children], dtype=np.int64)
@@ -61,8 +61,7 @@ class _Population:
 
 
 class OGA:
-    def __init__(self, graph: TaskGraph, objective: str, params: OGAParams, seed: int,
-                 fixed_first: dict | None = None):
+    def __init__(self, graph: TaskGraph, objective: str, params: OGAParams, seed: int, fixed_first: dict | None = None):
         self.g, self.objective, self.params = graph, objective, params
         self.rng = np.random.default_rng(seed)
         self.m = graph.n_vehicles
@@ -90,8 +89,11 @@ class OGA:
         def tile(a):
             return np.broadcast_to(a, (p, len(a)))
 
-        return (np.concatenate([tile(self.pre_order), order], axis=1), np.concatenate([tile(self.pre_ent), ent], axis=1),
-                np.concatenate([tile(self.pre_veh), veh], axis=1))
+        return (
+            np.concatenate([tile(self.pre_order), order], axis=1),
+            np.concatenate([tile(self.pre_ent), ent], axis=1),
+            np.concatenate([tile(self.pre_veh), veh], axis=1),
+        )
 
     # ---- operators (on one child, a list of M routes) ----
     def crossover(self, a: list[Route], b: list[Route]) -> list[Route]:
@@ -151,7 +153,7 @@ class OGA:
         n = len(c[k])
         i = int(self.rng.integers(n - 1))
         j = int(self.rng.integers(i + 1, n))
-        c[k][i:j + 1] = c[k][i:j + 1][::-1]
+        c[k][i : j + 1] = c[k][i : j + 1][::-1]
 
     def sorting(self, c: list[Route]) -> None:
         plot_of = self.plot_of
@@ -163,7 +165,7 @@ class OGA:
                 while t + 1 < len(r) and plot_of[r[t + 1][0]] == plot_of[r[s][0]]:
                     t += 1
                 e0 = r[s][1]
-                out.extend((i, e0 ^ (q & 1)) for q, i in enumerate(sorted(i for i, _ in r[s:t + 1])))
+                out.extend((i, e0 ^ (q & 1)) for q, i in enumerate(sorted(i for i, _ in r[s : t + 1])))
                 s = t + 1
             c[k] = out
 
@@ -179,10 +181,10 @@ class OGA:
             first = np.ones(len(rows), dtype=bool) if n == 0 else v[:, n] != v[:, n - 1]
             k = v[:, n]
             fixed = self.fix_line[k] >= 0  # a vehicle's first free line follows its forced task
-            from_start = np.where(fixed[:, None], g.D[np.maximum(self.fix_line[k], 0), o[:, n], self.fix_exit[k], :],
-                                  g.O[k, o[:, n], :])
-            cost = np.where(first[:, None], from_start,
-                            g.D[o[:, n - 1] if n else o[:, n], o[:, n], exit_prev, :])
+            from_start = np.where(
+                fixed[:, None], g.D[np.maximum(self.fix_line[k], 0), o[:, n], self.fix_exit[k], :], g.O[k, o[:, n], :]
+            )
+            cost = np.where(first[:, None], from_start, g.D[o[:, n - 1] if n else o[:, n], o[:, n], exit_prev, :])
             e[:, n] = np.argmin(cost, axis=1)
             exit_prev = 1 - e[:, n]
         pop.ent[rows] = e
@@ -195,8 +197,9 @@ class OGA:
     def run(self, stop, progress=None) -> tuple[Plan, list[float]]:
         par, rng = self.params, self.rng
         if self.n == 0:  # only forced tasks: nothing to search
-            plan = Plan.from_arrays(self.pre_order, self.pre_ent, self.pre_veh, self.m,
-                                    stats={"convergence": [], "generations": 0})
+            plan = Plan.from_arrays(
+                self.pre_order, self.pre_ent, self.pre_veh, self.m, stats={"convergence": [], "generations": 0}
+            )
             return plan, []
         pop = _Population(*random_arrays(self.g, rng, par.population, lines=self.free), self.m)
         obj = self.fitness(pop)
@@ -243,13 +246,21 @@ class OGA:
             if progress is not None:
                 progress(gen + 1, par.generations, best[3])
         order, ent, veh = self._with_prefix(best[0][None], best[1][None], best[2][None])
-        plan = Plan.from_arrays(order[0], ent[0], veh[0], self.m, stats={"convergence": curve,
-                                                                        "generations": len(curve) - 1})
+        plan = Plan.from_arrays(
+            order[0], ent[0], veh[0], self.m, stats={"convergence": curve, "generations": len(curve) - 1}
+        )
         return plan, curve
 
 
-def run_oga(graph: TaskGraph, objective: str, stop, seed: int, params: OGAParams | None = None,
-            progress=None, fixed_first: dict | None = None) -> Plan:
+def run_oga(
+    graph: TaskGraph,
+    objective: str,
+    stop,
+    seed: int,
+    params: OGAParams | None = None,
+    progress=None,
+    fixed_first: dict | None = None,
+) -> Plan:
     plan, _ = OGA(graph, objective, params or OGAParams(), seed, fixed_first).run(stop, progress)
     return plan
 
@@ -265,13 +276,35 @@ def _params(params: dict | None, ordered: bool) -> OGAParams:
     return OGAParams(**{**(params or {}), "ordered": ordered})
 
 
-@register("oga", "ordered genetic algorithm (the papers' baseline), 200 x 200")
-def solve_oga(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None,
-              params: dict | None = None) -> Plan:
+@register(
+    "oga",
+    "ordered genetic algorithm (the papers' baseline), 200 x 200",
+    capabilities=("fixed_first", "params", "progress"),
+)
+def solve_oga(
+    graph: TaskGraph,
+    objective: str,
+    stop,
+    seed: int,
+    progress=None,
+    fixed_first: dict | None = None,
+    params: dict | None = None,
+) -> Plan:
     return run_oga(graph, objective, stop, seed, _params(params, True), progress, fixed_first)
 
 
-@register("ga", "genetic algorithm without ordering operators (the OGA paper's ablation)")
-def solve_ga(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None,
-             params: dict | None = None) -> Plan:
+@register(
+    "ga",
+    "genetic algorithm without ordering operators (the OGA paper's ablation)",
+    capabilities=("fixed_first", "params", "progress"),
+)
+def solve_ga(
+    graph: TaskGraph,
+    objective: str,
+    stop,
+    seed: int,
+    progress=None,
+    fixed_first: dict | None = None,
+    params: dict | None = None,
+) -> Plan:
     return run_oga(graph, objective, stop, seed, _params(params, False), progress, fixed_first)

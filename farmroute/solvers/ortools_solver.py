@@ -16,10 +16,10 @@ import numpy as np
 from farmroute.plan.plan import Plan
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import fall_back, register
+from farmroute.solvers.budgets import ORTOOLS_UNLIMITED_S
 from farmroute.solvers.greedy import greedy_routes
 from farmroute.solvers.stop import deadline_of
 
-DEFAULT_SECONDS = 30.0
 SCALE = {"distance": 10.0, "fuel": 1e5, "time": 10.0}  # decimetres, 10 µL, deciseconds
 
 
@@ -55,8 +55,9 @@ def arc_matrices(graph: TaskGraph):
     return T, work
 
 
-def solve_ortools(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
-                  fixed_first: dict | None = None) -> Plan:
+def solve_ortools(
+    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None
+) -> Plan:
     pywrapcp, enums = _import()
     deadline = deadline_of(stop)  # the model building below counts against the time limit
     n, m = graph.n_lines, graph.n_vehicles
@@ -70,8 +71,7 @@ def solve_ortools(graph: TaskGraph, objective: str, stop, seed: int, progress=No
 
     def register_matrix(mat):
         rows = np.rint(mat).astype(np.int64).tolist()
-        return routing.RegisterTransitCallback(
-            lambda a, b: rows[manager.IndexToNode(a)][manager.IndexToNode(b)])
+        return routing.RegisterTransitCallback(lambda a, b: rows[manager.IndexToNode(a)][manager.IndexToNode(b)])
 
     times = [(T[k] / vf[k] + work / vw[k]) * SCALE["time"] for k in range(m)]
     if objective == "distance":
@@ -96,12 +96,13 @@ def solve_ortools(graph: TaskGraph, objective: str, stop, seed: int, progress=No
     params.first_solution_strategy = enums.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
     warm = greedy_routes(graph, objective, fixed_first)
-    seconds = DEFAULT_SECONDS if deadline is None else max(deadline - time.perf_counter(), 0.1)
+    seconds = ORTOOLS_UNLIMITED_S if deadline is None else max(deadline - time.perf_counter(), 0.1)
     params.time_limit.FromMilliseconds(int(seconds * 1000))
     solution = _search(routing, [[2 * i + e for i, e in r] for r in warm], params)
     if solution is None:
-        record = fall_back("ortools", "greedy", f"OR-Tools found no solution in {seconds:.1f} s "
-                                                f"(status {routing.status()})")
+        record = fall_back(
+            "ortools", "greedy", f"OR-Tools found no solution in {seconds:.1f} s (status {routing.status()})"
+        )
         return Plan.from_lists(warm, fallback=record)
     routes = []
     for k in range(m):
@@ -119,8 +120,15 @@ def _search(routing, warm_routes, params):
     """Guided local search from the warm start (or from OR-Tools' own first solution when the
     warm start does not fit the model); None when OR-Tools finds no solution."""
     initial = routing.ReadAssignmentFromRoutes(warm_routes, True)
-    return (routing.SolveFromAssignmentWithParameters(initial, params) if initial is not None
-            else routing.SolveWithParameters(params))
+    return (
+        routing.SolveFromAssignmentWithParameters(initial, params)
+        if initial is not None
+        else routing.SolveWithParameters(params)
+    )
 
 
-register("ortools", "OR-Tools routing with guided local search (reference; extra farmroute[ortools])")(solve_ortools)
+register(
+    "ortools",
+    "OR-Tools routing with guided local search (reference; extra farmroute[ortools])",
+    capabilities=("fixed_first", "progress"),
+)(solve_ortools)

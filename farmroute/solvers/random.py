@@ -22,7 +22,7 @@ def random_arrays(graph: TaskGraph, rng: np.random.Generator, size: int, lines: 
     return order, entrance, vehicle
 
 
-@register("random", "random order, entrances and split (the papers' RA baseline)")
+@register("random", "random order, entrances and split (the papers' RA baseline)", capabilities=("fixed_first",))
 def solve_random(graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None) -> Plan:
     rng = np.random.default_rng(seed)
     fixed = fixed_first or {}

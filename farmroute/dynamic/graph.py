@@ -1,0 +1,280 @@
+"""The phase-2 task graph: its lines (rest lines, position tasks, lines not started, added lines),
+the distance tables between them, from the vehicles' points and to the end points, and the
+drawing of the phase-2 routes along the network (``farmroute.dynamic.phase2`` describes the graph)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from types import SimpleNamespace
+
+import numpy as np
+
+from farmroute.dynamic.states import VehicleAtT, target_entrance
+from farmroute.errors import InputError
+from farmroute.geometry.paths import NetworkPaths
+from farmroute.geometry.projection import FarmFrame
+from farmroute.plan.timeline import Timeline, format_duration
+from farmroute.problem.task_graph import TaskGraph, Vehicle
+
+SUFFIX = "@T"
+
+
+@dataclass
+class GraphInputs:
+    """What the phase-2 task graph is built from."""
+
+    g1: TaskGraph  # the plan's
+    tl: Timeline  # the plan's
+    gf: TaskGraph  # the rebuilt field model's (added plots included)
+    frame: FarmFrame
+    t_s: float
+    states: list[VehicleAtT]  # gets each moving vehicle's forced task
+    to_full: np.ndarray  # index in gf of each line of g1
+    remaining: list[int]  # phase-1 lines not started by T
+    in_progress: list[int]  # phase-1 lines being worked at T
+    added_full: list[int]  # index in gf of each added line
+    added_ids: tuple[str, ...]  # the added plots
+    net: object  # the rebuilt network, the points of the vehicles on a transfer joined
+    stub_node: dict  # vehicle on a transfer -> its network node
+    paths: NetworkPaths  # shortest paths over ``net``
+
+
+@dataclass
+class _Anchors:
+    """The anchors: the entrances of the lines used (2 each), then the network points (start/end
+    points, vehicles' points); ``A`` = the distances between them."""
+
+    needed: list[int]
+    lpos: dict
+    pnodes: list[int]
+    ppos: dict
+    A: np.ndarray
+
+    def anc(self, f, e):
+        return 2 * self.lpos[f] + e
+
+
+def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
+    """The phase-2 task graph, the forced first tasks (vehicle -> (phase-2 line, entrance 0)) and
+    the kind of each phase-2 line; ``x.states`` gets each moving vehicle's forced task."""
+    g1, gf = x.g1, x.gf
+    an = _anchors(x)
+    ids, plots, length, heading, ent_ll, kind, opt_a, opt_x, fixed_first = _lines(x, an)
+    n2 = len(ids)
+    if n2 == 0:
+        raise InputError(
+            f"at {format_duration(x.t_s)} h every line is worked and every vehicle is back; nothing to replan",
+            item="--at",
+            fix="give an earlier moment, or add plots with --add-plots",
+        )
+    opt_a, opt_x = np.asarray(opt_a, dtype=np.int64), np.asarray(opt_x, dtype=float)
+    D = _line_table(x, an.A, opt_a, opt_x, ids)
+    O, E, start_ll = _start_end_tables(x, an, opt_a, opt_x, fixed_first, D)
+    vehicles = tuple(
+        Vehicle(
+            v.name,
+            v.work_speed_mps,
+            v.transfer_speed_mps,
+            v.work_fuel_lps,
+            v.transfer_fuel_lps,
+            start_ll[k],
+            v.end_lonlat,
+        )
+        for k, v in enumerate(g1.vehicles)
+    )
+    plots_meta = tuple({**p, "added": p["id"] in x.added_ids} for p in gf.plots)
+    drawing = _drawing(x.paths, x.net, an.needed, an.pnodes, opt_a, opt_x, x.states, fixed_first, an.ppos, gf)
+    g2 = TaskGraph(
+        crs=g1.crs,
+        line_ids=tuple(ids),
+        line_plot=tuple(plots),
+        length_m=length,
+        heading_deg=heading,
+        entrances_lonlat=np.asarray(ent_ll, dtype=float).reshape(n2, 2, 2),
+        vehicles=vehicles,
+        D=D,
+        O=O,
+        E=E,
+        working_width_m=gf.working_width_m,
+        turning_radius_m=gf.turning_radius_m,
+        plots=plots_meta,
+        paths=drawing,
+        start_node=drawing.start_ids,
+        end_node=drawing.end_ids,
+    )
+    return g2, fixed_first, tuple(kind)
+
+
+def _anchors(x: GraphInputs) -> _Anchors:
+    needed = list(dict.fromkeys([int(x.to_full[i]) for i in x.remaining + x.in_progress] + x.added_full))
+    lpos = {f: j for j, f in enumerate(needed)}
+    pnodes = list(
+        dict.fromkeys([int(q) for q in x.gf.start_node] + [int(q) for q in x.gf.end_node] + list(x.stub_node.values()))
+    )
+    ppos = {q: len(needed) * 2 + j for j, q in enumerate(pnodes)}
+    A = _anchor_distances(x.gf, x.paths, x.net, needed, pnodes)
+    return _Anchors(needed, lpos, pnodes, ppos, A)
+
+
+def _lines(x: GraphInputs, an: _Anchors) -> tuple:
+    """The phase-2 lines: per line two ends, each with two (anchor, extra metres) options; the
+    forced tasks first (a rest line or a position task per moving vehicle), then the others."""
+    g1, gf, frame, anc = x.g1, x.gf, x.frame, an.anc
+    ids, plots, length, heading, ent_ll, kind = [], [], [], [], [], []
+    opt_a, opt_x = [], []  # (2 N2, 2)
+    fixed_first = {}
+    for s in x.states:
+        k = s.vehicle
+        if s.status == "working":
+            f = int(x.to_full[s.line])
+            e_in, e_out = int(s.entrance), 1 - int(s.entrance)
+            L = float(gf.length_m[f])
+            done_m = min(max(s.along_m, 0.0), L)
+            rest_m = L - done_m
+            ids.append(g1.line_ids[s.line] + SUFFIX)
+            plots.append(gf.line_plot[f])
+            length.append(rest_m)
+            heading.append(gf.heading_deg[f] if e_in == 0 else (gf.heading_deg[f] + 180.0) % 360.0)
+            ent_ll.append([frame.lonlat(s.xy)[0], gf.entrances_lonlat[f, e_out]])
+            kind.append("rest")
+            opt_a += [[anc(f, e_in), anc(f, e_out)], [anc(f, e_out)] * 2]
+            opt_x += [[done_m, rest_m], [0.0, 0.0]]
+        elif s.status == "transfer":
+            a = an.ppos[x.stub_node[k]]
+            ids.append(s.name + SUFFIX)
+            plots.append("")
+            length.append(0.0)
+            heading.append(0.0)
+            ll = frame.lonlat(s.xy)[0]
+            ent_ll.append([ll, ll])
+            kind.append("position")
+            opt_a += [[a, a], [a, a]]
+            opt_x += [[0.0, 0.0], [0.0, 0.0]]
+        else:
+            continue
+        fixed_first[k] = (len(ids) - 1, 0)
+        x.states[k] = replace(s, forced=len(ids) - 1)
+    for f, what in [(int(x.to_full[i]), "line") for i in x.remaining] + [(f, "added") for f in x.added_full]:
+        ids.append(gf.line_ids[f])
+        plots.append(gf.line_plot[f])
+        length.append(float(gf.length_m[f]))
+        heading.append(float(gf.heading_deg[f]))
+        ent_ll.append(gf.entrances_lonlat[f])
+        kind.append(what)
+        opt_a += [[anc(f, 0)] * 2, [anc(f, 1)] * 2]
+        opt_x += [[0.0, 0.0], [0.0, 0.0]]
+    return ids, plots, length, heading, ent_ll, kind, opt_a, opt_x, fixed_first
+
+
+def _between(A, a1, x1, a2, x2):
+    """min over the options of x1 + A[a1, a2] + x2; a1 (R, 2), a2 (C, 2) -> (R, C)."""
+    out = np.full((len(a1), len(a2)), np.inf)
+    for o in range(a1.shape[1]):
+        for p in range(a2.shape[1]):
+            np.minimum(out, x1[:, o, None] + A[a1[:, o, None], a2[None, :, p]] + x2[None, :, p], out=out)
+    return out
+
+
+def _line_table(x: GraphInputs, A, opt_a, opt_x, ids) -> np.ndarray:
+    """D between the phase-2 lines."""
+    n2 = len(ids)
+    flat = _between(A, opt_a, opt_x, opt_a, opt_x)
+    D = flat.reshape(n2, 2, n2, 2).transpose(0, 2, 1, 3).copy()
+    idx = np.arange(n2)
+    D[idx, idx, 0, 0] = 0.0
+    D[idx, idx, 1, 1] = 0.0
+    g2_index = {lid: i for i, lid in enumerate(ids)}
+    for s in x.states:  # a vehicle in a turn finishes it as the turning model has it (not shorter)
+        if s.status == "transfer" and s.line is not None and x.g1.line_ids[s.line] in g2_index:
+            j, b = g2_index[x.g1.line_ids[s.line]], target_entrance(x.tl, s.vehicle, x.t_s)
+            rest = s.segment_length_m - s.along_m
+            D[s.forced, j, :, b] = np.maximum(D[s.forced, j, :, b], rest)
+    return D
+
+
+def _start_end_tables(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, D) -> tuple:
+    """O (from each vehicle's start), E (to each vehicle's end point) and the start points."""
+    g1, gf, ppos = x.g1, x.gf, an.ppos
+    n2, m = D.shape[0], g1.n_vehicles
+    starts, start_ll = [], []  # a moving vehicle starts at its forced task (its O row: below)
+    for s in x.states:
+        k, v = s.vehicle, g1.vehicles[s.vehicle]
+        if s.status in ("working", "transfer"):
+            start_ll.append(tuple(float(c) for c in x.frame.lonlat(s.xy)[0]))
+        elif s.status == "finished":
+            starts.append((k, ppos[int(gf.end_node[k])]))
+            start_ll.append(v.end_lonlat)
+        else:  # at its start, or unused
+            starts.append((k, ppos[int(gf.start_node[k])]))
+            start_ll.append(v.start_lonlat)
+    O = np.zeros((m, n2, 2))
+    for k, a in starts:
+        O[k] = _between(an.A, np.array([[a, a]]), np.zeros((1, 2)), opt_a, opt_x).reshape(n2, 2)
+    for k, (i, _) in fixed_first.items():  # the vehicle stands at its forced task's entrance 0
+        O[k] = D[i, :, 0, :]
+    ends = np.array([[ppos[int(q)]] * 2 for q in gf.end_node], dtype=np.int64)
+    E = _between(an.A, opt_a, opt_x, ends, np.zeros((m, 2))).reshape(n2, 2, m).transpose(2, 0, 1)
+    return O, E, start_ll
+
+
+def _anchor_distances(gf: TaskGraph, paths: NetworkPaths, net, needed: list[int], pnodes: list[int]) -> np.ndarray:
+    """Distances between the anchors: the entrances of the needed lines (2 each, the plan's D with
+    its turning model) and the network points (start/end points, vehicles' points)."""
+    nl = len(needed)
+    ent = gf.D[np.ix_(needed, needed)].transpose(0, 2, 1, 3).reshape(2 * nl, 2 * nl)
+    ent_nodes = net.entrance_node[needed].reshape(-1)
+    pe = paths.distances(np.asarray(pnodes), ent_nodes) if nl else np.zeros((len(pnodes), 0))
+    pp = paths.distances(np.asarray(pnodes), np.asarray(pnodes))
+    return np.block([[ent, pe.T], [pe, pp]])
+
+
+def _drawing(paths, net, needed, pnodes, opt_a, opt_x, states, fixed_first, ppos, gf) -> _AnchorPaths:
+    anchor_node = np.concatenate([net.entrance_node[needed].reshape(-1), np.asarray(pnodes)]).astype(np.int64)
+    anchor_xy = net.node_xy[anchor_node]
+    n2, m = len(opt_a) // 2, len(states)
+    inner = {2 * s.forced: s.xy for s in states if s.status == "working"}  # a rest line's entrance 0
+    options = [list(zip(opt_a[e].tolist(), opt_x[e].tolist())) for e in range(2 * n2)]
+    points = [inner.get(e, anchor_xy[opt_a[e, 0]]) for e in range(2 * n2)]
+    for s in states:  # starts
+        k = s.vehicle
+        if k in fixed_first:
+            e = 2 * fixed_first[k][0]
+            options.append(options[e])
+            points.append(points[e])
+        else:
+            a = ppos[int(gf.end_node[k] if s.status == "finished" else gf.start_node[k])]
+            options.append([(a, 0.0)])
+            points.append(anchor_xy[a])
+    for k in range(m):  # ends
+        a = ppos[int(gf.end_node[k])]
+        options.append([(a, 0.0)])
+        points.append(anchor_xy[a])
+    return _AnchorPaths(paths, anchor_node, points, options, n2, m)
+
+
+class _AnchorPaths:
+    """Draws the phase-2 routes along the network for ``build_timeline``, which asks for the path
+    between two *ends* (a line's entrance, a vehicle's start or end point). Each end is a point
+    with up to two (anchor, extra metres) options: a network node, or a point inside a line
+    reached along the line from one of its ends."""
+
+    def __init__(self, paths: NetworkPaths, anchor_node: np.ndarray, points: list, options: list, n2: int, m: int):
+        self.paths, self.anchor_node, self.points, self.options = paths, anchor_node, points, options
+        self.start_ids = 2 * n2 + np.arange(m)
+        self.end_ids = 2 * n2 + m + np.arange(m)
+        self.net = SimpleNamespace(entrance_node=np.arange(2 * n2).reshape(n2, 2))
+
+    def path_xy(self, a: int, b: int) -> np.ndarray:
+        pa, pb = self.points[a], self.points[b]
+        if np.allclose(pa, pb, atol=1e-6):
+            return np.vstack([pa, pa])
+        best = None
+        for oa, xa in self.options[a]:
+            for ob, xb in self.options[b]:
+                na, nb = int(self.anchor_node[oa]), int(self.anchor_node[ob])
+                d = xa + float(self.paths.distances([na], [nb])[0, 0]) + xb
+                if best is None or d < best[0]:
+                    best = (d, xa, xb, na, nb)
+        _, xa, xb, na, nb = best
+        parts = ([pa[None]] if xa > 0 else []) + [self.paths.path_xy(na, nb)] + ([pb[None]] if xb > 0 else [])
+        return np.vstack(parts)

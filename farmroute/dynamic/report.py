@@ -1,0 +1,154 @@
+"""replan.json: the state at T and the figures of phase 1, phase 2 and both phases together."""
+
+from __future__ import annotations
+
+from farmroute.dynamic.phase2 import Phase1, Phase2
+from farmroute.geometry.projection import FarmFrame
+from farmroute.plan.evaluate import Evaluation
+from farmroute.plan.plan import Plan
+
+DEFINITIONS = {
+    "t_s": "the replanning moment T, seconds since the operation began",
+    "phase1": "what was driven up to T, from the phase-1 timeline (a segment running at T counts pro rata); "
+    "time_s = T, a vehicle's time_s = the time it was under way before T",
+    "phase2": "the evaluator on the phase-2 task graph (task_graph.json in this folder); times are durations from "
+    "T, makespan_s = the last vehicle back, counted from T",
+    "total": "phase 1 + phase 2 (the papers' two-phase totals); makespan_s = the clock time (from the operation's "
+    "start) when the last vehicle is back; a vehicle's completion_s likewise",
+    "planned": "the phase-1 plan as written, had nothing changed",
+}
+
+
+def _r(x, d=3):
+    return round(float(x), d)
+
+
+def replan_report(
+    phase1: Phase1,
+    p2: Phase2,
+    plan2: Plan,
+    ev2: Evaluation,
+    planned_totals: dict | None = None,
+    inputs: dict | None = None,
+) -> dict:
+    """replan.json: the state at T, phase-1, phase-2 and two-phase figures (``DEFINITIONS``)."""
+    g1, g2, t = phase1.graph, p2.graph, p2.t_s
+    tl1 = phase1.timeline.until(t)
+    frame = FarmFrame.for_crs(g1.crs)
+    vehicles, tot1 = [], {"transfer_distance_m": 0.0, "work_distance_m": 0.0, "fuel_l": 0.0}
+    completion = []
+    for s in p2.states:
+        k = s.vehicle
+        segs1 = phase1.timeline.segments[k]
+        v1 = tl1.vehicle_totals(k)
+        under_way = min(t, phase1.timeline.finish_s(k)) if segs1 else 0.0
+        for key in tot1:
+            tot1[key] += v1[key]
+        route2 = plan2.routes[k]
+        if route2:
+            done = t + float(ev2.time_s[k])
+        elif segs1 and phase1.timeline.finish_s(k) <= t:
+            done = phase1.timeline.finish_s(k)
+        else:
+            done = 0.0
+        completion.append(done)
+        lonlat = frame.lonlat(s.xy)[0]
+        new = [g2.line_ids[i] for i, _ in route2 if p2.kind[i] in ("line", "added")]
+        vehicles.append(
+            {
+                "name": s.name,
+                "removed": s.removed,
+                "state_at_t": {
+                    "status": s.status,
+                    "line": g1.line_ids[s.line] if s.line is not None else None,
+                    "along_m": _r(s.along_m),
+                    "segment_length_m": _r(s.segment_length_m),
+                    "lonlat": [round(float(x), 7) for x in lonlat],
+                    "forced_first": g2.line_ids[s.forced] if s.forced is not None else None,
+                    **({"connector_m": _r(s.connector_m)} if s.status == "transfer" else {}),
+                },
+                "phase1": {
+                    "lines_done": sum(
+                        1 for x in tl1.segments[k] if x.kind == "work" and x.end_s <= t and x.line in set(p2.done)
+                    ),
+                    "transfer_distance_m": _r(v1["transfer_distance_m"]),
+                    "work_distance_m": _r(v1["work_distance_m"]),
+                    "time_s": _r(under_way),
+                    "fuel_l": _r(v1["fuel_l"], 5),
+                },
+                "phase2": {
+                    "route": [{"line": g2.line_ids[i], "entrance": e} for i, e in route2],
+                    "new_lines": len(new),
+                    "transfer_distance_m": _r(ev2.transfer_m[k]),
+                    "work_distance_m": _r(ev2.work_m[k]),
+                    "time_s": _r(ev2.time_s[k]),
+                    "fuel_l": _r(ev2.fuel_l[k], 5),
+                },
+                "total": {
+                    "transfer_distance_m": _r(v1["transfer_distance_m"] + ev2.transfer_m[k]),
+                    "work_distance_m": _r(v1["work_distance_m"] + ev2.work_m[k]),
+                    "fuel_l": _r(v1["fuel_l"] + ev2.fuel_l[k], 5),
+                    "completion_s": _r(done),
+                },
+            }
+        )
+    p2_totals = {
+        "transfer_distance_m": _r(ev2.distance_m),
+        "work_distance_m": _r(ev2.work_distance_m),
+        "makespan_s": _r(ev2.makespan_s),
+        "fuel_l": _r(ev2.total_fuel_l, 5),
+    }
+    doc = {
+        "schema": "farmroute.replan/1",
+        "t_s": _r(t),
+        "t_fraction_of_planned_makespan": _r(t / phase1.timeline.makespan_s, 4)
+        if phase1.timeline.makespan_s > 0
+        else None,
+        "changes": {
+            "removed_vehicles": [g1.vehicle_names[k] for k in p2.removed],
+            "added_plots": list(p2.added_plots),
+            "added_lines": len(p2.added_lines),
+        },
+        "lines": {
+            "plan": g1.n_lines,
+            "done_by_t": len(p2.done),
+            "in_progress_at_t": len(p2.in_progress),
+            "not_started": len(p2.remaining),
+            "added": len(p2.added_lines),
+            "done_ids": [g1.line_ids[i] for i in p2.done],
+            "in_progress": [
+                {
+                    "line": g1.line_ids[s.line],
+                    "vehicle": s.name,
+                    "entrance": s.entrance,
+                    "done_m": _r(s.along_m),
+                    "rest_m": _r(g2.length_m[s.forced]),
+                    "rest_line": g2.line_ids[s.forced],
+                }
+                for s in p2.states
+                if s.status == "working"
+            ],
+        },
+        "phase1": {"time_s": _r(t), **{k: _r(v, 5 if k == "fuel_l" else 3) for k, v in tot1.items()}},
+        "phase2": {
+            "solver": plan2.solver,
+            "planned_by": plan2.planned_by,
+            "objective": plan2.objective,
+            "seed": plan2.seed,
+            "checkpoint": plan2.stats.get("checkpoint"),
+            "runtime_s": _r(plan2.runtime_s, 4),
+            "fallback": plan2.fallback,
+            **p2_totals,
+        },
+        "total": {
+            "transfer_distance_m": _r(tot1["transfer_distance_m"] + ev2.distance_m),
+            "work_distance_m": _r(tot1["work_distance_m"] + ev2.work_distance_m),
+            "makespan_s": _r(max(completion)),
+            "fuel_l": _r(tot1["fuel_l"] + ev2.total_fuel_l, 5),
+        },
+        **({"planned": planned_totals} if planned_totals is not None else {}),
+        "vehicles": vehicles,
+        **({"inputs": inputs} if inputs else {}),
+        "definitions": DEFINITIONS,
+    }
+    return doc
