@@ -21,7 +21,7 @@ from farmroute.parallel import worker_pool
 from farmroute.plan.evaluate import evaluate
 from farmroute.scenarios.dataset import Dataset, generate_set
 from farmroute.scenarios.generator import ScenarioSpec
-from farmroute.solvers.budgets import BENCHMARK_TIME_S
+from farmroute.solvers.budgets import BENCHMARK_TIME_S, benchmark_budget
 
 SIZES = {"quick": 1, "medium": 4, "standard": 10, "paper": 300}  # scenarios per (plots, vehicles) combination
 TEST_SEED = 20_250_302  # the test set's seed (the JPDS-NN paper's arXiv month)
@@ -52,14 +52,6 @@ def _init(paths):
 DEFAULT_SOLVERS = ("random", "ga", "oga", "ls")  # the README's default
 
 
-def budget(solver: str):
-    """(stopping criterion, solver parameters) of ``solver`` in the benchmarks (static and
-    dynamic): the table in farmroute.solvers.budgets (ga/oga 100 × 100, ls and auto 1 s, …)."""
-    from farmroute.solvers.budgets import benchmark_budget
-
-    return benchmark_budget(solver)
-
-
 def run_record(plan) -> dict:
     """What a benchmark row records of who planned: the solver asked for, the one that planned,
     the fallback's reason (None without one), the checkpoint file and its SHA-256 (network runs)."""
@@ -77,7 +69,7 @@ def run_solver(graph, objective: str, solver: str, seed: int, fixed_first: dict 
     """One benchmark run through :func:`farmroute.solvers.solve` (validated, fallbacks recorded)."""
     from farmroute.solvers import solve
 
-    stop, params = budget(solver)
+    stop, params = benchmark_budget(solver)
     return solve(graph, objective, stop=stop, seed=seed, solver=solver, fixed_first=fixed_first, params=params)
 
 
@@ -311,7 +303,7 @@ def metadata(
 
 
 def _budget_text(solver: str) -> str:
-    stop, params = budget(solver)
+    stop, params = benchmark_budget(solver)
     if params:
         return f"{params['population']} x {params['generations']} generations"
     return f"{stop.seconds:g} s"

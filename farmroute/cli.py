@@ -930,6 +930,7 @@ def benchmark(
     from farmroute import benchmark_dynamic as bd
     from farmroute.plan.plan import OBJECTIVES
     from farmroute.solvers import available, supports_fixed_first
+    from farmroute.solvers.base import FIXED_FIRST, able
 
     if dynamic is not None and dynamic not in bd.MODES:
         raise InputError(
@@ -956,7 +957,7 @@ def benchmark(
             raise InputError(
                 f"solver(s) {', '.join(unable)} cannot replan (keep a vehicle's first task fixed)",
                 item="--solvers",
-                fix=f"choose from {', '.join(sorted(n for n in available() if supports_fixed_first(n)))}",
+                fix=f"choose from {', '.join(able(FIXED_FIRST))}",
             )
         fractions = bd.DEFAULT_AT[dynamic] if at is None else _fractions(at)
     objs, _ = _names(objectives)

@@ -184,11 +184,6 @@ PLAN_FORMATS = ("geojson", "isoxml", "kml", "html")
 EXPORT_FORMATS = ("isoxml", "kml", "html")
 
 
-def solver_label(plan: Plan) -> str:
-    """The solver for a map's title: the one that planned, and the one asked for if it fell back."""
-    return plan.solver if plan.planned_by == plan.solver else f"{plan.planned_by} (fallback from {plan.solver})"
-
-
 def farm_name(field: str | Path) -> str:
     """What the exports call the farm: the field file's folder (``dk_farm``), else its stem."""
     src = Path(field)
@@ -226,7 +221,7 @@ def write_plan_dir(
         ev = result.evaluation
         src = Path(result.problem.field.path)
         title = (
-            f"{src.parent.name}/{src.name}: {solver_label(result.plan)}, objective {result.plan.objective} — "
+            f"{src.parent.name}/{src.name}: {result.plan.label}, objective {result.plan.objective} — "
             f"transfer {ev.distance_m / 1000:.2f} km, makespan {ev.makespan_s / 3600:.2f} h, "
             f"fuel {ev.total_fuel_l:.1f} L"
         )
@@ -480,6 +475,7 @@ def replan(
     from farmroute.plan.plan import validate
     from farmroute.plan.timeline import parse_time
     from farmroute.solvers import supports_fixed_first
+    from farmroute.solvers.base import FIXED_FIRST, able
 
     pdir = load_plan_dir(plan_dir)
     if pdir.summary.get("replan"):
@@ -508,11 +504,10 @@ def replan(
         )
     check_plan_options(objective, solver, time_limit_s)
     if not supports_fixed_first(solver):
-        able = sorted(n for n in available() if supports_fixed_first(n))
         raise InputError(
             f"solver {solver!r} cannot keep a vehicle's first task fixed, which replanning needs",
             item="--solver",
-            fix=f"choose one of {', '.join(able)}",
+            fix=f"choose one of {', '.join(able(FIXED_FIRST))}",
         )
     field_path, fleet_path, rec = _recorded_inputs(pdir, field, fleet)
     fleet_in = load_fleet(fleet_path)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from farmroute.errors import InputError
+from farmroute.plan.plan import solver_label
 from farmroute.problem.task_graph import TaskGraph
 
 # format name -> the file it writes
@@ -29,8 +30,8 @@ def parse_formats(text: str, allowed: tuple[str, ...], option: str = "--format")
 
 def plan_title(farm: str, summary: dict) -> str:
     t = summary["totals"]
-    solver, by = summary.get("solver"), summary.get("planned_by") or summary.get("solver")
-    who = solver if by == solver else f"{by} (fallback from {solver})"
+    solver = str(summary.get("solver"))
+    who = solver_label(solver, summary.get("planned_by") or solver)
     return (
         f"{farm}: {who}, objective {summary.get('objective')} — transfer "
         f"{t['transfer_distance_m'] / 1000:.2f} km, makespan {t['makespan_s'] / 3600:.2f} h, "

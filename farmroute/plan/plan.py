@@ -30,6 +30,11 @@ class Plan:
     stats: dict = field(default_factory=dict, compare=False)
 
     @property
+    def label(self) -> str:
+        """The solver for a title: the one that planned, and the one asked for if it fell back."""
+        return solver_label(self.solver, self.planned_by)
+
+    @property
     def planned_by(self) -> str:
         """The solver that made the plan: the fallback's, if the one asked for handed over."""
         fb = self.fallback
@@ -66,6 +71,11 @@ class Plan:
         from dataclasses import replace
 
         return replace(self, **meta)
+
+
+def solver_label(solver: str, planned_by: str) -> str:
+    """``planned_by``, saying which solver was asked for when they differ (a fallback)."""
+    return solver if planned_by == solver else f"{planned_by} (fallback from {solver})"
 
 
 def validate(graph: TaskGraph, plan: Plan) -> None:
