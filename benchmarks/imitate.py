@@ -1,7 +1,7 @@
 """Imitation fine-tuning of JPDS-NN on local-search plans (an experiment beside PPO).
 
-    python benchmarks/imitate.py plans --data SET [--data SET …] -o distance --seconds 1 --out PLANS.jsonl
-    python benchmarks/imitate.py train --plans PLANS.jsonl [--plans …] --data SET [--data SET …] -o distance \
+    python benchmarks/imitate.py plans --data SET [--data SET …] --objective distance --seconds 1 --out PLANS.jsonl
+    python benchmarks/imitate.py train --plans PLANS.jsonl [--plans …] --data SET [--data SET …] --objective distance \
         --init models/jpds.pt --val SET [--val SET …] --minutes 30 --out DIR
 
 The work is done by :mod:`farmroute.nn.imitation`; this is its command line. ``plans`` solves
@@ -32,7 +32,7 @@ def make_plans(args) -> None:
     from farmroute.solvers.stop import MaxRuntime
 
     def teacher(graph, objective):
-        return solve(graph, objective, MaxRuntime(args.seconds), seed=0, solver="ls")
+        return solve(graph, objective, MaxRuntime(args.seconds), seed=0, solver="ls").plan
 
     torch.set_num_threads(1)
     imitation.make_plans(

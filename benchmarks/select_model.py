@@ -1,6 +1,6 @@
 """Compare JPDS-NN checkpoints on validation sets with jpds's own decoding (no test set).
 
-    python benchmarks/select_model.py -o distance --val runs/train-data/val --val runs/train-data/val-real \
+    python benchmarks/select_model.py --objective distance --val runs/train-data/val --val runs/train-data/val-real \
         models/jpds.pt runs/ft-distance/model.pt …
 
 For each checkpoint: the mean objective of greedy and of jpds's decoding (greedy + multi-start

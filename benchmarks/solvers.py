@@ -25,7 +25,6 @@ from farmroute.plan.evaluate import evaluate
 from farmroute.problem.build import problem_from
 from farmroute.scenarios.generator import ScenarioSpec, scenario_texts
 from farmroute.solvers import solve
-from farmroute.solvers.oga import OGAParams, run_oga
 from farmroute.solvers.stop import MaxRuntime
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,20 +40,23 @@ def instances(count: int, seed: int):
     return out
 
 
+OGA_100 = {"population": 100, "generations": 100}  # the papers' setting
+
+
 def run_all(problem, objective, ortools_s, seed):
     g = problem.graph
     res = {}
     runs = {
         "random": lambda: solve(g, objective, seed=seed, solver="random"),
-        "ga": lambda: run_oga(g, objective, MaxRuntime(600), seed, OGAParams(100, 100, ordered=False)),
-        "oga": lambda: run_oga(g, objective, MaxRuntime(600), seed, OGAParams(100, 100)),
+        "ga": lambda: solve(g, objective, MaxRuntime(600), seed, solver="ga", params=OGA_100),
+        "oga": lambda: solve(g, objective, MaxRuntime(600), seed, solver="oga", params=OGA_100),
         "ls": lambda: solve(g, objective, stop=MaxRuntime(1.0), seed=seed, solver="ls"),
     }
     if ortools_s > 0:
         runs["ortools"] = lambda: solve(g, objective, stop=MaxRuntime(ortools_s), seed=seed, solver="ortools")
     for name, fn in runs.items():
         t0 = time.perf_counter()
-        plan = fn()
+        plan = fn().plan
         dt = time.perf_counter() - t0
         ev = evaluate(g, plan)
         res[name] = {"distance": ev.distance_m, "time": ev.makespan_s, "fuel": ev.total_fuel_l, "runtime": dt}

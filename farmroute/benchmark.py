@@ -19,6 +19,8 @@ import numpy as np
 from farmroute import __version__
 from farmroute.parallel import worker_pool
 from farmroute.plan.evaluate import evaluate
+from farmroute.plan.objective import Objective
+from farmroute.plan.result import SolveResult
 from farmroute.scenarios.dataset import Dataset, generate_set
 from farmroute.scenarios.generator import ScenarioSpec
 from farmroute.solvers.budgets import BENCHMARK_TIME_S, benchmark_budget
@@ -52,20 +54,20 @@ def _init(paths):
 DEFAULT_SOLVERS = ("random", "ga", "oga", "ls")  # the README's default
 
 
-def run_record(plan) -> dict:
+def run_record(result: SolveResult) -> dict:
     """What a benchmark row records of who planned: the solver asked for, the one that planned,
     the fallback's reason (None without one), the checkpoint file and its SHA-256 (network runs)."""
-    fb = plan.fallback
-    ckpt = plan.stats.get("checkpoint") or {}
+    fb = result.fallback
+    ckpt = result.stats.checkpoint or {}
     return {
-        "planned_by": plan.planned_by,
-        "fallback": (fb.get("reason") if isinstance(fb, dict) else fb) or None,
+        "planned_by": result.planned_by,
+        "fallback": (fb.reason if fb is not None else None) or None,
         "checkpoint": ckpt.get("file"),
         "checkpoint_sha256": ckpt.get("sha256"),
     }
 
 
-def run_solver(graph, objective: str, solver: str, seed: int, fixed_first: dict | None = None):
+def run_solver(graph, objective: str, solver: str, seed: int, fixed_first: dict | None = None) -> SolveResult:
     """One benchmark run through :func:`farmroute.solvers.solve` (validated, fallbacks recorded)."""
     from farmroute.solvers import solve
 
@@ -102,15 +104,15 @@ def _run(task):
     g = _DATA[part].graph(index)
     with collect_warnings() as warnings:
         t0 = time.perf_counter()
-        plan = run_solver(g, objective, solver, seed)
+        result = run_solver(g, objective, solver, seed)
         dt = time.perf_counter() - t0
-    ev = evaluate(g, plan)
+    ev = evaluate(g, result.plan)
     return {
         "part": part,
         "index": index,
         "objective": objective,
         "solver": solver,
-        **run_record(plan),
+        **run_record(result),
         "lines": g.n_lines,
         "vehicles": g.n_vehicles,
         "plots": len(set(g.line_plot)),
@@ -320,8 +322,7 @@ def bar_chart(path: Path, summary: dict, objectives: list[str]) -> None:
         rows = [r for r in summary["table"] if r["objective"] == o]
         ax.bar([r["solver"] for r in rows], [r[KEY[o]] for r in rows], color="#4c78a8")
         ax.set_title(
-            {"distance": "transfer distance (m)", "time": "makespan (s)", "fuel": "fuel (L)"}[o]
-            + f", optimised for {o}",
+            Objective.of(o).description + f", optimised for {o}",
             fontsize=9,
         )
         ax.tick_params(axis="x", rotation=30)

@@ -67,9 +67,10 @@ def _run(task) -> list[dict]:
 
 
 def _run_case(task) -> list[dict]:
+    """One (scenario, objective, solver): phase 1, then a row for the replan at each fraction."""
     scen_dir, name, objective, solver, mode, fractions, seed = task
-    from farmroute.benchmark import run_record, run_solver
-    from farmroute.dynamic import Phase1, build_phase2, replan_report, solve_phase2
+    from farmroute.benchmark import run_solver
+    from farmroute.dynamic import Phase1
     from farmroute.io.fields import read_field_file
     from farmroute.io.fleet import load_fleet
     from farmroute.plan.evaluate import evaluate
@@ -85,82 +86,109 @@ def _run_case(task) -> list[dict]:
     first, added, removed = case
     problem = problem_from(first, fleet)
     g = problem.graph
-    plan1 = run_solver(g, objective, solver, seed)
-    tl = build_timeline(g, plan1)
-    phase1 = Phase1(first, fleet, g, plan1, tl)
-    ev1 = evaluate(g, plan1)
+    res1 = run_solver(g, objective, solver, seed)
+    tl = build_timeline(g, res1.plan)
+    phase1 = Phase1(first, fleet, g, res1.plan, tl)
+    ev1 = evaluate(g, res1.plan)
     rows = []
     for frac in fractions:
         t_s = frac * tl.makespan_s
-        row = {
-            "scenario": name,
-            "objective": objective,
-            "solver": solver,
-            "mode": mode,
-            "at": frac,
-            "plots": len(field.plots),
-            "vehicles": len(fleet.vehicles),
-            "lines_phase1": g.n_lines,
-            "removed": list(removed),
-            "added_plots": [p.id for p in added.plots] if added else [],
-            "runtime_phase1_s": plan1.runtime_s,
-            "planned_time_s": ev1.makespan_s,
-            **{f"{k}_phase1": v for k, v in run_record(plan1).items()},
-        }
+        row = _phase1_row(task, frac, field, fleet, case, g, res1, ev1)
         try:
-            p2 = build_phase2(phase1, t_s, removed, added)
-            plan2 = solve_phase2(p2, lambda sub, ff: run_solver(sub, objective, solver, seed, ff))
-            ev2 = evaluate(p2.graph, plan2)
-            rep = replan_report(phase1, p2, plan2, ev2)
+            p2, plan2, rep = _replan(phase1, t_s, removed, added, objective, solver, seed)
         except Exception as exc:  # noqa: BLE001 - one failing replan must not sink the benchmark
-            where = str(scen_dir.parents[2]) + "/"  # name files from the set's folder, not this machine's
-            fb1 = row["fallback_phase1"]
-            rows.append(
-                {
-                    **row,
-                    "planned_by": row["planned_by_phase1"],
-                    "fallback": fb1 and f"phase 1: {fb1}",
-                    "fallback_to": [row["planned_by_phase1"]] if fb1 else [],
-                    "checkpoint": row["checkpoint_phase1"],
-                    "checkpoint_sha256": row["checkpoint_sha256_phase1"],
-                    "error": f"{type(exc).__name__}: {exc}".replace(where, ""),
-                }
-            )
+            rows.append(_error_row(row, exc, scen_dir))
             continue
-        tot = rep["total"]
-        rec2 = run_record(plan2)
-        # the row's planned_by/checkpoint are phase 2's; fallback and fallback_to name either phase's
-        both = "; ".join(f"phase {n}: {fb}" for n, fb in ((1, row["fallback_phase1"]), (2, rec2["fallback"])) if fb)
-        to = sorted(
-            {
-                pb
-                for pb, fb in (
-                    (row["planned_by_phase1"], row["fallback_phase1"]),
-                    (rec2["planned_by"], rec2["fallback"]),
-                )
-                if fb
-            }
-        )
-        rows.append(
-            {
-                **row,
-                **rec2,
-                "fallback_phase2": rec2["fallback"],
-                "fallback": both or None,
-                "fallback_to": to,
-                "error": None,
-                "t_s": t_s,
-                "lines_phase2": p2.graph.n_lines,
-                "added_lines": len(p2.added_lines),
-                "distance_m": tot["transfer_distance_m"],
-                "time_s": tot["makespan_s"],
-                "fuel_l": tot["fuel_l"],
-                "runtime_s": plan2.runtime_s,
-                "phase1": rep["phase1"],
-                "phase2": {k: rep["phase2"][k] for k in ("transfer_distance_m", "makespan_s", "fuel_l")},
-            }
-        )
+        rows.append(_replan_row(row, t_s, p2, plan2, rep))
     return rows
+
+
+def _phase1_row(task, frac: float, field, fleet, case, g, res1, ev1) -> dict:
+    """A row's scenario and setting columns and its phase-1 figures, for the replan at ``frac``."""
+    from farmroute.benchmark import run_record
+
+    _, name, objective, solver, mode, _, _ = task
+    _, added, removed = case
+    return {
+        "scenario": name,
+        "objective": objective,
+        "solver": solver,
+        "mode": mode,
+        "at": frac,
+        "plots": len(field.plots),
+        "vehicles": len(fleet.vehicles),
+        "lines_phase1": g.n_lines,
+        "removed": list(removed),
+        "added_plots": [p.id for p in added.plots] if added else [],
+        "runtime_phase1_s": res1.runtime_s,
+        "planned_time_s": ev1.makespan_s,
+        **{f"{k}_phase1": v for k, v in run_record(res1).items()},
+    }
+
+
+def _replan(phase1, t_s: float, removed, added, objective: str, solver: str, seed: int):
+    """(phase 2, its plan, replan.json's figures): the same solver replans the rest at ``t_s``."""
+    from farmroute.benchmark import run_solver
+    from farmroute.dynamic import build_phase2, replan_report, solve_phase2
+    from farmroute.plan.evaluate import evaluate
+
+    p2 = build_phase2(phase1, t_s, removed, added)
+    plan2 = solve_phase2(p2, lambda sub, ff: run_solver(sub, objective, solver, seed, ff))
+    ev2 = evaluate(p2.graph, plan2.plan)
+    rep = replan_report(phase1, p2, plan2, ev2)
+    return p2, plan2, rep
+
+
+def _error_row(row: dict, exc: Exception, scen_dir: Path) -> dict:
+    """The row of a replan that failed: phase 1's solver and checkpoint, and the error."""
+    where = str(scen_dir.parents[2]) + "/"  # name files from the set's folder, not this machine's
+    fb1 = row["fallback_phase1"]
+    return {
+        **row,
+        "planned_by": row["planned_by_phase1"],
+        "fallback": fb1 and f"phase 1: {fb1}",
+        "fallback_to": [row["planned_by_phase1"]] if fb1 else [],
+        "checkpoint": row["checkpoint_phase1"],
+        "checkpoint_sha256": row["checkpoint_sha256_phase1"],
+        "error": f"{type(exc).__name__}: {exc}".replace(where, ""),
+    }
+
+
+def _replan_row(row: dict, t_s: float, p2, plan2, rep: dict) -> dict:
+    """The row of a replan: phase 2's solver and checkpoint, the two-phase totals and each phase's."""
+    from farmroute.benchmark import run_record
+
+    tot = rep["total"]
+    rec2 = run_record(plan2)
+    # the row's planned_by/checkpoint are phase 2's; fallback and fallback_to name either phase's
+    both = "; ".join(f"phase {n}: {fb}" for n, fb in ((1, row["fallback_phase1"]), (2, rec2["fallback"])) if fb)
+    to = sorted(
+        {
+            pb
+            for pb, fb in (
+                (row["planned_by_phase1"], row["fallback_phase1"]),
+                (rec2["planned_by"], rec2["fallback"]),
+            )
+            if fb
+        }
+    )
+    return {
+        **row,
+        **rec2,
+        "fallback_phase2": rec2["fallback"],
+        "fallback": both or None,
+        "fallback_to": to,
+        "error": None,
+        "t_s": t_s,
+        "lines_phase2": p2.graph.n_lines,
+        "added_lines": len(p2.added_lines),
+        "distance_m": tot["transfer_distance_m"],
+        "time_s": tot["makespan_s"],
+        "fuel_l": tot["fuel_l"],
+        "runtime_s": plan2.runtime_s,
+        "phase1": rep["phase1"],
+        "phase2": {k: rep["phase2"][k] for k in ("transfer_distance_m", "makespan_s", "fuel_l")},
+    }
 
 
 def run_dynamic(

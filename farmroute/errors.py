@@ -1,29 +1,112 @@
 """Errors the command line reports without a traceback — bad input (exit code 2), a fallback
-refused with --no-fallback (exit code 1) — and how messages quote a library's error."""
+refused with --no-fallback (exit code 1) — and how messages quote a library's error.
+
+The library never names a command-line flag: a message refers to a setting as ``{opt:NAME}``
+(``NAME`` a key of :data:`SETTINGS`, the keyword of the library function that takes it).
+:meth:`InputError.render` fills these in — with the keyword for a library caller (``str(exc)``),
+with the flag (``--width``) on the command line, which passes its own names."""
 
 from __future__ import annotations
 
+import re
+from collections.abc import Mapping
 from pathlib import Path
+
+# The settings a message may name: the library keyword each stands for. The command line maps
+# the same keys to its flags (farmroute.cli.options.FLAGS).
+SETTINGS = {
+    "objective": "objective",
+    "solver": "solver",
+    "solvers": "solvers",
+    "objectives": "objectives",
+    "time_limit_s": "time_limit_s",
+    "width_m": "width_m",
+    "headland_m": "headland_m",
+    "crs": "source_crs",
+    "at": "at",
+    "remove_vehicle": "remove",
+    "add_plots": "add_plots",
+    "field": "field",
+    "fleet": "fleet",
+    "out": "out",
+    "force": "force=True",
+    "no_fallback": "allow_fallback=False",
+    "format": "formats",
+    "basemap": "basemap",
+    "plots": "plots",
+    "vehicles": "vehicles",
+    "widths": "widths",
+    "hours": "hours",
+    "steps": "steps",
+    "resume": "resume",
+    "init": "init",
+    "config": "config",
+    "fractions": "fractions",
+    "depot": "depot",
+    "source": "source",
+    "size": "size",
+    "dynamic": "dynamic",
+    "set": "set_",
+    "moment": "at",
+}
+_OPT = re.compile(r"\{opt:(\w+)\}")
+
+
+def render_settings(text: str, names: Mapping[str, str] | None = None) -> str:
+    """``text`` with every ``{opt:NAME}`` replaced by ``names[NAME]`` (default: the library keyword)."""
+
+    def name(m: re.Match) -> str:
+        key = m.group(1)
+        return (names or {}).get(key) or SETTINGS.get(key, key)
+
+    return _OPT.sub(name, text)
 
 
 class InputError(Exception):
     """Bad input from the user: names the file, the item and the fix.
 
-    The message is complete on its own; the CLI prints it as is and exits with code 2.
+    ``param`` is the setting at fault (a key of :data:`SETTINGS`): it becomes the item. The
+    message is complete on its own; the CLI prints :meth:`render` with its flag names and exits
+    with code 2.
     """
 
     def __init__(
-        self, message: str, *, path: str | Path | None = None, item: str | None = None, fix: str | None = None
+        self,
+        message: str,
+        *,
+        path: str | Path | None = None,
+        item: str | None = None,
+        fix: str | None = None,
+        param: str | None = None,
     ):
         self.path = str(path) if path is not None else None
-        self.item = item
-        self.fix = fix
-        self.reason = message
+        self.param = param
+        self._item = item if item is not None else (f"{{opt:{param}}}" if param else None)
+        self._fix = fix
+        self._message = message
+        super().__init__(self.render())
+
+    @property
+    def item(self) -> str | None:
+        return render_settings(self._item) if self._item else None
+
+    @property
+    def fix(self) -> str | None:
+        return render_settings(self._fix) if self._fix else None
+
+    @property
+    def reason(self) -> str:
+        return render_settings(self._message)
+
+    def render(self, names: Mapping[str, str] | None = None) -> str:
+        """The whole message, settings named by ``names`` (key of SETTINGS → name)."""
+        item = render_settings(self._item, names) if self._item else None
         where = ": ".join(p for p in (self.path, item) if p)
+        message = render_settings(self._message, names)
         text = f"{where}: {message}" if where else message
-        if fix:
-            text = text.rstrip(".") + f". Fix: {fix}."
-        super().__init__(text)
+        if self._fix:
+            text = text.rstrip(".") + f". Fix: {render_settings(self._fix, names)}."
+        return text
 
 
 class FallbackRefused(RuntimeError):
@@ -31,8 +114,13 @@ class FallbackRefused(RuntimeError):
 
     def __init__(self, asked: str, to: str, reason: str):
         self.asked, self.to, self.reason = asked, to, reason
-        super().__init__(
-            f"solver {asked} did not plan: {reason} (it would have fallen back to {to}; --no-fallback refuses that)"
+        super().__init__(self.render())
+
+    def render(self, names: Mapping[str, str] | None = None) -> str:
+        return render_settings(
+            f"solver {self.asked} did not plan: {self.reason} (it would have fallen back to {self.to}; "
+            "{opt:no_fallback} refuses that)",
+            names,
         )
 
 

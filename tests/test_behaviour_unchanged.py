@@ -27,7 +27,7 @@ def routes_digest(graph, solver: str, objective: str) -> str:
 
     stop = MaxIterations(5) if solver in ("oga", "ga") else MaxRuntime(60.0)
     params = {"population": 30, "generations": 5} if solver in ("oga", "ga") else None
-    plan = solve(graph, objective, stop=stop, seed=7, solver=solver, params=params, allow_fallback=False)
+    plan = solve(graph, objective, stop=stop, seed=7, solver=solver, params=params, allow_fallback=False).plan
     text = json.dumps([[graph.line_ids[i] + f":{e}" for i, e in r] for r in plan.routes])
     return hashlib.sha256(text.encode()).hexdigest()
 

@@ -498,12 +498,12 @@ def test_swapped_arguments_are_named(tmp_path, field):
 
 
 def test_compare_exits_1_and_writes_nothing_when_no_solver_plans(tmp_path, monkeypatch):
-    import farmroute.pipeline
+    import farmroute.app.compare
 
     def broken(graph, objective, solver, *a, **kw):
         raise RuntimeError(f"{solver} is broken")
 
-    monkeypatch.setattr(farmroute.pipeline, "run_solver", broken)
+    monkeypatch.setattr(farmroute.app.compare, "run_solver", broken)
     out = tmp_path / "c"
     r = run(
         "compare",

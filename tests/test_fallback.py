@@ -99,7 +99,7 @@ def test_a_damaged_checkpoint_is_reported_whole_words(tmp_path):
 
 def test_plan_with_a_garbage_checkpoint_falls_back_and_says_so(garbage_models, tmp_path):
     out = tmp_path / "p"
-    r = run("plan", *DK, "-o", "fuel", "--time-limit", "0.5", "--out", out)
+    r = run("plan", *DK, "--objective", "fuel", "--time-limit", "0.5", "--out", out)
     assert r.exit_code == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["solver"] == "auto" and s["planned_by"] == "ls" and s["checkpoint"] is None
@@ -109,7 +109,7 @@ def test_plan_with_a_garbage_checkpoint_falls_back_and_says_so(garbage_models, t
     assert "FALLBACK: auto did not plan" in r.stdout  # the table's title
 
     refused = tmp_path / "q"
-    r = run("plan", *DK, "-o", "fuel", "--time-limit", "0.5", "--out", refused, "--no-fallback")
+    r = run("plan", *DK, "--objective", "fuel", "--time-limit", "0.5", "--out", refused, "--no-fallback")
     assert r.exit_code == 1
     [line] = error_lines(r)
     assert "solver auto did not plan" in line and "not a readable checkpoint" in line and "--no-fallback" in line
@@ -122,7 +122,7 @@ def test_polish_keeps_the_fallback_and_the_maps_name_it(no_models, tmp_path):
     r = run(
         "plan",
         *SYN,
-        "-o",
+        "--objective",
         "distance",
         "--solver",
         "jpds",
@@ -164,7 +164,7 @@ def test_benchmark_never_replaces_the_set_it_reads(tiny_set):
 
 def test_plan_with_the_shipped_models_has_no_fallback(tmp_path):
     out = tmp_path / "p"
-    r = run("plan", *SYN, "-o", "time", "--time-limit", "1", "--out", out, "--no-fallback")
+    r = run("plan", *SYN, "--objective", "time", "--time-limit", "1", "--out", out, "--no-fallback")
     assert r.exit_code == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["fallback"] is None and s["planned_by"] == "auto" and "FALLBACK" not in r.stdout
@@ -183,10 +183,10 @@ def test_ortools_without_a_solution_falls_back_to_greedy(monkeypatch, caplog):
     g = random_graph(9, 3, seed=5)
     with caplog.at_level("WARNING", logger="farmroute"):
         plan = solve(g, "distance", MaxRuntime(0.5), solver="ortools")
-    validate(g, plan)
+    validate(g, plan.plan)
     assert plan.solver == "ortools" and plan.planned_by == "greedy"
-    assert plan.fallback["from"] == "ortools" and "no solution" in plan.fallback["reason"]
-    assert [list(r) for r in plan.routes] == [list(r) for r in greedy_routes(g, "distance", None)]
+    assert plan.fallback.asked == "ortools" and "no solution" in plan.fallback.reason
+    assert [list(r) for r in plan.plan.routes] == [list(r) for r in greedy_routes(g, "distance", None)]
     assert "solver ortools did not plan" in caplog.text
     with pytest.raises(FallbackRefused, match="ortools did not plan"):
         solve(g, "distance", MaxRuntime(0.5), solver="ortools", allow_fallback=False)
@@ -195,7 +195,7 @@ def test_ortools_without_a_solution_falls_back_to_greedy(monkeypatch, caplog):
 def test_ortools_really_plans_in_ci():
     g = random_graph(12, 3, seed=2)
     plan = solve(g, "time", MaxRuntime(1.0), solver="ortools", allow_fallback=False)
-    assert plan.fallback is None and plan.planned_by == "ortools" and "ortools_objective" in plan.stats
+    assert plan.fallback is None and plan.planned_by == "ortools" and "ortools_objective" in plan.stats.details
 
 
 # ---- compare and replan ----
@@ -203,7 +203,7 @@ def test_ortools_really_plans_in_ci():
 
 def test_compare_marks_and_refuses_fallbacks(no_models, tmp_path):
     out = tmp_path / "c"
-    r = run("compare", *SYN, "-o", "distance", "--solvers", "jpds,greedy", "--time-limit", "0.3", "--out", out)
+    r = run("compare", *SYN, "--objective", "distance", "--solvers", "jpds,greedy", "--time-limit", "0.3", "--out", out)
     assert r.exit_code == 0, r.stderr
     rows = {row["solver"]: row for row in csv.DictReader((out / "compare.csv").open())}
     assert rows["jpds"]["planned_by"] == "oga" and rows["jpds"]["fallback"].startswith("no JPDS-NN checkpoint")
@@ -216,7 +216,7 @@ def test_compare_marks_and_refuses_fallbacks(no_models, tmp_path):
     r = run(
         "compare",
         *SYN,
-        "-o",
+        "--objective",
         "distance",
         "--solvers",
         "jpds,greedy",
@@ -234,7 +234,7 @@ def test_compare_marks_and_refuses_fallbacks(no_models, tmp_path):
 
 def test_replan_records_and_refuses_a_phase2_fallback(no_models, tmp_path):
     plan_dir = tmp_path / "p"
-    assert run("plan", *SYN, "-o", "time", "--solver", "greedy", "--out", plan_dir).exit_code == 0
+    assert run("plan", *SYN, "--objective", "time", "--solver", "greedy", "--out", plan_dir).exit_code == 0
     out = tmp_path / "r"
     r = run(
         "replan",
@@ -360,8 +360,8 @@ def test_benchmark_oga_runs_through_solve_with_the_papers_budget():
 
     g = random_graph(7, 2, seed=3)
     plan = bm.run_solver(g, "fuel", "oga", 0)
-    validate(g, plan)
-    assert plan.solver == "oga" and plan.stats["generations"] == 100 and plan.fallback is None
+    validate(g, plan.plan)
+    assert plan.solver == "oga" and plan.iterations == 100 and plan.fallback is None
 
 
 def test_dynamic_benchmark_keeps_both_phases_fallbacks(tiny_set, no_models, tmp_path, quick_budgets):

@@ -10,9 +10,9 @@ import pytest
 import yaml
 from shapely.geometry import LineString, Polygon, box
 
-from farmroute.geometry.projection import FarmFrame
 from farmroute.io.fields import read_field_file
 from farmroute.io.fleet import load_fleet
+from farmroute.io.projection import FarmFrame
 from farmroute.problem.build import build_problem
 from tests.conftest import SAMPLES, to_local, write_field, write_fleet
 

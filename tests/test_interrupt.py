@@ -88,7 +88,7 @@ def test_ctrl_c_while_planning_writes_nothing(tmp_path):
             "plan",
             str(SAMPLES / "dk_farm" / "fields.geojson"),
             str(SAMPLES / "dk_farm" / "fleet.yaml"),
-            "-o",
+            "--objective",
             "time",
             "--solver",
             "ls",
@@ -202,7 +202,7 @@ def test_worker_pool_terminates_its_workers_when_the_block_fails():
 
 
 def test_interrupt_message_and_exit_code(tmp_path, monkeypatch):
-    import farmroute.pipeline as pipeline
+    import farmroute.app.plan as pipeline
 
     def interrupted(*a, **kw):
         raise KeyboardInterrupt
@@ -239,7 +239,7 @@ def test_interrupted_training_says_the_checkpoint_is_kept(tmp_path, monkeypatch)
 
     fake = SimpleNamespace(state=SimpleNamespace(step=0, pretrain_step=0), run=run)
     monkeypatch.setattr(train, "trainer_from", lambda *a, **kw: fake)
-    r = runner.invoke(app, ["train", "-o", "time", "--steps", "5", "--data", str(data), "--out", str(out)])
+    r = runner.invoke(app, ["train", "--objective", "time", "--steps", "5", "--data", str(data), "--out", str(out)])
     assert r.exit_code == 130, (r.stdout, r.stderr, r.exception)
     assert (
         r.stderr == f"interrupted; the last checkpoint is kept in {out / 'checkpoint.pt'} "

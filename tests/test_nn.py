@@ -237,17 +237,17 @@ def test_jpds_with_a_checkpoint(models, net):
     for obj in OBJECTIVES:
         plan = _solve("jpds", g, obj)
         assert plan.fallback is None and plan.solver == "jpds"
-        assert plan.stats["jpds"]["decoding"] == ["greedy", "multistart x8"] + (
+        assert plan.stats.details["jpds"]["decoding"] == ["greedy", "multistart x8"] + (
             ["split x7"] if obj == "time" else []
         ) + ["augmented x8"]
         greedy_only = _solve("jpds-greedy", g, obj)
-        assert greedy_only.stats["jpds"]["decoding"] == ["greedy"]
-        assert plan.stats["jpds"]["objective"] <= greedy_only.stats["jpds"]["objective"] + 1e-9
-        assert evaluate(g, plan).objective(obj) == pytest.approx(plan.stats["jpds"]["objective"])
+        assert greedy_only.stats.details["jpds"]["decoding"] == ["greedy"]
+        assert plan.stats.details["jpds"]["objective"] <= greedy_only.stats.details["jpds"]["objective"] + 1e-9
+        assert evaluate(g, plan.plan).objective(obj) == pytest.approx(plan.stats.details["jpds"]["objective"])
     auto = _solve("auto", g, "distance", 0.5)
-    assert auto.stats["auto"] in ("jpds+ls", "ls (the greedy start's chain won)")
-    best_start = min(auto.stats["jpds_objective"], auto.stats["greedy_objective"])
-    assert evaluate(g, auto).distance_m <= best_start + 1e-6
+    assert auto.stats.details["auto"] in ("jpds+ls", "ls (the greedy start's chain won)")
+    best_start = min(auto.stats.details["jpds_objective"], auto.stats.details["greedy_objective"])
+    assert evaluate(g, auto.plan).distance_m <= best_start + 1e-6
 
 
 @pytest.mark.parametrize("case", ["missing", "corrupt", "version", "objective", "too-big"])
@@ -265,15 +265,15 @@ def test_jpds_falls_back_to_oga(models, net, case, monkeypatch, caplog):
     g = random_graph(8, 2, seed=1)
     with caplog.at_level("WARNING", logger="farmroute"):
         plan = _solve("jpds", g, "distance", 0.3)
-    validate(g, plan)
-    assert plan.fallback["from"] == "jpds" and plan.fallback["to"] == "oga" and plan.planned_by == "oga"
-    assert plan.fallback["reason"] in caplog.text and "solver jpds did not plan" in caplog.text
-    assert "checkpoint" not in plan.stats  # no network planned
+    validate(g, plan.plan)
+    assert plan.fallback.asked == "jpds" and plan.fallback.to == "oga" and plan.planned_by == "oga"
+    assert plan.fallback.reason in caplog.text and "solver jpds did not plan" in caplog.text
+    assert plan.stats.checkpoint is None  # no network planned
     caplog.clear()
     with caplog.at_level("WARNING", logger="farmroute"):
         auto = _solve("auto", g, "distance", 0.2)
-    assert auto.stats["auto"] == "ls" and auto.planned_by == "ls"
-    assert auto.fallback == {"from": "auto", "to": "ls", "reason": plan.fallback["reason"]}
+    assert auto.stats.details["auto"] == "ls" and auto.planned_by == "ls"
+    assert auto.fallback.as_dict() == {"from": "auto", "to": "ls", "reason": plan.fallback.reason}
     assert "solver auto did not plan" in caplog.text
     from farmroute.solvers import FallbackRefused, solve
     from farmroute.solvers.stop import MaxRuntime
@@ -281,7 +281,7 @@ def test_jpds_falls_back_to_oga(models, net, case, monkeypatch, caplog):
     for name in ("jpds", "jpds-greedy", "auto"):  # refused: the reason, and no other solver runs
         with pytest.raises(FallbackRefused, match="did not plan") as exc:
             solve(g, "distance", MaxRuntime(0.2), solver=name, allow_fallback=False)
-        assert exc.value.reason == plan.fallback["reason"] and exc.value.asked == name
+        assert exc.value.reason == plan.fallback.reason and exc.value.asked == name
 
 
 def test_plan_cli_reports_the_fallback(models, tmp_path):
@@ -415,7 +415,7 @@ def test_jpds_and_auto_keep_forced_first_tasks(models, net):
     fixed = {1: (4, 0)}
     for name in ("jpds", "jpds-greedy", "auto"):
         plan = solve(g, "distance", MaxRuntime(0.5), seed=0, solver=name, fixed_first=fixed)
-        assert plan.routes[1][0] == (4, 0) and plan.fallback is None
+        assert plan.plan.routes[1][0] == (4, 0) and plan.fallback is None
 
 
 @pytest.fixture(scope="module")
@@ -523,7 +523,7 @@ def test_plan_actions_replay_any_plan_exactly(net):
     from farmroute.solvers.stop import MaxIterations
 
     graphs = [random_graph(12, 3, seed=31), shared_depot(random_graph(20, 4, seed=32)), random_graph(5, 2, seed=33)]
-    plans = [solve(g, "time", MaxIterations(5), seed=0, solver="ls") for g in graphs]
+    plans = [solve(g, "time", MaxIterations(5), seed=0, solver="ls").plan for g in graphs]
     inst = from_graphs(graphs)
     flip = torch.rand(inst.line_mask.shape, generator=torch.Generator().manual_seed(4)) < 0.5
     for x in (inst, relabel_entrances(rotate_headings(inst, 0.7, reflect=True), flip)):

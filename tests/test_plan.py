@@ -18,7 +18,7 @@ from farmroute.problem.task_graph import TaskGraph, Vehicle
 from farmroute.solvers import solve
 from farmroute.solvers.random import random_arrays
 from farmroute.solvers.stop import MaxIterations, MaxRuntime, MultipleCriteria, NoImprovement
-from tests.conftest import SAMPLES, assert_refused, tree
+from tests.conftest import SAMPLES, assert_refused, plane_graph, tree
 
 runner = CliRunner()
 
@@ -29,29 +29,12 @@ def random_graph(n: int, m: int, seed: int = 0) -> TaskGraph:
     ends = rng.uniform(0, 1000, size=(n, 2, 2))
     starts = rng.uniform(0, 1000, size=(m, 2))
     stops = rng.uniform(0, 1000, size=(m, 2))
-    flat = ends.reshape(-1, 2)
-    dd = np.linalg.norm(flat[:, None] - flat[None, :], axis=-1).reshape(n, 2, n, 2).transpose(0, 2, 1, 3)
-    O = np.linalg.norm(starts[:, None, None, :] - ends[None], axis=-1)
-    E = np.linalg.norm(stops[:, None, None, :] - ends[None], axis=-1)
     vw = rng.uniform(1, 3.3, m)
     vf = rng.uniform(np.maximum(2, vw), 6.94)
     cf = rng.uniform(0.005, 0.008, m)
     cw = rng.uniform(np.maximum(0.007, cf), 0.01)
     vehicles = tuple(Vehicle(f"V{k}", vw[k], vf[k], cw[k], cf[k], (0.0, 0.0), (0.0, 0.0)) for k in range(m))
-    return TaskGraph(
-        crs="EPSG:32632",
-        line_ids=tuple(f"L{i}" for i in range(n)),
-        line_plot=("P",) * n,
-        length_m=np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1),
-        heading_deg=np.zeros(n),
-        entrances_lonlat=np.zeros((n, 2, 2)),
-        vehicles=vehicles,
-        D=dd,
-        O=O,
-        E=E,
-        working_width_m=12.0,
-        turning_radius_m=0.0,
-    )
+    return plane_graph(ends, starts, stops, vehicles)
 
 
 def by_hand(g: TaskGraph, routes) -> tuple[list, list, list, list]:
@@ -140,21 +123,22 @@ def test_validate():
 def test_solvers_return_valid_plans(solver, n, m):
     g = random_graph(n, m, seed=n + m)
     for objective in ("distance", "time", "fuel"):
-        plan = solve(g, objective, seed=5, solver=solver)
+        res = solve(g, objective, seed=5, solver=solver)
+        plan = res.plan
         validate(g, plan)
-        assert plan.solver == solver and plan.objective == objective
-        assert plan.routes == solve(g, objective, seed=5, solver=solver).routes  # deterministic for a seed
+        assert res.solver == solver and res.objective == objective
+        assert plan.routes == solve(g, objective, seed=5, solver=solver).plan.routes  # deterministic for a seed
 
 
 def test_greedy_beats_random_and_balances_time():
     g = random_graph(60, 4, seed=9)
-    rnd = [evaluate(g, solve(g, "time", seed=s, solver="random")).makespan_s for s in range(20)]
-    gr = evaluate(g, solve(g, "time", solver="greedy"))
+    rnd = [evaluate(g, solve(g, "time", seed=s, solver="random").plan).makespan_s for s in range(20)]
+    gr = evaluate(g, solve(g, "time", solver="greedy").plan)
     assert gr.makespan_s < min(rnd)
     assert (gr.time_s > 0).sum() == 4  # every vehicle is used for the makespan
     for obj in ("distance", "fuel"):
-        rnd = [evaluate(g, solve(g, obj, seed=s, solver="random")).objective(obj) for s in range(20)]
-        assert evaluate(g, solve(g, obj, solver="greedy")).objective(obj) < min(rnd)
+        rnd = [evaluate(g, solve(g, obj, seed=s, solver="random").plan).objective(obj) for s in range(20)]
+        assert evaluate(g, solve(g, obj, solver="greedy").plan).objective(obj) < min(rnd)
 
 
 def test_stop_criteria():
@@ -188,7 +172,7 @@ def test_parse_time():
 @pytest.fixture(scope="module")
 def dk_plan(dk_problem):
     g = dk_problem.graph
-    plan = solve(g, "time", solver="greedy")
+    plan = solve(g, "time", solver="greedy").plan
     return g, plan, build_timeline(g, plan)
 
 
@@ -358,7 +342,7 @@ def test_simulate_cli(tmp_path):
 @pytest.mark.parametrize(
     "args, needles",
     [
-        (["--objective", "speed"], ["--objective", "unknown objective 'speed'", "choose one of distance, time, fuel"]),
+        (["--objective", "speed"], ["--objective", "'speed' is not one of 'distance', 'time', 'fuel'"]),
         (
             ["--solver", "magic"],
             [
@@ -446,7 +430,7 @@ def test_transfer_geometry_has_the_length_of_the_table(dk_problem):
 
     p = problem_from(dk_problem.field, dataclasses.replace(dk_problem.fleet, turning_radius_m=0.0))
     g = p.graph
-    plan = solve(g, "time", solver="greedy")
+    plan = solve(g, "time", solver="greedy").plan
     tl = build_timeline(g, plan)
     for segs in tl.segments:
         for s in segs:

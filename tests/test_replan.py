@@ -104,7 +104,7 @@ def plans(tmp_path_factory):
             "plan",
             SAMPLES / sample / "fields.geojson",
             SAMPLES / sample / "fleet.yaml",
-            "-o",
+            "--objective",
             "time",
             "--solver",
             "greedy",
@@ -259,7 +259,7 @@ def test_continuing_the_plan_costs_what_was_planned(sample):
     logging.getLogger("farmroute").setLevel(logging.ERROR)
     pr = build_problem(SAMPLES / sample / "fields.geojson", SAMPLES / sample / "fleet.yaml")
     g = pr.graph
-    plan = solve(g, "time", solver="greedy")
+    plan = solve(g, "time", solver="greedy").plan
     tl = build_timeline(g, plan)
     phase1 = Phase1(pr.field, pr.fleet, g, plan, tl)
     planned = by_formula(g.to_json_dict(), _summary(g, plan))
@@ -328,7 +328,7 @@ def farm(tmp_path_factory):
     added = write_field(d / "added.geojson", {"C": plots["C"]})
     overlap = write_field(d / "overlap.geojson", {"X": box(250, 150, 330, 300)})
     plan_dir = d / "plan"
-    r = run("plan", first, fleet, "-o", "time", "--out", plan_dir)
+    r = run("plan", first, fleet, "--objective", "time", "--out", plan_dir)
     assert r.exit_code == 0, r.stderr
     return {"fleet": fleet, "full": full, "added": added, "overlap": overlap, "plan": plan_dir}
 
@@ -395,7 +395,7 @@ def assert_bad(r, *needles, out, before=None):
         (["--at", "soon"], ["--at", "cannot read the moment 'soon'"]),
         (["--at", "100%"], ["--at", "nothing to replan"]),
         (["--at", "50%", "--solver", "nope"], ["--solver", "unknown solver 'nope'"]),
-        (["--at", "50%", "--objective", "speed"], ["--objective", "unknown objective 'speed'"]),
+        (["--at", "50%", "--objective", "speed"], ["--objective", "'speed' is not one of"]),
     ],
 )
 def test_bad_replan_options(farm, tmp_path, args, needles):
@@ -423,8 +423,8 @@ def test_neighbouring_added_plots_may_share_a_boundary(farm, tmp_path):
     """A sliver along a shared boundary (rounded coordinates) is no overlap; a real one is."""
     from farmroute.dynamic.phase2 import _merge_fields
     from farmroute.errors import InputError
-    from farmroute.geometry.projection import FarmFrame
     from farmroute.io.fields import read_field_file
+    from farmroute.io.projection import FarmFrame
 
     plan = read_field_file(farm["full"].parent / "first.geojson")
     frame = FarmFrame.for_crs("EPSG:32632")
@@ -479,7 +479,7 @@ def test_solve_phase2_keeps_withdrawn_vehicles_out():
     logging.getLogger("farmroute").setLevel(logging.ERROR)
     pr = build_problem(SAMPLES / "synthetic" / "fields.geojson", SAMPLES / "synthetic" / "fleet.yaml")
     g = pr.graph
-    plan = solve(g, "time", solver="greedy")
+    plan = solve(g, "time", solver="greedy").plan
     tl = build_timeline(g, plan)
     p2 = build_phase2(Phase1(pr.field, pr.fleet, g, plan, tl), 0.4 * tl.makespan_s, ("T2",))
     seen = []
@@ -488,7 +488,7 @@ def test_solve_phase2_keeps_withdrawn_vehicles_out():
         seen.append((sub.vehicle_names, fixed))
         return solve(sub, "distance", solver="greedy", fixed_first=fixed)
 
-    plan2 = solve_phase2(p2, fake_solver)
+    plan2 = solve_phase2(p2, fake_solver).plan
     validate(p2.graph, plan2)
     names, _ = seen[0]
     assert names == ("T1", "T3")  # the solver sees only the vehicles that stay

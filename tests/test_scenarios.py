@@ -133,7 +133,7 @@ def test_generate_cli_and_bad_options(tmp_path):
     assert "scenarios/s" in r.stderr
     snap = tree(out)  # every refusal below leaves the set as it was
     for args, needles in (
-        (["--depot", "nowhere"], ["--depot", "unknown depot setting 'nowhere'"]),
+        (["--depot", "nowhere"], ["--depot", "'nowhere' is not one of 'shared', 'per-vehicle', 'shared-end'"]),
         (["--plots", "0-9"], ["--plots", "0-9 is outside 1-6"]),
         (["--width", "abc"], ["--width", "cannot read 'abc'"]),
         ([], [str(out), "already exists", "--force"]),

@@ -38,11 +38,11 @@ def test_the_shipped_models_are_the_repositorys():
 
 
 def ratios(graph, objective: str) -> dict:
-    ls = evaluate(graph, solve(graph, objective, MaxRuntime(1.0), seed=0, solver="ls")).objective(objective)
+    ls = evaluate(graph, solve(graph, objective, MaxRuntime(1.0), seed=0, solver="ls").plan).objective(objective)
     out = {}
     for name, seconds in (("jpds", 10.0), ("jpds-greedy", 10.0), ("auto", 2.0)):  # auto: its default
         plan = solve(graph, objective, MaxRuntime(seconds), seed=0, solver=name, allow_fallback=False)
-        out[name] = (evaluate(graph, plan).objective(objective) / ls, plan)
+        out[name] = (evaluate(graph, plan.plan).objective(objective) / ls, plan)
     return out
 
 
@@ -55,25 +55,25 @@ def test_shipped_models_plan_the_samples_with_no_fallback(sample, request):
         got = ratios(graph, objective)
         for name, (_ratio, plan) in got.items():
             assert plan.fallback is None and plan.planned_by == name, (name, objective, plan.fallback)
-            assert plan.stats["checkpoint"] == {
+            assert plan.stats.checkpoint == {
                 "file": path.name,
                 "sha256": sha,
-                "name": plan.stats["checkpoint"]["name"],
+                "name": plan.stats.checkpoint["name"],
             }
         jr, jp = got["jpds"]
-        assert jp.stats["jpds"]["decoding"][0] == "greedy" and len(jp.stats["jpds"]["decoding"]) >= 3
+        assert jp.stats.details["jpds"]["decoding"][0] == "greedy" and len(jp.stats.details["jpds"]["decoding"]) >= 3
         assert jr <= JPDS_FLOOR, (sample, objective, "jpds", jr)
         gr, gp = got["jpds-greedy"]
-        assert gp.stats["jpds"]["decoding"] == ["greedy"]
+        assert gp.stats.details["jpds"]["decoding"] == ["greedy"]
         assert gr <= GREEDY_FLOOR[objective], (sample, objective, "jpds-greedy", gr)
         ar, ap = got["auto"]
         assert ar <= AUTO_FLOOR, (sample, objective, "auto", ar)
         # auto ran the network's chain: its decoding, and two ILS chains (the network's first)
-        assert ap.stats["auto"] in ("jpds+ls", "ls (the greedy start's chain won)")
-        assert ap.stats["jpds"]["decoding"][0] == "greedy"
-        chains = ap.stats["polish"]["chains"]
+        assert ap.stats.details["auto"] in ("jpds+ls", "ls (the greedy start's chain won)")
+        assert ap.stats.details["jpds"]["decoding"][0] == "greedy"
+        chains = ap.stats.details["polish"]["chains"]
         assert len(chains) == 2 and chains[0]["time_s"] > 0
-        assert chains[0]["objective"] <= ap.stats["jpds_objective"] + 1e-6
+        assert chains[0]["objective"] <= ap.stats.details["jpds_objective"] + 1e-6
 
 
 def test_a_random_network_fails_the_floors(tmp_path, monkeypatch, synthetic_problem):
@@ -91,7 +91,7 @@ def test_a_random_network_fails_the_floors(tmp_path, monkeypatch, synthetic_prob
     monkeypatch.setenv("FARMROUTE_MODELS", str(tmp_path))
     jpds._load.cache_clear()
     got = ratios(synthetic_problem.graph, "distance")
-    assert got["jpds"][1].stats["checkpoint"]["name"] == "random"
+    assert got["jpds"][1].stats.checkpoint["name"] == "random"
     # (auto, time-limited, also falls short — 1.04–1.08 — but by too little to assert without flakiness)
     assert got["jpds"][0] > JPDS_FLOOR and got["jpds-greedy"][0] > GREEDY_FLOOR["distance"]
     jpds._load.cache_clear()

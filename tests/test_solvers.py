@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from farmroute.cli import app
 from farmroute.plan.evaluate import evaluate, evaluate_population
 from farmroute.plan.plan import Plan, validate
+from farmroute.plan.result import SolveResult
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers import available, solve
 from farmroute.solvers.oga import OGA, OGAParams, _Population
@@ -140,7 +141,7 @@ def test_oga_beats_ga_and_random_on_a_farm(synthetic_problem):
     for name, ordered in (("oga", True), ("ga", False)):
         plan, _ = OGA(g, "distance", OGAParams(60, 60, ordered=ordered), 0).run(MaxRuntime(60))
         res[name] = evaluate(g, plan).distance_m
-    rnd = min(evaluate(g, solve(g, "distance", seed=s, solver="random")).distance_m for s in range(30))
+    rnd = min(evaluate(g, solve(g, "distance", seed=s, solver="random").plan).distance_m for s in range(30))
     assert res["oga"] < res["ga"] < rnd
 
 
@@ -176,14 +177,14 @@ def test_brute_force_enumerates_every_plan():
 @pytest.mark.parametrize("objective", ["distance", "time", "fuel"])
 def test_ls_finds_the_optimum_on_tiny_instances(n, m, seed, objective):
     g = random_graph(n, m, seed=seed)
-    plan = solve(g, objective, stop=MaxRuntime(0.4), seed=0, solver="ls")
+    plan = solve(g, objective, stop=MaxRuntime(0.4), seed=0, solver="ls").plan
     assert evaluate(g, plan).objective(objective) == pytest.approx(brute_force(g, objective), rel=1e-9)
 
 
 def test_ls_finds_the_optimum_with_six_lines():
     g = random_graph(6, 2, seed=11)
     for objective in ("distance", "time", "fuel"):
-        plan = solve(g, objective, stop=MaxRuntime(1.0), seed=0, solver="ls")
+        plan = solve(g, objective, stop=MaxRuntime(1.0), seed=0, solver="ls").plan
         assert evaluate(g, plan).objective(objective) == pytest.approx(brute_force(g, objective), rel=1e-9)
 
 
@@ -206,10 +207,10 @@ def test_every_solver_returns_a_valid_plan(n, m):
         for objective in ("distance", "time", "fuel"):
             stop = FAST.get(name, MaxRuntime(1.0))
             stop = type(stop)(*([stop.seconds] if hasattr(stop, "seconds") else [stop.iterations]))
-            plan = solve(g, objective, stop=stop, seed=1, solver=name)
-            validate(g, plan)
+            res = solve(g, objective, stop=stop, seed=1, solver=name)
+            validate(g, res.plan)
             # (OR-Tools at 0.3 s on 300 lines may legitimately find nothing: a recorded fallback)
-            assert plan.fallback is None or (name == "ortools" and n >= 300), (name, objective, plan.fallback)
+            assert res.fallback is None or (name == "ortools" and n >= 300), (name, objective, res.fallback)
 
 
 @pytest.mark.parametrize(
@@ -225,15 +226,15 @@ def test_determinism_for_a_fixed_seed(name, stop):
     g = random_graph(40, 3, seed=2)
     a = solve(g, "fuel", stop=stop(), seed=9, solver=name)
     b = solve(g, "fuel", stop=stop(), seed=9, solver=name)
-    assert a.routes == b.routes
+    assert a.plan.routes == b.plan.routes
 
 
 def test_ls_beats_greedy_and_oga(synthetic_problem):
     g = synthetic_problem.graph
     for objective in ("distance", "time", "fuel"):
-        ls = evaluate(g, solve(g, objective, stop=MaxRuntime(0.5), solver="ls")).objective(objective)
-        gr = evaluate(g, solve(g, objective, solver="greedy")).objective(objective)
-        og = evaluate(g, solve(g, objective, stop=MaxIterations(10), solver="oga")).objective(objective)
+        ls = evaluate(g, solve(g, objective, stop=MaxRuntime(0.5), solver="ls").plan).objective(objective)
+        gr = evaluate(g, solve(g, objective, solver="greedy").plan).objective(objective)
+        og = evaluate(g, solve(g, objective, stop=MaxIterations(10), solver="oga").plan).objective(objective)
         assert ls <= gr + 1e-9 and ls < og
 
 
@@ -254,14 +255,14 @@ def test_ortools_model_agrees_with_the_evaluator():
 
     g = random_graph(10, 3, seed=1)
     for objective in ("distance", "fuel"):
-        plan = solve(g, objective, stop=MaxRuntime(0.5), solver="ortools")
-        arcs = sum(len(r) + 1 for r in plan.routes if r)
-        value = plan.stats["ortools_objective"] / SCALE[objective]
-        assert value == pytest.approx(evaluate(g, plan).objective(objective), abs=arcs / SCALE[objective])
+        res = solve(g, objective, stop=MaxRuntime(0.5), solver="ortools")
+        arcs = sum(len(r) + 1 for r in res.plan.routes if r)
+        value = res.stats.details["ortools_objective"] / SCALE[objective]
+        assert value == pytest.approx(evaluate(g, res.plan).objective(objective), abs=arcs / SCALE[objective])
     # on 5 lines it finds the optimum
     g = random_graph(5, 2, seed=2)
     for objective in ("distance", "fuel", "time"):
-        plan = solve(g, objective, stop=MaxRuntime(0.5), solver="ortools")
+        plan = solve(g, objective, stop=MaxRuntime(0.5), solver="ortools").plan
         assert evaluate(g, plan).objective(objective) == pytest.approx(brute_force(g, objective), rel=1e-3)
 
 
@@ -302,7 +303,7 @@ def test_compare_cli(tmp_path):
             "compare",
             str(SAMPLES / "synthetic" / "fields.geojson"),
             str(SAMPLES / "synthetic" / "fleet.yaml"),
-            "-o",
+            "--objective",
             "fuel",
             "--solvers",
             "random,greedy,bogus,ls",
@@ -355,7 +356,7 @@ def test_plan_polish_and_convergence(tmp_path):
         "plan",
         str(SAMPLES / "synthetic" / "fields.geojson"),
         str(SAMPLES / "synthetic" / "fleet.yaml"),
-        "-o",
+        "--objective",
         "distance",
     ]
     r = runner.invoke(app, base + ["--solver", "random", "--out", str(tmp_path / "a")])
@@ -436,7 +437,7 @@ def brute_force_fixed(g, objective, fixed: dict):
 @pytest.mark.parametrize("objective", ["distance", "time", "fuel"])
 def test_ls_finds_the_optimum_with_forced_first_tasks(n, m, seed, fixed, objective):
     g = random_graph(n, m, seed=seed)
-    plan = solve(g, objective, stop=MaxRuntime(0.3), seed=0, solver="ls", fixed_first=fixed)
+    plan = solve(g, objective, stop=MaxRuntime(0.3), seed=0, solver="ls", fixed_first=fixed).plan
     for k, task in fixed.items():
         assert plan.routes[k][0] == task
     assert evaluate(g, plan).objective(objective) == pytest.approx(brute_force_fixed(g, objective, fixed), rel=1e-9)
@@ -450,14 +451,14 @@ def test_every_solver_keeps_forced_first_tasks(n, m):
         for objective in ("distance", "time"):
             stop = FAST.get(name, MaxRuntime(1.0))
             stop = type(stop)(*([stop.seconds] if hasattr(stop, "seconds") else [stop.iterations]))
-            plan = solve(g, objective, stop=stop, seed=2, solver=name, fixed_first=fixed)
+            plan = solve(g, objective, stop=stop, seed=2, solver=name, fixed_first=fixed).plan
             validate(g, plan)
             for k, task in fixed.items():
                 assert plan.routes[k][0] == task, (name, k)
     # only forced tasks: nothing left to search
     g1 = random_graph(2, 2, seed=1)
     for name in ("greedy", "random", "oga", "ls"):
-        plan = solve(g1, "time", stop=MaxIterations(3), solver=name, fixed_first={0: (1, 0), 1: (0, 1)})
+        plan = solve(g1, "time", stop=MaxIterations(3), solver=name, fixed_first={0: (1, 0), 1: (0, 1)}).plan
         assert plan.routes == (((1, 0),), ((0, 1),))
 
 
@@ -471,15 +472,15 @@ def test_a_solver_without_forced_first_tasks_is_refused(monkeypatch):
         "plain",
         SolverInfo(
             "plain",
-            lambda g, o, stop, seed: Plan.from_lists(
-                [[(i, 0) for i in range(g.n_lines)]] + [[] for _ in range(g.n_vehicles - 1)]
+            lambda g, o, stop, seed: SolveResult(
+                Plan.from_lists([[(i, 0) for i in range(g.n_lines)]] + [[] for _ in range(g.n_vehicles - 1)])
             ),
             "test",
         ),
     )
     g = random_graph(4, 2)
     assert not supports_fixed_first("plain") and supports_fixed_first("ls")
-    validate(g, solve(g, "time", solver="plain"))
+    validate(g, solve(g, "time", solver="plain").plan)
     with pytest.raises(UnsupportedSolver, match="cannot keep a vehicle's first task"):
         solve(g, "time", solver="plain", fixed_first={1: (2, 0)})
 

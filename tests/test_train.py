@@ -142,7 +142,7 @@ def test_train_cli_and_report(data, tmp_path):
     out = tmp_path / "run"
     args = [
         "train",
-        "-o",
+        "--objective",
         "time",
         "--data",
         str(data / "train"),
@@ -165,7 +165,7 @@ def test_train_cli_and_report(data, tmp_path):
         app,
         [
             "train",
-            "-o",
+            "--objective",
             "time",
             "--data",
             str(data / "train"),
@@ -186,16 +186,16 @@ def test_train_cli_and_report(data, tmp_path):
 @pytest.mark.parametrize(
     "args, needles",
     [
-        (["-o", "speed", "--steps", "1"], ["--objective", "unknown objective 'speed'"]),
-        (["-o", "time"], ["no training budget", "--steps", "--hours"]),
-        (["-o", "time", "--steps", "1", "--hours", "1"], ["both --hours and --steps given", "one budget"]),
+        (["--objective", "speed", "--steps", "1"], ["--objective", "'speed' is not one of", "'fuel', 'all'"]),
+        (["--objective", "time"], ["no training budget", "--steps", "--hours"]),
+        (["--objective", "time", "--steps", "1", "--hours", "1"], ["both --hours and --steps given", "one budget"]),
     ],
 )
 def test_train_cli_bad_input(data, tmp_path, args, needles):
     r = CliRunner().invoke(app, ["train", "--data", str(data / "train"), "--out", str(tmp_path / "x"), *args])
     assert_refused(r, tmp_path / "x", *needles)
     r = CliRunner().invoke(
-        app, ["train", "-o", "time", "--steps", "1", "--data", str(tmp_path), "--out", str(tmp_path / "y")]
+        app, ["train", "--objective", "time", "--steps", "1", "--data", str(tmp_path), "--out", str(tmp_path / "y")]
     )
     assert_refused(r, tmp_path / "y", str(tmp_path), "not a scenario set", "dataset.npz")
 
@@ -210,7 +210,7 @@ def test_fine_tune_from_a_model(data, tmp_path):
     out = tmp_path / "ft"
     args = [
         "train",
-        "-o",
+        "--objective",
         "distance",
         "--data",
         str(data / "train"),
@@ -239,7 +239,7 @@ def test_fine_tune_from_a_model(data, tmp_path):
         app,
         [
             "train",
-            "-o",
+            "--objective",
             "distance",
             "--data",
             str(data / "train"),

@@ -96,7 +96,7 @@ def test_the_installed_wheel_plans_from_another_folder_with_no_fallback(wheel, t
                 "plan",
                 str(SAMPLES / "dk_farm" / "fields.geojson"),
                 str(SAMPLES / "dk_farm" / "fleet.yaml"),
-                "-o",
+                "--objective",
                 objective,
                 "--time-limit",
                 "1",

@@ -59,6 +59,78 @@ class BenchmarkSpec:
         return shlex.join(cmd)
 
 
+def make_spec(
+    set_: str,
+    size: str,
+    solvers: list[str] | None,
+    objectives: list[str],
+    dynamic: str | None = None,
+    at: str | None = None,
+    seed: int = 0,
+    workers: int = 2,
+) -> BenchmarkSpec:
+    """The run's settings checked: known solvers (able to replan with ``dynamic``), objectives,
+    size, dynamic mode; ``at`` (``"50%,25%"``) only with ``dynamic``. ``solvers`` None: the
+    defaults of the protocol."""
+    from farmroute import benchmark as bm
+    from farmroute import benchmark_dynamic as bd
+    from farmroute.plan.objective import OBJECTIVES
+    from farmroute.solvers import available, supports_fixed_first
+    from farmroute.solvers.base import FIXED_FIRST, able
+
+    if dynamic is not None and dynamic not in bd.MODES:
+        raise InputError(
+            f"unknown dynamic scenario {dynamic!r}", param="dynamic", fix=f"choose {' or '.join(bd.MODES)}"
+        )
+    if at is not None and dynamic is None:
+        raise InputError(
+            "{opt:fractions} is for the dynamic benchmark",
+            param="fractions",
+            fix="add {opt:dynamic} field-increase|vehicle-decrease",
+        )
+    names = list(solvers) if solvers is not None else list(bd.DEFAULT_SOLVERS if dynamic else bm.DEFAULT_SOLVERS)
+    unknown = [n for n in names if n not in available()]
+    if unknown or not names:
+        raise InputError(
+            f"unknown solver(s) {', '.join(unknown) or '(none)'}",
+            param="solvers",
+            fix=f"choose from {', '.join(sorted(available()))}",
+        )
+    unable = [n for n in names if dynamic and not supports_fixed_first(n)]
+    if unable:
+        raise InputError(
+            f"solver(s) {', '.join(unable)} cannot replan (keep a vehicle's first task fixed)",
+            param="solvers",
+            fix=f"choose from {', '.join(able(FIXED_FIRST))}",
+        )
+    if not objectives or any(o not in OBJECTIVES for o in objectives):
+        raise InputError(f"{','.join(objectives)!r}", param="objectives", fix=f"choose from {', '.join(OBJECTIVES)}")
+    if size not in bm.SIZES:
+        raise InputError(f"unknown size {size!r}", param="size", fix=f"choose {', '.join(bm.SIZES)}")
+    fractions = () if not dynamic else (bd.DEFAULT_AT[dynamic] if at is None else parse_fractions(at))
+    return BenchmarkSpec(set_, size, tuple(names), tuple(objectives), dynamic, tuple(fractions), seed, workers)
+
+
+def parse_fractions(text: str) -> tuple[float, ...]:
+    """``"50%,25%"`` → (0.5, 0.25): shares of the planned makespan, each once."""
+    fracs = []
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        try:
+            value = float(part.rstrip("%")) / 100.0
+        except ValueError:
+            value = float("nan")
+        if not part.endswith("%") or not 0.0 < value < 1.0:
+            raise InputError(
+                f"{part!r} is not a share of the makespan between 0% and 100%",
+                param="fractions",
+                fix="give percentages, e.g. 50% or 50%,25%",
+            )
+        fracs.append(value)
+    if not fracs:
+        raise InputError("no moment given", param="fractions", fix="give percentages, e.g. 50% or 50%,25%")
+    return tuple(dict.fromkeys(fracs))
+
+
 @dataclass
 class BenchmarkReport:
     md: str

@@ -12,7 +12,7 @@ import numpy as np
 from farmroute.dynamic.states import VehicleAtT, target_entrance
 from farmroute.errors import InputError
 from farmroute.geometry.paths import NetworkPaths
-from farmroute.geometry.projection import FarmFrame
+from farmroute.io.projection import FarmFrame
 from farmroute.plan.timeline import Timeline, format_duration
 from farmroute.problem.task_graph import TaskGraph, Vehicle
 
@@ -64,8 +64,8 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
     if n2 == 0:
         raise InputError(
             f"at {format_duration(x.t_s)} h every line is worked and every vehicle is back; nothing to replan",
-            item="--at",
-            fix="give an earlier moment, or add plots with --add-plots",
+            param="at",
+            fix="give an earlier moment, or add plots with {opt:add_plots}",
         )
     opt_a, opt_x = np.asarray(opt_a, dtype=np.int64), np.asarray(opt_x, dtype=float)
     D = _line_table(x, an.A, opt_a, opt_x, ids)

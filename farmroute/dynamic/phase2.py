@@ -34,10 +34,11 @@ from farmroute.dynamic.graph import GraphInputs, phase2_graph
 from farmroute.dynamic.states import VehicleAtT, join_transfers, states_at
 from farmroute.errors import InputError
 from farmroute.geometry.field import FieldModel
-from farmroute.geometry.projection import FarmFrame
 from farmroute.io.fields import FieldInput, PlotInput
 from farmroute.io.fleet import Fleet
+from farmroute.io.projection import FarmFrame
 from farmroute.plan.plan import Plan
+from farmroute.plan.result import SolveResult
 from farmroute.plan.timeline import Timeline, format_duration
 from farmroute.problem.build import problem_from
 from farmroute.problem.task_graph import TaskGraph
@@ -122,7 +123,7 @@ def _merge_fields(field: FieldInput, added: FieldInput | None, frame: FarmFrame)
 def _check_same_lines(g1: TaskGraph, g: TaskGraph, field_path: str, added_ids=()) -> np.ndarray:
     """Index in ``g`` of each line of ``g1``; the rebuilt field model must give the plan's lines."""
     index = {lid: i for i, lid in enumerate(g.line_ids)}
-    fix = "give the field and fleet files the plan was made from (--field, --fleet)"
+    fix = "give the field and fleet files the plan was made from ({opt:field}, {opt:fleet})"
     missing = [lid for lid in g1.line_ids if lid not in index]
     if missing:
         raise InputError(
@@ -148,7 +149,7 @@ def _check_same_lines(g1: TaskGraph, g: TaskGraph, field_path: str, added_ids=()
         raise InputError(
             f"the field file has plot(s) {', '.join(extra)} that the plan does not; the inputs changed since the plan",
             path=field_path,
-            fix="give the field file the plan was made from (--field), and new plots with --add-plots",
+            fix="give the field file the plan was made from ({opt:field}), and new plots with {opt:add_plots}",
         )
     if g.vehicle_names != g1.vehicle_names:
         raise InputError(
@@ -164,20 +165,20 @@ def check_changes(graph: TaskGraph, timeline: Timeline, t_s: float, remove: tupl
         if r not in names:
             raise InputError(
                 f"unknown vehicle {r!r}",
-                item="--remove-vehicle",
+                param="remove_vehicle",
                 fix=f"choose from the plan's vehicles: {', '.join(names)}",
             )
     if set(remove) >= set(names):
         raise InputError(
             "removing every vehicle leaves nobody to finish the work",
-            item="--remove-vehicle",
+            param="remove_vehicle",
             fix="keep at least one vehicle",
         )
     span = timeline.makespan_s
     if not np.isfinite(t_s) or t_s < 0 or t_s > span:
         raise InputError(
             f"{t_s:,.0f} s is outside the plan (0 to {span:,.0f} s, {format_duration(span)} h)",
-            item="--at",
+            param="at",
             fix="give a moment within the plan, e.g. 50% or 1h30m",
         )
 
@@ -242,9 +243,10 @@ def _rebuild(phase1: Phase1, added: FieldInput | None, frame: FarmFrame) -> tupl
     return model, gf, to_full, added_ids, added_full
 
 
-def solve_phase2(p2: Phase2, solve_fn: Callable[[TaskGraph, dict], Plan]) -> Plan:
+def solve_phase2(p2: Phase2, solve_fn: Callable[[TaskGraph, dict], SolveResult]) -> SolveResult:
     """Solve phase 2: the vehicles that stay share every line (their forced tasks first); a
-    withdrawn vehicle does its forced task only. ``solve_fn(graph, fixed_first)`` runs a solver."""
+    withdrawn vehicle does its forced task only. ``solve_fn(graph, fixed_first)`` runs a solver;
+    with nothing left to plan the result's solver is ``none``."""
     g, fixed = p2.graph, p2.fixed_first
     removed = set(p2.removed)
     routes: list[list[tuple[int, int]]] = [[] for _ in range(g.n_vehicles)]
@@ -253,21 +255,13 @@ def solve_phase2(p2: Phase2, solve_fn: Callable[[TaskGraph, dict], Plan]) -> Pla
             routes[k] = [fixed[k]]
     skip = {fixed[k][0] for k in removed if k in fixed}
     lines = [i for i in range(g.n_lines) if i not in skip]
-    meta = {"solver": "none", "objective": "", "seed": None, "runtime_s": 0.0, "fallback": None, "stats": {}}
-    if lines:
-        active = list(p2.active)
-        sub = g.subset(lines, active)
-        pos = {i: j for j, i in enumerate(lines)}
-        ff = {a: (pos[fixed[k][0]], fixed[k][1]) for a, k in enumerate(active) if k in fixed}
-        plan = solve_fn(sub, ff)
-        for a, k in enumerate(active):
-            routes[k] = [(lines[i], e) for i, e in plan.routes[a]]
-        meta = {
-            "solver": plan.solver,
-            "objective": plan.objective,
-            "seed": plan.seed,
-            "runtime_s": plan.runtime_s,
-            "fallback": plan.fallback,
-            "stats": plan.stats,
-        }
-    return Plan.from_lists(routes, **meta)
+    if not lines:
+        return SolveResult(Plan.from_lists(routes), solver="none")
+    active = list(p2.active)
+    sub = g.subset(lines, active)
+    pos = {i: j for j, i in enumerate(lines)}
+    ff = {a: (pos[fixed[k][0]], fixed[k][1]) for a, k in enumerate(active) if k in fixed}
+    result = solve_fn(sub, ff)
+    for a, k in enumerate(active):
+        routes[k] = [(lines[i], e) for i, e in result.plan.routes[a]]
+    return result.replace(plan=Plan.from_lists(routes))

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from farmroute.dynamic.phase2 import Phase1, Phase2
-from farmroute.geometry.projection import FarmFrame
+from farmroute.io.projection import FarmFrame
 from farmroute.plan.evaluate import Evaluation
 from farmroute.plan.plan import Plan
+from farmroute.plan.result import SolveResult
 
 DEFINITIONS = {
     "t_s": "the replanning moment T, seconds since the operation began",
@@ -23,10 +24,117 @@ def _r(x, d=3):
     return round(float(x), d)
 
 
+def _completion_s(phase1: Phase1, t: float, k: int, route2, ev2: Evaluation) -> float:
+    """When vehicle ``k`` is back, on the operation's clock (0 for a vehicle never under way)."""
+    segs1 = phase1.timeline.segments[k]
+    if route2:
+        return t + float(ev2.time_s[k])
+    if segs1 and phase1.timeline.finish_s(k) <= t:
+        return phase1.timeline.finish_s(k)
+    return 0.0
+
+
+def _state_at_t(s, g1, g2, lonlat) -> dict:
+    """A vehicle's state at T: what it was doing, where, and the line it must finish first."""
+    return {
+        "status": s.status,
+        "line": g1.line_ids[s.line] if s.line is not None else None,
+        "along_m": _r(s.along_m),
+        "segment_length_m": _r(s.segment_length_m),
+        "lonlat": [round(float(x), 7) for x in lonlat],
+        "forced_first": g2.line_ids[s.forced] if s.forced is not None else None,
+        **({"connector_m": _r(s.connector_m)} if s.status == "transfer" else {}),
+    }
+
+
+def _vehicle_entry(s, phase1: Phase1, tl1, p2: Phase2, plan2: Plan, ev2: Evaluation, frame) -> tuple[dict, dict, float]:
+    """(a vehicle's replan.json entry, its phase-1 totals up to T, its completion time)."""
+    g1, g2, t = phase1.graph, p2.graph, p2.t_s
+    k = s.vehicle
+    segs1 = phase1.timeline.segments[k]
+    v1 = tl1.vehicle_totals(k)
+    under_way = min(t, phase1.timeline.finish_s(k)) if segs1 else 0.0
+    route2 = plan2.routes[k]
+    done = _completion_s(phase1, t, k, route2, ev2)
+    lonlat = frame.lonlat(s.xy)[0]
+    new = [g2.line_ids[i] for i, _ in route2 if p2.kind[i] in ("line", "added")]
+    entry = {
+        "name": s.name,
+        "removed": s.removed,
+        "state_at_t": _state_at_t(s, g1, g2, lonlat),
+        "phase1": {
+            "lines_done": sum(
+                1 for x in tl1.segments[k] if x.kind == "work" and x.end_s <= t and x.line in set(p2.done)
+            ),
+            "transfer_distance_m": _r(v1["transfer_distance_m"]),
+            "work_distance_m": _r(v1["work_distance_m"]),
+            "time_s": _r(under_way),
+            "fuel_l": _r(v1["fuel_l"], 5),
+        },
+        "phase2": {
+            "route": [{"line": g2.line_ids[i], "entrance": e} for i, e in route2],
+            "new_lines": len(new),
+            "transfer_distance_m": _r(ev2.transfer_m[k]),
+            "work_distance_m": _r(ev2.work_m[k]),
+            "time_s": _r(ev2.time_s[k]),
+            "fuel_l": _r(ev2.fuel_l[k], 5),
+        },
+        "total": {
+            "transfer_distance_m": _r(v1["transfer_distance_m"] + ev2.transfer_m[k]),
+            "work_distance_m": _r(v1["work_distance_m"] + ev2.work_m[k]),
+            "fuel_l": _r(v1["fuel_l"] + ev2.fuel_l[k], 5),
+            "completion_s": _r(done),
+        },
+    }
+    return entry, v1, done
+
+
+def _lines_section(g1, g2, p2: Phase2) -> dict:
+    """The plan's lines at T: done, in progress (and by whom), not started, added."""
+    return {
+        "plan": g1.n_lines,
+        "done_by_t": len(p2.done),
+        "in_progress_at_t": len(p2.in_progress),
+        "not_started": len(p2.remaining),
+        "added": len(p2.added_lines),
+        "done_ids": [g1.line_ids[i] for i in p2.done],
+        "in_progress": [
+            {
+                "line": g1.line_ids[s.line],
+                "vehicle": s.name,
+                "entrance": s.entrance,
+                "done_m": _r(s.along_m),
+                "rest_m": _r(g2.length_m[s.forced]),
+                "rest_line": g2.line_ids[s.forced],
+            }
+            for s in p2.states
+            if s.status == "working"
+        ],
+    }
+
+
+def _phase2_section(res2: SolveResult, ev2: Evaluation) -> dict:
+    """Phase 2's solver, its run and its figures from T."""
+    rec = res2.record()
+    return {
+        "solver": rec["solver"],
+        "planned_by": rec["planned_by"],
+        "objective": rec["objective"],
+        "seed": rec["seed"],
+        "checkpoint": rec["checkpoint"],
+        "runtime_s": _r(res2.runtime_s, 4),
+        "fallback": rec["fallback"],
+        "transfer_distance_m": _r(ev2.distance_m),
+        "work_distance_m": _r(ev2.work_distance_m),
+        "makespan_s": _r(ev2.makespan_s),
+        "fuel_l": _r(ev2.total_fuel_l, 5),
+    }
+
+
 def replan_report(
     phase1: Phase1,
     p2: Phase2,
-    plan2: Plan,
+    res2: SolveResult,
     ev2: Evaluation,
     planned_totals: dict | None = None,
     inputs: dict | None = None,
@@ -38,66 +146,11 @@ def replan_report(
     vehicles, tot1 = [], {"transfer_distance_m": 0.0, "work_distance_m": 0.0, "fuel_l": 0.0}
     completion = []
     for s in p2.states:
-        k = s.vehicle
-        segs1 = phase1.timeline.segments[k]
-        v1 = tl1.vehicle_totals(k)
-        under_way = min(t, phase1.timeline.finish_s(k)) if segs1 else 0.0
+        entry, v1, done = _vehicle_entry(s, phase1, tl1, p2, res2.plan, ev2, frame)
         for key in tot1:
             tot1[key] += v1[key]
-        route2 = plan2.routes[k]
-        if route2:
-            done = t + float(ev2.time_s[k])
-        elif segs1 and phase1.timeline.finish_s(k) <= t:
-            done = phase1.timeline.finish_s(k)
-        else:
-            done = 0.0
         completion.append(done)
-        lonlat = frame.lonlat(s.xy)[0]
-        new = [g2.line_ids[i] for i, _ in route2 if p2.kind[i] in ("line", "added")]
-        vehicles.append(
-            {
-                "name": s.name,
-                "removed": s.removed,
-                "state_at_t": {
-                    "status": s.status,
-                    "line": g1.line_ids[s.line] if s.line is not None else None,
-                    "along_m": _r(s.along_m),
-                    "segment_length_m": _r(s.segment_length_m),
-                    "lonlat": [round(float(x), 7) for x in lonlat],
-                    "forced_first": g2.line_ids[s.forced] if s.forced is not None else None,
-                    **({"connector_m": _r(s.connector_m)} if s.status == "transfer" else {}),
-                },
-                "phase1": {
-                    "lines_done": sum(
-                        1 for x in tl1.segments[k] if x.kind == "work" and x.end_s <= t and x.line in set(p2.done)
-                    ),
-                    "transfer_distance_m": _r(v1["transfer_distance_m"]),
-                    "work_distance_m": _r(v1["work_distance_m"]),
-                    "time_s": _r(under_way),
-                    "fuel_l": _r(v1["fuel_l"], 5),
-                },
-                "phase2": {
-                    "route": [{"line": g2.line_ids[i], "entrance": e} for i, e in route2],
-                    "new_lines": len(new),
-                    "transfer_distance_m": _r(ev2.transfer_m[k]),
-                    "work_distance_m": _r(ev2.work_m[k]),
-                    "time_s": _r(ev2.time_s[k]),
-                    "fuel_l": _r(ev2.fuel_l[k], 5),
-                },
-                "total": {
-                    "transfer_distance_m": _r(v1["transfer_distance_m"] + ev2.transfer_m[k]),
-                    "work_distance_m": _r(v1["work_distance_m"] + ev2.work_m[k]),
-                    "fuel_l": _r(v1["fuel_l"] + ev2.fuel_l[k], 5),
-                    "completion_s": _r(done),
-                },
-            }
-        )
-    p2_totals = {
-        "transfer_distance_m": _r(ev2.distance_m),
-        "work_distance_m": _r(ev2.work_distance_m),
-        "makespan_s": _r(ev2.makespan_s),
-        "fuel_l": _r(ev2.total_fuel_l, 5),
-    }
+        vehicles.append(entry)
     doc = {
         "schema": "farmroute.replan/1",
         "t_s": _r(t),
@@ -109,37 +162,9 @@ def replan_report(
             "added_plots": list(p2.added_plots),
             "added_lines": len(p2.added_lines),
         },
-        "lines": {
-            "plan": g1.n_lines,
-            "done_by_t": len(p2.done),
-            "in_progress_at_t": len(p2.in_progress),
-            "not_started": len(p2.remaining),
-            "added": len(p2.added_lines),
-            "done_ids": [g1.line_ids[i] for i in p2.done],
-            "in_progress": [
-                {
-                    "line": g1.line_ids[s.line],
-                    "vehicle": s.name,
-                    "entrance": s.entrance,
-                    "done_m": _r(s.along_m),
-                    "rest_m": _r(g2.length_m[s.forced]),
-                    "rest_line": g2.line_ids[s.forced],
-                }
-                for s in p2.states
-                if s.status == "working"
-            ],
-        },
+        "lines": _lines_section(g1, g2, p2),
         "phase1": {"time_s": _r(t), **{k: _r(v, 5 if k == "fuel_l" else 3) for k, v in tot1.items()}},
-        "phase2": {
-            "solver": plan2.solver,
-            "planned_by": plan2.planned_by,
-            "objective": plan2.objective,
-            "seed": plan2.seed,
-            "checkpoint": plan2.stats.get("checkpoint"),
-            "runtime_s": _r(plan2.runtime_s, 4),
-            "fallback": plan2.fallback,
-            **p2_totals,
-        },
+        "phase2": _phase2_section(res2, ev2),
         "total": {
             "transfer_distance_m": _r(tot1["transfer_distance_m"] + ev2.distance_m),
             "work_distance_m": _r(tot1["work_distance_m"] + ev2.work_distance_m),

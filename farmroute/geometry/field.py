@@ -14,8 +14,8 @@ from farmroute.errors import InputError
 from farmroute.geometry.lines import SweepLines, best_direction, polygon_pieces, sweep
 from farmroute.geometry.network import Network, build_network
 from farmroute.geometry.paths import NetworkPaths
-from farmroute.geometry.projection import FarmFrame
 from farmroute.io.fields import FieldInput, PlotInput
+from farmroute.io.projection import FarmFrame
 
 log = logging.getLogger("farmroute")
 
@@ -220,7 +220,7 @@ def _active_plots(plots: list[PlotGeometry], path: str) -> list[PlotGeometry]:
             f"no plot has any working line left after the headland "
             f"({len(plots)} plot(s), e.g. {plots[0].id}: {plots[0].skipped})",
             path=path,
-            fix="use a narrower --headland or --width, or check the plot outlines",
+            fix="use a narrower {opt:headland_m} or {opt:width_m}, or check the plot outlines",
         )
     for p in plots:
         if p.skipped:

@@ -259,21 +259,21 @@ def _given_crs(records: list, crs: CRS | None, source_crs: str, path: Path) -> C
         given = CRS.from_user_input(source_crs)
     except Exception:
         raise InputError(
-            f"--crs {source_crs!r} is not a CRS", path=path, fix="name an EPSG code such as EPSG:25832"
+            f"{{opt:crs}} {source_crs!r} is not a CRS", path=path, fix="name an EPSG code such as EPSG:25832"
         ) from None
     if crs is not None and not crs.equals(given):
         raise InputError(
-            f"the file declares its CRS ({crs.to_string()}); --crs {source_crs} disagrees",
+            f"the file declares its CRS ({crs.to_string()}); {{opt:crs}} {source_crs} disagrees",
             path=path,
-            fix="leave --crs out",
+            fix="leave {opt:crs} out",
         )
     geoms = [g for g, _ in records if g is not None and not g.is_empty]
     if given.is_projected and geoms and not any(_looks_projected(g) for g in geoms):
         raise InputError(
             f"the coordinates look like WGS84 lon/lat, not {source_crs} metres",
             path=path,
-            item="--crs",
-            fix="leave --crs out; it is for files with projected coordinates",
+            param="crs",
+            fix="leave {opt:crs} out; it is for files with projected coordinates",
         )
     return given
 
@@ -288,7 +288,7 @@ def _in_wgs84(geom, to_wgs84: Transformer | None, path: Path, i: int):
             "coordinates look projected (|x| > 180 or |y| > 90) but the file declares no CRS",
             path=path,
             item=f"feature {i}",
-            fix="export the file as WGS84 lon/lat, or name the source CRS with --crs EPSG:xxxx",
+            fix="export the file as WGS84 lon/lat, or name the source CRS with {opt:crs} EPSG:xxxx",
         )
     return geom
 

@@ -20,7 +20,7 @@ import numpy as np
 import shapely
 
 from farmroute.errors import InputError
-from farmroute.geometry.projection import FarmFrame
+from farmroute.io.projection import FarmFrame
 
 log = logging.getLogger("farmroute")
 

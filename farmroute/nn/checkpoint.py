@@ -3,18 +3,25 @@
 Layout (a dict): ``format`` (FORMAT), ``config`` (ModelConfig as a dict), ``model`` (state dict),
 ``card`` (the model card: objective, sizes, training data, steps, wall time, validation figures —
 plain types), and for training only ``training`` (optimiser, RNG, counters, curriculum).
+docs/JPDS-NN.md, Training (checkpoint format, checkpoints and logs). Also the model card and a
+fine-tuned model's lineage, and the training state a resumed run continues from.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import platform
 import tempfile
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import torch
+from torch import nn
 
 from farmroute.errors import summarise_error
-from farmroute.nn.config import ModelConfig
+from farmroute.nn.config import ALL, ModelConfig
 from farmroute.nn.model import JPDSNet
 
 FORMAT = "farmroute.jpds/1"
@@ -77,3 +84,101 @@ def load_model(path: str | Path) -> tuple[JPDSNet, dict]:
         raise CheckpointError(f"{path}: checkpoint does not fit this network ({summarise_error(exc)})") from None
     model.eval()
     return model, doc["card"]
+
+
+# ---- training checkpoints ----
+
+
+def training_state(
+    opt: torch.optim.Optimizer,
+    pre_opt: torch.optim.Optimizer,
+    proj: nn.Module,
+    gen: torch.Generator,
+    rng: np.random.Generator,
+    counters: dict,
+    budget_steps: int | None,
+    budget_s: float | None,
+) -> dict:
+    """The ``training`` entry of a checkpoint: optimisers, pre-training head, RNG states (torch's
+    global one, the sampling generator, numpy's), counters and budget."""
+    return {
+        "optimizer": opt.state_dict(),
+        "pre_optimizer": pre_opt.state_dict(),
+        "proj": proj.state_dict(),
+        "torch_rng": torch.get_rng_state(),
+        "generator": gen.get_state(),
+        "numpy_rng": json.dumps(rng.bit_generator.state),
+        "state": counters,
+        "budget_steps": budget_steps,
+        "budget_s": budget_s,
+    }
+
+
+def resume_training(
+    path: str | Path,
+    model: JPDSNet,
+    opt: torch.optim.Optimizer,
+    pre_opt: torch.optim.Optimizer,
+    proj: nn.Module,
+    gen: torch.Generator,
+    rng: np.random.Generator,
+) -> tuple[dict, dict]:
+    """Load a training checkpoint into the network, optimisers, head and RNGs (in place); its
+    counters (the trainer's ``State`` as a dict) and card."""
+    doc = read_checkpoint(path)
+    if "training" not in doc:
+        raise ValueError(f"{path}: a shipped model without training state; resume from a training checkpoint")
+    model.load_state_dict(doc["model"], strict=True)
+    t = doc["training"]
+    opt.load_state_dict(t["optimizer"])
+    pre_opt.load_state_dict(t["pre_optimizer"])
+    proj.load_state_dict(t["proj"])
+    torch.set_rng_state(t["torch_rng"])
+    gen.set_state(t["generator"])
+    rng.bit_generator.state = json.loads(t["numpy_rng"])
+    return t["state"], doc.get("card", {})
+
+
+def model_card(
+    training_config: dict, model_cfg: ModelConfig, training_data: dict, state: Any, init_from: dict | None
+) -> dict:
+    """The model card (plain types): objective, sizes, training data, steps, wall time, machine,
+    validation figures, the model it was fine-tuned from. ``training_config``: the
+    ``TrainConfig`` as a dict; ``state``: the trainer's counters (``State``)."""
+    import farmroute
+
+    objective = training_config["objective"]
+    return {
+        "name": "jpds" if objective == ALL else f"jpds-{objective}",
+        "objective": objective,
+        "model_config": model_cfg.to_dict(),
+        "training_config": training_config,
+        "training_data": training_data,
+        "pretrain_steps": state.pretrain_step,
+        "ppo_steps": state.step,
+        "instances_seen": state.instances,
+        "rollouts_seen": state.instances * training_config["group"],
+        "wall_s": round(state.wall_s, 1),
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "torch": str(torch.__version__),
+            "threads": training_config["threads"],
+        },
+        "farmroute": farmroute.__version__,
+        "validation": state.last_val,
+        "init_from": init_from,
+    }
+
+
+def lineage(path: str | Path, card: dict) -> dict:
+    """What a fine-tuned model's card says of the model it started from (``init_from``)."""
+    return {
+        "path": Path(path).name,
+        "name": card.get("name"),
+        "objective": card.get("objective"),
+        "ppo_steps": card.get("ppo_steps"),
+        "instances_seen": card.get("instances_seen"),
+        "wall_s": card.get("wall_s"),
+        "init_from": card.get("init_from"),
+    }

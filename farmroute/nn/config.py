@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-OBJECTIVE_INDEX = {"distance": 0, "time": 1, "fuel": 2}
+from farmroute.plan.objective import Objective
+
+OBJECTIVE_INDEX = {o.value: o.position for o in Objective}  # the objective one-hot's columns
 N_CONTEXT = 6  # decoder context features, see env.EDVRPEnv.context
+ALL = "all"  # training objective: one network conditioned on the objective, batches cycling through the three
 
 
 @dataclass(frozen=True)

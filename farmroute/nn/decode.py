@@ -54,7 +54,7 @@ def rollout(
     rec = _Recorder()
     b = inst.batch_size
     h = cache.h0
-    x = model.seq_start.expand(b, -1)
+    x = model.first_input().expand(b, -1)
     logps = []
     t = 0
     while not env.all_done:
@@ -161,7 +161,7 @@ class MultiStart:
         b, k = inst.batch_size, self.starts
         # the first two decisions of the greedy policy: the vehicle, then the top-k first options
         env = EDVRPEnv(inst)
-        h = model.gru_step(model.seq_start.expand(b, -1), cache.h0)
+        h = model.gru_step(model.first_input().expand(b, -1), cache.h0)
         mask, legs, ctx = env.observe()
         lp = model.actor_logp(cache, h[:, None], env.cur_veh[:, None], ctx[:, None], legs[:, None], mask[:, None])[
             :, 0

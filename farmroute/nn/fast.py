@@ -162,7 +162,7 @@ def greedy_plan(model: JPDSNet, inst: InstanceBatch, cache: Cache, trace: list |
     m = tables.m
     # per-instance keys from the cache
     fixed, veh_table = cache.fixed[0], cache.veh_table[0]
-    keys = (cache.glimpse_kt[0], cache.glimpse_v[0], cache.pointer_kt[0], cache.entrance_kt[0])
+    keys = cache.query_keys(0)
     seq_node, seq_veh, seq_ent = cache.seq_node[0], cache.seq_veh[0], cache.seq_ent
     h = cache.h0[0]
     x = model.first_input()

@@ -21,13 +21,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from farmroute.nn.checkpoint import save_checkpoint
+from farmroute.nn.checkpoint import lineage, save_checkpoint
 from farmroute.nn.data import TrainData
 from farmroute.nn.decode import TeacherForced
 from farmroute.nn.env import plan_actions, replay
 from farmroute.nn.fast import greedy_plan
 from farmroute.nn.instance import from_graphs, relabel_entrances, rotate_headings
-from farmroute.nn.train import lineage
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan
 from farmroute.problem.task_graph import TaskGraph

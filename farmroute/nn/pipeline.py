@@ -19,6 +19,7 @@ from farmroute.nn.decode import Augmented, Greedy, MultiStart, SplitSearch, best
 from farmroute.nn.fast import greedy_plan
 from farmroute.nn.instance import from_graphs
 from farmroute.plan.evaluate import evaluate
+from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan, PlanError, validate
 from farmroute.problem.task_graph import TaskGraph
 
@@ -33,7 +34,7 @@ def stages(objective: str, starts: int) -> list[tuple[str, object, float]]:
     if starts <= 1:
         return []
     out = [(f"multistart x{starts}", MultiStart(starts, need_logp=False), STAGE_COST)]
-    if objective == "time":  # for the makespan also the searched split (the network orders)
+    if Objective.of(objective) is Objective.TIME:  # for the makespan also the searched split (the network orders)
         out.append(("split x7", SplitSearch(need_logp=False), STAGE_COST))
     # exact symmetries (heading rotations/reflections, entrance relabelling): on the
     # validation farms worth 2.5% of distance beyond multi-start's 0.6%

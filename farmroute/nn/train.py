@@ -11,6 +11,11 @@ episode totals.
 Every ``checkpoint_every_s`` an atomic checkpoint (model, optimiser, RNG states, counters) and a
 validation line (greedy decoding on a fixed validation set, all three metrics) go to the output
 folder; ``resume`` continues exactly where the checkpoint left off.
+
+The algorithms live apart: the PPO update in :mod:`farmroute.nn.ppo`, pre-training in
+:mod:`farmroute.nn.pretrain`, checkpoints, the model card and lineage in
+:mod:`farmroute.nn.checkpoint`, data sampling and fleet variation in :mod:`farmroute.nn.data`;
+the :class:`Trainer` holds the state, the schedules and the loop.
 """
 
 from __future__ import annotations
@@ -19,7 +24,6 @@ import csv
 import dataclasses
 import json
 import math
-import platform
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -27,15 +31,24 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 
-from farmroute.nn.checkpoint import read_checkpoint, save_checkpoint
-from farmroute.nn.config import OBJECTIVE_INDEX, ModelConfig
+from farmroute.nn import ppo
+from farmroute.nn.checkpoint import (  # noqa: F401 - lineage re-exported
+    lineage,
+    model_card,
+    read_checkpoint,
+    resume_training,
+    save_checkpoint,
+    training_state,
+)
+from farmroute.nn.config import ALL, OBJECTIVE_INDEX, ModelConfig
 from farmroute.nn.data import TrainData, sample_batch, vary_fleet  # noqa: F401 - TrainData, vary_fleet re-exported
-from farmroute.nn.decode import Greedy, SampleChoice, TeacherForced, best_plans, rollout
+from farmroute.nn.decode import Greedy, best_plans
 from farmroute.nn.instance import from_graphs
-from farmroute.nn.model import JPDSNet, mlp, node_valid
+from farmroute.nn.model import JPDSNet
+from farmroute.nn.pretrain import pretrain_head, pretrain_step
 from farmroute.plan.evaluate import evaluate
+from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
 from farmroute.problem.task_graph import TaskGraph
 
@@ -55,7 +68,6 @@ LOG_FIELDS = [
     "val_objective",
     "val_vs_greedy",
 ]
-ALL = "all"  # one network conditioned on the objective, batches cycling through the three
 # (graph, objective) → routes [[(line, entrance), …] per vehicle] of the validation's reference heuristic
 Baseline = Callable[[TaskGraph, str], Sequence[Sequence[tuple[int, int]]]]
 
@@ -172,7 +184,7 @@ class Trainer:
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         self.model = JPDSNet(model_cfg)
-        self.proj = mlp(model_cfg.d_model, model_cfg.d_model, model_cfg.d_model)  # pre-training head
+        self.proj = pretrain_head(model_cfg)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.pre_opt = torch.optim.Adam(
             list(self.model.parameters()) + list(self.proj.parameters()), lr=cfg.pretrain_lr
@@ -216,10 +228,11 @@ class Trainer:
         return self.objectives[self.state.step % len(self.objectives)]
 
     def distance_bonus(self, objective: str) -> float:
-        if objective == "time":
+        obj = Objective.of(objective)
+        if obj is Objective.TIME:
             before, after = self.cfg.distance_bonus_time
             return before if self.progress() < 7 / 40 else after
-        if objective == "fuel":
+        if obj is Objective.FUEL:
             return self.cfg.distance_bonus_fuel
         return 0.0
 
@@ -240,110 +253,28 @@ class Trainer:
             self.cfg.subset_vehicles,
         )
 
+    # ---- the algorithms ----
     def pretrain_step(self) -> float:
+        """One node-clustering pre-training step (:mod:`farmroute.nn.pretrain`); the loss."""
         inst = from_graphs(self.batch(self.cfg.instances_per_batch))
-        logits = self.model.pretrain_logits(inst, self.proj)
-        c = inst.cluster
-        valid = node_valid(inst) & (c >= 0)
-        pair = valid[:, :, None] & valid[:, None, :]
-        target = (c[:, :, None] == c[:, None, :]).to(logits.dtype)
-        loss = nn.functional.binary_cross_entropy_with_logits(logits[pair], target[pair])
-        self.pre_opt.zero_grad()
-        loss.backward()
-        nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
-        self.pre_opt.step()
+        loss = pretrain_step(self.model, self.proj, self.pre_opt, inst)
         self.state.pretrain_step += 1
-        return loss.item()
-
-    def _encoder_params(self):
-        m = self.model
-        return [p for mod in (m.node_in, m.node_type, m.edge_block, m.layers) for p in mod.parameters()]
+        return loss
 
     def ppo_step(self) -> dict:
-        cfg, model = self.cfg, self.model
+        """One PPO step (:mod:`farmroute.nn.ppo`) on a fresh batch; its statistics."""
         obj = self.objective()
-        oi = OBJECTIVE_INDEX[obj]
-        graphs = self.batch(cfg.instances_per_batch)
-        inst = from_graphs(graphs)
-        g = cfg.group
-        idx = torch.arange(inst.batch_size).repeat_interleave(g)
-        rows = inst.index(idx)
+        inst = from_graphs(self.batch(self.cfg.instances_per_batch))
         tau = self.temperature()
-        with torch.no_grad():
-            cache = model.encode(inst, obj)
-            pos = torch.arange(rows.batch_size) % g
-            no_empty = pos >= g - round(cfg.no_empty_share * g)
-            end_after = None
-            if obj == "time":
-                split = pos >= g - round(cfg.split_share * g)
-                thr = cfg.split_low + (cfg.split_high - cfg.split_low) * torch.rand(rows.batch_size, generator=self.gen)
-                end_after = torch.where(split, thr, torch.inf).to(torch.float32)
-            rec, logp_old = rollout(
-                model,
-                rows,
-                cache.index(idx),
-                obj,
-                SampleChoice(self.gen),
-                temperature=tau,
-                no_empty_routes=no_empty,
-                end_after=end_after,
-            )
-        alive = rec.alive
-        tot_obj, adv_group, rewards, returns = _group_costs(rec, g, oi, self.distance_bonus(obj), cfg.gamma)
-        tf = TeacherForced(tau)
-        if self.state.step < cfg.freeze_encoder_steps:
-            for p in self._encoder_params():
-                p.requires_grad_(False)
-        stats = {}
-        for epoch in range(cfg.ppo_epochs):
-            cache = model.encode(inst, obj)
-            logp, ent, val = tf.score(model, rows, cache.index(idx), rec)
-            if epoch == 0:
-                with torch.no_grad():
-                    gae = _gae(rewards, val.detach(), alive, cfg.gamma, cfg.gae_lambda)
-                    adv = cfg.group_weight * adv_group[:, None] * alive + (1 - cfg.group_weight) * gae
-                    a_alive = adv[alive]
-                    adv = (adv - a_alive.mean()) / (a_alive.std() + 1e-8) * alive
-            ratio = torch.exp((logp - logp_old) * alive)
-            # forced actions (exploration of the split) carry no policy gradient: the policy did
-            # not choose them; the rest of their episode does
-            chosen = alive & ~rec.forced if rec.forced is not None else alive
-            pg = -torch.minimum(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv)[chosen].mean()
-            vloss = ((val - returns) ** 2)[alive].mean()
-            ent_m = ent[alive].mean()
-            loss = pg + cfg.value_coef * vloss - cfg.entropy_coef * ent_m
-            self.opt.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_norm)
-            self.opt.step()
-            stats = {"loss": loss.item(), "entropy": ent_m.item(), "value_loss": vloss.item()}
-        for p in self._encoder_params():
-            p.requires_grad_(True)
-        # the KL of the policy after all inner epochs, over the steps with a real choice
-        with torch.no_grad():
-            logp_new, _, _ = tf.score(model, rows, model.encode(inst, obj).index(idx), rec)
-            real = alive & (rec.mask.flatten(-2).sum(-1) > 1)
-            stats["kl"] = float((logp_old - logp_new)[real].mean()) if bool(real.any()) else 0.0
-        lr = self._adapt_lr(stats["kl"])
+        frozen = self.state.step < self.cfg.freeze_encoder_steps
+        stats = ppo.ppo_step(self.model, self.opt, self.cfg, inst, obj, tau, self.distance_bonus(obj), self.gen, frozen)
+        self.state.lr = ppo.adapt_lr(self.opt, self.state.lr, stats["kl"], self.cfg)
         self.state.step += 1
         self.state.instances += inst.batch_size
-        stats["train_cost"] = float(tot_obj.mean())
         stats["objective"] = obj
         stats["temperature"] = tau
-        stats["lr"] = lr
+        stats["lr"] = self.state.lr
         return stats
-
-    def _adapt_lr(self, kl: float) -> float:
-        """The KL-adapted learning rate, set on the optimiser."""
-        cfg, lr = self.cfg, self.state.lr
-        if kl > 2 * cfg.kl_target:
-            lr = max(cfg.lr_min, lr / 1.5)
-        elif kl < cfg.kl_target / 2:
-            lr = min(cfg.lr_max, lr * 1.5)
-        self.state.lr = lr
-        for grp in self.opt.param_groups:
-            grp["lr"] = lr
-        return lr
 
     # ---- validation, checkpoints ----
     def validate(self) -> dict:
@@ -384,66 +315,34 @@ class Trainer:
         return res
 
     def card(self) -> dict:
-        import farmroute
-
-        return {
-            "name": "jpds" if self.cfg.objective == ALL else f"jpds-{self.cfg.objective}",
-            "objective": self.cfg.objective,
-            "model_config": self.model_cfg.to_dict(),
-            "training_config": self.cfg.to_dict(),
-            "training_data": {
-                "train": self.train_paths,
-                "validation": self.val_paths,
-                "train_scenarios": len(self.data),
-                "validation_scenarios": len(self.val_graphs),
-                "lines": [int(self.data.n_lines.min()), int(self.data.n_lines.max())],
-            },
-            "pretrain_steps": self.state.pretrain_step,
-            "ppo_steps": self.state.step,
-            "instances_seen": self.state.instances,
-            "rollouts_seen": self.state.instances * self.cfg.group,
-            "wall_s": round(self.state.wall_s, 1),
-            "machine": {
-                "platform": platform.platform(),
-                "processor": platform.processor() or platform.machine(),
-                "torch": str(torch.__version__),
-                "threads": self.cfg.threads,
-            },
-            "farmroute": farmroute.__version__,
-            "validation": self.state.last_val,
-            "init_from": self.init_from,
+        data = {
+            "train": self.train_paths,
+            "validation": self.val_paths,
+            "train_scenarios": len(self.data),
+            "validation_scenarios": len(self.val_graphs),
+            "lines": [int(self.data.n_lines.min()), int(self.data.n_lines.max())],
         }
+        return model_card(self.cfg.to_dict(), self.model_cfg, data, self.state, self.init_from)
 
     def save(self) -> None:
-        training = {
-            "optimizer": self.opt.state_dict(),
-            "pre_optimizer": self.pre_opt.state_dict(),
-            "proj": self.proj.state_dict(),
-            "torch_rng": torch.get_rng_state(),
-            "generator": self.gen.get_state(),
-            "numpy_rng": json.dumps(self.rng.bit_generator.state),
-            "state": dataclasses.asdict(self.state),
-            "budget_steps": self.budget_steps,
-            "budget_s": self.budget_s,
-        }
+        training = training_state(
+            self.opt,
+            self.pre_opt,
+            self.proj,
+            self.gen,
+            self.rng,
+            dataclasses.asdict(self.state),
+            self.budget_steps,
+            self.budget_s,
+        )
         card = self.card()
         save_checkpoint(self.out / "checkpoint.pt", self.model, card, training)
         save_checkpoint(self.out / "model.pt", self.model, card)
 
     def load(self, path: Path) -> None:
-        doc = read_checkpoint(path)
-        if "training" not in doc:
-            raise ValueError(f"{path}: a shipped model without training state; resume from a training checkpoint")
-        self.model.load_state_dict(doc["model"], strict=True)
-        t = doc["training"]
-        self.opt.load_state_dict(t["optimizer"])
-        self.pre_opt.load_state_dict(t["pre_optimizer"])
-        self.proj.load_state_dict(t["proj"])
-        torch.set_rng_state(t["torch_rng"])
-        self.gen.set_state(t["generator"])
-        self.rng.bit_generator.state = json.loads(t["numpy_rng"])
-        self.state = State(**t["state"])
-        self.init_from = doc.get("card", {}).get("init_from")
+        state, card = resume_training(path, self.model, self.opt, self.pre_opt, self.proj, self.gen, self.rng)
+        self.state = State(**state)
+        self.init_from = card.get("init_from")
 
     def log(self, row: dict) -> None:
         path = self.out / "train_log.csv"
@@ -505,47 +404,6 @@ class Trainer:
         return self.state
 
 
-def _group_costs(rec, g: int, oi: int, w: float, gamma: float):
-    """(total objective (R,), group advantage (R,), rewards (R, T), returns (R, T)) of rollouts in
-    groups of ``g``: costs relative to the group's mean (scale-free across instance sizes), the
-    objective's plus ``w`` × the distance's."""
-    alive = rec.alive
-    step_obj = rec.costs[..., oi]
-    step_dist = rec.costs[..., 0]
-    tot_obj, tot_dist = step_obj.sum(1), step_dist.sum(1)
-    gm_obj = tot_obj.view(-1, g).mean(1).repeat_interleave(g).clamp(min=1e-9)
-    gm_dist = tot_dist.view(-1, g).mean(1).repeat_interleave(g).clamp(min=1e-9)
-    step_cost = step_obj / gm_obj[:, None] + w * step_dist / gm_dist[:, None]  # (R, T)
-    rel = step_cost.sum(1)
-    adv_group = (rel.view(-1, g).mean(1).repeat_interleave(g) - rel).float()
-    rewards = (-step_cost).float() * alive
-    returns = (
-        torch.flip(torch.cumsum(torch.flip(rewards, [1]), 1), [1]) if gamma == 1.0 else _discounted(rewards, gamma)
-    )
-    return tot_obj, adv_group, rewards, returns
-
-
-def _discounted(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
-    out = torch.zeros_like(rewards)
-    run = torch.zeros(rewards.shape[0])
-    for t in range(rewards.shape[1] - 1, -1, -1):
-        run = rewards[:, t] + gamma * run
-        out[:, t] = run
-    return out
-
-
-def _gae(rewards: torch.Tensor, values: torch.Tensor, alive: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
-    """Generalised advantage estimates (R, T); the value after the last alive step is 0."""
-    nxt = torch.cat([values[:, 1:] * alive[:, 1:], torch.zeros_like(values[:, :1])], 1)
-    delta = (rewards + gamma * nxt - values) * alive
-    out = torch.zeros_like(delta)
-    run = torch.zeros(delta.shape[0])
-    for t in range(delta.shape[1] - 1, -1, -1):
-        run = delta[:, t] + gamma * lam * run * alive[:, t]
-        out[:, t] = run
-    return out
-
-
 def trainer_from(
     objective: str,
     data: list[Path],
@@ -582,7 +440,7 @@ def trainer_from(
             t = doc.get("training", {})
             steps, budget_s = t.get("budget_steps"), t.get("budget_s")
     if resume is not None and init is not None:
-        raise ValueError("give --resume or --init, not both")
+        raise ValueError("give a run to resume or a model to start from (init), not both")
     base = None
     if init is not None:
         base = read_checkpoint(init)
@@ -595,19 +453,6 @@ def trainer_from(
         tr.model.load_state_dict(base["model"], strict=True)
         tr.init_from = lineage(init, base.get("card", {}))
     return tr
-
-
-def lineage(path: Path, card: dict) -> dict:
-    """What a fine-tuned model's card says of the model it started from (``init_from``)."""
-    return {
-        "path": Path(path).name,
-        "name": card.get("name"),
-        "objective": card.get("objective"),
-        "ppo_steps": card.get("ppo_steps"),
-        "instances_seen": card.get("instances_seen"),
-        "wall_s": card.get("wall_s"),
-        "init_from": card.get("init_from"),
-    }
 
 
 def eta_s(tr: Trainer, rate_steps_per_s: float) -> float:

@@ -12,37 +12,25 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from farmroute.errors import InputError
+from farmroute.outputs.plan_folder import FILES as PLAN_FOLDER_FILES
 
 # Every file name any farmroute command writes into an output folder (``scenarios`` is the one
 # folder, checked inside by ``foreign_entries``). ``--force`` replaces a folder only if it holds
 # nothing else, so that it never deletes a user's own files.
-OUTPUT_NAMES = frozenset(
-    {
-        "lines.geojson",
-        "task_graph.json",
-        "lines.png",
-        "summary.json",
-        "routes.geojson",
-        "plan.csv",
-        "map.png",
-        "convergence.png",
-        "replan.json",
-        "plots.geojson",
-        "map.html",
-        "taskdata.zip",
-        "routes.kml",
-        "compare.csv",
-        "compare.json",
-        "compare.png",
-        "scenarios",
-        "manifest.json",
-        "dataset.npz",
-        "benchmark.md",
-        "benchmark.csv",
-        "benchmark.json",
-        "benchmark.png",
-    }
-)
+OUTPUT_NAMES = frozenset(PLAN_FOLDER_FILES) | {
+    "lines.geojson",  # lines
+    "lines.png",
+    "compare.csv",  # compare
+    "compare.json",
+    "compare.png",
+    "scenarios",  # generate
+    "manifest.json",
+    "dataset.npz",
+    "benchmark.md",  # benchmark
+    "benchmark.csv",
+    "benchmark.json",
+    "benchmark.png",
+}
 
 
 # What ``farmroute generate`` writes under scenarios/: numbered folders (0000, 0001, …; at least
@@ -100,28 +88,30 @@ def check_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Path:
     if not out.exists():
         return out
     if not out.is_dir():
-        raise InputError("output path exists and is not a folder", path=out, fix="choose another --out")
+        raise InputError("output path exists and is not a folder", path=out, fix="choose another {opt:out}")
     if not force:
         raise InputError(
-            "output folder already exists", path=out, fix="choose another --out or add --force to replace it"
+            "output folder already exists", path=out, fix="choose another {opt:out} or add {opt:force} to replace it"
         )
     resolved = out.resolve()
     if resolved == Path.cwd().resolve() or resolved in Path.cwd().resolve().parents:
         raise InputError(
-            "refusing to replace the current folder (or one above it)", path=out, fix="give --out a new folder"
+            "refusing to replace the current folder (or one above it)", path=out, fix="give {opt:out} a new folder"
         )
     for f in inputs:
         if f is not None and resolved in Path(f).resolve().parents:
             raise InputError(
-                f"the output folder holds the input file {Path(f).name}", path=out, fix="give --out a folder of its own"
+                f"the output folder holds the input file {Path(f).name}",
+                path=out,
+                fix="give {opt:out} a folder of its own",
             )
     foreign = foreign_entries(out)
     if foreign:
         raise InputError(
-            f"--force would delete files farmroute did not write ({', '.join(foreign[:3])}"
+            f"{{opt:force}} would delete files farmroute did not write ({', '.join(foreign[:3])}"
             f"{', …' if len(foreign) > 3 else ''})",
             path=out,
-            fix="give --out a folder of its own",
+            fix="give {opt:out} a folder of its own",
         )
     return out
 
@@ -158,7 +148,7 @@ def atomic_output_dir(out: str | Path, force: bool, inputs: tuple = ()) -> Itera
         if not isinstance(exc, OSError):
             raise
         raise InputError(
-            f"cannot write the output folder ({exc.strerror})", path=out, fix="choose another --out"
+            f"cannot write the output folder ({exc.strerror})", path=out, fix="choose another {opt:out}"
         ) from None
     finally:
         if old is not None:

@@ -8,21 +8,21 @@ from pathlib import Path
 import numpy as np
 
 from farmroute.errors import InputError
-from farmroute.plan.plan import solver_label
+from farmroute.plan.result import solver_label
 from farmroute.problem.task_graph import TaskGraph
 
 # format name -> the file it writes
 EXPORT_FILES = {"isoxml": "taskdata.zip", "kml": "routes.kml", "html": "map.html"}
 
 
-def parse_formats(text: str, allowed: tuple[str, ...], option: str = "--format") -> list[str]:
+def parse_formats(text: str, allowed: tuple[str, ...], param: str = "format") -> list[str]:
     """``geojson,isoxml,kml`` → the names, checked, duplicates dropped, order kept."""
     names = list(dict.fromkeys(n.strip().lower() for n in text.split(",") if n.strip()))
     bad = [n for n in names if n not in allowed]
     if bad or not names:
         raise InputError(
             f"unknown format(s) {', '.join(bad) or '(none)'}",
-            item=option,
+            param=param,
             fix=f"give a comma-separated list of {', '.join(allowed)}",
         )
     return names

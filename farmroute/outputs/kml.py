@@ -51,27 +51,37 @@ def _polygon(parent, rings: list) -> None:
         _sub(_sub(b, "LinearRing"), "coordinates", _coords(ring))
 
 
-def routes_kml(plots_fc: dict, routes_fc: dict, summary: dict, title: str) -> ET.Element:
-    root = ET.Element("kml", xmlns=KML_NS)
-    doc = _sub(root, "Document")
-    _sub(doc, "name", title)
-    _sub(
-        doc,
-        "description",
-        "Working lines and transfers per vehicle, planned by farmroute. "
-        "Times are from the start of the plan (h:mm:ss).",
-    )
+# a route placemark's ExtendedData
+_ROUTE_DATA = (
+    "vehicle",
+    "seq",
+    "kind",
+    "line",
+    "plot",
+    "entrance",
+    "to_line",
+    "start_s",
+    "end_s",
+    "length_m",
+    "fuel_l",
+)
+
+
+def _styles(doc, n_vehicles: int) -> None:
+    """The fields' style and each vehicle's working-line and transfer styles."""
     style = _sub(doc, "Style", id="field")
     _sub(_sub(style, "LineStyle"), "color", "ff3a6ba8")
     _sub(_sub(style, "PolyStyle"), "color", "4067b3c8")
-    names = [v["name"] for v in summary["vehicles"]]
-    for k in range(len(names)):
+    for k in range(n_vehicles):
         c = vehicle_hex(k)
         for kind, alpha, width in (("work", 255, "4"), ("transfer", 150, "1.5")):
             ls = _sub(_sub(doc, "Style", id=f"{kind}-{k}"), "LineStyle")
             _sub(ls, "color", _kml_colour(c, alpha))
             _sub(ls, "width", width)
 
+
+def _fields_folder(doc, plots_fc: dict) -> None:
+    """The "Fields" folder: a placemark per plot (its polygons) and the depot's point."""
     fields = _sub(doc, "Folder")
     _sub(fields, "name", "Fields")
     depot = None
@@ -97,67 +107,76 @@ def routes_kml(plots_fc: dict, routes_fc: dict, summary: dict, title: str) -> ET
         _extended(pm, {"role": "depot"})
         _sub(_sub(pm, "Point"), "coordinates", _coords([depot]))
 
+
+def _route_text(v: dict, p: dict, n_line: int) -> tuple[str, str]:
+    """(name, description) of a route placemark; ``n_line`` counts the vehicle's working lines."""
+    if p["kind"] == "work":
+        name = f"{n_line:02d} {p['line']}"
+        desc = (
+            f"{v['name']}, line {n_line}: {p['line']} (plot {p.get('plot')}), entered at entrance "
+            f"{p.get('entrance')}; {format_hms(p['start_s'])} → {format_hms(p['end_s'])}, "
+            f"{p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
+        )
+    else:
+        to = p.get("to_line")
+        name = f"→ {to}" if to else "→ end"
+        desc = (
+            f"{v['name']}, transfer to {to or 'the end point'}; {format_hms(p['start_s'])} → "
+            f"{format_hms(p['end_s'])}, {p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
+        )
+    return name, desc
+
+
+def _vehicle_folder(doc, k: int, v: dict, feats: list) -> None:
+    """Vehicle ``k``'s folder: its working lines and its transfers in sub-folders, in route order."""
+    folder = _sub(doc, "Folder")
+    feats = sorted(feats, key=lambda f: f["properties"]["seq"])
+    _sub(
+        folder,
+        "name",
+        f"{v['name']} — {v['lines']} lines, {format_duration(v['time_s'])} h, {v['fuel_l']:.1f} L"
+        if v["lines"]
+        else f"{v['name']} — unused",
+    )
+    sub = {}
+    for kind, label in (("work", "Working lines"), ("transfer", "Transfers")):
+        sub[kind] = _sub(folder, "Folder")
+        _sub(sub[kind], "name", label)
+    n_line = 0
+    for f in feats:
+        p = f["properties"]
+        pm = _sub(sub[p["kind"]], "Placemark")
+        if p["kind"] == "work":
+            n_line += 1
+        name, desc = _route_text(v, p, n_line)
+        _sub(pm, "name", name)
+        _sub(pm, "description", desc)
+        _sub(pm, "styleUrl", f"#{p['kind']}-{k}")
+        _extended(pm, {key: p.get(key) for key in _ROUTE_DATA})
+        ls = _sub(pm, "LineString")
+        _sub(ls, "tessellate", "1")
+        _sub(ls, "coordinates", _coords(f["geometry"]["coordinates"]))
+
+
+def routes_kml(plots_fc: dict, routes_fc: dict, summary: dict, title: str) -> ET.Element:
+    """The KML document: the styles, the "Fields" folder and one folder per vehicle."""
+    root = ET.Element("kml", xmlns=KML_NS)
+    doc = _sub(root, "Document")
+    _sub(doc, "name", title)
+    _sub(
+        doc,
+        "description",
+        "Working lines and transfers per vehicle, planned by farmroute. "
+        "Times are from the start of the plan (h:mm:ss).",
+    )
+    names = [v["name"] for v in summary["vehicles"]]
+    _styles(doc, len(names))
+    _fields_folder(doc, plots_fc)
     by_vehicle: dict[str, list] = {n: [] for n in names}
     for f in routes_fc["features"]:
         by_vehicle[f["properties"]["vehicle"]].append(f)
     for k, v in enumerate(summary["vehicles"]):
-        folder = _sub(doc, "Folder")
-        feats = sorted(by_vehicle[v["name"]], key=lambda f: f["properties"]["seq"])
-        _sub(
-            folder,
-            "name",
-            f"{v['name']} — {v['lines']} lines, {format_duration(v['time_s'])} h, {v['fuel_l']:.1f} L"
-            if v["lines"]
-            else f"{v['name']} — unused",
-        )
-        sub = {}
-        for kind, label in (("work", "Working lines"), ("transfer", "Transfers")):
-            sub[kind] = _sub(folder, "Folder")
-            _sub(sub[kind], "name", label)
-        n_line = 0
-        for f in feats:
-            p = f["properties"]
-            pm = _sub(sub[p["kind"]], "Placemark")
-            if p["kind"] == "work":
-                n_line += 1
-                name = f"{n_line:02d} {p['line']}"
-                desc = (
-                    f"{v['name']}, line {n_line}: {p['line']} (plot {p.get('plot')}), entered at entrance "
-                    f"{p.get('entrance')}; {format_hms(p['start_s'])} → {format_hms(p['end_s'])}, "
-                    f"{p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
-                )
-            else:
-                to = p.get("to_line")
-                name = f"→ {to}" if to else "→ end"
-                desc = (
-                    f"{v['name']}, transfer to {to or 'the end point'}; {format_hms(p['start_s'])} → "
-                    f"{format_hms(p['end_s'])}, {p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
-                )
-            _sub(pm, "name", name)
-            _sub(pm, "description", desc)
-            _sub(pm, "styleUrl", f"#{p['kind']}-{k}")
-            _extended(
-                pm,
-                {
-                    key: p.get(key)
-                    for key in (
-                        "vehicle",
-                        "seq",
-                        "kind",
-                        "line",
-                        "plot",
-                        "entrance",
-                        "to_line",
-                        "start_s",
-                        "end_s",
-                        "length_m",
-                        "fuel_l",
-                    )
-                },
-            )
-            ls = _sub(pm, "LineString")
-            _sub(ls, "tessellate", "1")
-            _sub(ls, "coordinates", _coords(f["geometry"]["coordinates"]))
+        _vehicle_folder(doc, k, v, by_vehicle[v["name"]])
     return root
 
 

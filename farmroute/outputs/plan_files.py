@@ -1,13 +1,11 @@
-"""The files of a plan folder: summary.json, task_graph.json, routes.geojson, plan.csv.
+"""The documents of a plan folder: summary.json's content, routes.geojson's features, plan.csv.
 
-``load_plan_dir`` reads them back (for ``simulate`` and ``replan``).
+:class:`farmroute.outputs.plan_folder.PlanFolder` writes them into a folder and reads them back.
 """
 
 from __future__ import annotations
 
 import csv
-import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,25 +14,22 @@ from pyproj import Transformer
 from farmroute.errors import InputError
 from farmroute.plan.evaluate import Evaluation
 from farmroute.plan.plan import Plan, PlanError, validate
-from farmroute.plan.timeline import Timeline, timeline_from_routes
-from farmroute.problem.task_graph import SCHEMA as TASK_GRAPH_SCHEMA
+from farmroute.plan.result import Fallback, SolveResult, SolveStats
+from farmroute.plan.timeline import Timeline
 from farmroute.problem.task_graph import TaskGraph
 
 PLAN_SCHEMA = "farmroute.plan/1"
 
 
-def summary_dict(graph: TaskGraph, plan: Plan, ev: Evaluation) -> dict:
+def summary_dict(graph: TaskGraph, result: SolveResult, ev: Evaluation) -> dict:
+    """summary.json: the run's record (the solver asked for, the one that planned and why they
+    differ, the network's file and SHA-256 when one planned), the totals and every route."""
     r = lambda x, d=3: round(float(x), d)  # noqa: E731
+    plan = result.plan
+    stats = result.stats.as_dict()
     return {
         "schema": PLAN_SCHEMA,
-        # the solver asked for, the one that planned, and why they differ (null: no fallback)
-        "objective": plan.objective,
-        "solver": plan.solver,
-        "planned_by": plan.planned_by,
-        "fallback": plan.fallback,
-        "checkpoint": plan.stats.get("checkpoint"),  # the network's file and SHA-256, when one planned
-        "runtime_s": r(plan.runtime_s, 4),
-        "seed": plan.seed,
+        **result.record(),
         "totals": {k: r(v, 4 if k == "fuel_l" else 3) for k, v in ev.totals().items()},
         "vehicles": [
             {
@@ -48,11 +43,12 @@ def summary_dict(graph: TaskGraph, plan: Plan, ev: Evaluation) -> dict:
             }
             for k, v in enumerate(graph.vehicles)
         ],
-        **({"stats": plan.stats} if plan.stats else {}),
+        **({"stats": stats} if stats else {}),
     }
 
 
-def plan_from_summary(graph: TaskGraph, doc: dict, path: str = "summary.json") -> Plan:
+def result_from_summary(graph: TaskGraph, doc: dict, path: str = "summary.json") -> SolveResult:
+    """The plan and its record back from summary.json (the solver's stats are not read back)."""
     if doc.get("schema") != PLAN_SCHEMA:
         raise InputError(
             f"not a {PLAN_SCHEMA} document (schema {doc.get('schema')!r})",
@@ -77,19 +73,22 @@ def plan_from_summary(graph: TaskGraph, doc: dict, path: str = "summary.json") -
                 path=path,
                 fix="the summary and task_graph.json must come from the same plan",
             ) from None
-    plan = Plan.from_lists(
-        routes,
-        solver=doc.get("solver", ""),
-        objective=doc.get("objective", ""),
-        seed=doc.get("seed"),
-        runtime_s=doc.get("runtime_s", 0.0),
-        fallback=doc.get("fallback"),
-    )
+    plan = Plan.from_lists(routes)
     try:
         validate(graph, plan)
     except PlanError as exc:
         raise InputError(str(exc), path=path, fix="the plan folder is damaged; plan again") from None
-    return plan
+    solver = doc.get("solver", "")
+    ckpt = doc.get("checkpoint")
+    return SolveResult(
+        plan,
+        solver=solver,
+        objective=doc.get("objective", ""),
+        seed=doc.get("seed"),
+        runtime_s=doc.get("runtime_s", 0.0),
+        stats=SolveStats(checkpoint=ckpt if isinstance(ckpt, dict) else None),
+        fallback=Fallback.from_record(doc.get("fallback"), solver),
+    )
 
 
 def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
@@ -156,59 +155,3 @@ def write_plan_csv(path: Path, graph: TaskGraph, timeline: Timeline) -> None:
                         f"{a.fuel_l + b.fuel_l:.5f}",
                     ]
                 )
-
-
-@dataclass
-class PlanDir:
-    path: Path
-    graph: TaskGraph
-    plan: Plan
-    summary: dict
-    timeline: Timeline
-
-
-def load_plan_dir(path: str | Path) -> PlanDir:
-    path = Path(path)
-    if not path.is_dir():
-        raise InputError("no such plan folder", path=path, fix="give a folder written by 'farmroute plan'")
-    docs = {}
-    for name in ("summary.json", "task_graph.json", "routes.geojson"):
-        f = path / name
-        if not f.exists():
-            raise InputError(f"{name} is missing", path=path, fix="give a folder written by 'farmroute plan'")
-        try:
-            docs[name] = json.loads(f.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise InputError(f"not JSON ({exc.msg})", path=f, fix="the plan folder is damaged; plan again") from None
-    tg = docs["task_graph.json"]
-    if tg.get("schema") != TASK_GRAPH_SCHEMA:
-        raise InputError(
-            f"schema {tg.get('schema')!r} is not {TASK_GRAPH_SCHEMA}",
-            path=path / "task_graph.json",
-            fix="plan again with this version of farmroute",
-        )
-    try:
-        graph = TaskGraph.from_json_dict(tg)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(
-            f"damaged task graph ({type(exc).__name__}: {exc})", path=path / "task_graph.json", fix="plan again"
-        ) from None
-    try:
-        plan = plan_from_summary(graph, docs["summary.json"], str(path / "summary.json"))
-        timeline = timeline_from_routes(graph, docs["routes.geojson"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"damaged plan files ({type(exc).__name__}: {exc})", path=path, fix="plan again") from None
-    _check_routes_match(plan, timeline, graph, path)
-    return PlanDir(path, graph, plan, docs["summary.json"], timeline)
-
-
-def _check_routes_match(plan: Plan, timeline: Timeline, graph: TaskGraph, path: Path) -> None:
-    """routes.geojson must work the summary's lines in the summary's order and directions."""
-    for k, segs in enumerate(timeline.segments):
-        worked = [(s.line, s.entrance) for s in segs if s.kind == "work"]
-        if worked != list(plan.routes[k]) or (segs and len(segs) != 2 * len(worked) + 1):
-            raise InputError(
-                f"routes.geojson does not match summary.json for vehicle {graph.vehicle_names[k]}",
-                path=path,
-                fix="the plan folder was edited or damaged; plan again",
-            )

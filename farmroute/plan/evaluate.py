@@ -7,7 +7,9 @@ For vehicle k with route (i_1, e_1) … (i_n, e_n) (docs/PROBLEM.md, objectives)
 - fuel ``c_k = cf_k · s_k / vf_k + cw_k · Σ l_i / vw_k`` (rate × time)
 
 Totals: distance = Σ s_k, time = max t_k (makespan), fuel = Σ c_k. An unused vehicle costs
-nothing. Whole populations are evaluated at once (numpy, no Python loop over plans).
+nothing. Whole populations are evaluated at once (numpy, no Python loop over plans). The
+formula's pieces (legs, time, fuel) are in :mod:`farmroute.plan.costs`, shared with the solvers'
+incremental costs.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from farmroute.plan.costs import between_legs, end_legs, vehicle_fuel_l, vehicle_time_s
 from farmroute.plan.plan import OBJECTIVES, Plan
 from farmroute.problem.task_graph import TaskGraph
 
@@ -71,22 +74,23 @@ def evaluate_population(
     e = np.take_along_axis(entrance, srt, axis=1)
     v = np.take_along_axis(vehicle, srt, axis=1)
     same = v[:, 1:] == v[:, :-1]
-    legs = graph.D[o[:, :-1], o[:, 1:], 1 - e[:, :-1], e[:, 1:]] * same
+    legs = between_legs(graph.D, o, e) * same
     first = np.ones((p, n), dtype=bool)
     first[:, 1:] = ~same
     last = np.ones((p, n), dtype=bool)
     last[:, :-1] = ~same
-    per_pos = graph.O[v, o, e] * first + graph.E[v, o, 1 - e] * last
+    per_pos = graph.O[v, o, e] * first + end_legs(graph.E, v, o, e) * last
     per_pos[:, :-1] += legs
     idx = (np.arange(p)[:, None] * m + v).ravel()
     transfer = np.bincount(idx, weights=per_pos.ravel(), minlength=p * m).reshape(p, m)
     work = np.bincount(idx, weights=graph.length_m[o].ravel(), minlength=p * m).reshape(p, m)
     vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
-    t_transfer = transfer / vf
-    t_work = work / vw
     return PopulationEvaluation(
-        transfer_m=transfer, work_m=work, time_s=t_transfer + t_work, fuel_l=cf * t_transfer + cw * t_work
+        transfer_m=transfer,
+        work_m=work,
+        time_s=vehicle_time_s(transfer, work, vf, vw),
+        fuel_l=vehicle_fuel_l(transfer, work, vf, vw, cf, cw),
     )
 
 

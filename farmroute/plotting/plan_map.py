@@ -14,6 +14,7 @@ import shapely  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from farmroute.plan.evaluate import Evaluation  # noqa: E402
+from farmroute.plan.objective import Objective
 from farmroute.plan.timeline import Timeline, format_duration  # noqa: E402
 from farmroute.plotting.colours import vehicle_rgb  # noqa: E402
 from farmroute.plotting.common import map_frame  # noqa: E402
@@ -154,7 +155,7 @@ def save_compare_map(path: Path, plots, runs: list, objective: str) -> None:
 
 
 def save_convergence(path: Path, curve: list[float], solver: str, objective: str) -> None:
-    unit = {"distance": "transfer distance (m)", "time": "makespan (s)", "fuel": "fuel (L)"}[objective]
+    unit = Objective.of(objective).description
     fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
     ax.plot(np.arange(len(curve)), curve, color="#1f77b4")
     ax.set_xlabel("generation" if solver in ("oga", "ga") else "iteration")

@@ -23,29 +23,30 @@ GREY = "#767676"
 ADDED = "#222222"
 
 
-def save_replan_map(path: Path, result, report: dict) -> None:
-    import matplotlib.pyplot as plt
-
-    p1, p2 = result.phase1, result.phase2
-    t = p2.t_s
-    before = p1.timeline.until(t)
-    after = result.timeline
-    plots = p2.model.active_plots
-    xy = np.vstack(
-        [s.xy for tl in (before, after) for segs in tl.segments for s in segs] + [before.start_xy, before.end_xy]
-    )
-    fig, ax = map_figure(xy, plots)
-    draw_background(ax, plots)
-    added = [p for p in plots if p.id in set(p2.added_plots)]
+def _draw_added(ax, plots, added_ids) -> list:
+    """Outline the added plots (dashed, dark); returns them."""
+    added = [p for p in plots if p.id in set(added_ids)]
     for p in added:
         for poly in shapely.get_parts(p.polygon):
             ext = np.asarray(poly.exterior.coords)
             ax.plot(ext[:, 0], ext[:, 1], color=ADDED, lw=2.2, ls=(0, (6, 3)), zorder=3)
-    m = len(p1.graph.vehicles)
-    draw_routes(ax, before, colours=[GREY] * m, alpha=0.9, arrows=False, label=False)
-    draw_routes(ax, after, label=False)
-    pts = np.unique(np.round(np.vstack([before.start_xy, before.end_xy]), 2), axis=0)
-    ax.scatter(pts[:, 0], pts[:, 1], marker="s", s=70, color="black", zorder=10)
+    return added
+
+
+def _vehicle_label(s, v: dict, graph) -> str:
+    """A vehicle's legend entry: its state at T and its figures after T and over both phases."""
+    tot, ph2 = v["total"], v["phase2"]
+    where = s.status if s.line is None else f"{s.status} {graph.line_ids[s.line]}"
+    return (
+        f"{s.name}{' (withdrawn)' if s.removed else ''}: at T {where}; after T {ph2['new_lines']} new "
+        f"lines, transfer {ph2['transfer_distance_m'] / 1000:.1f} km; total transfer "
+        f"{tot['transfer_distance_m'] / 1000:.1f} km, {tot['fuel_l']:.1f} L, back at "
+        f"{format_duration(tot['completion_s'])} h"
+    )
+
+
+def _draw_positions(ax, p1, p2, report: dict) -> list:
+    """Each vehicle's position at T (a named star in its colour); returns their legend handles."""
     handles = []
     for s, v in zip(p2.states, report["vehicles"]):
         c = vehicle_colour(s.vehicle)
@@ -61,16 +62,13 @@ def save_replan_map(path: Path, result, report: dict) -> None:
             zorder=13,
             bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.75},
         )
-        tot, ph2 = v["total"], v["phase2"]
-        where = s.status if s.line is None else f"{s.status} {p1.graph.line_ids[s.line]}"
-        text = (
-            f"{s.name}{' (withdrawn)' if s.removed else ''}: at T {where}; after T {ph2['new_lines']} new "
-            f"lines, transfer {ph2['transfer_distance_m'] / 1000:.1f} km; total transfer "
-            f"{tot['transfer_distance_m'] / 1000:.1f} km, {tot['fuel_l']:.1f} L, back at "
-            f"{format_duration(tot['completion_s'])} h"
-        )
-        handles.append(Line2D([], [], color=c, lw=2.5, label=text))
-    handles += [
+        handles.append(Line2D([], [], color=c, lw=2.5, label=_vehicle_label(s, v, p1.graph)))
+    return handles
+
+
+def _key_handles(t: float, added: list) -> list:
+    """The legend's key: phase 1, the positions at T, the depot, transfers and the added plots."""
+    handles = [
         Line2D([], [], color=GREY, lw=1.6, label=f"driven before T = {format_duration(t)} h (phase 1)"),
         Line2D(
             [],
@@ -88,7 +86,11 @@ def save_replan_map(path: Path, result, report: dict) -> None:
     ]
     if added:
         handles.append(Patch(facecolor="none", edgecolor=ADDED, lw=2, ls=(0, (6, 3)), label="added plot (from T)"))
-    map_frame(ax)
+    return handles
+
+
+def _map_title(result, report: dict, t: float) -> str:
+    """The title: the moment T, the changes, phase 2's solver and the two-phase totals."""
     tot = report["total"]
     changes = []
     if report["changes"]["removed_vehicles"]:
@@ -98,15 +100,40 @@ def save_replan_map(path: Path, result, report: dict) -> None:
             f"added plots {', '.join(report['changes']['added_plots'])} ({report['changes']['added_lines']} lines)"
         )
     frac = report.get("t_fraction_of_planned_makespan")
-    ax.set_title(
+    return (
         f"{result.plan_dir.name}: replanned at {format_duration(t)} h"
         f"{f' ({100 * frac:.0f}% of the plan)' if frac is not None else ''}"
         f"{'; ' + '; '.join(changes) if changes else ''}\n"
         f"phase 2: {report['phase2']['solver']}, objective {report['phase2']['objective']} — both phases: "
         f"transfer {tot['transfer_distance_m'] / 1000:.2f} km, makespan {tot['makespan_s'] / 3600:.2f} h, "
-        f"fuel {tot['fuel_l']:.1f} L",
-        fontsize=10,
+        f"fuel {tot['fuel_l']:.1f} L"
     )
+
+
+def save_replan_map(path: Path, result, report: dict) -> None:
+    """Draw the replan's map (phase 1 in grey, positions at T, phase 2 in colour) into ``path``."""
+    import matplotlib.pyplot as plt
+
+    p1, p2 = result.phase1, result.phase2
+    t = p2.t_s
+    before = p1.timeline.until(t)
+    after = result.timeline
+    plots = p2.model.active_plots
+    xy = np.vstack(
+        [s.xy for tl in (before, after) for segs in tl.segments for s in segs] + [before.start_xy, before.end_xy]
+    )
+    fig, ax = map_figure(xy, plots)
+    draw_background(ax, plots)
+    added = _draw_added(ax, plots, p2.added_plots)
+    m = len(p1.graph.vehicles)
+    draw_routes(ax, before, colours=[GREY] * m, alpha=0.9, arrows=False, label=False)
+    draw_routes(ax, after, label=False)
+    pts = np.unique(np.round(np.vstack([before.start_xy, before.end_xy]), 2), axis=0)
+    ax.scatter(pts[:, 0], pts[:, 1], marker="s", s=70, color="black", zorder=10)
+    handles = _draw_positions(ax, p1, p2, report)
+    handles += _key_handles(t, added)
+    map_frame(ax)
+    ax.set_title(_map_title(result, report, t), fontsize=10)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=1, fontsize=8, frameon=False)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)

@@ -158,74 +158,68 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
         group.add_to(m)
 
 
-def build_web_map(
-    plots_fc: dict,
-    routes_fc: dict,
-    vehicles: list[dict],
-    entrances: list[tuple],
-    title: str,
-    phase1_routes_fc: dict | None = None,
-    basemap: str | None = None,
-) -> folium.Map:
-    """The map. ``vehicles`` are summary.json's vehicle entries (name, time_s, fuel_l, …);
-    ``entrances`` are ``(line id, entrance 0/1, lon, lat)``; ``phase1_routes_fc`` is a routes
-    feature collection (routes.geojson's schema) of a replan's first phase."""
+def _base_map(basemap: str | None) -> folium.Map:
+    """The empty offline map, with the named basemap's tile layer if any."""
     if basemap is not None and basemap not in BASEMAPS:
         raise ValueError(f"unknown basemap {basemap!r}")
     m = _OfflineMap(location=[0, 0], zoom_start=2, tiles=None, control_scale=True, prefer_canvas=False, zoom_snap=0.5)
     if basemap is not None:
         tiles, attr = BASEMAPS[basemap]
         folium.TileLayer(tiles, attr=attr, name=f"basemap: {basemap}", overlay=False, control=True).add_to(m)
+    return m
 
-    lats, lons = [], []
-    fields = folium.FeatureGroup(name="Fields", show=True)
-    points = folium.FeatureGroup(name="Depot and start/end points", show=True)
-    for f in plots_fc["features"]:
-        p, g = f["properties"], f["geometry"]
-        if p.get("kind") == "plot":
-            for rings in _rings(g):
-                lats += [c[0] for c in rings[0]]
-                lons += [c[1] for c in rings[0]]
-                tip = f"plot {p['plot']}, {p.get('area_ha', 0):.2f} ha" + (
-                    f" (skipped: {p['skipped']})" if p.get("skipped") else ""
-                )
-                folium.Polygon(
-                    rings,
-                    color="#a8976b",
-                    weight=1.5,
-                    fill=True,
-                    fill_color="#efe6cf",
-                    fill_opacity=0.6,
-                    class_name="fr-field",
-                ).add_child(_tooltip(tip)).add_to(fields)
-        elif p.get("kind") == "working_area":
-            for rings in _rings(g):
-                folium.Polygon(
-                    rings,
-                    color="#8fb878",
-                    weight=0.5,
-                    fill=True,
-                    fill_color="#dcebd0",
-                    fill_opacity=0.7,
-                    class_name="fr-working-area",
-                ).add_to(fields)
-        elif p.get("kind") in ("depot", "vehicle_point"):
-            lon, lat = g["coordinates"]
-            depot = p["kind"] == "depot"
-            folium.CircleMarker(
-                [lat, lon],
-                radius=8 if depot else 6,
-                color="black",
-                weight=2,
-                fill=True,
-                fill_color="#ffd400" if depot else "white",
-                fill_opacity=1.0,
-                class_name="fr-depot" if depot else "fr-vehicle-point",
-            ).add_child(_tooltip("depot" if depot else "vehicle start/end point")).add_to(points)
-    fields.add_to(m)
-    if phase1_routes_fc is not None:
-        _route_layers(m, phase1_routes_fc, vehicles, "phase 1: ", phase1=True)
-    _route_layers(m, routes_fc, vehicles, "phase 2: " if phase1_routes_fc is not None else "", phase1=False)
+
+def _add_plot(fields, p: dict, g: dict, lats: list, lons: list) -> None:
+    """A plot's polygons (with a tooltip) on the fields layer; their outer rings extend the bounds."""
+    for rings in _rings(g):
+        lats += [c[0] for c in rings[0]]
+        lons += [c[1] for c in rings[0]]
+        tip = f"plot {p['plot']}, {p.get('area_ha', 0):.2f} ha" + (
+            f" (skipped: {p['skipped']})" if p.get("skipped") else ""
+        )
+        folium.Polygon(
+            rings,
+            color="#a8976b",
+            weight=1.5,
+            fill=True,
+            fill_color="#efe6cf",
+            fill_opacity=0.6,
+            class_name="fr-field",
+        ).add_child(_tooltip(tip)).add_to(fields)
+
+
+def _add_working_area(fields, g: dict) -> None:
+    """A plot's working area (inside its headland) on the fields layer."""
+    for rings in _rings(g):
+        folium.Polygon(
+            rings,
+            color="#8fb878",
+            weight=0.5,
+            fill=True,
+            fill_color="#dcebd0",
+            fill_opacity=0.7,
+            class_name="fr-working-area",
+        ).add_to(fields)
+
+
+def _add_point(points, p: dict, g: dict) -> None:
+    """The depot or a vehicle's start/end point on the points layer."""
+    lon, lat = g["coordinates"]
+    depot = p["kind"] == "depot"
+    folium.CircleMarker(
+        [lat, lon],
+        radius=8 if depot else 6,
+        color="black",
+        weight=2,
+        fill=True,
+        fill_color="#ffd400" if depot else "white",
+        fill_opacity=1.0,
+        class_name="fr-depot" if depot else "fr-vehicle-point",
+    ).add_child(_tooltip("depot" if depot else "vehicle start/end point")).add_to(points)
+
+
+def _entrance_layer(entrances: list[tuple], lats: list, lons: list) -> folium.FeatureGroup:
+    """The entrances layer (a small circle per line end); the entrances extend the bounds."""
     ent = folium.FeatureGroup(name="Entrances", show=True)
     for lid, e, lon, lat in entrances:
         lats.append(lat)
@@ -240,17 +234,53 @@ def build_web_map(
             fill_opacity=1.0,
             class_name="fr-entrance",
         ).add_child(_tooltip(f"{lid} entrance {e}")).add_to(ent)
+    return ent
+
+
+def _banner(title: str) -> str:
+    """The title box in the map's top left corner (HTML)."""
+    return (
+        f'<div style="position:fixed;top:10px;left:56px;z-index:1000;background:rgba(255,255,255,.9);'
+        f'padding:6px 10px;font:13px sans-serif;border-radius:4px;box-shadow:0 1px 4px rgba(0,0,0,.3)">'
+        f"{html.escape(title)}</div>"
+    )
+
+
+def build_web_map(
+    plots_fc: dict,
+    routes_fc: dict,
+    vehicles: list[dict],
+    entrances: list[tuple],
+    title: str,
+    phase1_routes_fc: dict | None = None,
+    basemap: str | None = None,
+) -> folium.Map:
+    """The map. ``vehicles`` are summary.json's vehicle entries (name, time_s, fuel_l, …);
+    ``entrances`` are ``(line id, entrance 0/1, lon, lat)``; ``phase1_routes_fc`` is a routes
+    feature collection (routes.geojson's schema) of a replan's first phase."""
+    m = _base_map(basemap)
+    lats, lons = [], []
+    fields = folium.FeatureGroup(name="Fields", show=True)
+    points = folium.FeatureGroup(name="Depot and start/end points", show=True)
+    for f in plots_fc["features"]:
+        p, g = f["properties"], f["geometry"]
+        if p.get("kind") == "plot":
+            _add_plot(fields, p, g, lats, lons)
+        elif p.get("kind") == "working_area":
+            _add_working_area(fields, g)
+        elif p.get("kind") in ("depot", "vehicle_point"):
+            _add_point(points, p, g)
+    fields.add_to(m)
+    if phase1_routes_fc is not None:
+        _route_layers(m, phase1_routes_fc, vehicles, "phase 1: ", phase1=True)
+    _route_layers(m, routes_fc, vehicles, "phase 2: " if phase1_routes_fc is not None else "", phase1=False)
+    ent = _entrance_layer(entrances, lats, lons)
     ent.add_to(m)
     points.add_to(m)
     if lats:
         m.fit_bounds([[min(lats), min(lons)], [max(lats), max(lons)]], padding=(30, 30))
     folium.LayerControl(collapsed=False).add_to(m)
-    banner = (
-        f'<div style="position:fixed;top:10px;left:56px;z-index:1000;background:rgba(255,255,255,.9);'
-        f'padding:6px 10px;font:13px sans-serif;border-radius:4px;box-shadow:0 1px 4px rgba(0,0,0,.3)">'
-        f"{html.escape(title)}</div>"
-    )
-    m.get_root().html.add_child(folium.Element(banner))
+    m.get_root().html.add_child(folium.Element(_banner(title)))
     return m
 
 

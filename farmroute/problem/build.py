@@ -76,18 +76,20 @@ def build_problem(
     source_crs: str | None = None,
 ) -> Problem:
     """Read both files and run the field model; ``width_m``/``headland_m`` override the fleet file."""
-    for flag, v in (("--width", width_m), ("--headland", headland_m)):
+    for param, v in (("width_m", width_m), ("headland_m", headland_m)):
         if v is not None and not math.isfinite(v):
-            raise InputError(f"must be a finite number (got {v})", item=flag, fix="give metres, e.g. 12")
+            raise InputError(f"must be a finite number (got {v})", param=param, fix="give metres, e.g. 12")
     if width_m is not None and width_m <= 0:
         raise InputError(
-            f"must be > 0 (got {width_m:g})", item="--width", fix="give the working width in metres, e.g. --width 12"
+            f"must be > 0 (got {width_m:g})",
+            param="width_m",
+            fix="give the working width in metres, e.g. {opt:width_m} 12",
         )
     if headland_m is not None and headland_m <= 0:
         raise InputError(
             f"must be > 0 (got {headland_m:g})",
-            item="--headland",
-            fix="give the headland width in metres, e.g. --headland 24",
+            param="headland_m",
+            fix="give the headland width in metres, e.g. {opt:headland_m} 24",
         )
     fleet = load_fleet(fleet_path)
     field = read_field_file(field_path, source_crs=source_crs)

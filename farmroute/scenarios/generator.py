@@ -201,14 +201,14 @@ def real_scenario(rng: np.random.Generator, n_plots: int, n_vehicles: int, width
     return {"type": "FeatureCollection", "features": feats}, _fleet_doc(rng, n_vehicles, w, starts, ends, depot)
 
 
-def parse_range(text: str, what: str, lo: int, hi: int) -> tuple[int, int]:
+def parse_range(text: str, param: str, lo: int, hi: int) -> tuple[int, int]:
     try:
         parts = [int(x) for x in text.split("-")] if "-" in text else [int(text)] * 2
         a, b = parts
     except ValueError:
-        raise InputError(f"cannot read {text!r}", item=what, fix="give a count or a range like 2-6") from None
+        raise InputError(f"cannot read {text!r}", param=param, fix="give a count or a range like 2-6") from None
     if not lo <= a <= b <= hi:
-        raise InputError(f"{text} is outside {lo}-{hi}", item=what, fix=f"give a range within {lo}-{hi}")
+        raise InputError(f"{text} is outside {lo}-{hi}", param=param, fix=f"give a range within {lo}-{hi}")
     return a, b
 
 

@@ -10,11 +10,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from farmroute.errors import FallbackRefused, summarise_error  # noqa: F401 - re-exported for solvers
-from farmroute.plan.plan import OBJECTIVES, Plan, PlanError, validate
+from farmroute.plan.plan import OBJECTIVES, PlanError, validate
+from farmroute.plan.result import Fallback, SolveResult, SolveStats  # noqa: F401 - re-exported for solvers
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.stop import MaxRuntime, StoppingCriterion
 
-SolveFn = Callable[[TaskGraph, str, StoppingCriterion, int], Plan]
+SolveFn = Callable[..., SolveResult]
 log = logging.getLogger("farmroute")
 
 
@@ -60,15 +61,15 @@ class UnsupportedSolver(ValueError):
 _ALLOW_FALLBACK: contextvars.ContextVar[bool] = contextvars.ContextVar("farmroute_allow_fallback", default=True)
 
 
-def fall_back(asked: str, to: str, reason: str) -> dict:
+def fall_back(asked: str, to: str, reason: str) -> Fallback:
     """The one way a solver hands over: solver ``asked`` cannot plan (``reason``) and ``to`` plans
-    instead. Returns the record for ``Plan.fallback`` (``{"from", "to", "reason"}``) after a
-    warning on stderr, or raises :class:`FallbackRefused` when the caller refused fallbacks.
-    Call it before running ``to`` so that a refused fallback costs nothing."""
+    instead. Returns the record for ``SolveResult.fallback`` after a warning on stderr, or raises
+    :class:`FallbackRefused` when the caller refused fallbacks. Call it before running ``to`` so
+    that a refused fallback costs nothing."""
     if not _ALLOW_FALLBACK.get():
         raise FallbackRefused(asked, to, reason)
     log.warning("solver %s did not plan: %s; %s planned instead", asked, reason, to)
-    return {"from": asked, "to": to, "reason": reason}
+    return Fallback(asked, to, reason)
 
 
 def register(
@@ -77,7 +78,8 @@ def register(
     prepare: Callable[[str], None] | None = None,
     capabilities: tuple[str, ...] | frozenset[str] = (),
 ):
-    """Register solver ``fn(graph, objective, stop, seed, **kw)`` under ``name``. ``capabilities``
+    """Register solver ``fn(graph, objective, stop, seed, **kw) -> SolveResult`` under ``name``
+    (the result's plan, stats and fallback; solve() adds the run's record). ``capabilities``
     (keys of CAPABILITIES) say what it supports; each is passed as the keyword of the same name
     (``fixed_first=``, ``params=``, ``progress=``), which the function must accept (checked here,
     once)."""
@@ -145,8 +147,9 @@ def solve(
     fixed_first: dict[int, tuple[int, int]] | None = None,
     allow_fallback: bool = True,
     params: dict | None = None,
-) -> Plan:
-    """Run solver ``solver`` on ``graph`` for ``objective``; the plan is validated before return.
+) -> SolveResult:
+    """Run solver ``solver`` on ``graph`` for ``objective``: the validated plan with its record
+    (solver, objective, seed, runtime, iterations, the solver's stats, a fallback).
 
     ``progress(step, total, best)`` is called by iterative solvers after each iteration.
     ``fixed_first`` maps vehicle index → (line index, entrance): that task must be the vehicle's
@@ -154,7 +157,7 @@ def solve(
     that cannot honour it is refused (:class:`UnsupportedSolver`).
 
     A solver that cannot plan (no usable network, no OR-Tools solution) hands over through
-    :func:`fall_back`: the plan's ``fallback`` says from what to what and why. With
+    :func:`fall_back`: the result's ``fallback`` says from what to what and why. With
     ``allow_fallback=False`` that raises :class:`FallbackRefused` instead. ``params`` go to
     solvers that take them (``oga``/``ga``: population and generations).
     """
@@ -184,10 +187,11 @@ def solve(
         kwargs["fixed_first"] = fixed_first
     token = _ALLOW_FALLBACK.set(allow_fallback)
     try:
-        plan = fn(graph, objective, stop, seed, **kwargs)
+        result = fn(graph, objective, stop, seed, **kwargs)
     finally:
         _ALLOW_FALLBACK.reset(token)
     runtime = time.perf_counter() - t0
+    plan = result.plan
     validate(graph, plan)
     for k, task in (fixed_first or {}).items():
         if not plan.routes[k] or plan.routes[k][0] != task:
@@ -195,7 +199,7 @@ def solve(
                 f"solver {solver} did not keep vehicle {graph.vehicles[k].name}'s first task "
                 f"{graph.line_ids[task[0]]} (entrance {task[1]})"
             )
-    return plan.with_meta(solver=solver, objective=objective, seed=seed, runtime_s=runtime)
+    return result.replace(solver=solver, objective=objective, seed=seed, runtime_s=runtime)
 
 
 def _check_fixed_first(graph: TaskGraph, fixed_first: dict) -> dict[int, tuple[int, int]]:

@@ -1,71 +1,94 @@
 """``greedy``: repeatedly append the (vehicle, line, entrance) that adds least to the objective.
 
 For ``time`` the choice minimises the makespan after the step (so vehicles stay balanced), ties
-broken by the added vehicle time. Every candidate step is scored at once in numpy.
+broken by the added vehicle time. Every candidate step is scored at once in numpy; the costs of a
+step are the changes of the evaluator's figures (docs/PROBLEM.md, objectives), built from the
+same pieces (:mod:`farmroute.plan.costs`) and tested against it (tests/test_cost_model.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from farmroute.plan.costs import end_legs, vehicle_time_s
 from farmroute.plan.plan import Plan
+from farmroute.plan.result import SolveResult
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import register
 
 
+class GreedyBuild:
+    """Routes under construction: each vehicle's last line and the entrance it left by, and its
+    time so far including the drive back to its end point."""
+
+    def __init__(self, graph: TaskGraph):
+        n, m = graph.n_lines, graph.n_vehicles
+        self.m = m
+        self.D, self.O, self.E, self.length = graph.D, graph.O, graph.E, graph.length_m
+        self.vf, self.vw = graph.transfer_speed_mps, graph.work_speed_mps
+        self.cf, self.cw = graph.transfer_fuel_lps, graph.work_fuel_lps
+        self.routes: list[list[tuple[int, int]]] = [[] for _ in range(m)]
+        self.free = np.ones(n, dtype=bool)
+        self.last = np.full(m, -1)
+        self.exit_e = np.zeros(m, dtype=np.int64)
+        self.time_k = np.zeros(m)  # including the drive back to the end
+
+    def append_transfer(self, k: int, j: int, b: int):
+        """Change of vehicle k's transfer (end leg included) when line j entered at b is appended."""
+        if self.last[k] < 0:
+            return self.O[k, j, b] + end_legs(self.E, k, j, b)
+        last, x = self.last[k], self.exit_e[k]
+        return self.D[last, j, x, b] + end_legs(self.E, k, j, b) - self.E[k, last, x]
+
+    def append(self, k: int, j: int, b: int) -> None:
+        ds = self.append_transfer(k, j, b)
+        self.time_k[k] += vehicle_time_s(ds, self.length[j], self.vf[k], self.vw[k])
+        self.routes[k].append((int(j), int(b)))
+        self.free[j] = False
+        self.last[k], self.exit_e[k] = j, 1 - b
+
+    def step_transfer(self, cand: np.ndarray) -> np.ndarray:
+        """(M, C, 2): :meth:`append_transfer` of every vehicle, line ``cand[c]`` and entrance."""
+        ks = np.arange(self.m)
+        has = self.last >= 0
+        li = np.where(has, self.last, 0)
+        from_last = self.D[li[:, None], cand[None, :], self.exit_e[:, None], :]  # (M, C, 2)
+        leg = np.where(has[:, None, None], from_last, self.O[:, cand, :])
+        back_old = np.where(has, self.E[ks, li, self.exit_e], 0.0)
+        back_new = end_legs(self.E, ks[:, None, None], cand[None, :, None], np.arange(2)[None, None, :])
+        return leg + back_new - back_old[:, None, None]
+
+    def step_scores(self, objective: str, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(primary, secondary) score (M, C, 2) of every candidate step: the added transfer
+        (distance), the added fuel (fuel), or the makespan after the step (time)."""
+        vf, vw = self.vf[:, None, None], self.vw[:, None, None]
+        ds = self.step_transfer(cand)
+        work = self.length[cand][None, :, None]
+        dt = vehicle_time_s(ds, work, vf, vw)
+        if objective == "distance":
+            return ds, dt
+        if objective == "fuel":  # not plan.costs.vehicle_fuel_l: kept as it was, bit for bit
+            return self.cf[:, None, None] * ds / vf + self.cw[:, None, None] * work / vw, ds
+        # time: the makespan after the step, then the added time
+        m, time_k = self.m, self.time_k
+        others = np.array([np.max(np.delete(time_k, k)) if m > 1 else 0.0 for k in range(m)])
+        return np.maximum(time_k[:, None, None] + dt, others[:, None, None]), dt
+
+
 def greedy_routes(graph: TaskGraph, objective: str, fixed_first: dict | None = None) -> list[list[tuple[int, int]]]:
     """Greedy construction; ``fixed_first`` maps vehicle → (line, entrance) forced as its first task."""
-    n, m = graph.n_lines, graph.n_vehicles
-    D, O, E, length = graph.D, graph.O, graph.E, graph.length_m
-    vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
-    cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
-    routes: list[list[tuple[int, int]]] = [[] for _ in range(m)]
-    free = np.ones(n, dtype=bool)
-    last = np.full(m, -1)
-    exit_e = np.zeros(m, dtype=np.int64)
-    time_k = np.zeros(m)  # including the drive back to the end
-
-    def append(k, j, b):
-        nonlocal time_k
-        if last[k] < 0:
-            ds = O[k, j, b] + E[k, j, 1 - b]
-        else:
-            ds = D[last[k], j, exit_e[k], b] + E[k, j, 1 - b] - E[k, last[k], exit_e[k]]
-        time_k[k] += ds / vf[k] + length[j] / vw[k]
-        routes[k].append((int(j), int(b)))
-        free[j] = False
-        last[k], exit_e[k] = j, 1 - b
-
+    build = GreedyBuild(graph)
     for k, (j, b) in (fixed_first or {}).items():
-        append(k, j, b)
-    ks = np.arange(m)
-    while free.any():
-        cand = np.flatnonzero(free)
-        has = last >= 0
-        li = np.where(has, last, 0)
-        from_last = D[li[:, None], cand[None, :], exit_e[:, None], :]  # (M, C, 2)
-        leg = np.where(has[:, None, None], from_last, O[:, cand, :])
-        back_old = np.where(has, E[ks, li, exit_e], 0.0)
-        ds = leg + E[:, cand, :][:, :, ::-1] - back_old[:, None, None]
-        dt = ds / vf[:, None, None] + length[cand][None, :, None] / vw[:, None, None]
-        if objective == "distance":
-            primary, secondary = ds, dt
-        elif objective == "fuel":
-            primary = (
-                cf[:, None, None] * ds / vf[:, None, None]
-                + cw[:, None, None] * length[cand][None, :, None] / vw[:, None, None]
-            )
-            secondary = ds
-        else:  # time: the makespan after the step, then the added time
-            others = np.array([np.max(np.delete(time_k, k)) if m > 1 else 0.0 for k in range(m)])
-            primary = np.maximum(time_k[:, None, None] + dt, others[:, None, None])
-            secondary = dt
+        build.append(k, j, b)
+    while build.free.any():
+        cand = np.flatnonzero(build.free)
+        primary, secondary = build.step_scores(objective, cand)
         flat = np.lexsort((secondary.ravel(), np.round(primary.ravel(), 9)))[0]
         k, c, b = np.unravel_index(flat, primary.shape)
-        append(int(k), int(cand[c]), int(b))
-    return routes
+        build.append(int(k), int(cand[c]), int(b))
+    return build.routes
 
 
 @register("greedy", "cheapest insertion at the route ends (quick default)", capabilities=("fixed_first",))
-def solve_greedy(graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None) -> Plan:
-    return Plan.from_lists(greedy_routes(graph, objective, fixed_first))
+def solve_greedy(graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None) -> SolveResult:
+    return SolveResult(Plan.from_lists(greedy_routes(graph, objective, fixed_first)))

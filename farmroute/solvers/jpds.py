@@ -24,6 +24,7 @@ from pathlib import Path
 
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan
+from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import fall_back, register, summarise_error
 from farmroute.solvers.stop import deadline_of
@@ -137,12 +138,11 @@ def _decode(
         return pipeline.decode(graph, objective, model, deadline, starts=starts, fixed_first=fixed_first)
 
 
-def _fallback(asked: str, graph, objective, stop, seed, reason: str, progress=None, fixed_first=None) -> Plan:
+def _fallback(asked: str, graph, objective, stop, seed, reason: str, progress=None, fixed_first=None) -> SolveResult:
     from farmroute.solvers.oga import run_oga
 
     record = fall_back(asked, "oga", reason)
-    plan = run_oga(graph, objective, stop, seed, progress=progress, fixed_first=fixed_first)
-    return plan.with_meta(fallback=record)
+    return run_oga(graph, objective, stop, seed, progress=progress, fixed_first=fixed_first).replace(fallback=record)
 
 
 def _prepare(objective: str) -> None:
@@ -163,13 +163,13 @@ def network_for(graph: TaskGraph, objective: str):
 
 def _solve_network(
     name: str, graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first, starts: int
-) -> Plan:
+) -> SolveResult:
     try:
         model, card, ckpt = network_for(graph, objective)
     except JpdsUnavailable as exc:
         return _fallback(name, graph, objective, stop, seed, str(exc), progress, fixed_first)
     plan, stats = _decode(graph, objective, model, deadline_of(stop), starts=starts, fixed_first=fixed_first)
-    return plan.with_meta(stats={"jpds": {**stats, "model": ckpt["name"]}, "checkpoint": ckpt})
+    return SolveResult(plan, stats=SolveStats(checkpoint=ckpt, details={"jpds": {**stats, "model": ckpt["name"]}}))
 
 
 @register(
@@ -178,7 +178,7 @@ def _solve_network(
     _prepare,
     capabilities=("fixed_first", "progress"),
 )
-def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
+def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> SolveResult:
     return _solve_network("jpds", graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
 
 
@@ -188,7 +188,9 @@ def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     _prepare,
     capabilities=("fixed_first", "progress"),
 )
-def solve_jpds_greedy(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
+def solve_jpds_greedy(
+    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None
+) -> SolveResult:
     return _solve_network("jpds-greedy", graph, objective, stop, seed, progress, fixed_first, 1)
 
 
@@ -198,18 +200,21 @@ def solve_jpds_greedy(graph: TaskGraph, objective: str, stop, seed: int, progres
     _prepare,
     capabilities=("fixed_first", "progress"),
 )
-def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> Plan:
+def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> SolveResult:
     """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
     time (the one that has used less goes next) and the best plan wins. The greedy chain is
     ls's own (same seed), so auto loses to ls only by what ls gains in the other half of the time."""
-    from farmroute.solvers.ls import portfolio_search, solve_ls
+    from dataclasses import replace
+
+    from farmroute.solvers.ls import portfolio_search, search_stats, solve_ls
 
     try:
         model, _, ckpt = network_for(graph, objective)
     except JpdsUnavailable as exc:
         record = fall_back("auto", "ls", str(exc))
-        plan = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first)
-        return plan.with_meta(stats={**plan.stats, "auto": "ls"}, fallback=record)
+        res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first)
+        stats = replace(res.stats, details={**res.stats.details, "auto": "ls"})
+        return res.replace(stats=stats, fallback=record)
     from farmroute.solvers.greedy import greedy_routes
 
     first, stats = _decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
@@ -220,15 +225,18 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed)
     starts, seeds = ([mine, greedy], [seed + 1, seed]) if mine != greedy else ([greedy], [seed])
     routes, ls_stats = portfolio_search(graph, objective, starts, seeds, stop, progress, fixed_first=fixed_first)
-    plan = Plan.from_lists(routes)
     won = "jpds+ls" if len(starts) == 2 and ls_stats["winner"] == 0 else "ls (the greedy start's chain won)"
-    return plan.with_meta(
-        stats={
-            "auto": won,
-            "jpds": stats,
-            "polish": ls_stats,
-            "jpds_objective": jpds_val,
-            "greedy_objective": greedy_val,
-            "checkpoint": ckpt,
-        }
+    search = search_stats(ls_stats)
+    details = {
+        "auto": won,
+        "jpds": stats,
+        "polish": dict(search.details),
+        "jpds_objective": jpds_val,
+        "greedy_objective": greedy_val,
+    }
+    return SolveResult(
+        Plan.from_lists(routes),
+        stats=SolveStats(
+            convergence=search.convergence, iterations=search.iterations, checkpoint=ckpt, details=details
+        ),
     )

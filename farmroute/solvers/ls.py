@@ -18,10 +18,13 @@ back by cheapest insertion) and keeps the best plan until the stop criterion say
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
+from farmroute.plan.costs import between_legs, end_legs
 from farmroute.plan.plan import Plan
+from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import register
 from farmroute.solvers.greedy import greedy_routes
@@ -51,11 +54,12 @@ class RouteSearch:
 
     # ---- costs ----
     def route_transfer(self, k, li, en) -> float:
+        """Transfer of vehicle k working lines ``li`` entered at ``en`` (docs/PROBLEM.md, objectives)."""
         if len(li) == 0:
             return 0.0
-        s = self.O[k, li[0], en[0]] + self.E[k, li[-1], 1 - en[-1]]
+        s = self.O[k, li[0], en[0]] + end_legs(self.E, k, li[-1], en[-1])
         if len(li) > 1:
-            s += self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]].sum()
+            s += between_legs(self.D, li, en).sum()
         return float(s)
 
     def cost(self, s=None, W=None) -> float:
@@ -93,14 +97,14 @@ class RouteSearch:
         li, en = self.lines[k], self.ents[k]
         out = np.empty(len(li))
         out[0] = self.O[k, li[0], en[0]]
-        out[1:] = self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]]
+        out[1:] = between_legs(self.D, li, en)
         return out
 
     def _out_old(self, k):
         li, en = self.lines[k], self.ents[k]
         out = np.empty(len(li))
-        out[-1] = self.E[k, li[-1], 1 - en[-1]]
-        out[:-1] = self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]]
+        out[-1] = end_legs(self.E, k, li[-1], en[-1])
+        out[:-1] = between_legs(self.D, li, en)
         return out
 
     def insertion_deltas(self, k, li, en, entry_line, entry_ent, exit_line, exit_ent) -> np.ndarray:
@@ -117,8 +121,8 @@ class RouteSearch:
         outof[n] = self.E[k, exit_line, exit_ent]
         old = np.empty(n + 1)
         old[0] = self.O[k, li[0], en[0]]
-        old[n] = self.E[k, li[-1], 1 - en[-1]]
-        old[1:n] = self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]]
+        old[n] = end_legs(self.E, k, li[-1], en[-1])
+        old[1:n] = between_legs(self.D, li, en)
         return into + outof - old
 
     def _lock(self, k) -> int:
@@ -126,29 +130,37 @@ class RouteSearch:
         return 1 if k in self.fixed_first and len(self.lines[k]) and self.lines[k][0] == self.fixed_first[k] else 0
 
     # ---- neighbourhoods: each returns True if it applied an improving move ----
+    def two_opt_deltas(self, k) -> np.ndarray | None:
+        """Transfer change (n, n) of reversing the stretch p..q of route k (its entrances flipped):
+        only the two boundary legs change, exact for a symmetric D. inf where q < p or the
+        stretch holds a forced first task; None when nothing of route k may move."""
+        li, en = self.lines[k], self.ents[k]
+        n = len(li)
+        lock = self._lock(k)
+        if n - lock < 1:
+            return None
+        inn, out = self._in_old(k), self._out_old(k)
+        p = np.arange(n)[:, None]
+        q = np.arange(n)[None, :]
+        # new leg into position p: from the exit before p to line q entered at 1 - e_q
+        prev_l = np.concatenate([[0], li[:-1]])
+        prev_x = np.concatenate([[0], 1 - en[:-1]])
+        into = self.D[prev_l[:, None], li[None, :], prev_x[:, None], (1 - en)[None, :]]
+        into[0, :] = self.O[k, li, 1 - en]
+        # new leg out of position q: from line p (now left at e_p) to the line after q
+        nxt_l = np.concatenate([li[1:], [0]])
+        nxt_e = np.concatenate([en[1:], [0]])
+        outof = self.D[li[:, None], nxt_l[None, :], en[:, None], nxt_e[None, :]]
+        outof[:, -1] = self.E[k, li, en]
+        delta = into + outof - inn[:, None] - out[None, :]
+        return np.where((q >= p) & (p >= lock), delta, np.inf)
+
     def two_opt(self) -> bool:
-        best = (self.cost() - EPS, None)
+        best: tuple[float, Any] = (self.cost() - EPS, None)
         for k in range(self.m):
-            li, en = self.lines[k], self.ents[k]
-            n = len(li)
-            lock = self._lock(k)
-            if n - lock < 1:
+            delta = self.two_opt_deltas(k)
+            if delta is None:
                 continue
-            inn, out = self._in_old(k), self._out_old(k)
-            p = np.arange(n)[:, None]
-            q = np.arange(n)[None, :]
-            # new leg into position p: from the exit before p to line q entered at 1 - e_q
-            prev_l = np.concatenate([[0], li[:-1]])
-            prev_x = np.concatenate([[0], 1 - en[:-1]])
-            into = self.D[prev_l[:, None], li[None, :], prev_x[:, None], (1 - en)[None, :]]
-            into[0, :] = self.O[k, li, 1 - en]
-            # new leg out of position q: from line p (now left at e_p) to the line after q
-            nxt_l = np.concatenate([li[1:], [0]])
-            nxt_e = np.concatenate([en[1:], [0]])
-            outof = self.D[li[:, None], nxt_l[None, :], en[:, None], nxt_e[None, :]]
-            outof[:, -1] = self.E[k, li, en]
-            delta = into + outof - inn[:, None] - out[None, :]
-            delta = np.where((q >= p) & (p >= lock), delta, np.inf)
             cand = self.cost_two(k, delta, 0.0, k, 0.0, 0.0)
             idx = np.unravel_index(int(np.argmin(cand)), cand.shape)
             if cand[idx] < best[0]:
@@ -161,10 +173,41 @@ class RouteSearch:
         self._refresh(k)  # recomputed, not s += d: the delta assumes a symmetric D
         return True
 
+    def removal_delta(self, ka, p, L, inn, out):
+        """Taking the stretch p..p+L-1 out of route ka: (transfer change of ka, the stretch's own
+        legs, the lines and entrances left). ``inn``, ``out``: :meth:`_in_old`, :meth:`_out_old`."""
+        la, ea = self.lines[ka], self.ents[ka]
+        seg_l, seg_e = la[p : p + L], ea[p : p + L]
+        rest_l = np.concatenate([la[:p], la[p + L :]])
+        rest_e = np.concatenate([ea[:p], ea[p + L :]])
+        internal = between_legs(self.D, seg_l, seg_e).sum() if L > 1 else 0.0
+        if not len(rest_l):
+            return -self.s[ka], internal, rest_l, rest_e
+        if p == 0:
+            bridge = self.O[ka, rest_l[0], rest_e[0]] if p < len(rest_l) else 0.0
+        else:
+            bridge = (
+                self.D[la[p - 1], rest_l[p], 1 - ea[p - 1], rest_e[p]]
+                if p < len(rest_l)
+                else end_legs(self.E, ka, la[p - 1], ea[p - 1])
+            )
+        return bridge - inn[p] - out[p + L - 1] - internal, internal, rest_l, rest_e
+
+    def stretch_insertions(self, kb, tgt_l, tgt_e, seg_l, seg_e, internal, lock_b):
+        """Transfer change of vehicle kb on route (tgt_l, tgt_e) when the stretch (seg_l, seg_e),
+        whose own legs are ``internal``, goes in at each position 0..n: (forwards, reversed with
+        its entrances flipped — exact for a symmetric D); inf before ``lock_b``."""
+        f_l, f_e, t_l, t_x = seg_l[0], seg_e[0], seg_l[-1], 1 - seg_e[-1]
+        fw = self.insertion_deltas(kb, tgt_l, tgt_e, f_l, f_e, t_l, t_x) + internal
+        bw = self.insertion_deltas(kb, tgt_l, tgt_e, t_l, t_x, f_l, f_e) + internal  # reversed, flipped
+        fw[:lock_b] = np.inf
+        bw[:lock_b] = np.inf
+        return fw, bw
+
     def relocate(self, max_len: int = 3) -> bool:
         """Move a stretch of 1..max_len lines to the best position of any route."""
         base = self.cost()
-        best = (base - EPS, None)
+        best: tuple[float, Any] = (base - EPS, None)
         for ka in range(self.m):
             la, ea = self.lines[ka], self.ents[ka]
             na = len(la)
@@ -173,34 +216,15 @@ class RouteSearch:
                 inn, out = self._in_old(ka), self._out_old(ka)
                 for p in range(lock, na - L + 1):
                     seg_l, seg_e = la[p : p + L], ea[p : p + L]
-                    rest_l = np.concatenate([la[:p], la[p + L :]])
-                    rest_e = np.concatenate([ea[:p], ea[p + L :]])
-                    internal = self.D[seg_l[:-1], seg_l[1:], 1 - seg_e[:-1], seg_e[1:]].sum() if L > 1 else 0.0
-                    # removal: transfer of A without the stretch
-                    if len(rest_l):
-                        if p == 0:
-                            bridge = self.O[ka, rest_l[0], rest_e[0]] if p < len(rest_l) else 0.0
-                        else:
-                            bridge = (
-                                self.D[la[p - 1], rest_l[p], 1 - ea[p - 1], rest_e[p]]
-                                if p < len(rest_l)
-                                else self.E[ka, la[p - 1], 1 - ea[p - 1]]
-                            )
-                        rem = bridge - inn[p] - out[p + L - 1] - internal
-                    else:
-                        rem = -self.s[ka]
+                    rem, internal, rest_l, rest_e = self.removal_delta(ka, p, L, inn, out)
                     w_seg = float(self.length[seg_l].sum())
-                    f_l, f_e, t_l, t_x = seg_l[0], seg_e[0], seg_l[-1], 1 - seg_e[-1]
                     for kb in range(self.m):
                         if kb == ka:
                             tgt_l, tgt_e = rest_l, rest_e
                         else:
                             tgt_l, tgt_e = self.lines[kb], self.ents[kb]
                         lock_b = self._lock(kb) if kb != ka else min(lock, p)
-                        fw = self.insertion_deltas(kb, tgt_l, tgt_e, f_l, f_e, t_l, t_x) + internal
-                        bw = self.insertion_deltas(kb, tgt_l, tgt_e, t_l, t_x, f_l, f_e) + internal  # reversed, flipped
-                        fw[:lock_b] = np.inf
-                        bw[:lock_b] = np.inf
+                        fw, bw = self.stretch_insertions(kb, tgt_l, tgt_e, seg_l, seg_e, internal, lock_b)
                         if kb == ka:
                             cand = self.cost_two(ka, rem + np.minimum(fw, bw), 0.0, ka, 0.0, 0.0)
                         else:
@@ -223,7 +247,7 @@ class RouteSearch:
 
     def exchange(self) -> bool:
         """Swap one line of vehicle A with one of vehicle B, each with its best entrance."""
-        best = (self.cost() - EPS, None)
+        best: tuple[float, Any] = (self.cost() - EPS, None)
         for ka in range(self.m):
             for kb in range(ka + 1, self.m):
                 la, lb = self.lines[ka], self.lines[kb]
@@ -248,7 +272,7 @@ class RouteSearch:
     def cross(self) -> bool:
         """2-opt* between two vehicles: A keeps a[:p] and takes b[q:], B keeps b[:q] and takes a[p:]
         (p = 0 and q = 0 swap whole routes)."""
-        best = (self.cost() - EPS, None)
+        best: tuple[float, Any] = (self.cost() - EPS, None)
         for ka in range(self.m):
             for kb in range(ka + 1, self.m):
                 da, dwa, db, dwb = self._cross_deltas(ka, kb)
@@ -272,7 +296,7 @@ class RouteSearch:
         internal transfer of the tail r[c:], work lengths of both."""
         li, en = self.lines[k], self.ents[k]
         n = len(li)
-        legs = self.D[li[:-1], li[1:], 1 - en[:-1], en[1:]] if n > 1 else np.zeros(0)
+        legs = between_legs(self.D, li, en) if n > 1 else np.zeros(0)
         head = np.zeros(n + 1)
         if n:
             head[1:] = self.O[k, li[0], en[0]] + np.concatenate([[0.0], np.cumsum(legs)])
@@ -407,7 +431,7 @@ class RouteSearch:
         self._refresh(ka, kb)
 
     def insert_best(self, x: int) -> None:
-        best = (np.inf, None)
+        best: tuple[float, Any] = (np.inf, None)
         w = float(self.length[x])
         for k in range(self.m):
             d0 = self.insertion_deltas(k, self.lines[k], self.ents[k], x, 0, x, 1)
@@ -538,14 +562,25 @@ def portfolio_search(
     "greedy construction + local search (2-opt, or-opt, relocate, exchange) in an ILS",
     capabilities=("fixed_first", "progress"),
 )
-def solve_ls(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None) -> Plan:
+def solve_ls(
+    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None
+) -> SolveResult:
     routes, stats = iterated_local_search(
         graph, objective, greedy_routes(graph, objective, fixed_first), stop, seed, progress, fixed_first=fixed_first
     )
-    return Plan.from_lists(routes, stats=stats)
+    return SolveResult(Plan.from_lists(routes), stats=search_stats(stats))
 
 
-def polish(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int = 0) -> Plan:
-    """Improve any plan with the same iterated local search (``--polish``)."""
+def search_stats(stats: dict) -> SolveStats:
+    """SolveStats of a local search's record (iterations, convergence; the rest as details)."""
+    details = {k: v for k, v in stats.items() if k not in ("iterations", "convergence")}
+    return SolveStats(
+        convergence=tuple(stats.get("convergence", ())), iterations=int(stats.get("iterations", 0)), details=details
+    )
+
+
+def polish(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int = 0) -> tuple[Plan, dict]:
+    """Improve any plan with the same iterated local search (``--polish``): the plan and the
+    search's record (iterations, convergence)."""
     routes, stats = iterated_local_search(graph, objective, [list(r) for r in plan.routes], stop, seed)
-    return Plan.from_lists(routes, stats={**plan.stats, "polish": stats})
+    return Plan.from_lists(routes), stats

@@ -20,6 +20,7 @@ import numpy as np
 
 from farmroute.plan.evaluate import evaluate_population
 from farmroute.plan.plan import Plan
+from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import register
 from farmroute.solvers.random import random_arrays
@@ -195,12 +196,11 @@ class OGA:
         return evaluate_population(self.g, order, ent, veh).objective(self.objective)
 
     def run(self, stop, progress=None) -> tuple[Plan, list[float]]:
+        """The best plan and the best objective after each generation (the first: the initial
+        population's)."""
         par, rng = self.params, self.rng
         if self.n == 0:  # only forced tasks: nothing to search
-            plan = Plan.from_arrays(
-                self.pre_order, self.pre_ent, self.pre_veh, self.m, stats={"convergence": [], "generations": 0}
-            )
-            return plan, []
+            return Plan.from_arrays(self.pre_order, self.pre_ent, self.pre_veh, self.m), []
         pop = _Population(*random_arrays(self.g, rng, par.population, lines=self.free), self.m)
         obj = self.fitness(pop)
         best_i = int(np.argmin(obj))
@@ -246,10 +246,7 @@ class OGA:
             if progress is not None:
                 progress(gen + 1, par.generations, best[3])
         order, ent, veh = self._with_prefix(best[0][None], best[1][None], best[2][None])
-        plan = Plan.from_arrays(
-            order[0], ent[0], veh[0], self.m, stats={"convergence": curve, "generations": len(curve) - 1}
-        )
-        return plan, curve
+        return Plan.from_arrays(order[0], ent[0], veh[0], self.m), curve
 
 
 def run_oga(
@@ -260,9 +257,11 @@ def run_oga(
     params: OGAParams | None = None,
     progress=None,
     fixed_first: dict | None = None,
-) -> Plan:
-    plan, _ = OGA(graph, objective, params or OGAParams(), seed, fixed_first).run(stop, progress)
-    return plan
+) -> SolveResult:
+    """OGA (or GA, ``params.ordered=False``) from a random population; stats: the convergence
+    curve and the generations run."""
+    plan, curve = OGA(graph, objective, params or OGAParams(), seed, fixed_first).run(stop, progress)
+    return SolveResult(plan, stats=SolveStats(convergence=tuple(curve), iterations=max(len(curve) - 1, 0)))
 
 
 def _params(params: dict | None, ordered: bool) -> OGAParams:

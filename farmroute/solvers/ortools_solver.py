@@ -13,7 +13,9 @@ import time
 
 import numpy as np
 
+from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
+from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import fall_back, register
 from farmroute.solvers.budgets import ORTOOLS_UNLIMITED_S
@@ -74,15 +76,16 @@ def solve_ortools(
         return routing.RegisterTransitCallback(lambda a, b: rows[manager.IndexToNode(a)][manager.IndexToNode(b)])
 
     times = [(T[k] / vf[k] + work / vw[k]) * SCALE["time"] for k in range(m)]
-    if objective == "distance":
+    obj = Objective.of(objective)
+    if obj is Objective.DISTANCE:
         costs = [T[k] * SCALE["distance"] for k in range(m)]
-    elif objective == "fuel":
+    elif obj is Objective.FUEL:
         costs = [(cf[k] * T[k] / vf[k] + cw[k] * work / vw[k]) * SCALE["fuel"] for k in range(m)]
     else:  # makespan through the span cost; transfer distance breaks ties
         costs = [T[k] * SCALE["distance"] * 0.01 for k in range(m)]
     for k in range(m):
         routing.SetArcCostEvaluatorOfVehicle(register_matrix(costs[k]), k)
-    if objective == "time":
+    if obj is Objective.TIME:
         cbs = [register_matrix(times[k]) for k in range(m)]
         horizon = int(sum(t.max() for t in times) * (n + 2)) + 1
         routing.AddDimensionWithVehicleTransits(cbs, 0, min(horizon, 2**62), True, "time")
@@ -103,7 +106,7 @@ def solve_ortools(
         record = fall_back(
             "ortools", "greedy", f"OR-Tools found no solution in {seconds:.1f} s (status {routing.status()})"
         )
-        return Plan.from_lists(warm, fallback=record)
+        return SolveResult(Plan.from_lists(warm), fallback=record)
     routes = []
     for k in range(m):
         idx, route = routing.Start(k), []
@@ -113,7 +116,8 @@ def solve_ortools(
             route.append(divmod(node, 2))
             idx = solution.Value(routing.NextVar(idx))
         routes.append(route)
-    return Plan.from_lists(routes, stats={"ortools_objective": solution.ObjectiveValue(), "time_limit_s": seconds})
+    details = {"ortools_objective": solution.ObjectiveValue(), "time_limit_s": seconds}
+    return SolveResult(Plan.from_lists(routes), stats=SolveStats(details=details))
 
 
 def _search(routing, warm_routes, params):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from farmroute.plan.plan import Plan
+from farmroute.plan.result import SolveResult
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import register
 
@@ -23,7 +24,7 @@ def random_arrays(graph: TaskGraph, rng: np.random.Generator, size: int, lines: 
 
 
 @register("random", "random order, entrances and split (the papers' RA baseline)", capabilities=("fixed_first",))
-def solve_random(graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None) -> Plan:
+def solve_random(graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None) -> SolveResult:
     rng = np.random.default_rng(seed)
     fixed = fixed_first or {}
     forced = {i for i, _ in fixed.values()}
@@ -32,4 +33,4 @@ def solve_random(graph: TaskGraph, objective: str, stop, seed: int, fixed_first:
     routes = [[fixed[k]] if k in fixed else [] for k in range(graph.n_vehicles)]
     for i, e, k in zip(order[0].tolist(), entrance[0].tolist(), vehicle[0].tolist()):
         routes[k].append((i, e))
-    return Plan.from_lists(routes)
+    return SolveResult(Plan.from_lists(routes))

@@ -1,0 +1,5 @@
+"""``python -m farmroute.cli``."""
+
+from farmroute.cli import run
+
+run()

@@ -1,0 +1,142 @@
+"""``farmroute generate`` and ``farmroute benchmark``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from farmroute.cli.main import app, err, log, out
+from farmroute.cli.options import (
+    Depot,
+    Dynamic,
+    ForceOpt,
+    SeedOpt,
+    Size,
+    Source,
+    WorkersOpt,
+    handles_input_errors,
+    names,
+    out_option,
+    value,
+)
+from farmroute.cli.tables import solver_progress
+
+
+@app.command()
+@handles_input_errors
+def generate(
+    out_dir: Annotated[Path, out_option("Output folder (new, or --force).")],
+    count: Annotated[int, typer.Option("--count", min=1, help="Number of scenarios.")] = 25,
+    seed: SeedOpt = 0,
+    plots: Annotated[str, typer.Option("--plots", help="Plots per farm, a count or a range (1-6).")] = "2-6",
+    vehicles: Annotated[str, typer.Option("--vehicles", help="Vehicles per fleet, a count or a range (1-10).")] = "2-6",
+    width: Annotated[
+        str, typer.Option("--width", help="Working widths to draw from, comma-separated metres.")
+    ] = "12,24",
+    depot: Annotated[
+        Depot, typer.Option("--depot", help="shared | per-vehicle | shared-end (random starts, one end).")
+    ] = Depot.SHARED,
+    source: Annotated[
+        Source, typer.Option("--source", help="synthetic (the papers' farms) or real (cut from real field maps).")
+    ] = Source.SYNTHETIC,
+    workers: WorkersOpt = 2,
+    force: ForceOpt = False,
+):
+    """Generate a scenario set with the papers' distribution (or real-shaped farms).
+
+    Writes scenarios/NNNN/fields.geojson + fleet.yaml (each runs through 'farmroute plan'),
+    manifest.json and dataset.npz (every task graph, for training and benchmarks).
+
+    \b
+    Example:
+      farmroute generate --plots 2-6 --vehicles 2-6 --count 100 --seed 1 --out runs/set-a
+    """
+    from farmroute.app.generate import generate as generate_fn
+    from farmroute.app.generate import scenario_spec
+
+    spec = scenario_spec(plots, vehicles, width, depot.value, source.value)
+    result = generate_fn(out_dir, count, seed, spec, workers, force)
+    lines = result.lines
+    log.info(
+        "wrote %s: %d scenarios (%d–%d lines) in %.1f s (%.1f scenarios/s)",
+        out_dir,
+        count,
+        min(lines),
+        max(lines),
+        result.wall_s,
+        count / result.wall_s,
+    )
+
+
+@app.command()
+@handles_input_errors
+def benchmark(
+    out_dir: Annotated[Path, out_option("Output folder (new, or --force).")],
+    set_: Annotated[
+        str, typer.Option("--set", help="'test' (the fixed test set) or a folder made by 'farmroute generate'.")
+    ] = "test",
+    size: Annotated[
+        Size,
+        typer.Option(
+            "--size", help="quick (25), medium (100), standard (250) or paper (7,500) scenarios of the test set."
+        ),
+    ] = Size.QUICK,
+    solver_names: Annotated[
+        Optional[str],
+        typer.Option(
+            "--solvers", help="Comma-separated solver names (default random,ga,oga,ls; with --dynamic oga,ls,jpds)."
+        ),
+    ] = None,
+    objectives: Annotated[str, typer.Option("--objectives", help="Comma-separated objectives.")] = "distance,time,fuel",
+    dynamic: Annotated[
+        Optional[Dynamic],
+        typer.Option(
+            "--dynamic",
+            help="field-increase or vehicle-decrease: plan, run to --at, replan (the papers' dynamic arrangement).",
+        ),
+    ] = None,
+    at: Annotated[
+        Optional[str],
+        typer.Option(
+            "--at",
+            help="With --dynamic: when to replan, comma-separated % of the planned makespan (default 50%; vehicle-decrease 50%,25%).",
+        ),
+    ] = None,
+    seed: SeedOpt = 0,
+    workers: WorkersOpt = 2,
+    force: ForceOpt = False,
+):
+    """Every solver optimises every objective on a scenario set: the papers' Table and more.
+
+    Writes benchmark.md, benchmark.csv, benchmark.json (every scenario's figures, machine,
+    versions, seeds, commit) and benchmark.png. With --dynamic, each solver plans, the plan runs
+    to --at, plots are added or vehicles withdrawn, and the same solver replans (two-phase totals).
+
+    \b
+    Example:
+      farmroute benchmark --size quick --solvers random,oga,ls --out runs/bench-quick
+      farmroute benchmark --size quick --dynamic vehicle-decrease --out runs/bench-dyn
+    """
+    from farmroute import benchmark as bm
+    from farmroute.app import benchmark as app_bench
+    from farmroute.outputs.atomic import check_output_dir
+
+    solvers = None if solver_names is None else names(solver_names)[0]
+    objs = names(objectives)[0]
+    spec = app_bench.make_spec(set_, size.value, solvers, objs, value(dynamic), at, seed, workers)
+    check_output_dir(out_dir, force, spec.inputs())  # never replace the scenario set being benchmarked
+    with solver_progress("benchmark") as update:
+        tick = (lambda done, total: update(done, total, float("nan"))) if update else None
+        report = app_bench.run(spec, out_dir, progress=tick, status=err.status if err.is_terminal else None)
+    app_bench.write(report, out_dir, force, objs, spec.inputs())
+    for name, n in bm.fallback_count(report.rows).items():
+        log.warning(
+            "solver %s fell back on %d of %d runs (marked † in benchmark.md; each reason in benchmark.json)",
+            name,
+            n,
+            sum(1 for r in report.rows if r["solver"] == name),
+        )
+    out.print(report.md)
+    log.info("wrote %s: benchmark.md, benchmark.csv, benchmark.json, benchmark.png (%.0f s)", out_dir, report.wall_s)

@@ -1,0 +1,40 @@
+"""The route-cost formula in pieces, shared by the evaluator and the solvers' incremental costs.
+
+docs/PROBLEM.md (objectives): a vehicle entering line ``i`` at entrance ``e`` leaves it at
+``1 - e``; its transfer is the leg from its start ``O[k, i_1, e_1]``, the legs between lines
+``D[i_j, i_{j+1}, 1 - e_j, e_{j+1}]`` (turning costs included in D) and the leg to its end
+``E[k, i_n, 1 - e_n]``; its time is ``s / vf + W / vw`` and its fuel ``cf · s / vf + cw · W / vw``
+(rate × time). The evaluator (:mod:`farmroute.plan.evaluate`) and the solvers that update costs
+move by move (greedy, ls) take these pieces from here; the figures the solvers sum up differently
+are tested against the evaluator (tests/test_cost_model.py).
+
+Every function works on numpy arrays of any matching shape (or scalars) and is a plain gather
+or a fixed sequence of operations, so that callers get bit-identical results.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def between_legs(D: np.ndarray, lines: np.ndarray, ents: np.ndarray) -> np.ndarray:
+    """Transfer between consecutive lines along the last axis: ``D[i_j, i_{j+1}, 1 - e_j, e_{j+1}]``
+    (one fewer than the positions)."""
+    return D[lines[..., :-1], lines[..., 1:], 1 - ents[..., :-1], ents[..., 1:]]
+
+
+def end_legs(E: np.ndarray, vehicle, lines, ents):
+    """Transfer from the exit of line ``lines`` entered at ``ents`` to the vehicle's end point:
+    ``E[k, i, 1 - e]``."""
+    return E[vehicle, lines, 1 - ents]
+
+
+def vehicle_time_s(transfer_m, work_m, vf, vw):
+    """Time of transfer ``transfer_m`` at speed ``vf`` and work ``work_m`` at speed ``vw``:
+    ``s / vf + W / vw`` (also for changes of s and W)."""
+    return transfer_m / vf + work_m / vw
+
+
+def vehicle_fuel_l(transfer_m, work_m, vf, vw, cf, cw):
+    """Fuel of transfer ``transfer_m`` and work ``work_m``: rate × time, ``cf · (s / vf) + cw · (W / vw)``."""
+    return cf * (transfer_m / vf) + cw * (work_m / vw)
