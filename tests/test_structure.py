@@ -221,3 +221,13 @@ def test_minus_o_with_an_objective_name_is_refused(tmp_path, monkeypatch, name):
     samples = Path(__file__).resolve().parents[1] / "samples" / "synthetic"
     r = CliRunner().invoke(app, ["plan", str(samples / "fields.geojson"), str(samples / "fleet.yaml"), "-o", name])
     assert_refused(r, tmp_path / name, "-o/--out", f"--objective {name}")
+
+
+def test_the_tests_folder_mirrors_the_package():
+    """tests/<sub>/ holds the tests of farmroute/<sub>/; whole-project tests sit at the top."""
+    tests = Path(__file__).resolve().parent
+    subs = [p for p in tests.iterdir() if p.is_dir() and p.name not in ("data", "__pycache__")]
+    assert subs, "no test subfolders"
+    for p in subs:
+        assert (ROOT / p.name).is_dir(), f"tests/{p.name}/ has no farmroute/{p.name}/"
+        assert (p / "__init__.py").is_file() and any(p.glob("test_*.py")), p

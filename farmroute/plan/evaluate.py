@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from farmroute.plan.costs import between_legs, end_legs, vehicle_fuel_l, vehicle_time_s
-from farmroute.plan.plan import OBJECTIVES, Plan
+from farmroute.plan.objective import Objective
+from farmroute.plan.plan import Plan
 from farmroute.problem.task_graph import TaskGraph
 
 
@@ -48,13 +49,7 @@ class PopulationEvaluation:
 
 
 def _pick(name: str, distance, makespan, fuel):
-    if name == "distance":
-        return distance
-    if name == "time":
-        return makespan
-    if name == "fuel":
-        return fuel
-    raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
+    return {Objective.DISTANCE: distance, Objective.TIME: makespan, Objective.FUEL: fuel}[Objective.of(name)]
 
 
 def evaluate_population(

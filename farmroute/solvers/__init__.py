@@ -1,4 +1,4 @@
-"""Solvers: ``solve(graph, objective, stop, seed) -> Plan``, looked up by name in a registry."""
+"""Solvers: ``solve(graph, objective, stop, seed, params=None) -> SolveResult``, looked up by name in a registry."""
 
 from farmroute.solvers.base import (
     SOLVERS,

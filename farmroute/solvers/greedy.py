@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from farmroute.plan.costs import end_legs, vehicle_time_s
+from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult
 from farmroute.problem.task_graph import TaskGraph
@@ -65,9 +66,10 @@ class GreedyBuild:
         ds = self.step_transfer(cand)
         work = self.length[cand][None, :, None]
         dt = vehicle_time_s(ds, work, vf, vw)
-        if objective == "distance":
+        obj = Objective.of(objective)
+        if obj is Objective.DISTANCE:
             return ds, dt
-        if objective == "fuel":  # not plan.costs.vehicle_fuel_l: kept as it was, bit for bit
+        if obj is Objective.FUEL:  # not plan.costs.vehicle_fuel_l: kept as it was, bit for bit
             return self.cf[:, None, None] * ds / vf + self.cw[:, None, None] * work / vw, ds
         # time: the makespan after the step, then the added time
         m, time_k = self.m, self.time_k

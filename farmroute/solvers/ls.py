@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from farmroute.plan.costs import between_legs, end_legs
+from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
@@ -37,7 +38,7 @@ class RouteSearch:
     """Mutable routes of one plan with their per-vehicle transfer (s) and work (W) lengths."""
 
     def __init__(self, graph: TaskGraph, objective: str, routes, fixed_first: dict | None = None):
-        self.g, self.objective = graph, objective
+        self.g, self.objective = graph, Objective.of(objective)
         self.m = graph.n_vehicles
         self.D, self.O, self.E, self.length = graph.D, graph.O, graph.E, graph.length_m
         vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
@@ -65,18 +66,18 @@ class RouteSearch:
     def cost(self, s=None, W=None) -> float:
         s = self.s if s is None else s
         W = self.W if W is None else W
-        if self.objective == "distance":
+        if self.objective is Objective.DISTANCE:
             return float(s.sum())
-        if self.objective == "fuel":
+        if self.objective is Objective.FUEL:
             return float((self.a * s + self.b * W).sum())
         return float((s * self.inv_vf + W * self.inv_vw).max() + self.tie * s.sum())
 
     def cost_two(self, k1, ds1, dw1, k2, ds2, dw2) -> np.ndarray:
         """Objective after changing vehicle k1 by (ds1, dw1) and k2 by (ds2, dw2) (arrays);
         k1 == k2 adds both changes to the one vehicle."""
-        if self.objective == "distance":
+        if self.objective is Objective.DISTANCE:
             return self.s.sum() + ds1 + ds2 + 0.0 * (dw1 + dw2)
-        if self.objective == "fuel":
+        if self.objective is Objective.FUEL:
             base = (self.a * self.s + self.b * self.W).sum()
             return base + self.a[k1] * ds1 + self.b[k1] * dw1 + self.a[k2] * ds2 + self.b[k2] * dw2
         t = self.s * self.inv_vf + self.W * self.inv_vw

@@ -19,7 +19,7 @@ from farmroute.plan.plan import validate
 from farmroute.solvers import FallbackRefused, solve
 from farmroute.solvers.stop import MaxRuntime
 from tests.conftest import ROOT, SAMPLES
-from tests.test_solvers import random_graph
+from tests.solvers.test_solvers import random_graph
 
 DK = [str(SAMPLES / "dk_farm" / "fields.geojson"), str(SAMPLES / "dk_farm" / "fleet.yaml")]
 SYN = [str(SAMPLES / "synthetic" / "fields.geojson"), str(SAMPLES / "synthetic" / "fleet.yaml")]

@@ -18,10 +18,10 @@ from farmroute.nn.decoder import Decoder
 from farmroute.nn.encoder import Encoder
 from farmroute.nn.instance import from_graphs
 from farmroute.nn.model import JPDSNet
-from tests.test_nn import SMALL
-from tests.test_plan import random_graph
+from tests.nn.test_nn import SMALL
+from tests.plan.test_plan import random_graph
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((ROOT / "models").glob("*.pt"))
 NN = ROOT / "farmroute" / "nn"
 

@@ -12,8 +12,8 @@ from farmroute.nn.fast import greedy_plan
 from farmroute.nn.instance import from_graphs, relabel_entrances
 from farmroute.nn.model import JPDSNet
 from farmroute.plan.plan import OBJECTIVES, validate
-from tests.test_nn import GRAPHS, SMALL
-from tests.test_plan import random_graph
+from tests.nn.test_nn import GRAPHS, SMALL
+from tests.plan.test_plan import random_graph
 
 
 @pytest.fixture(scope="module", params=[False, True], ids=["plain", "conditioned"])

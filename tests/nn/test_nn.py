@@ -28,7 +28,7 @@ from farmroute.nn.model import JPDSNet
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import OBJECTIVES, Plan, validate
 from farmroute.problem.task_graph import TaskGraph
-from tests.test_plan import by_hand, random_graph
+from tests.plan.test_plan import by_hand, random_graph
 
 SMALL = ModelConfig(d_model=32, n_heads=4, n_layers=2, ffn_dim=64, vehicle_layers=1)
 

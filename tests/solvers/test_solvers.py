@@ -17,7 +17,7 @@ from farmroute.solvers import available, solve
 from farmroute.solvers.oga import OGA, OGAParams, _Population
 from farmroute.solvers.stop import MaxIterations, MaxRuntime
 from tests.conftest import SAMPLES
-from tests.test_plan import all_plans, random_graph
+from tests.plan.test_plan import all_plans, random_graph
 
 runner = CliRunner()
 
