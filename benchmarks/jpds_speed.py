@@ -26,31 +26,16 @@ from farmroute.nn.decode import Greedy, MultiStart, SampleChoice, TeacherForced,
 from farmroute.nn.fast import greedy_plan
 from farmroute.nn.instance import from_graphs
 from farmroute.nn.model import JPDSNet
+from farmroute.problem.plane import plane_graph
 from farmroute.problem.task_graph import TaskGraph, Vehicle
 
 
 def random_graph(n: int, m: int, seed: int) -> TaskGraph:
     rng = np.random.default_rng(seed)
     ends = rng.uniform(0, 1000, size=(n, 2, 2))
-    depot = rng.uniform(0, 1000, size=2)
-    flat = ends.reshape(-1, 2)
-    D = np.linalg.norm(flat[:, None] - flat[None], axis=-1).reshape(n, 2, n, 2).transpose(0, 2, 1, 3)
-    O = np.broadcast_to(np.linalg.norm(ends - depot, axis=-1), (m, n, 2))
+    depot = np.broadcast_to(rng.uniform(0, 1000, size=2), (m, 2))
     vehicles = tuple(Vehicle(f"V{k}", 2.0, 5.0, 0.009, 0.006, (0.0, 0.0), (0.0, 0.0)) for k in range(m))
-    return TaskGraph(
-        crs="EPSG:32632",
-        line_ids=tuple(f"L{i}" for i in range(n)),
-        line_plot=("P",) * n,
-        length_m=np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1),
-        heading_deg=np.zeros(n),
-        entrances_lonlat=np.zeros((n, 2, 2)),
-        vehicles=vehicles,
-        D=D,
-        O=O,
-        E=O,
-        working_width_m=12.0,
-        turning_radius_m=0.0,
-    )
+    return plane_graph(ends, depot, depot, vehicles)
 
 
 def best_of(fn, repeats: int) -> float:

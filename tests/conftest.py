@@ -11,35 +11,13 @@ import yaml
 from pyproj import Transformer
 from shapely.geometry import mapping
 
-from farmroute.problem.task_graph import TaskGraph
+from farmroute.problem.plane import plane_graph  # noqa: F401 - the tests' synthetic instances
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "samples"
 ORIGIN = (560000.0, 6310000.0)  # UTM 32N, Denmark; local metres are added to it
 _TO_LL = Transformer.from_crs(32632, 4326, always_xy=True)
 _TO_UTM = Transformer.from_crs(4326, 32632, always_xy=True)
-
-
-def plane_graph(ends: np.ndarray, starts: np.ndarray, stops: np.ndarray, vehicles: tuple) -> TaskGraph:
-    """A task graph in the plane: line ends (n, 2, 2), vehicles' start and end points (m, 2),
-    straight-line distances, no turning model."""
-    n = len(ends)
-    flat = ends.reshape(-1, 2)
-    dd = np.linalg.norm(flat[:, None] - flat[None, :], axis=-1).reshape(n, 2, n, 2).transpose(0, 2, 1, 3)
-    return TaskGraph(
-        crs="EPSG:32632",
-        line_ids=tuple(f"L{i}" for i in range(n)),
-        line_plot=("P",) * n,
-        length_m=np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1),
-        heading_deg=np.zeros(n),
-        entrances_lonlat=np.zeros((n, 2, 2)),
-        vehicles=vehicles,
-        D=dd,
-        O=np.linalg.norm(starts[:, None, None, :] - ends[None], axis=-1),
-        E=np.linalg.norm(stops[:, None, None, :] - ends[None], axis=-1),
-        working_width_m=12.0,
-        turning_radius_m=0.0,
-    )
 
 
 def to_lonlat(xy) -> list:
