@@ -266,7 +266,7 @@ class _AnchorPaths:
 
     def path_xy(self, a: int, b: int) -> np.ndarray:
         pa, pb = self.points[a], self.points[b]
-        if np.allclose(pa, pb, atol=1e-6):
+        if np.allclose(pa, pb, rtol=0.0, atol=1e-6):  # metres: no relative tolerance on UTM coordinates
             return np.vstack([pa, pa])
         best = None
         for oa, xa in self.options[a]:

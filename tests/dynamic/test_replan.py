@@ -568,3 +568,29 @@ def test_dynamic_benchmark_on_a_small_set(tmp_path):
         "120%",
         out=tmp_path / "x",
     )
+
+
+def _drawn_m(xy: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
+
+
+@pytest.mark.parametrize("sample, remove", [("dk_farm", ()), ("dk_farm", ("T1",)), ("synthetic", ("T2",))])
+def test_replanned_transfers_are_drawn_where_they_are_priced(plans, sample, remove):
+    """Regression: phase-2 legs between points less than ~60 m apart were drawn as one point
+    (np.allclose's relative tolerance on UTM northings), while priced at their full length. Every
+    transfer of phase 2 must start where the previous task ends, end where the next begins, and
+    be drawn no longer than priced. (That turns are drawn shorter than priced — straight
+    connectors for Π/Ω turns — is issue 16's item 3, not checked here.)"""
+    from farmroute.app.replan import replan
+
+    logging.getLogger("farmroute").setLevel(logging.ERROR)
+    for pct in (10, 25, 40, 50, 60, 75, 90):
+        r = replan(plans[sample], f"{pct}%", remove, solver="greedy")
+        for segs in r.timeline.segments:
+            for a, s, b in zip(segs, segs[1:], segs[2:]):
+                if s.kind != "transfer":
+                    continue
+                drawn = _drawn_m(s.xy)
+                assert drawn <= s.length_m + 0.5, (sample, pct, s.seq, drawn, s.length_m)
+                assert np.allclose(s.xy[0], a.xy[-1], rtol=0, atol=0.5), (sample, pct, s.seq)
+                assert np.allclose(s.xy[-1], b.xy[0], rtol=0, atol=0.5), (sample, pct, s.seq)
