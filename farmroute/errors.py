@@ -2,7 +2,7 @@
 refused with --no-fallback (exit code 1) — and how messages quote a library's error.
 
 The library never names a command-line flag: a message refers to a setting as ``{opt:NAME}``
-(``NAME`` a key of :data:`SETTINGS`, the keyword of the library function that takes it).
+(``NAME`` the keyword of the library function that takes it, or see :data:`KEYWORDS`).
 :meth:`InputError.render` fills these in — with the keyword for a library caller (``str(exc)``),
 with the flag (``--width``) on the command line, which passes its own names."""
 
@@ -12,42 +12,17 @@ import re
 from collections.abc import Mapping
 from pathlib import Path
 
-# The settings a message may name: the library keyword each stands for. The command line maps
-# the same keys to its flags (farmroute.cli.options.FLAGS).
-SETTINGS = {
-    "objective": "objective",
-    "solver": "solver",
-    "solvers": "solvers",
-    "objectives": "objectives",
-    "time_limit_s": "time_limit_s",
-    "width_m": "width_m",
-    "headland_m": "headland_m",
+# A message names a setting as {opt:NAME}: for a library caller that is the keyword ``NAME`` of
+# the function that takes it, except where the keyword is spelled otherwise (below). The command
+# line maps every NAME to its flag (farmroute.cli.options.FLAGS; a test checks each NAME used).
+KEYWORDS = {
     "crs": "source_crs",
-    "at": "at",
     "remove_vehicle": "remove",
-    "add_plots": "add_plots",
-    "field": "field",
-    "fleet": "fleet",
-    "out": "out",
     "force": "force=True",
     "no_fallback": "allow_fallback=False",
     "format": "formats",
-    "basemap": "basemap",
-    "plots": "plots",
-    "vehicles": "vehicles",
-    "widths": "widths",
-    "hours": "hours",
-    "steps": "steps",
-    "resume": "resume",
-    "init": "init",
-    "config": "config",
-    "fractions": "fractions",
-    "depot": "depot",
-    "source": "source",
-    "size": "size",
-    "dynamic": "dynamic",
     "set": "set_",
-    "moment": "at",
+    "fractions": "at",
 }
 _OPT = re.compile(r"\{opt:(\w+)\}")
 
@@ -57,7 +32,7 @@ def render_settings(text: str, names: Mapping[str, str] | None = None) -> str:
 
     def name(m: re.Match) -> str:
         key = m.group(1)
-        return (names or {}).get(key) or SETTINGS.get(key, key)
+        return (names or {}).get(key) or KEYWORDS.get(key, key)
 
     return _OPT.sub(name, text)
 
@@ -65,7 +40,7 @@ def render_settings(text: str, names: Mapping[str, str] | None = None) -> str:
 class InputError(Exception):
     """Bad input from the user: names the file, the item and the fix.
 
-    ``param`` is the setting at fault (a key of :data:`SETTINGS`): it becomes the item. The
+    ``param`` is the setting at fault (a NAME as in ``{opt:NAME}``): it becomes the item. The
     message is complete on its own; the CLI prints :meth:`render` with its flag names and exits
     with code 2.
     """
@@ -99,7 +74,7 @@ class InputError(Exception):
         return render_settings(self._message)
 
     def render(self, names: Mapping[str, str] | None = None) -> str:
-        """The whole message, settings named by ``names`` (key of SETTINGS → name)."""
+        """The whole message, settings named by ``names`` (NAME → how to show it)."""
         item = render_settings(self._item, names) if self._item else None
         where = ": ".join(p for p in (self.path, item) if p)
         message = render_settings(self._message, names)

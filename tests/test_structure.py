@@ -131,11 +131,22 @@ def test_the_command_lines_choices_are_the_librarys():
     assert tuple(options.TrainObjective) == (*OBJECTIVES, "all")
 
 
-def test_every_setting_a_message_can_name_has_a_flag():
-    from farmroute.cli.options import FLAGS
-    from farmroute.errors import SETTINGS
+def test_every_setting_a_message_names_has_a_flag():
+    """Every {opt:NAME} and param="NAME" in the library (and the names passed to parse_range and
+    parse_formats) has a flag on the command line."""
+    import re
 
-    assert set(SETTINGS) == set(FLAGS)
+    from farmroute.cli.options import FLAGS
+    from farmroute.errors import KEYWORDS
+
+    used = set(KEYWORDS) | {"plots", "vehicles", "format"}
+    for f in ROOT.rglob("*.py"):
+        if f.relative_to(ROOT).parts[0] == "cli":
+            continue
+        text = f.read_text(encoding="utf-8")
+        used |= set(re.findall(r"\{opt:(\w+)\}", text)) | set(re.findall(r'param="(\w+)"', text))
+    used.discard("NAME")  # the placeholder in docstrings
+    assert len(used) > 20 and used <= set(FLAGS), used - set(FLAGS)
     assert all(f.startswith("--") for f in FLAGS.values())
 
 

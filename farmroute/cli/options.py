@@ -15,7 +15,7 @@ from farmroute.cli.main import err
 from farmroute.errors import FallbackRefused, InputError
 from farmroute.plan.objective import OBJECTIVES, Objective
 
-# The flag of each setting a library message names as {opt:NAME} (farmroute.errors.SETTINGS).
+# The flag of each setting a library message names as {opt:NAME} (farmroute.errors).
 FLAGS = {
     "objective": "--objective",
     "solver": "--solver",
@@ -26,7 +26,6 @@ FLAGS = {
     "headland_m": "--headland",
     "crs": "--crs",
     "at": "--at",
-    "moment": "--at",
     "remove_vehicle": "--remove-vehicle",
     "add_plots": "--add-plots",
     "field": "--field",

@@ -14,7 +14,7 @@ from farmroute.errors import InputError
 from farmroute.geometry.paths import NetworkPaths
 from farmroute.io.projection import FarmFrame
 from farmroute.plan.timeline import Timeline, format_duration
-from farmroute.problem.task_graph import TaskGraph, Vehicle
+from farmroute.problem.task_graph import TaskGraph
 
 SUFFIX = "@T"
 
@@ -70,18 +70,7 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
     opt_a, opt_x = np.asarray(opt_a, dtype=np.int64), np.asarray(opt_x, dtype=float)
     D = _line_table(x, an.A, opt_a, opt_x, ids)
     O, E, start_ll = _start_end_tables(x, an, opt_a, opt_x, fixed_first, D)
-    vehicles = tuple(
-        Vehicle(
-            v.name,
-            v.work_speed_mps,
-            v.transfer_speed_mps,
-            v.work_fuel_lps,
-            v.transfer_fuel_lps,
-            start_ll[k],
-            v.end_lonlat,
-        )
-        for k, v in enumerate(g1.vehicles)
-    )
+    vehicles = tuple(replace(v, start_lonlat=start_ll[k]) for k, v in enumerate(g1.vehicles))
     plots_meta = tuple({**p, "added": p["id"] in x.added_ids} for p in gf.plots)
     drawing = _drawing(x.paths, x.net, an.needed, an.pnodes, opt_a, opt_x, x.states, fixed_first, an.ppos, gf)
     g2 = TaskGraph(
