@@ -63,10 +63,16 @@ def write_field(path: Path, plots: dict, roads=(), depot=None, props=None) -> Pa
     return path
 
 
-def write_fleet(path: Path, width=12.0, headland=None, radius=0.0, vehicles=None, depot=None, **extra) -> Path:
+def write_fleet(
+    path: Path, width=12.0, headland=None, radius=0.0, vehicles=None, depot=None, mode="skip", **extra
+) -> Path:
+    """A fleet file; ``mode``: the operation's ``headland`` setting (skip: the inner lines only,
+    what the tests of lines, networks and solvers check; None: the fleet file's default, last)."""
     op = {"working_width_m": width, "turning_radius_m": radius}
     if headland is not None:
         op["headland_width_m"] = headland
+    if mode is not None:
+        op["headland"] = mode
     doc = {"operation": op, **extra}
     if depot is not None:
         doc["depot"] = to_lonlat([depot])[0]

@@ -1,7 +1,8 @@
 """Refactors keep behaviour: the deterministic solvers (greedy, random, oga/ga with an iteration
 limit, jpds-greedy with the shipped checkpoints) give the same routes on both samples as the
-recorded ones (tests/data/golden_routes.json, made at commit 9d4a56e with
-`python tests/test_behaviour_unchanged.py --write`). A deliberate change of a solver rewrites the
+recorded ones (tests/data/golden_routes.json, made with
+`python tests/test_behaviour_unchanged.py --write`; last rewritten when head-on turns were priced
+as drawn, stagger included, issue 16). A deliberate change of a solver rewrites the
 file in the same commit, saying why."""
 
 from __future__ import annotations

@@ -118,11 +118,13 @@ def test_the_command_lines_choices_are_the_librarys():
     from farmroute import benchmark_dynamic as bd
     from farmroute.app.generate import SOURCES
     from farmroute.cli import options
+    from farmroute.io.fleet import HEADLAND_MODES
     from farmroute.plan.objective import OBJECTIVES, Objective
     from farmroute.plotting.web_map import BASEMAPS
     from farmroute.scenarios.generator import DEPOT_MODES
 
     assert tuple(options.Depot) == DEPOT_MODES
+    assert tuple(options.Headland) == HEADLAND_MODES
     assert tuple(options.Source) == SOURCES
     assert tuple(options.Size) == tuple(bm.SIZES)
     assert tuple(options.Dynamic) == bd.MODES

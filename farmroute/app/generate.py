@@ -8,16 +8,23 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from farmroute.errors import InputError
+from farmroute.io.fleet import HEADLAND_MODES
 from farmroute.scenarios.generator import DEPOT_MODES, ScenarioSpec, parse_range
 
 SOURCES = ("synthetic", "real")
 
 
-def scenario_spec(plots: str, vehicles: str, widths: str, depot: str, source: str) -> ScenarioSpec:
+def scenario_spec(
+    plots: str, vehicles: str, widths: str, depot: str, source: str, headland: str = "skip"
+) -> ScenarioSpec:
     """The set's distribution from its textual settings (``"2-6"``, ``"12,24"``), checked."""
     if depot not in DEPOT_MODES:
         raise InputError(
             f"unknown depot setting {depot!r}", param="depot", fix=f"choose one of {', '.join(DEPOT_MODES)}"
+        )
+    if headland not in HEADLAND_MODES:
+        raise InputError(
+            f"unknown headland setting {headland!r}", param="headland", fix=f"choose one of {', '.join(HEADLAND_MODES)}"
         )
     if source not in SOURCES:
         raise InputError(f"unknown source {source!r}", param="source", fix="choose synthetic or real")
@@ -27,7 +34,9 @@ def scenario_spec(plots: str, vehicles: str, widths: str, depot: str, source: st
         raise InputError(f"cannot read {widths!r}", param="widths", fix="give metres, e.g. 12,24") from None
     if not ws or any(not (0 < w < 100) for w in ws):
         raise InputError(f"{widths} is not a list of working widths", param="widths", fix="give metres, e.g. 12,24")
-    return ScenarioSpec(parse_range(plots, "plots", 1, 6), parse_range(vehicles, "vehicles", 1, 10), ws, depot, source)
+    return ScenarioSpec(
+        parse_range(plots, "plots", 1, 6), parse_range(vehicles, "vehicles", 1, 10), ws, depot, source, headland
+    )
 
 
 @dataclass

@@ -106,11 +106,11 @@ def write_plan_dir(
     basemap: str | None = None,
 ) -> dict:
     """The plan folder (farmroute.outputs.plan_folder.FILES) written atomically: its documents,
-    map.png and map.html, convergence.png when asked and the solver kept a curve; ``formats``
+    map.png, timeline.png and map.html, convergence.png when asked and the solver kept a curve; ``formats``
     adds taskdata.zip (``isoxml``) and routes.kml (``kml``). Returns summary.json's content."""
     from farmroute.outputs.exports import write_exports
     from farmroute.outputs.lines_geojson import plots_feature_collection
-    from farmroute.plotting.plan_map import save_plan_map
+    from farmroute.plotting.plan_map import save_plan_map, save_timeline_chart
 
     graph, ev = result.problem.graph, result.evaluation
     summary = summary_dict(graph, result.result, ev)
@@ -126,7 +126,8 @@ def write_plan_dir(
     )
     with atomic_output_dir(out, force, inputs) as tmp:
         PlanFolder.write_documents(tmp, graph, summary, routes_fc, plots_fc, result.timeline)
-        save_plan_map(tmp / "map.png", result.problem.model.active_plots, result.timeline, ev, title)
+        save_plan_map(tmp / "map.png", result.problem.model.plots, result.timeline, ev, title)
+        save_timeline_chart(tmp / "timeline.png", result.timeline, title)
         extra = ["html"] + [f for f in formats if f in ("isoxml", "kml")]
         write_exports(tmp, extra, graph, summary, plots_fc, routes_fc, farm, basemap=basemap)
         if plot_convergence:

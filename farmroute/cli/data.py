@@ -12,6 +12,7 @@ from farmroute.cli.options import (
     Depot,
     Dynamic,
     ForceOpt,
+    Headland,
     SeedOpt,
     Size,
     Source,
@@ -41,6 +42,13 @@ def generate(
     source: Annotated[
         Source, typer.Option("--source", help="synthetic (the papers' farms) or real (cut from real field maps).")
     ] = Source.SYNTHETIC,
+    headland: Annotated[
+        Headland,
+        typer.Option(
+            "--headland-rounds",
+            help="The fleets' headland setting: skip (the papers' problem, lines only) | last | first | any.",
+        ),
+    ] = Headland.SKIP,
     workers: WorkersOpt = 2,
     force: ForceOpt = False,
 ):
@@ -56,7 +64,7 @@ def generate(
     from farmroute.app.generate import generate as generate_fn
     from farmroute.app.generate import scenario_spec
 
-    spec = scenario_spec(plots, vehicles, width, depot.value, source.value)
+    spec = scenario_spec(plots, vehicles, width, depot.value, source.value, headland.value)
     result = generate_fn(out_dir, count, seed, spec, workers, force)
     lines = result.lines
     log.info(

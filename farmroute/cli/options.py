@@ -24,6 +24,7 @@ FLAGS = {
     "time_limit_s": "--time-limit",
     "width_m": "--width",
     "headland_m": "--headland",
+    "headland": "--headland-rounds",
     "crs": "--crs",
     "at": "--at",
     "remove_vehicle": "--remove-vehicle",
@@ -108,6 +109,13 @@ class Depot(StrEnum):  # farmroute.scenarios.generator.DEPOT_MODES (a test keeps
     SHARED = "shared"
     PER_VEHICLE = "per-vehicle"
     SHARED_END = "shared-end"
+
+
+class Headland(StrEnum):  # farmroute.io.fleet.HEADLAND_MODES
+    LAST = "last"
+    FIRST = "first"
+    ANY = "any"
+    SKIP = "skip"
 
 
 class Source(StrEnum):  # farmroute.app.generate.SOURCES

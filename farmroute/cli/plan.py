@@ -29,7 +29,7 @@ from farmroute.cli.options import (
     out_option,
     value,
 )
-from farmroute.cli.tables import plot_table, solver_progress, vehicle_table
+from farmroute.cli.tables import area_table, plot_table, solver_progress, vehicle_table
 from farmroute.plan.objective import Objective
 
 
@@ -153,6 +153,7 @@ def plan(
         typer.echo(json.dumps(summary, indent=2))
     else:
         vehicle_table(summary)
+        area_table(summary.get("plots") or [])
     log.info(
         "wrote %s: %s (%s, %.2f s)",
         out_dir,

@@ -112,7 +112,41 @@ def vehicle_table(summary: dict) -> None:
         format_duration(tot["makespan_s"]) + " (makespan)",
         f"{tot['fuel_l']:.1f}",
     )
+    t.caption = turns_note(summary.get("turns") or {})
     out.print(t)
+
+
+def area_table(plots: list[dict]) -> None:
+    """Per plot: its area, the area the plan works and the area left out (and why)."""
+    if not plots:
+        return
+    t = Table(title="Plots — area worked")
+    for col in ("plot", "area (ha)", "worked (ha)", "left out (ha)", "note"):
+        t.add_column(col, justify="left" if col in ("plot", "note") else "right")
+    for p in plots:
+        rounds = p.get("rounds", 0)
+        note = (
+            f"left out: {p['left_out']}"
+            if p.get("left_out")
+            else (f"{rounds} headland round(s)" if rounds else "headland not planned")
+        )
+        t.add_row(Text(p["id"]), f"{p['area_ha']:.2f}", f"{p['worked_ha']:.2f}", f"{p['left_out_ha']:.2f}", note)
+    area, worked = sum(p["area_ha"] for p in plots), sum(p["worked_ha"] for p in plots)
+    t.add_section()
+    t.add_row("total", f"{area:.2f}", f"{worked:.2f}", f"{area - worked:.2f}", f"{worked / area:.0%} worked")
+    out.print(t)
+
+
+def turns_note(turns: dict) -> str | None:
+    """How the turns between lines are driven, e.g. ``turns: 80 Π, 12 bulb, 3 three-point``."""
+    names = {"pi": "Π", "omega": "bulb", "three-point": "three-point"}
+    parts = [f"{turns[k]} {v}" for k, v in names.items() if turns.get(k)]
+    if not parts:
+        return None
+    note = "turns between lines: " + ", ".join(parts)
+    if turns.get("three-point"):
+        note += " (three-point where the headland cannot hold a bulb)"
+    return note
 
 
 def replan_table(report: dict) -> None:

@@ -13,7 +13,7 @@ from farmroute.dynamic.states import VehicleAtT, target_entrance
 from farmroute.errors import InputError
 from farmroute.geometry.paths import NetworkPaths
 from farmroute.io.projection import FarmFrame
-from farmroute.plan.timeline import Timeline, format_duration
+from farmroute.plan.timeline import Timeline, format_duration, remaining_xy
 from farmroute.problem.task_graph import TaskGraph
 
 SUFFIX = "@T"
@@ -59,7 +59,7 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
     the kind of each phase-2 line; ``x.states`` gets each moving vehicle's forced task."""
     g1, gf = x.g1, x.gf
     an = _anchors(x)
-    ids, plots, length, heading, ent_ll, kind, opt_a, opt_x, fixed_first = _lines(x, an)
+    ids, plots, length, heading, ent_ll, kind, opt_a, opt_x, fixed_first, task_kind, work_path = _lines(x, an)
     n2 = len(ids)
     if n2 == 0:
         raise InputError(
@@ -68,11 +68,12 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
             fix="give an earlier moment, or add plots with {opt:add_plots}",
         )
     opt_a, opt_x = np.asarray(opt_a, dtype=np.int64), np.asarray(opt_x, dtype=float)
-    D = _line_table(x, an.A, opt_a, opt_x, ids)
+    D, rests = _line_table(x, an.A, opt_a, opt_x, ids)
     O, E, start_ll = _start_end_tables(x, an, opt_a, opt_x, fixed_first, D)
     vehicles = tuple(replace(v, start_lonlat=start_ll[k]) for k, v in enumerate(g1.vehicles))
     plots_meta = tuple({**p, "added": p["id"] in x.added_ids} for p in gf.plots)
     drawing = _drawing(x.paths, x.net, an.needed, an.pnodes, opt_a, opt_x, x.states, fixed_first, an.ppos, gf)
+    drawing.fixed.update(rests)
     g2 = TaskGraph(
         crs=g1.crs,
         line_ids=tuple(ids),
@@ -87,6 +88,10 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
         working_width_m=gf.working_width_m,
         turning_radius_m=gf.turning_radius_m,
         plots=plots_meta,
+        turn_kind=_turn_table(gf, an, opt_a, opt_x),
+        task_kind=tuple(task_kind),
+        work_path_lonlat=tuple(work_path),
+        headland=gf.headland,
         paths=drawing,
         start_node=drawing.start_ids,
         end_node=drawing.end_ids,
@@ -110,6 +115,7 @@ def _lines(x: GraphInputs, an: _Anchors) -> tuple:
     forced tasks first (a rest line or a position task per moving vehicle), then the others."""
     g1, gf, frame, anc = x.g1, x.gf, x.frame, an.anc
     ids, plots, length, heading, ent_ll, kind = [], [], [], [], [], []
+    task_kind, work_path = [], []  # line | headland; a round's path (lon/lat) from its entrance 0
     opt_a, opt_x = [], []  # (2 N2, 2)
     fixed_first = {}
     for s in x.states:
@@ -126,6 +132,8 @@ def _lines(x: GraphInputs, an: _Anchors) -> tuple:
             heading.append(gf.heading_deg[f] if e_in == 0 else (gf.heading_deg[f] + 180.0) % 360.0)
             ent_ll.append([frame.lonlat(s.xy)[0], gf.entrances_lonlat[f, e_out]])
             kind.append("rest")
+            task_kind.append(gf.task_kind[f])
+            work_path.append(_rest_path(frame, gf.work_path_lonlat[f], e_in, done_m))
             opt_a += [[anc(f, e_in), anc(f, e_out)], [anc(f, e_out)] * 2]
             opt_x += [[done_m, rest_m], [0.0, 0.0]]
         elif s.status == "transfer":
@@ -137,6 +145,8 @@ def _lines(x: GraphInputs, an: _Anchors) -> tuple:
             ll = frame.lonlat(s.xy)[0]
             ent_ll.append([ll, ll])
             kind.append("position")
+            task_kind.append("line")
+            work_path.append(None)
             opt_a += [[a, a], [a, a]]
             opt_x += [[0.0, 0.0], [0.0, 0.0]]
         else:
@@ -150,9 +160,23 @@ def _lines(x: GraphInputs, an: _Anchors) -> tuple:
         heading.append(float(gf.heading_deg[f]))
         ent_ll.append(gf.entrances_lonlat[f])
         kind.append(what)
+        task_kind.append(gf.task_kind[f])
+        work_path.append(gf.work_path_lonlat[f])
         opt_a += [[anc(f, 0)] * 2, [anc(f, 1)] * 2]
         opt_x += [[0.0, 0.0], [0.0, 0.0]]
-    return ids, plots, length, heading, ent_ll, kind, opt_a, opt_x, fixed_first
+    return ids, plots, length, heading, ent_ll, kind, opt_a, opt_x, fixed_first, task_kind, work_path
+
+
+def _rest_path(frame: FarmFrame, path_ll, e_in: int, done_m: float):
+    """What is left of a round (path ``path_ll``, entered at ``e_in``) after ``done_m``: its path
+    from the vehicle's point on; None for a straight line."""
+    if path_ll is None:
+        return None
+    from farmroute.plan.timeline import remaining_of
+
+    xy = frame.xy(path_ll)
+    xy = xy if e_in == 0 else xy[::-1]
+    return frame.lonlat(remaining_of(xy, done_m))
 
 
 def _between(A, a1, x1, a2, x2):
@@ -164,8 +188,24 @@ def _between(A, a1, x1, a2, x2):
     return out
 
 
-def _line_table(x: GraphInputs, A, opt_a, opt_x, ids) -> np.ndarray:
-    """D between the phase-2 lines."""
+def _turn_table(gf: TaskGraph, an: _Anchors, opt_a, opt_x) -> np.ndarray | None:
+    """The turn of each phase-2 leg between ends that are ends of the plan's lines (a rest line's
+    exit, a line's entrances): the plan's turn there, since D holds the plan's length there."""
+    if gf.turn_kind is None or not an.needed:
+        return None
+    n_ends = len(opt_a)
+    a0 = opt_a[:, 0]
+    plain = (opt_a[:, 0] == opt_a[:, 1]) & (opt_x == 0).all(axis=1) & (a0 < 2 * len(an.needed))
+    full = np.asarray(an.needed, dtype=np.int64)[np.where(plain, a0 // 2, 0)]
+    flat = gf.turn_kind.transpose(0, 2, 1, 3)[full, a0 % 2][:, full, a0 % 2]
+    flat = np.where(plain[:, None] & plain[None, :], flat, 0)
+    n2 = n_ends // 2
+    return flat.reshape(n2, 2, n2, 2).transpose(0, 2, 1, 3).astype(np.int8)
+
+
+def _line_table(x: GraphInputs, A, opt_a, opt_x, ids) -> tuple[np.ndarray, dict]:
+    """D between the phase-2 lines, and the drawn rest of the legs vehicles are driving at T
+    (``{(from end, to end): xy}``, ends numbered ``2 line + entrance``)."""
     n2 = len(ids)
     flat = _between(A, opt_a, opt_x, opt_a, opt_x)
     D = flat.reshape(n2, 2, n2, 2).transpose(0, 2, 1, 3).copy()
@@ -173,12 +213,14 @@ def _line_table(x: GraphInputs, A, opt_a, opt_x, ids) -> np.ndarray:
     D[idx, idx, 0, 0] = 0.0
     D[idx, idx, 1, 1] = 0.0
     g2_index = {lid: i for i, lid in enumerate(ids)}
-    for s in x.states:  # a vehicle in a turn finishes it as the turning model has it (not shorter)
+    rests = {}
+    for s in x.states:  # a vehicle on its way to a line may finish that leg as it was drawn and priced
         if s.status == "transfer" and s.line is not None and x.g1.line_ids[s.line] in g2_index:
             j, b = g2_index[x.g1.line_ids[s.line]], target_entrance(x.tl, s.vehicle, x.t_s)
-            rest = s.segment_length_m - s.along_m
-            D[s.forced, j, :, b] = np.maximum(D[s.forced, j, :, b], rest)
-    return D
+            D[s.forced, j, :, b] = s.segment_length_m - s.along_m
+            rest_xy = remaining_xy(x.tl, s.vehicle, x.t_s)
+            rests.update({(2 * s.forced + a, 2 * j + b): rest_xy for a in (0, 1)})
+    return D, rests
 
 
 def _start_end_tables(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, D) -> tuple:
@@ -252,8 +294,11 @@ class _AnchorPaths:
         self.start_ids = 2 * n2 + np.arange(m)
         self.end_ids = 2 * n2 + m + np.arange(m)
         self.net = SimpleNamespace(entrance_node=np.arange(2 * n2).reshape(n2, 2))
+        self.fixed: dict = {}  # (end, end) -> the drawn rest of a leg being driven at T
 
     def path_xy(self, a: int, b: int) -> np.ndarray:
+        if (a, b) in self.fixed:
+            return self.fixed[(a, b)]
         pa, pb = self.points[a], self.points[b]
         if np.allclose(pa, pb, rtol=0.0, atol=1e-6):  # metres: no relative tolerance on UTM coordinates
             return np.vstack([pa, pa])

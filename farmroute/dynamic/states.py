@@ -6,11 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-import shapely
 
-from farmroute.geometry.field import FieldModel
+from farmroute.geometry.field import FieldModel, obstacle_holes
 from farmroute.geometry.join import join_point
-from farmroute.geometry.lines import polygon_pieces
 from farmroute.geometry.network import Blocker
 from farmroute.geometry.paths import NetworkPaths
 from farmroute.plan.timeline import Timeline
@@ -41,16 +39,17 @@ def states_at(
     states = []
     for k, s in enumerate(raw):
         line = g1.line_index(s.line) if s.line is not None else None
+        waiting = s.status == "waiting"  # at the next line's entrance: a transfer with nothing left
         states.append(
             VehicleAtT(
                 k,
                 s.vehicle,
-                s.status,
+                "transfer" if waiting else s.status,
                 np.asarray(s.xy, dtype=float),
                 line,
                 s.entrance if s.status == "working" else None,
-                float(s.along_m),
-                float(s.segment_length_m),
+                0.0 if waiting else float(s.along_m),
+                0.0 if waiting else float(s.segment_length_m),
                 s.vehicle in removed,
             )
         )
@@ -63,13 +62,7 @@ def join_transfers(model: FieldModel, states: list[VehicleAtT]) -> tuple[object,
     """The points of the vehicles on a transfer join the network (``states`` gets their connector
     lengths): the network, each such vehicle's node, and the shortest paths over the network."""
     net = model.network
-    blocker = Blocker(
-        [pc for p in model.active_plots for pc in p.pieces]
-        + [
-            shapely.Polygon(r) for p in model.active_plots for poly in polygon_pieces(p.polygon) for r in poly.interiors
-        ],
-        0.5,
-    )
+    blocker = Blocker([pc for p in model.active_plots for pc in p.pieces] + obstacle_holes(model.active_plots), 0.5)
     stub_node = {}
     for s in states:
         if s.status == "transfer":
@@ -81,7 +74,5 @@ def join_transfers(model: FieldModel, states: list[VehicleAtT]) -> tuple[object,
 
 
 def target_entrance(tl: Timeline, k: int, t_s: float) -> int:
-    """The entrance the transfer running at ``t_s`` leads to (the next work segment's)."""
-    segs = tl.segments[k]
-    i = next(n for n, x in enumerate(segs) if x.start_s <= t_s < x.end_s)
-    return int(segs[i + 1].entrance)
+    """The entrance the transfer running (or the wait) at ``t_s`` leads to: the next work segment's."""
+    return int(next(x for x in tl.segments[k] if x.kind == "work" and x.start_s > t_s).entrance)

@@ -11,7 +11,8 @@ import shapely
 from shapely.geometry import LinearRing, MultiPolygon, Polygon
 
 from farmroute.errors import InputError
-from farmroute.geometry.lines import SweepLines, best_direction, polygon_pieces, sweep
+from farmroute.geometry.headland import Rounds, headland_rounds
+from farmroute.geometry.lines import SweepLines, best_direction, extend_to_swaths, polygon_pieces, sweep
 from farmroute.geometry.network import Network, build_network
 from farmroute.geometry.paths import NetworkPaths
 from farmroute.io.fields import FieldInput, PlotInput
@@ -33,7 +34,12 @@ class PlotGeometry:
     bearing_grid_deg: float | None
     bearing_true_deg: float | None  # true bearing of entrance 0 -> 1 of its lines, [0, 360)
     lines: SweepLines | None
-    skipped: str | None = None  # why the plot has no lines
+    skipped: str | None = None  # why the plot is left out (nothing of it is planned)
+    rounds: Rounds | None = None  # its headland rounds (and a small plot's core lines); None: skip
+
+    @property
+    def has_lines(self) -> bool:
+        return self.lines is not None and self.lines.count > 0
 
     @property
     def area_ha(self) -> float:
@@ -60,6 +66,8 @@ class FieldModel:
     network: Network
     paths: NetworkPaths
     timings_s: dict = field(default_factory=dict)
+    tolerance_m: float = 0.5  # how far a transfer may cut into a working area (metres)
+    headland_mode: str = "skip"  # the operation's headland setting (last | first | any | skip)
 
     @property
     def active_plots(self) -> list[PlotGeometry]:
@@ -109,6 +117,7 @@ def build_field_model(
     point_labels: list[tuple[str, str]] | None = None,
     tolerance_m: float = 0.5,
     frame: FarmFrame | None = None,
+    headland_mode: str = "last",
 ) -> FieldModel:
     """Run the geometry: working areas, lines per plot, the network and its shortest paths.
 
@@ -130,8 +139,11 @@ def build_field_model(
     lon0, lat0 = (coords.min(axis=0) + coords.max(axis=0)) / 2.0  # robust to invalid polygons
     frame = frame or FarmFrame.for_lonlat(float(lon0), float(lat0))
     min_len = working_width_m if min_line_length_m is None else min_line_length_m
+    points_xy = frame.xy(points_lonlat)
+    toward = points_xy[depot_index] if depot_index is not None else points_xy.mean(axis=0)
     plots = [
-        _plot_geometry(plot, frame, field.path, working_width_m, headland_width_m, min_len) for plot in field.plots
+        _plot_geometry(plot, frame, field.path, working_width_m, headland_width_m, min_len, headland_mode, toward)
+        for plot in field.plots
     ]
     active = _active_plots(plots, field.path)
     _report_extent(frame, active, float(lon0), float(lat0), field.path)
@@ -145,10 +157,9 @@ def build_field_model(
             path=field.path,
             fix="check the working width (metres), or plan the farm in parts",
         )
-    points_xy = frame.xy(points_lonlat)
     _check_points(points_xy, points_lonlat, active, labels, tolerance_m)
     roads = _clip_roads([frame.project(r) for r in field.roads], active, field.path)
-    holes = [Polygon(r) for p in active for poly in polygon_pieces(p.polygon) for r in poly.interiors]
+    holes = obstacle_holes(active)
     net = build_network(
         pieces,
         piece_plot,
@@ -160,7 +171,9 @@ def build_field_model(
         roads,
         tolerance_m=tolerance_m,
         holes=holes,
+        task_points_xy=headland_points(active),
     )
+    net.entrance_node = _task_entrances(active, net.entrance_node, net.task_point_node)
     t2 = time.perf_counter()
     paths = NetworkPaths.compute(net)
     t3 = time.perf_counter()
@@ -177,16 +190,85 @@ def build_field_model(
         network=net,
         paths=paths,
         timings_s={"geometry": t1 - t0, "network": t2 - t1, "shortest_paths": t3 - t2},
+        tolerance_m=tolerance_m,
+        headland_mode=headland_mode,
     )
 
 
+def obstacle_holes(plots: list[PlotGeometry]) -> list[Polygon]:
+    """The plots' holes that are obstacles (ponds, woods): every hole except one that holds
+    another plot (an enclave, reached across the hole)."""
+    out = []
+    for p in plots:
+        for poly in polygon_pieces(p.polygon):
+            for r in poly.interiors:
+                hole = Polygon(r)
+                if not any(q is not p and hole.intersects(q.polygon) for q in plots):
+                    out.append(hole)
+    return out
+
+
+def headland_points(plots: list[PlotGeometry]) -> np.ndarray:
+    """The network points of the headland tasks, in task order: each round's entry point, each
+    core line's two ends (see :func:`farmroute.problem.build.task_graph_from_model`)."""
+    pts = []
+    for p in plots:
+        if p.rounds is not None:
+            pts += [r[0] for r in p.rounds.rings]
+            pts += [e for c in p.rounds.cores for e in c]
+    return np.asarray(pts, dtype=float).reshape(-1, 2)
+
+
+def _task_entrances(plots: list[PlotGeometry], line_nodes: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """The entrance nodes (N, 2) of every task in task order (per plot: its lines, its rounds,
+    its core lines) from the lines' entrance nodes and the headland points' nodes: a round's two
+    entrances are its entry point, a core line's its two ends."""
+    out, q, n = [], 0, 0
+    for p in plots:
+        if p.has_lines and p.lines is not None:
+            out += line_nodes[n : n + p.lines.count].tolist()
+            n += p.lines.count
+        if p.rounds is not None:
+            for _ in p.rounds.rings:
+                out.append([nodes[q], nodes[q]])
+                q += 1
+            for _ in p.rounds.cores:
+                out.append([nodes[q], nodes[q + 1]])
+                q += 2
+    return np.asarray(out, dtype=np.int64).reshape(-1, 2)
+
+
 def _plot_geometry(
-    plot: PlotInput, frame: FarmFrame, path: str, working_width_m: float, headland_width_m: float | None, min_len: float
+    plot: PlotInput,
+    frame: FarmFrame,
+    path: str,
+    working_width_m: float,
+    headland_width_m: float | None,
+    min_len: float,
+    headland_mode: str = "last",
+    toward=(0.0, 0.0),
 ) -> PlotGeometry:
-    """One plot: repaired polygon, headland, working-area pieces and working lines (or why none)."""
+    """One plot: repaired polygon, headland, working-area pieces, working lines and headland
+    rounds (or why it is left out)."""
     _check_holes(plot, path)
     poly = _repair(plot, frame.project(plot.polygon), path)
     h = plot.headland_width_m or headland_width_m or 2.0 * working_width_m
+    g = _inner_geometry(plot, frame, path, poly, h, working_width_m, min_len)
+    if headland_mode == "skip":
+        return g
+    rounds = headland_rounds(poly, h, working_width_m, g.has_lines, toward)
+    # a plot too small for its headland (or without a line long enough) is worked in rounds
+    left_out = rounds.left_out if not g.has_lines else None
+    lines = extend_to_swaths(g.lines, list(g.pieces), working_width_m) if g.lines is not None else None
+    return PlotGeometry(
+        g.id, poly, h, g.pieces, g.bearing_grid_deg, g.bearing_true_deg, lines, skipped=left_out, rounds=rounds
+    )
+
+
+def _inner_geometry(
+    plot: PlotInput, frame: FarmFrame, path: str, poly, h: float, working_width_m: float, min_len: float
+) -> PlotGeometry:
+    """The plot's working area inside its headland and its working lines (or why none)."""
     wa = poly.buffer(-h, join_style="mitre")
     pieces = tuple(p for p in polygon_pieces(wa) if p.area >= MIN_PIECE_AREA_M2)
     if not pieces:
@@ -213,18 +295,19 @@ def _plot_geometry(
 
 
 def _active_plots(plots: list[PlotGeometry], path: str) -> list[PlotGeometry]:
-    """The plots with working lines; the others are reported as skipped (an error when none is left)."""
+    """The plots with work (lines or rounds); the others are reported as left out (an error when
+    none is left)."""
     active = [p for p in plots if p.skipped is None]
     if not active:
         raise InputError(
-            f"no plot has any working line left after the headland "
+            f"no plot has any working line or headland round left "
             f"({len(plots)} plot(s), e.g. {plots[0].id}: {plots[0].skipped})",
             path=path,
             fix="use a narrower {opt:headland_m} or {opt:width_m}, or check the plot outlines",
         )
     for p in plots:
         if p.skipped:
-            log.warning("%s: plot %s (%.2f ha) %s; skipped", path, p.id, p.area_ha, p.skipped)
+            log.warning("%s: plot %s (%.2f ha) %s; skipped (left out of the plan)", path, p.id, p.area_ha, p.skipped)
     return active
 
 
@@ -232,11 +315,16 @@ def _working_pieces(active: list[PlotGeometry]) -> tuple[list, list, np.ndarray,
     """Working-area pieces of all plots, the plot of each, the line ends and the piece of each line."""
     pieces, piece_plot, ends, line_piece = [], [], [], []
     for pi, p in enumerate(active):
+        if not p.has_lines:
+            continue
+        assert p.lines is not None
         base = len(pieces)
         pieces.extend(p.pieces)
         piece_plot.extend([pi] * len(p.pieces))
         ends.append(p.lines.ends_xy)
         line_piece.append(p.lines.piece + base)
+    if not ends:
+        return pieces, piece_plot, np.zeros((0, 2, 2)), np.zeros(0, dtype=np.int64)
     return pieces, piece_plot, np.concatenate(ends), np.concatenate(line_piece)
 
 

@@ -130,6 +130,43 @@ def sweep(
     return SweepLines(bearing_deg % 180.0, ends_arr, offsets_arr, piece_arr, dropped_len, dropped_n)
 
 
+def extend_to_swaths(lines: SweepLines, pieces: list[Polygon], width_m: float) -> SweepLines:
+    """The lines lengthened at both ends until their whole swath (``width_m`` wide) has left the
+    working area: where the edge is not square to the lines, the centre line alone stops short and
+    leaves a wedge unworked. An end moves at most ``w / 2`` (measured square to the edge) into the
+    headland, which its rounds work too. A line whose swath meets another line's of the same pass
+    (a notch between two pieces of one sweep) keeps its ends."""
+    if lines.count == 0:
+        return lines
+    u, n = axes(lines.bearing_deg)
+    ends = lines.ends_xy.copy()
+    t = ends @ u  # (N, 2) along-track positions of the ends
+    for k, piece in enumerate(pieces):
+        idx = np.flatnonzero(lines.piece == k)
+        if not len(idx):
+            continue
+        coords = np.asarray(piece.exterior.coords)
+        lo, hi = (coords @ u).min() - width_m, (coords @ u).max() + width_m
+        for i in idx:
+            v = lines.offset_m[i]
+            corners = [(v - width_m / 2, lo), (v + width_m / 2, lo), (v + width_m / 2, hi), (v - width_m / 2, hi)]
+            strip = Polygon([a * n + b * u for a, b in corners])
+            centre = shapely.LineString(ends[i])
+            parts = [g for g in shapely.get_parts(strip.intersection(piece)) if isinstance(g, Polygon)]
+            own = [g for g in parts if g.intersects(centre)]
+            if len(own) != 1:
+                continue
+            same = [j for j in idx if j != i and abs(lines.offset_m[j] - v) < 1e-6]
+            if any(own[0].intersects(shapely.LineString(ends[j])) for j in same):
+                continue
+            along = np.asarray(own[0].exterior.coords) @ u
+            lo_i, hi_i = min(t[i].min(), along.min()), max(t[i].max(), along.max())
+            first = int(np.argmin(t[i]))
+            ends[i, first] = v * n + lo_i * u
+            ends[i, 1 - first] = v * n + hi_i * u
+    return SweepLines(lines.bearing_deg, ends, lines.offset_m, lines.piece, lines.dropped_length_m, lines.dropped_count)
+
+
 def _segments(geom) -> list:
     """The straight pieces of a sweep line cut by a polygon (points and empties dropped)."""
     if geom.is_empty:

@@ -47,6 +47,7 @@ class Network:
     entrance_node: np.ndarray  # (N, 2)
     point_node: np.ndarray  # (P,)
     mode: str  # "roads" | "free"
+    task_point_node: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # headland tasks
 
     @property
     def n_nodes(self) -> int:
@@ -201,16 +202,21 @@ def build_network(
     tolerance_m: float = 0.5,
     road_snap_m: float = 25.0,
     holes: list[Polygon] = (),
+    task_points_xy: np.ndarray | None = None,
 ) -> Network:
     """Build the drivable network.
 
     ``ends_xy`` (N, 2, 2) are the line entrances, ``line_piece`` the working-area piece of each
     line, ``points_xy`` (P, 2) the depot and vehicle start/end points, ``holes`` the plots'
-    obstacles (ponds, trees): no transfer crosses a working area or a hole.
+    obstacles (ponds, trees): no transfer crosses a working area or a hole. ``task_points_xy``
+    (K, 2) are the headland tasks' points (round entries, core line ends), joined like the
+    depot: their nodes follow the entrances' in ``Network.task_point_node``.
     """
     b = _Builder()
     n_lines = len(ends_xy)
     entrance_node = b.add_nodes(ends_xy.reshape(-1, 2)).reshape(n_lines, 2)
+    task_xy = np.zeros((0, 2)) if task_points_xy is None else np.asarray(task_points_xy, dtype=float).reshape(-1, 2)
+    task_node = b.add_nodes(task_xy)
     point_node = b.add_nodes(points_xy)
     blocker = Blocker(list(pieces) + list(holes), tolerance_m)
     flat_piece = np.repeat(line_piece, 2)
@@ -225,7 +231,7 @@ def build_network(
         which, pos = _ring_of(flat_xy[m], rings) if m.any() else (np.zeros(0, int), np.zeros(0))
         for r, ring in enumerate(rings):
             sel = which == r
-            nodes, at = flat_nodes[m][sel], pos[sel]
+            nodes, at = _feet(b, ring, flat_nodes[m][sel], flat_xy[m][sel], pos[sel]), pos[sel]
             if not roads:
                 cpos = _convex_positions(ring, tolerance_m)
                 corner_nodes = b.add_nodes(
@@ -249,8 +255,8 @@ def build_network(
             ends_xy,
             line_piece,
             entrance_node,
-            point_node,
-            points_xy,
+            np.concatenate([point_node, task_node]),
+            np.vstack([points_xy, task_xy]),
             roads,
             blocker,
             road_snap_m,
@@ -266,14 +272,31 @@ def build_network(
                 corner_nodes = b.add_nodes(shapely.get_coordinates(shapely.line_interpolate_point(ring, cpos)))
                 free_nodes.append(corner_nodes)
                 free_normals.append(np.full((len(corner_nodes), 2), np.nan))
-        free_nodes.append(point_node)
-        free_normals.append(np.full((len(point_node), 2), np.nan))
+        free_nodes += [point_node, task_node]
+        free_normals.append(np.full((len(point_node) + len(task_node), 2), np.nan))
         _add_visibility(b, np.concatenate(free_nodes), np.concatenate(free_normals), blocker)
         mode = "free"
 
     for i in range(n_lines):
         b.add_straight(int(entrance_node[i, 0]), int(entrance_node[i, 1]), kind=EDGE_CORRIDOR)
-    return b.build(entrance_node, point_node, mode)
+    net = b.build(entrance_node, point_node, mode)
+    net.task_point_node = np.asarray(task_node, dtype=np.int64)
+    return net
+
+
+def _feet(b: _Builder, ring: LineString, nodes: np.ndarray, xy: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """The chain nodes of entrances on a working-area edge: the entrance itself where it lies on
+    the edge, else a node at its foot on the edge joined to it straight (a line lengthened to its
+    swath ends in the headland)."""
+    feet = shapely.get_coordinates(shapely.line_interpolate_point(ring, pos)).reshape(-1, 2)
+    out = np.asarray(nodes).copy()
+    off = np.linalg.norm(feet - xy, axis=1) > 1e-6
+    if off.any():
+        new = b.add_nodes(feet[off])
+        for q, f in zip(np.flatnonzero(off), new):
+            b.add_straight(int(nodes[q]), int(f))
+        out[off] = new
+    return out
 
 
 def _outward_normals(ring: LineString, pos: np.ndarray) -> np.ndarray:

@@ -156,44 +156,15 @@ class NetworkPaths:
         return np.array(sorted(used), dtype=np.int64)
 
 
-def turn_length_m(spacing_m: np.ndarray, radius_m: float) -> np.ndarray:
-    """Length of the turn between two parallel passes ``spacing_m`` apart, entered head-on.
-
-    Π-turn ``πR + (d − 2R)`` when ``d ≥ 2R``; Ω (bulb) turn ``R(π + 4·acos((2R + d)/(4R)))``
-    when ``d < 2R`` (three arcs of radius R). ``R = 0`` gives ``d`` (the papers' metric).
-    """
-    d = np.asarray(spacing_m, dtype=float)
-    if radius_m <= 0:
-        return d
-    r = radius_m
-    pi_turn = np.pi * r + (d - 2 * r)
-    omega = r * (np.pi + 4.0 * np.arccos(np.clip((2 * r + d) / (4 * r), -1.0, 1.0)))
-    return np.where(d >= 2 * r, pi_turn, omega)
-
-
-def distance_tables(
-    paths: NetworkPaths,
-    line_plot: np.ndarray,
-    line_offset_m: np.ndarray,
-    start_node: np.ndarray,
-    end_node: np.ndarray,
-    turning_radius_m: float,
-):
-    """D (N,N,2,2), O (M,N,2), E (M,N,2) in metres, with the turning correction on D."""
+def distance_tables(paths: NetworkPaths, start_node: np.ndarray, end_node: np.ndarray):
+    """D (N,N,2,2), O (M,N,2), E (M,N,2) in metres along the network (the turns between lines
+    are :mod:`farmroute.geometry.turns`')."""
     ent = paths.net.entrance_node  # (N, 2)
     n = len(ent)
     flat = ent.reshape(-1)
-    dd = paths.distances(flat, flat).reshape(n, 2, n, 2).transpose(0, 2, 1, 3)
-    D = np.ascontiguousarray(dd)
+    D = np.ascontiguousarray(paths.distances(flat, flat).reshape(n, 2, n, 2).transpose(0, 2, 1, 3))
     O = paths.distances(start_node, flat).reshape(len(start_node), n, 2)
     E = paths.distances(end_node, flat).reshape(len(end_node), n, 2)
-    if turning_radius_m > 0 and n:
-        same_plot = line_plot[:, None] == line_plot[None, :]
-        np.fill_diagonal(same_plot, False)
-        spacing = np.abs(line_offset_m[:, None] - line_offset_m[None, :])
-        turn = turn_length_m(spacing, turning_radius_m)
-        for a in (0, 1):  # leaving i at entrance a, entering j at entrance a: a head-on turn
-            D[:, :, a, a] = np.where(same_plot, np.maximum(D[:, :, a, a], turn), D[:, :, a, a])
     idx = np.arange(n)
     D[idx, idx, 0, 0] = 0.0
     D[idx, idx, 1, 1] = 0.0

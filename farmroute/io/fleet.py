@@ -19,6 +19,7 @@ KMH_TO_MPS = 1000.0 / 3600.0
 LPH_TO_LPS = 1.0 / 3600.0
 
 LonLat = tuple[float, float]
+HEADLAND_MODES = ("last", "first", "any", "skip")
 
 
 def _check_lonlat(value: LonLat) -> LonLat:
@@ -35,6 +36,9 @@ class OperationSpec(BaseModel):
     headland_width_m: float | None = Field(default=None, gt=0)
     turning_radius_m: float = Field(default=0.0, ge=0)
     min_line_length_m: float | None = Field(default=None, ge=0)
+    # the headland rounds: after a plot's lines (last), before them (first), in any order, or not
+    # planned at all (skip: the inner lines only, the papers' problem)
+    headland: Literal["last", "first", "any", "skip"] = "last"
 
 
 class VehicleSpec(BaseModel):
@@ -139,6 +143,7 @@ class Fleet:
     depot_lonlat: LonLat | None
     vehicles: tuple[VehicleParams, ...]
     path: str
+    headland: str = "last"  # last | first | any | skip (HEADLAND_MODES)
 
 
 def _loc(parts) -> str:
@@ -246,4 +251,5 @@ def load_fleet(path: str | Path) -> Fleet:
         depot_lonlat=tuple(spec.depot) if spec.depot is not None else None,
         vehicles=vehicles,
         path=str(path),
+        headland=op.headland,
     )

@@ -18,6 +18,7 @@ from farmroute.nn.instance import InstanceBatch, augmentations
 from farmroute.nn.model import Cache, JPDSNet
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan
+from farmroute.plan.precedence import Precedence
 from farmroute.problem.task_graph import TaskGraph
 
 
@@ -265,11 +266,14 @@ def row_plans(r: Rollout, graphs: Sequence[TaskGraph]) -> list[Plan]:
 
 
 def best_plans(r: Rollout, graphs: Sequence[TaskGraph], objective: str) -> tuple[list[Plan], np.ndarray]:
-    """Each instance's best row by the evaluator (the plans and their objective values)."""
+    """Each instance's best row by the evaluator (the plans, ordered for the headland
+    precedence, and their objective values)."""
     plans = row_plans(r, graphs)
     best: list[Plan | None] = [None] * len(graphs)
     val = np.full(len(graphs), np.inf)
+    order = [Precedence.of(g) for g in graphs]
     for p, s in zip(plans, r.source.tolist()):
+        p = order[s].repair(p)  # the plan as it will be driven (headland rounds after their lines)
         v = evaluate(graphs[s], p).objective(objective)
         if v < val[s] - 1e-9:
             best[s], val[s] = p, v

@@ -51,10 +51,11 @@ def lines_feature_collection(model: FieldModel, graph: TaskGraph) -> dict:
             )
     for i, lid in enumerate(graph.line_ids):
         ent = graph.entrances_lonlat[i]
+        path = graph.work_path_lonlat[i]
         feats.append(
             _feature(
-                shapely.LineString(ent),
-                kind="working_line",
+                shapely.LineString(ent if path is None else path),
+                kind="working_line" if graph.task_kind[i] == "line" else "headland_round",
                 id=lid,
                 plot=graph.line_plot[i],
                 length_m=round(float(graph.length_m[i]), 3),
@@ -119,7 +120,8 @@ def plot_summary_rows(model: FieldModel) -> list[dict]:
                 "headland_m": p.headland_m,
                 "worked_ha": p.working_area_ha,
                 "heading_deg": None if p.bearing_true_deg is None else p.bearing_true_deg % 180.0,
-                "lines": 0 if lines is None else lines.count,
+                "lines": lines.count if p.has_lines and lines is not None else 0,
+                "rounds": 0 if p.rounds is None else len(p.rounds.rings) + len(p.rounds.cores),
                 "length_m": 0.0 if lines is None else float(np.sum(lines.length_m)),
                 "dropped_m": 0.0 if lines is None else lines.dropped_length_m,
                 "skipped": p.skipped,

@@ -31,6 +31,9 @@ def summary_dict(graph: TaskGraph, result: SolveResult, ev: Evaluation) -> dict:
         "schema": PLAN_SCHEMA,
         **result.record(),
         "totals": {k: r(v, 4 if k == "fuel_l" else 3) for k, v in ev.totals().items()},
+        "headland": graph.headland,
+        "turns": turn_counts(graph, plan),
+        "plots": plot_areas(graph),
         "vehicles": [
             {
                 "name": v.name,
@@ -39,12 +42,53 @@ def summary_dict(graph: TaskGraph, result: SolveResult, ev: Evaluation) -> dict:
                 "transfer_distance_m": r(ev.transfer_m[k]),
                 "work_distance_m": r(ev.work_m[k]),
                 "time_s": r(ev.time_s[k]),
+                "wait_s": r(0.0 if ev.wait_s is None else ev.wait_s[k]),
                 "fuel_l": r(ev.fuel_l[k], 4),
             }
             for k, v in enumerate(graph.vehicles)
         ],
         **({"stats": stats} if stats else {}),
     }
+
+
+def plot_areas(graph: TaskGraph) -> list[dict]:
+    """Per plot: its area, the area its planned passes cover (the union of every line's swath,
+    ``w`` wide, flat at the ends) and the rest, left out (the headland, a plot left out whole)."""
+    import shapely
+
+    tr = Transformer.from_crs(4326, graph.crs, always_xy=True)
+    ll = graph.entrances_lonlat.reshape(-1, 2)
+    xy = np.column_stack(tr.transform(ll[:, 0], ll[:, 1])).reshape(-1, 2, 2)
+    passes = [
+        xy[i] if q is None else np.column_stack(tr.transform(q[:, 0], q[:, 1]))
+        for i, q in enumerate(graph.work_path_lonlat)
+    ]
+    swaths = np.array(
+        [shapely.LineString(p).buffer(graph.working_width_m / 2, cap_style="flat") for p in passes], dtype=object
+    )
+    plot_of = np.asarray(graph.line_plot)
+    out = []
+    for meta in graph.plots:
+        mine = swaths[plot_of == meta["id"]] if len(plot_of) else swaths[:0]
+        worked = min(shapely.union_all(mine).area / 1e4 if len(mine) else 0.0, meta["area_ha"])
+        out.append(
+            {
+                "id": meta["id"],
+                "area_ha": round(meta["area_ha"], 4),
+                "worked_ha": round(worked, 4),
+                "left_out_ha": round(meta["area_ha"] - worked, 4),
+                "left_out": meta.get("skipped"),
+                "rounds": meta.get("rounds", 0),
+            }
+        )
+    return out
+
+
+def turn_counts(graph: TaskGraph, plan: Plan) -> dict[str, int]:
+    """How the plan's legs between lines are driven: as Π, bulb or three-point turns, or along the
+    network (transfers to a line at its other end, or to another plot)."""
+    legs = [(i, j, 1 - a, b) for route in plan.routes for (i, a), (j, b) in zip(route[:-1], route[1:])]
+    return graph.turn_counts(legs)
 
 
 def result_from_summary(graph: TaskGraph, doc: dict, path: str = "summary.json") -> SolveResult:
@@ -95,6 +139,7 @@ def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
     tr = Transformer.from_crs(graph.crs, 4326, always_xy=True)
     feats = []
     for segs in timeline.segments:
+        prev_end = segs[0].start_s if segs else 0.0
         for s in segs:
             lon, lat = tr.transform(s.xy[:, 0], s.xy[:, 1])
             coords = np.round(np.column_stack([lon, lat]), 7)
@@ -113,8 +158,12 @@ def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
             if s.kind == "work":
                 props["entrance"] = s.entrance
                 props["plot"] = graph.line_plot[s.line]
+                props["task"] = graph.task_kind[s.line]
+                props["wait_s"] = round(max(s.start_s - prev_end, 0.0), 3)
             else:
                 props["to_line"] = graph.line_ids[s.line] if s.line is not None else None
+                props["turn"] = s.turn
+            prev_end = s.end_s
             feats.append(
                 {
                     "type": "Feature",

@@ -27,7 +27,11 @@ DOCUMENTS = {
     "plots.geojson": "the plots, headlands and working lines (read back by export)",
     "plan.csv": "one row per working line in working order",
 }
-MAPS = {"map.png": "the plan drawn per vehicle", "map.html": "the interactive map"}
+MAPS = {
+    "map.png": "the plan drawn per vehicle, with the order of its lines",
+    "timeline.png": "each vehicle's work, transfers and waits on the clock",
+    "map.html": "the interactive map",
+}
 OPTIONAL = {
     "convergence.png": "best objective per iteration (plan --plot-convergence)",
     "taskdata.zip": "ISOXML TaskData (--format isoxml, export)",

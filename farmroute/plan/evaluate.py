@@ -7,9 +7,12 @@ For vehicle k with route (i_1, e_1) … (i_n, e_n) (docs/PROBLEM.md, objectives)
 - fuel ``c_k = cf_k · s_k / vf_k + cw_k · Σ l_i / vw_k`` (rate × time)
 
 Totals: distance = Σ s_k, time = max t_k (makespan), fuel = Σ c_k. An unused vehicle costs
-nothing. Whole populations are evaluated at once (numpy, no Python loop over plans). The
-formula's pieces (legs, time, fuel) are in :mod:`farmroute.plan.costs`, shared with the solvers'
-incremental costs.
+nothing. With the headland precedence (``headland: last | first``) a vehicle may have to wait
+before a task; ``t_k`` then includes its waits (:mod:`farmroute.plan.precedence`), which cost no
+distance and no fuel. The population evaluator (the solvers' inner loop) leaves waits out.
+Whole populations are evaluated at once (numpy, no Python loop over plans). The formula's pieces
+(legs, time, fuel) are in :mod:`farmroute.plan.costs`, shared with the solvers' incremental
+costs.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 from farmroute.plan.costs import between_legs, end_legs, vehicle_fuel_l, vehicle_time_s
 from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
+from farmroute.plan.precedence import Deadlock, schedule
 from farmroute.problem.task_graph import TaskGraph
 
 
@@ -95,8 +99,9 @@ class Evaluation:
 
     transfer_m: np.ndarray
     work_m: np.ndarray
-    time_s: np.ndarray
+    time_s: np.ndarray  # waits included
     fuel_l: np.ndarray
+    wait_s: np.ndarray | None = None  # standing before a task that may not start yet (headland precedence)
 
     @property
     def distance_m(self) -> float:
@@ -133,4 +138,10 @@ def evaluate(graph: TaskGraph, plan: Plan) -> Evaluation:
         z = np.zeros(graph.n_vehicles)
         return Evaluation(z, z, z, z)
     pe = evaluate_population(graph, order[None], ent[None], veh[None])
-    return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0], pe.fuel_l[0])
+    if not graph.has_precedence:
+        return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0], pe.fuel_l[0])
+    try:
+        wait = schedule(graph, plan).total_wait_s
+    except Deadlock:  # routes waiting on each other in a circle never finish
+        wait = np.where([len(r) > 0 for r in plan.routes], np.inf, 0.0)
+    return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0] + wait, pe.fuel_l[0], wait)

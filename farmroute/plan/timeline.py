@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from farmroute.plan.plan import Plan
+from farmroute.plan.precedence import schedule
 from farmroute.problem.task_graph import TaskGraph
 
 
@@ -28,6 +29,7 @@ class Segment:
     start_s: float
     end_s: float
     fuel_l: float
+    turn: str | None = None  # a transfer driven as a turn shape ("pi", "omega", "three-point")
 
     def point_at(self, t: float) -> tuple[np.ndarray, float]:
         """Position at time t within the segment and the distance driven along it (m)."""
@@ -52,9 +54,9 @@ def _interpolate(xy: np.ndarray, frac: float) -> np.ndarray:
 @dataclass(frozen=True)
 class VehicleState:
     vehicle: str
-    status: str  # "at start" | "transfer" | "working" | "finished" | "unused"
+    status: str  # "at start" | "transfer" | "waiting" | "working" | "finished" | "unused"
     xy: np.ndarray
-    line: str | None  # line being worked, or the line the transfer leads to
+    line: str | None  # line being worked, or the line the transfer (or wait) leads to
     along_m: float  # distance driven along the current segment
     segment_length_m: float
     seq: int | None
@@ -100,6 +102,7 @@ class Timeline:
                             s.start_s,
                             t,
                             s.fuel_l * frac,
+                            s.turn,
                         )
                     )
             out.append(tuple(keep))
@@ -134,8 +137,14 @@ class Timeline:
             if t >= segs[-1].end_s:
                 out.append(VehicleState(name, "finished", self.end_xy[k], None, 0.0, 0.0, None))
                 continue
-            # the segment running at t (zero-length segments are never "running")
-            seg = next(s for s in segs if s.start_s <= t < s.end_s)
+            # the segment running at t (zero-length segments are never "running"); none: waiting
+            seg = next((s for s in segs if s.start_s <= t < s.end_s), None)
+            if seg is None:
+                nxt = next(s for s in segs if s.start_s > t)
+                line = self.line_ids[nxt.line] if nxt.line is not None else None
+                xy = nxt.xy[0]
+                out.append(VehicleState(name, "waiting", xy, line, 0.0, nxt.length_m, nxt.seq, nxt.entrance))
+                continue
             xy, along = seg.point_at(t)
             line = self.line_ids[seg.line] if seg.line is not None else None
             status = "working" if seg.kind == "work" else "transfer"
@@ -152,6 +161,25 @@ def _cut(xy: np.ndarray, frac: float) -> np.ndarray:
     return np.vstack([xy[: max(k, 1)], _interpolate(xy, frac)[None]])
 
 
+def remaining_of(xy: np.ndarray, done_m: float) -> np.ndarray:
+    """Polyline ``xy`` without its first ``done_m`` metres."""
+    total = float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+    if total <= 0:
+        return xy[[-1, -1]]
+    return _cut(xy[::-1], max(0.0, 1.0 - done_m / total))[::-1]
+
+
+def remaining_xy(tl: Timeline, k: int, t: float) -> np.ndarray:
+    """What is left at ``t`` of vehicle ``k``'s segment running then (its drawn path from ``t`` on;
+    a vehicle waiting at an entrance: that point)."""
+    s = next((x for x in tl.segments[k] if x.start_s <= t < x.end_s), None)
+    if s is None:
+        at = next(x for x in tl.segments[k] if x.start_s > t).xy[0]
+        return np.vstack([at, at])
+    frac = (t - s.start_s) / (s.end_s - s.start_s)
+    return _cut(s.xy[::-1], 1.0 - frac)[::-1]
+
+
 def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeline:
     """Segments of every vehicle; transfer geometry follows the network when the graph has it.
 
@@ -160,24 +188,33 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
     vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
     ends_xy = _entrances_xy(graph)
+    work_xy = _work_paths_xy(graph)
     start_xy, end_xy = _points_xy(graph)
     net = graph.paths.net if graph.paths is not None else None
+    sched = schedule(graph, plan, start_s) if graph.has_precedence else None
     all_segs = []
     for k, route in enumerate(plan.routes):
         segs: list[Segment] = []
         t = float(start_s)
         prev = None  # (line, exit entrance)
 
-        def transfer(length, a_node, b_node, a_xy, b_xy, to_line):
+        def transfer(length, a_node, b_node, a_xy, b_xy, to_line, turn=None):
             nonlocal t
-            xy = graph.paths.path_xy(int(a_node), int(b_node)) if net is not None else np.vstack([a_xy, b_xy])
+            if turn is not None:
+                xy, turn = turn
+            elif net is not None:
+                xy = graph.paths.path_xy(int(a_node), int(b_node))
+            else:
+                xy = np.vstack([a_xy, b_xy])
             dur = length / vf[k]
             segs.append(
-                Segment(k, len(segs), "transfer", to_line, None, xy, float(length), t, t + dur, float(cf[k] * dur))
+                Segment(
+                    k, len(segs), "transfer", to_line, None, xy, float(length), t, t + dur, float(cf[k] * dur), turn
+                )
             )
             t += dur
 
-        for i, e in route:
+        for p, (i, e) in enumerate(route):
             if prev is None:
                 transfer(graph.O[k, i, e], _start_node(graph, k), _ent_node(graph, i, e), start_xy[k], ends_xy[i, e], i)
             else:
@@ -189,8 +226,12 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
                     ends_xy[pi, pe],
                     ends_xy[i, e],
                     i,
+                    graph.turn_path(pi, i, pe, e, ends_xy),
                 )
+            if sched is not None:
+                t = float(sched.start_s[k][p])  # after a wait, if it had to
             dur = graph.length_m[i] / vw[k]
+            path = np.vstack([ends_xy[i, e], ends_xy[i, 1 - e]]) if work_xy[i] is None else work_xy[i]
             segs.append(
                 Segment(
                     k,
@@ -198,7 +239,7 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
                     "work",
                     i,
                     e,
-                    np.vstack([ends_xy[i, e], ends_xy[i, 1 - e]]),
+                    path if e == 0 or work_xy[i] is None else path[::-1],
                     float(graph.length_m[i]),
                     t,
                     t + dur,
@@ -214,6 +255,15 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
             )
         all_segs.append(tuple(segs))
     return Timeline(graph.vehicle_names, graph.line_ids, tuple(all_segs), start_xy, end_xy)
+
+
+def _work_paths_xy(graph: TaskGraph) -> list:
+    """Each task's worked path in metres (entrance 0's direction) where it is not straight."""
+    tr = _transformer(graph)
+    out: list = []
+    for q in graph.work_path_lonlat:
+        out.append(None if q is None else np.column_stack(tr.transform(q[:, 0], q[:, 1])))
+    return out
 
 
 def _ent_node(graph, i, e):
@@ -274,6 +324,7 @@ def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
                 float(p["start_s"]),
                 float(p["end_s"]),
                 float(p["fuel_l"]),
+                p.get("turn"),
             )
         )
     start_xy, end_xy = _points_xy(graph)

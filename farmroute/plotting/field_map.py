@@ -64,7 +64,10 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
             if net.edge_kind[e] not in (EDGE_CORRIDOR, EDGE_VISIBILITY)
         ]
         ax.add_collection(LineCollection(segs, colors="#7f7f7f", linewidths=0.5, alpha=0.8, zorder=5))
-    ends = [p.lines.ends_xy for p in model.active_plots]
+    rounds = [r for p in model.active_plots if p.rounds is not None for r in (*p.rounds.rings, *p.rounds.cores)]
+    if rounds:
+        ax.add_collection(LineCollection(rounds, colors="#2f6b1f", linewidths=0.7, linestyles=(0, (4, 2)), zorder=6))
+    ends = [p.lines.ends_xy for p in model.active_plots if p.has_lines and p.lines is not None]
     if ends:
         ends = np.concatenate(ends)
         ax.add_collection(LineCollection(ends, colors="#2f6b1f", linewidths=0.8, zorder=6))
@@ -82,6 +85,7 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
         Patch(fc="#e8dcc0", ec="#8a7a55", label="headland"),
         Patch(fc="#b9dca0", label="working area"),
         Line2D([], [], color="#2f6b1f", lw=1.2, label="working line"),
+        Line2D([], [], color="#2f6b1f", lw=0.9, ls=(0, (4, 2)), label="headland round (small plot: core line)"),
         Line2D([], [], marker="o", ls="", color="#1f4fb4", markersize=4, label="line start (entrance 0)"),
         Line2D([], [], marker="o", ls="", color="#c0392b", markersize=4, label="line end (entrance 1)"),
     ]
@@ -105,11 +109,14 @@ def save_field_map(model: FieldModel, path: Path, title: str = "") -> None:
     fig, ax = plt.subplots(figsize=(12, 12 * aspect + 1.0), dpi=110)
     handles = draw_field(model, ax)
     map_frame(ax)
-    n = sum(p.lines.count for p in model.active_plots)
+    n = sum(p.lines.count for p in model.active_plots if p.has_lines and p.lines is not None)
+    n_rounds = sum(len(p.rounds.rings) + len(p.rounds.cores) for p in model.active_plots if p.rounds is not None)
     src = Path(model.source)
     travel = "roads" if model.network.mode == "roads" else "free travel (straight, around the working areas)"
     ax.set_title(
-        title or f"{src.parent.name}/{src.name}: {n} working lines, w = {model.working_width_m:g} m; travel: {travel}",
+        title
+        or f"{src.parent.name}/{src.name}: {n} working lines, {n_rounds} headland rounds, "
+        f"w = {model.working_width_m:g} m; travel: {travel}",
         fontsize=10,
     )
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)

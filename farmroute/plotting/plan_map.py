@@ -1,5 +1,6 @@
 """``map.png``: the field and each vehicle's route in its own colour, working direction arrows,
-the depot, and a legend with per-vehicle totals."""
+the order of the lines, the depot, plots left out, and a legend with per-vehicle totals;
+``timeline.png``: each vehicle's work, transfers and waits on the clock."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
+from matplotlib import patheffects  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
 from farmroute.plan.evaluate import Evaluation  # noqa: E402
 from farmroute.plan.objective import Objective
@@ -25,9 +28,19 @@ def vehicle_colour(k: int):
     return vehicle_rgb(k)
 
 
+LEFT_OUT = "#b0413e"
+
+
 def draw_background(ax, plots) -> None:
-    """Plots (outline) and working areas (light fill), metres."""
+    """Plots (outline) and working areas (light fill), metres; plots left out hatched."""
     for p in plots:
+        if p.skipped:
+            for poly in shapely.get_parts(p.polygon):
+                ext = np.asarray(poly.exterior.coords)
+                ax.fill(ext[:, 0], ext[:, 1], facecolor="#f4e9e6", edgecolor=LEFT_OUT, hatch="////", lw=0.7, zorder=2)
+            c = p.polygon.representative_point()
+            ax.annotate(f"{p.id} (left out)", (c.x, c.y), fontsize=7, color=LEFT_OUT, ha="center", zorder=3)
+            continue
         for poly in shapely.get_parts(p.polygon):
             ext = np.asarray(poly.exterior.coords)
             ax.fill(ext[:, 0], ext[:, 1], color="#efe6cf", zorder=1)
@@ -45,6 +58,16 @@ def draw_background(ax, plots) -> None:
                     ax.fill(h[:, 0], h[:, 1], color="#efe6cf", zorder=2)
         c = p.polygon.representative_point()
         ax.annotate(p.id, (c.x, c.y), fontsize=7, color="#555555", ha="center", zorder=3)
+
+
+def path_middle(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The point halfway along a path and the unit direction of travel there."""
+    seg = np.diff(xy, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(length)])
+    k = int(np.clip(np.searchsorted(cum, cum[-1] / 2, side="right") - 1, 0, len(seg) - 1))
+    r = 0.0 if length[k] == 0 else (cum[-1] / 2 - cum[k]) / length[k]
+    return xy[k] + r * seg[k], seg[k] / max(length[k], 1e-12)
 
 
 def draw_routes(
@@ -65,8 +88,7 @@ def draw_routes(
             if s.kind == "work":
                 ax.plot(s.xy[:, 0], s.xy[:, 1], color=c, lw=1.1, alpha=alpha, zorder=5, solid_capstyle="butt")
                 if arrows and s.length_m > 0:
-                    a, b = s.xy[0], s.xy[-1]
-                    mid, d = (a + b) / 2, (b - a) / np.linalg.norm(b - a)
+                    mid, d = path_middle(s.xy)
                     size = min(0.18 * s.length_m, 25.0)
                     ax.annotate(
                         "",
@@ -89,6 +111,46 @@ def draw_routes(
             text = f"{name}: " + ("unused" if not n_lines else f"{n_lines} lines")
         handles.append(Line2D([], [], color=c, lw=2, label=text))
     return handles
+
+
+def left_out_handles(plots) -> list:
+    """The legend entry naming the plots left out (and why), if any."""
+    out = [p for p in plots if p.skipped]
+    if not out:
+        return []
+    why = sorted({p.skipped for p in out})
+    text = f"left out: {', '.join(p.id for p in out)} ({'; '.join(why)})"
+    return [Patch(facecolor="#f4e9e6", edgecolor=LEFT_OUT, hatch="////", label=text)]
+
+
+MAX_NUMBERS = 150  # sequence numbers on one map; more lines: every k-th
+
+
+def draw_order(ax, timeline: Timeline, colours=None) -> list:
+    """Each vehicle's order: its lines' sequence numbers at their starts (every k-th on large plans,
+    the first and last always), a circle at its first line's start and a square at its last line's
+    end. Returns the legend entries."""
+    works = [[s for s in segs if s.kind == "work"] for segs in timeline.segments]
+    total = sum(len(w) for w in works)
+    if not total:
+        return []
+    step = max(1, int(np.ceil(total / MAX_NUMBERS)))
+    halo = [patheffects.withStroke(linewidth=2.0, foreground="white")]
+    for k, w in enumerate(works):
+        if not w:
+            continue
+        c = colours[k] if colours is not None else vehicle_colour(k)
+        for n, s in enumerate(w, start=1):
+            if n == 1 or n == len(w) or n % step == 0:
+                ax.annotate(str(n), s.xy[0], fontsize=6, color=c, ha="center", va="center", zorder=8, path_effects=halo)
+        ax.scatter(*w[0].xy[0], marker="o", s=70, facecolor="white", edgecolor=c, lw=1.6, zorder=7)
+        ax.scatter(*w[-1].xy[-1], marker="s", s=60, facecolor="white", edgecolor=c, lw=1.6, zorder=7)
+    every = "each line" if step == 1 else f"every {step}th line, first and last"
+    return [
+        Line2D([], [], ls="", marker="$1$", color="grey", markersize=7, label=f"order of the lines ({every})"),
+        Line2D([], [], ls="", marker="o", mfc="white", mec="grey", markersize=7, label="first line's start"),
+        Line2D([], [], ls="", marker="s", mfc="white", mec="grey", markersize=6, label="last line's end"),
+    ]
 
 
 def draw_points(ax, timeline: Timeline) -> list:
@@ -117,8 +179,10 @@ def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: 
     handles += draw_points(ax, timeline)
     handles += [
         Line2D([], [], color="grey", lw=1.6, label="working line (arrow: direction)"),
-        Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer"),
+        Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer (turns as driven)"),
     ]
+    handles += draw_order(ax, timeline)
+    handles += left_out_handles(plots)
     map_frame(ax)
     ax.set_title(title, fontsize=10)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=2, fontsize=8, frameon=False)
@@ -164,3 +228,53 @@ def save_convergence(path: Path, curve: list[float], solver: str, objective: str
     ax.grid(alpha=0.3)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
+
+
+TRANSFER_GREY = "#b8b8b8"
+
+
+def save_timeline_chart(path: Path, timeline: Timeline, title: str, colours=None) -> None:
+    """``timeline.png``: one bar per vehicle on the clock (h:mm), work in the vehicle's colour,
+    transfers grey, waits (time standing between two segments) hatched."""
+    m = len(timeline.vehicle_names)
+    fig, ax = plt.subplots(figsize=(12, 1.2 + 0.55 * m), dpi=110)
+    for k, segs in enumerate(timeline.segments):
+        c = colours[k] if colours is not None else vehicle_colour(k)
+        y = m - 1 - k
+        work = [(s.start_s, s.end_s - s.start_s) for s in segs if s.kind == "work"]
+        moves = [(s.start_s, s.end_s - s.start_s) for s in segs if s.kind != "work"]
+        waits = [(a.end_s, b.start_s - a.end_s) for a, b in zip(segs[:-1], segs[1:]) if b.start_s - a.end_s > 0.5]
+        ax.broken_barh(moves, (y - 0.3, 0.6), facecolors=TRANSFER_GREY, lw=0)
+        ax.broken_barh(work, (y - 0.3, 0.6), facecolors=c, lw=0)
+        ax.broken_barh(waits, (y - 0.3, 0.6), facecolors="white", edgecolor="#555555", hatch="////", lw=0.5)
+    end = max(timeline.makespan_s, 1.0)
+    ax.set_xlim(0, end * 1.01)
+    ax.set_ylim(-0.7, m - 0.3)
+    ax.set_yticks(range(m), list(reversed(timeline.vehicle_names)))
+    ticks = _clock_ticks(end)
+    ax.set_xticks(ticks, [format_duration(t) for t in ticks])
+    ax.set_xlabel("time since the start (h:mm)")
+    ax.grid(axis="x", alpha=0.3)
+    ax.set_title(title, fontsize=10)
+    ax.legend(
+        handles=[
+            Patch(facecolor="grey", label="work (vehicle's colour)"),
+            Patch(facecolor=TRANSFER_GREY, label="transfer"),
+            Patch(facecolor="white", edgecolor="#555555", hatch="////", label="wait"),
+        ],
+        loc="upper left",
+        bbox_to_anchor=(0.0, -0.25 if m < 3 else -0.12),
+        ncol=3,
+        fontsize=8,
+        frameon=False,
+    )
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _clock_ticks(end_s: float) -> np.ndarray:
+    """Round clock times (15 min, 30 min, 1 h, 2 h … apart) for an axis up to ``end_s``."""
+    for step in (300, 900, 1800, 3600, 7200, 14400, 28800, 86400):
+        if end_s / step <= 10:
+            break
+    return np.arange(0.0, end_s + 1.0, step)

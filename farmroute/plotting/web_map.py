@@ -19,6 +19,7 @@ from __future__ import annotations
 import base64
 import html
 import importlib.resources
+import math
 import re
 from pathlib import Path
 from typing import ClassVar
@@ -26,9 +27,12 @@ from typing import ClassVar
 import folium
 from branca.element import MacroElement
 from jinja2 import Template
+from shapely.geometry import shape
 
 from farmroute.plan.timeline import format_duration, format_hms
 from farmroute.plotting.colours import vehicle_hex
+
+LEFT_OUT = "#b0413e"  # plots left out (as on map.png)
 
 PHASE1_GREY = "#767676"  # a replan's phase 1 (replan_map.GREY, the same grey as map.png)
 
@@ -138,6 +142,8 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
                     class_name=f"fr-work {base}",
                 )
                 line.add_child(_tooltip(f"{label}{v['name']} {n}: {p['line']}"))
+                if not phase1:
+                    _arrow(pts, c, n).add_to(group)
             else:
                 to = p.get("to_line") or "end point"
                 text = (
@@ -169,23 +175,55 @@ def _base_map(basemap: str | None) -> folium.Map:
     return m
 
 
+def _arrow(pts: list, colour: str, n: int) -> folium.Marker:
+    """A working line's direction: an arrowhead at its middle, turned along it, with its number
+    in the vehicle's order."""
+    k = len(pts) // 2 - 1 if len(pts) > 2 else 0  # a round: its middle stretch
+    (lat0, lon0), (lat1, lon1) = pts[k], pts[k + 1]
+    east = (lon1 - lon0) * math.cos(math.radians((lat0 + lat1) / 2))
+    bearing = math.degrees(math.atan2(east, lat1 - lat0))  # clockwise from north
+    icon = folium.DivIcon(
+        html=(
+            f'<div class="fr-arrow" title="{n}" style="color:{colour};font:bold 13px sans-serif;'
+            f"transform:rotate({bearing - 90:.1f}deg);width:14px;height:14px;line-height:14px;"
+            f'text-align:center">&#10148;</div>'
+        ),
+        icon_size=(14, 14),
+        icon_anchor=(7, 7),
+    )
+    return folium.Marker([(lat0 + lat1) / 2, (lon0 + lon1) / 2], icon=icon)
+
+
 def _add_plot(fields, p: dict, g: dict, lats: list, lons: list) -> None:
-    """A plot's polygons (with a tooltip) on the fields layer; their outer rings extend the bounds."""
+    """A plot's polygons (with a tooltip) and its label on the fields layer, a plot left out drawn
+    with a dashed red outline; their outer rings extend the bounds."""
+    left_out = bool(p.get("skipped"))
+    tip = f"plot {p['plot']}, {p.get('area_ha', 0):.2f} ha" + (f" (left out: {p['skipped']})" if left_out else "")
     for rings in _rings(g):
         lats += [c[0] for c in rings[0]]
         lons += [c[1] for c in rings[0]]
-        tip = f"plot {p['plot']}, {p.get('area_ha', 0):.2f} ha" + (
-            f" (skipped: {p['skipped']})" if p.get("skipped") else ""
-        )
         folium.Polygon(
             rings,
-            color="#a8976b",
+            color=LEFT_OUT if left_out else "#a8976b",
             weight=1.5,
+            dash_array="5 4" if left_out else None,
             fill=True,
-            fill_color="#efe6cf",
+            fill_color="#f4e9e6" if left_out else "#efe6cf",
             fill_opacity=0.6,
-            class_name="fr-field",
+            class_name="fr-field fr-left-out" if left_out else "fr-field",
         ).add_child(_tooltip(tip)).add_to(fields)
+    lon, lat = shape(g).representative_point().coords[0]
+    text = f"{p['plot']} (left out)" if left_out else str(p["plot"])
+    folium.Marker(
+        [lat, lon],
+        icon=folium.DivIcon(
+            html=(
+                f'<div class="fr-plot-label" style="font:11px sans-serif;color:{LEFT_OUT if left_out else "#555"};'
+                f'white-space:nowrap;transform:translate(-50%,-50%)">{html.escape(text)}</div>'
+            ),
+            icon_size=(0, 0),
+        ),
+    ).add_child(_tooltip(tip)).add_to(fields)
 
 
 def _add_working_area(fields, g: dict) -> None:

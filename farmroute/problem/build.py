@@ -12,6 +12,7 @@ import numpy as np
 from farmroute.errors import InputError
 from farmroute.geometry.field import FieldModel, build_field_model
 from farmroute.geometry.paths import distance_tables
+from farmroute.geometry.turns import headland_region, plan_turns
 from farmroute.io.fields import FieldInput, read_field_file
 from farmroute.io.fleet import Fleet, load_fleet
 from farmroute.problem.task_graph import TaskGraph, Vehicle
@@ -113,44 +114,104 @@ def problem_from(
         depot_index,
         point_labels=labels,
         frame=frame,
+        headland_mode=fleet.headland,
     )
     return Problem(field, fleet, model, task_graph_from_model(model, fleet, starts, ends))
 
 
-def task_graph_from_model(model: FieldModel, fleet: Fleet, starts: list[int], ends: list[int]) -> TaskGraph:
+def _plot_meta(p) -> dict:
+    return {
+        "id": p.id,
+        "area_ha": round(p.area_ha, 4),
+        "headland_width_m": p.headland_m,
+        "working_area_ha": round(p.working_area_ha, 4),
+        "heading_deg": None if p.bearing_true_deg is None else round(p.bearing_true_deg % 180.0, 3),
+        "lines": p.lines.count if p.has_lines else 0,
+        "rounds": 0 if p.rounds is None else len(p.rounds.rings),
+        "skipped": p.skipped,
+    }
+
+
+def _tasks(model: FieldModel):
+    """Every task of the active plots in task order: per plot its lines, then its rounds, then
+    its core lines. Returns ids, plots, kinds, entrances (N, 2, 2), lengths, sweep offsets (NaN
+    for headland tasks), grid bearings and the rounds' paths (None for straight tasks)."""
     ids: list[str] = []
     plot_of: list[str] = []
-    offset_parts: list[np.ndarray] = []
-    end_parts: list[np.ndarray] = []
-    headings: list[np.ndarray] = []
-    plots_meta = []
-    for p in model.plots:
-        meta = {
-            "id": p.id,
-            "area_ha": round(p.area_ha, 4),
-            "headland_width_m": p.headland_m,
-            "working_area_ha": round(p.working_area_ha, 4),
-            "heading_deg": None if p.bearing_true_deg is None else round(p.bearing_true_deg % 180.0, 3),
-            "lines": 0 if p.lines is None else p.lines.count,
-            "skipped": p.skipped,
-        }
-        plots_meta.append(meta)
-        if p.skipped:
+    kinds: list[str] = []
+    ends: list[np.ndarray] = []
+    lengths: list[float] = []
+    offsets: list[float] = []
+    bearings: list[float | None] = []
+    paths: list[np.ndarray | None] = []
+    for p in model.active_plots:
+        if p.has_lines:
+            lines = p.lines
+            assert lines is not None and p.bearing_true_deg is not None
+            for k in range(lines.count):
+                ids.append(f"{p.id}-{k + 1:04d}")
+            plot_of += [p.id] * lines.count
+            kinds += ["line"] * lines.count
+            ends += list(lines.ends_xy)
+            lengths += list(lines.length_m)
+            offsets += list(lines.offset_m)
+            bearings += [p.bearing_true_deg % 360.0] * lines.count
+            paths += [None] * lines.count
+        if p.rounds is None:
             continue
-        lines, bearing = p.lines, p.bearing_true_deg
-        assert lines is not None and bearing is not None  # a plot that is not skipped has lines
-        for k in range(lines.count):
-            ids.append(f"{p.id}-{k + 1:04d}")
+        seen: dict[int, int] = {}
+        for ring, number in zip(p.rounds.rings, p.rounds.number):
+            seen[number] = seen.get(number, 0) + 1
+            many = p.rounds.number.count(number) > 1
+            ids.append(f"{p.id}-H{number}" + (chr(ord("a") + seen[number] - 1) if many else ""))
             plot_of.append(p.id)
-        offset_parts.append(lines.offset_m)
-        end_parts.append(lines.ends_xy)
-        headings.append(np.full(lines.count, bearing % 360.0))
-    ends_xy = np.concatenate(end_parts)
-    offsets = np.concatenate(offset_parts)
+            kinds.append("headland")
+            ends.append(np.array([ring[0], ring[0]]))
+            lengths.append(float(np.linalg.norm(np.diff(ring, axis=0), axis=1).sum()))
+            offsets.append(np.nan)
+            bearings.append(None)
+            paths.append(ring)
+        for c, core in enumerate(p.rounds.cores):
+            ids.append(f"{p.id}-C{c + 1}")
+            plot_of.append(p.id)
+            kinds.append("line")
+            ends.append(core)
+            lengths.append(float(np.linalg.norm(core[1] - core[0])))
+            offsets.append(np.nan)
+            bearings.append(None)
+            paths.append(None)
+    return ids, plot_of, kinds, np.asarray(ends).reshape(-1, 2, 2), lengths, offsets, bearings, paths
+
+
+def _true_bearings(model: FieldModel, ends_xy: np.ndarray, bearings: list, work_paths: list) -> np.ndarray:
+    """True bearing of entrance 0 -> 1 of every task; a round's: of its first stretch."""
+    out = np.zeros(len(bearings))
+    for i, b in enumerate(bearings):
+        if b is not None:
+            out[i] = b
+            continue
+        path = work_paths[i]
+        a, c = (path[0], path[1]) if path is not None else (ends_xy[i, 0], ends_xy[i, 1])
+        grid = float(np.degrees(np.arctan2(c[0] - a[0], c[1] - a[1])))
+        lon, lat = model.frame.lonlat(a.reshape(1, 2))[0]
+        out[i] = model.frame.grid_to_true_bearing(grid, float(lon), float(lat))
+    return out
+
+
+def task_graph_from_model(model: FieldModel, fleet: Fleet, starts: list[int], ends: list[int]) -> TaskGraph:
+    plots_meta = [_plot_meta(p) for p in model.plots]
+    ids, plot_of, kinds, ends_xy, lengths, offsets, bearings, work_paths = _tasks(model)
+    headings = _true_bearings(model, ends_xy, bearings, work_paths)
     net, paths = model.network, model.paths
     start_node = net.point_node[np.asarray(starts)]
     end_node = net.point_node[np.asarray(ends)]
-    D, O, E = distance_tables(paths, np.asarray(plot_of), offsets, start_node, end_node, model.turning_radius_m)
+    D, O, E = distance_tables(paths, start_node, end_node)
+    regions = {p.id: headland_region(p.polygon, p.pieces, model.tolerance_m) for p in model.active_plots}
+    offsets_arr = np.asarray(offsets, dtype=float)
+    turns = plan_turns(
+        ends_xy, np.asarray(plot_of), offsets_arr, model.turning_radius_m, model.working_width_m, regions
+    )
+    D = np.where(turns.kind > 0, turns.length_m, D)
     _check_reachable(D, O, E, ids, model)
     lonlat = model.frame.lonlat(ends_xy.reshape(-1, 2)).reshape(-1, 2, 2)
     vehicles = tuple(
@@ -169,8 +230,8 @@ def task_graph_from_model(model: FieldModel, fleet: Fleet, starts: list[int], en
         crs=model.frame.epsg,
         line_ids=tuple(ids),
         line_plot=tuple(plot_of),
-        length_m=np.linalg.norm(ends_xy[:, 1] - ends_xy[:, 0], axis=1),
-        heading_deg=np.concatenate(headings),
+        length_m=np.asarray(lengths, dtype=float),
+        heading_deg=headings,
         entrances_lonlat=lonlat,
         vehicles=vehicles,
         D=D,
@@ -179,6 +240,10 @@ def task_graph_from_model(model: FieldModel, fleet: Fleet, starts: list[int], en
         working_width_m=model.working_width_m,
         turning_radius_m=model.turning_radius_m,
         plots=tuple(plots_meta),
+        turn_kind=turns.kind,
+        task_kind=tuple(kinds),
+        work_path_lonlat=tuple(None if q is None else model.frame.lonlat(q) for q in work_paths),
+        headland=model.headland_mode,
         paths=paths,
         start_node=start_node,
         end_node=end_node,

@@ -1,13 +1,19 @@
 """The task graph: the immutable EDVRP instance every solver reads.
 
-Lines ``0..N-1`` with two entrances each, vehicles ``0..M-1``, and the distance tables
-(metres, shortest drivable distance, turning correction included):
+Tasks ("lines") ``0..N-1`` with two entrances each: working lines, and headland rounds
+(``task_kind`` "headland": a closed pass entered and left at one point, its two entrances
+meaning its two directions, its path in ``work_path_lonlat``); vehicles ``0..M-1``; and the
+distance tables (metres, shortest drivable distance, turns included):
 
 - ``D[i, j, a, b]``: from entrance ``a`` of line ``i`` to entrance ``b`` of line ``j``;
 - ``O[k, i, e]``: from vehicle ``k``'s start to entrance ``e`` of line ``i``;
 - ``E[k, i, e]``: from entrance ``e`` of line ``i`` to vehicle ``k``'s end.
 
 A vehicle entering line ``i`` at entrance ``e`` works it and leaves at ``1 - e``.
+
+``turn_kind[i, j, a, b]`` says how the leg ``D[i, j, a, b]`` is driven: 0 along the network,
+else the turn shape of :data:`farmroute.geometry.turns.KINDS` (Π, bulb, three-point) whose
+length ``D`` holds and which the routes draw.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from farmroute.geometry.turns import KINDS, turn_xy
 
 SCHEMA = "farmroute.task_graph/1"
 
@@ -52,6 +60,10 @@ class TaskGraph:
     working_width_m: float
     turning_radius_m: float
     plots: tuple[dict, ...] = ()
+    turn_kind: np.ndarray | None = None  # (N, N, 2, 2) int8, None: every leg along the network
+    task_kind: tuple[str, ...] = ()  # per task "line" | "headland" (a round); () = every task a line
+    work_path_lonlat: tuple = ()  # per task its worked path (k, 2) lon/lat when not straight (rounds)
+    headland: str = "skip"  # when rounds are worked: last | first | any (after/before/with the lines)
     # in-memory only: the network paths and node ids, for drawing routes along the network
     paths: Any = field(default=None, repr=False, compare=False)
     start_node: np.ndarray | None = field(default=None, repr=False, compare=False)
@@ -65,6 +77,19 @@ class TaskGraph:
         for name in ("heading_deg", "entrances_lonlat"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         n, m = len(self.line_ids), len(self.vehicles)
+        if not self.task_kind:
+            object.__setattr__(self, "task_kind", ("line",) * n)
+        if not self.work_path_lonlat:
+            object.__setattr__(self, "work_path_lonlat", (None,) * n)
+        object.__setattr__(
+            self, "work_path_lonlat", tuple(None if q is None else _frozen(q) for q in self.work_path_lonlat)
+        )
+        if len(self.task_kind) != n or len(self.work_path_lonlat) != n:
+            raise ValueError(f"task graph: task_kind/work_path_lonlat do not have {n} entries")
+        if self.turn_kind is not None:
+            object.__setattr__(self, "turn_kind", _frozen(self.turn_kind, np.int8))
+            if self.turn_kind.shape != (n, n, 2, 2):
+                raise ValueError(f"task graph: turn_kind has shape {self.turn_kind.shape}, expected {(n, n, 2, 2)}")
         checks = {
             "line_plot": (len(self.line_plot), n),
             "length_m": (self.length_m.shape, (n,)),
@@ -83,6 +108,16 @@ class TaskGraph:
     @property
     def n_vehicles(self) -> int:
         return len(self.vehicles)
+
+    @property
+    def is_headland(self) -> np.ndarray:
+        """(N,) bool: the task is a headland round."""
+        return np.array([k == "headland" for k in self.task_kind], dtype=bool)
+
+    @property
+    def has_precedence(self) -> bool:
+        """Whether some task must wait for others (rounds after or before their plot's lines)."""
+        return self.headland in ("last", "first") and bool(self.is_headland.any())
 
     @property
     def vehicle_names(self) -> tuple[str, ...]:
@@ -132,7 +167,33 @@ class TaskGraph:
             working_width_m=self.working_width_m,
             turning_radius_m=self.turning_radius_m,
             plots=self.plots,
+            turn_kind=None if self.turn_kind is None else self.turn_kind[np.ix_(li, li)],
+            task_kind=tuple(self.task_kind[i] for i in li),
+            work_path_lonlat=tuple(self.work_path_lonlat[i] for i in li),
+            headland=self.headland,
         )
+
+    def turn_of(self, i: int, j: int, a: int, b: int) -> int:
+        """The turn code of leg ``D[i, j, a, b]`` (0: along the network)."""
+        return 0 if self.turn_kind is None else int(self.turn_kind[i, j, a, b])
+
+    def turn_path(self, i: int, j: int, a: int, b: int, ends_xy: np.ndarray):
+        """The drawn turn of leg ``D[i, j, a, b]`` and its kind's name, or None when the leg runs
+        along the network; ``ends_xy`` (N, 2, 2): the entrances in metres (this graph's CRS)."""
+        kind = self.turn_of(i, j, a, b)
+        if kind == 0:
+            return None
+        u = ends_xy[i, a] - ends_xy[i, 1 - a]  # the heading leaving line i
+        if np.linalg.norm(u) < 1e-6:  # a rest line worked to its end: the next line's, reversed
+            u = ends_xy[j, b] - ends_xy[j, 1 - b]
+        return turn_xy(ends_xy[i, a], u / np.linalg.norm(u), ends_xy[j, b], self.turning_radius_m, kind), KINDS[kind]
+
+    def turn_counts(self, legs) -> dict[str, int]:
+        """How many of the legs ``(i, j, a, b)`` are driven as each turn shape or along the network."""
+        out = dict.fromkeys(KINDS, 0)
+        for leg in legs:
+            out[KINDS[self.turn_of(*leg)]] += 1
+        return out
 
     # ---- JSON (schema farmroute.task_graph/1) ----
     def to_json_dict(self) -> dict:
@@ -143,16 +204,25 @@ class TaskGraph:
             "working_width_m": self.working_width_m,
             "turning_radius_m": self.turning_radius_m,
             "plots": list(self.plots),
+            "headland": self.headland,
             "lines": [
                 {
                     "id": lid,
                     "plot": plot,
+                    "kind": kind,
                     "length_m": round(float(length), 3),
                     "heading_deg": round(float(head), 3),
                     "entrances_lonlat": r(ent, 7),
+                    **({} if path is None else {"path_lonlat": r(path, 7)}),
                 }
-                for lid, plot, length, head, ent in zip(
-                    self.line_ids, self.line_plot, self.length_m, self.heading_deg, self.entrances_lonlat
+                for lid, plot, kind, length, head, ent, path in zip(
+                    self.line_ids,
+                    self.line_plot,
+                    self.task_kind,
+                    self.length_m,
+                    self.heading_deg,
+                    self.entrances_lonlat,
+                    self.work_path_lonlat,
                 )
             ],
             "vehicles": [
@@ -170,6 +240,11 @@ class TaskGraph:
             "D": r(self.D, 3),
             "O": r(self.O, 3),
             "E": r(self.E, 3),
+            "turns": {
+                "kinds": list(KINDS),
+                "legs": [] if self.turn_kind is None else np.argwhere(self.turn_kind > 0).tolist(),
+                "kind": [] if self.turn_kind is None else self.turn_kind[self.turn_kind > 0].tolist(),
+            },
         }
 
     @classmethod
@@ -203,4 +278,24 @@ class TaskGraph:
             working_width_m=doc.get("working_width_m", 0.0),
             turning_radius_m=doc.get("turning_radius_m", 0.0),
             plots=tuple(doc.get("plots", ())),
+            turn_kind=_turn_kind(doc.get("turns"), n),
+            task_kind=tuple(x.get("kind", "line") for x in lines),
+            work_path_lonlat=tuple(
+                None if "path_lonlat" not in x else np.asarray(x["path_lonlat"], dtype=float).reshape(-1, 2)
+                for x in lines
+            ),
+            headland=doc.get("headland", "skip"),
         )
+
+
+def _turn_kind(doc: dict | None, n: int) -> np.ndarray | None:
+    """The turn table of task_graph.json's ``turns`` (legs ``[i, j, a, b]`` and their kinds)."""
+    if not doc:
+        return None
+    codes = {name: k for k, name in enumerate(KINDS)}
+    out = np.zeros((n, n, 2, 2), np.int8)
+    legs = np.asarray(doc["legs"], dtype=np.int64).reshape(-1, 4)
+    kinds = [codes[doc["kinds"][int(k)]] for k in doc["kind"]]
+    if len(legs):
+        out[legs[:, 0], legs[:, 1], legs[:, 2], legs[:, 3]] = kinds
+    return out

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from farmroute.io.fleet import HEADLAND_MODES
 from farmroute.parallel import worker_pool
 from farmroute.problem.task_graph import TaskGraph, Vehicle
 from farmroute.scenarios.generator import ScenarioSpec, scenario_texts
@@ -43,6 +44,7 @@ def _one(args):
             "length_m": g.length_m.astype(np.float32),
             "heading_deg": g.heading_deg.astype(np.float32),
             "plot": np.array([sorted(set(g.line_plot)).index(p) for p in g.line_plot], dtype=np.int16),
+            "headland": g.is_headland.astype(np.int8),
             "vehicles": np.array(
                 [[v.work_speed_mps, v.transfer_speed_mps, v.work_fuel_lps, v.transfer_fuel_lps] for v in g.vehicles],
                 dtype=np.float64,
@@ -54,6 +56,7 @@ def _one(args):
                 "width_m": g.working_width_m,
                 "turning_radius_m": g.turning_radius_m,
                 "crs": g.crs,
+                "headland": g.headland,
             },
         },
     )
@@ -107,8 +110,9 @@ def write_dataset(path: Path, arrays: list[dict]) -> None:
         "n_vehicles": np.array([a["meta"]["vehicles"] for a in arrays], dtype=np.int32),
         "width_m": np.array([a["meta"]["width_m"] for a in arrays], dtype=np.float32),
         "turning_radius_m": np.array([a["meta"]["turning_radius_m"] for a in arrays], dtype=np.float32),
+        "headland_mode": np.array([HEADLAND_MODES.index(a["meta"]["headland"]) for a in arrays], dtype=np.int8),
     }
-    for key in ("D", "O", "E", "length_m", "heading_deg", "plot", "vehicles"):
+    for key in ("D", "O", "E", "length_m", "heading_deg", "plot", "vehicles", "headland"):
         flat, offsets = _concat(arrays, key)
         payload[key] = flat
         payload[f"{key}_offsets"] = offsets
@@ -129,6 +133,7 @@ class Dataset:
             self._z = {k: z[k] for k in z.files}
         self.n_lines = self._z["n_lines"]
         self.n_vehicles = self._z["n_vehicles"]
+        self._rounds = "headland_mode" in self._z  # sets written before the headland rounds: lines only
 
     def __len__(self) -> int:
         return len(self.n_lines)
@@ -154,4 +159,6 @@ class Dataset:
             E=self._get("E", i).reshape(m, n, 2).astype(float),
             working_width_m=float(self._z["width_m"][i]),
             turning_radius_m=float(self._z["turning_radius_m"][i]),
+            task_kind=tuple("headland" if h else "line" for h in self._get("headland", i)) if self._rounds else (),
+            headland=HEADLAND_MODES[int(self._z["headland_mode"][i])] if self._rounds else "skip",
         )

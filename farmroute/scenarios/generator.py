@@ -40,6 +40,7 @@ class ScenarioSpec:
     widths_m: tuple[float, ...] = (12.0, 24.0)
     depot: str = "shared"
     source: str = "synthetic"  # or "real"
+    headland: str = "skip"  # the fleets' headland setting (io.fleet.HEADLAND_MODES); skip: the papers' problem
 
 
 def _ll_coords(xy) -> list:
@@ -237,6 +238,7 @@ def scenario_texts(seed: int, index: int, spec: ScenarioSpec, max_tries: int = 2
         made = make(rng, n_plots, n_vehicles, spec.widths_m, spec.depot)
         if made is None:
             continue
+        made[1]["operation"]["headland"] = spec.headland
         field_text, fleet_text = dump_field(made[0]), dump_fleet(made[1])
         # through the files and the same reader as user fields: one source of truth
         with tempfile.TemporaryDirectory() as tmp:
@@ -248,7 +250,7 @@ def scenario_texts(seed: int, index: int, spec: ScenarioSpec, max_tries: int = 2
                 )
             except InputError:
                 continue
-        counts = [p["lines"] for p in problem.graph.plots if p["skipped"] is None]
+        counts = [p["lines"] for p in problem.graph.plots if p["skipped"] is None]  # sweep lines, rounds aside
         if sum(counts) < 20 or (spec.source == "synthetic" and (min(counts) <= 3 or len(counts) < n_plots)):
             continue
         return field_text, fleet_text, problem

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from farmroute.errors import FallbackRefused, summarise_error  # noqa: F401 - re-exported for solvers
 from farmroute.plan.plan import OBJECTIVES, PlanError, validate
+from farmroute.plan.precedence import Precedence, schedule
 from farmroute.plan.result import Fallback, SolveResult, SolveStats  # noqa: F401 - re-exported for solvers
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.stop import MaxRuntime, StoppingCriterion
@@ -22,8 +23,10 @@ log = logging.getLogger("farmroute")
 # What a solver may declare it supports, at registration; solve() checks a request against it in
 # one place (the next issues add precedence between tasks, tank capacity, shift limits).
 FIXED_FIRST = "fixed_first"
+PRECEDENCE = "precedence"
 CAPABILITIES = {
     FIXED_FIRST: "keeping given (line, entrance) tasks as vehicles' first tasks (needed to replan)",
+    PRECEDENCE: "headland rounds after (or before) their plot's lines (headland: last / first)",
     "params": "solver parameters (solve(params=...))",
     "progress": "progress reports (solve(progress=...))",
 }
@@ -170,7 +173,9 @@ def solve(
 
     stop = stop if stop is not None else MaxRuntime(SOLVE_DEFAULT_S)
     info = solvers[solver]
+    precedence = Precedence.of(graph)
     needed = ({"params"} if params else set()) | ({FIXED_FIRST} if fixed_first else set())
+    needed |= {PRECEDENCE} if precedence.any else set()
     require(solver, needed)
     if info.prepare is not None:
         info.prepare(objective)  # e.g. import torch and load the network: once per process
@@ -185,6 +190,8 @@ def solve(
     if fixed_first:
         fixed_first = _check_fixed_first(graph, fixed_first)
         kwargs["fixed_first"] = fixed_first
+    if precedence.any:
+        kwargs["precedence"] = precedence
     token = _ALLOW_FALLBACK.set(allow_fallback)
     try:
         result = fn(graph, objective, stop, seed, **kwargs)
@@ -193,6 +200,8 @@ def solve(
     runtime = time.perf_counter() - t0
     plan = result.plan
     validate(graph, plan)
+    if precedence.any:
+        schedule(graph, plan, precedence=precedence)  # Deadlock (a PlanError) when it cannot be driven
     for k, task in (fixed_first or {}).items():
         if not plan.routes[k] or plan.routes[k][0] != task:
             raise PlanError(
@@ -200,6 +209,18 @@ def solve(
                 f"{graph.line_ids[task[0]]} (entrance {task[1]})"
             )
     return result.replace(solver=solver, objective=objective, seed=seed, runtime_s=runtime)
+
+
+def ordered(
+    result: SolveResult, precedence: Precedence | None, objective: str, fixed_first: dict | None = None
+) -> SolveResult:
+    """The result with its plan ordered for the headland precedence, for the solvers that plan
+    without it and order afterwards (:meth:`Precedence.order`: the better for ``objective`` of
+    the plan repaired in place and of the rounds moved to the vehicle finishing their plot)."""
+    if precedence is None or not precedence.any:
+        return result
+    keep = frozenset((fixed_first or {}).values())  # a vehicle's fixed first task stays first
+    return result.replace(plan=precedence.order(result.plan, objective, keep=keep))
 
 
 def _check_fixed_first(graph: TaskGraph, fixed_first: dict) -> dict[int, tuple[int, int]]:

@@ -15,7 +15,7 @@ from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import register
+from farmroute.solvers.base import ordered, register
 
 
 class GreedyBuild:
@@ -91,6 +91,10 @@ def greedy_routes(graph: TaskGraph, objective: str, fixed_first: dict | None = N
     return build.routes
 
 
-@register("greedy", "cheapest insertion at the route ends (quick default)", capabilities=("fixed_first",))
-def solve_greedy(graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None) -> SolveResult:
-    return SolveResult(Plan.from_lists(greedy_routes(graph, objective, fixed_first)))
+@register("greedy", "cheapest insertion at the route ends (quick default)", capabilities=("fixed_first", "precedence"))
+def solve_greedy(
+    graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None, precedence=None
+) -> SolveResult:
+    return ordered(
+        SolveResult(Plan.from_lists(greedy_routes(graph, objective, fixed_first))), precedence, objective, fixed_first
+    )

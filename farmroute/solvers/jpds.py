@@ -24,9 +24,10 @@ from pathlib import Path
 
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan
+from farmroute.plan.precedence import Precedence
 from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import fall_back, register, summarise_error
+from farmroute.solvers.base import fall_back, ordered, register, summarise_error
 from farmroute.solvers.stop import deadline_of
 
 log = logging.getLogger("farmroute")
@@ -176,31 +177,45 @@ def _solve_network(
     "jpds",
     "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint",
     _prepare,
-    capabilities=("fixed_first", "progress"),
+    capabilities=("fixed_first", "progress", "precedence"),
 )
-def solve_jpds(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> SolveResult:
-    return _solve_network("jpds", graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
+def solve_jpds(
+    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
+) -> SolveResult:
+    res = _solve_network("jpds", graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
+    return ordered(res, precedence, objective, fixed_first)
 
 
 @register(
     "jpds-greedy",
     "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga",
     _prepare,
-    capabilities=("fixed_first", "progress"),
+    capabilities=("fixed_first", "progress", "precedence"),
 )
 def solve_jpds_greedy(
-    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None
+    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
 ) -> SolveResult:
-    return _solve_network("jpds-greedy", graph, objective, stop, seed, progress, fixed_first, 1)
+    return ordered(
+        _solve_network("jpds-greedy", graph, objective, stop, seed, progress, fixed_first, 1),
+        precedence,
+        objective,
+        fixed_first,
+    )
 
 
 @register(
     "auto",
     "jpds + local search from both jpds's plan and the greedy start; falls back to ls",
     _prepare,
-    capabilities=("fixed_first", "progress"),
+    capabilities=("fixed_first", "progress", "precedence"),
 )
-def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None) -> SolveResult:
+def solve_auto(
+    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
+) -> SolveResult:
+    return ordered(_auto(graph, objective, stop, seed, progress, fixed_first), precedence, objective, fixed_first)
+
+
+def _auto(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first) -> SolveResult:
     """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
     time (the one that has used less goes next) and the best plan wins. The greedy chain is
     ls's own (same seed), so auto loses to ls only by what ls gains in the other half of the time."""
@@ -220,7 +235,7 @@ def solve_auto(graph: TaskGraph, objective: str, stop, seed: int, progress=None,
     first, stats = _decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
     jpds_val = stats["objective"]
     greedy = [list(r) for r in greedy_routes(graph, objective, fixed_first)]
-    greedy_val = evaluate(graph, Plan.from_lists(greedy)).objective(objective)
+    greedy_val = evaluate(graph, Precedence.of(graph).repair(Plan.from_lists(greedy))).objective(objective)
     mine = [list(r) for r in first.routes]
     # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed)
     starts, seeds = ([mine, greedy], [seed + 1, seed]) if mine != greedy else ([greedy], [seed])

@@ -27,7 +27,7 @@ from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import register
+from farmroute.solvers.base import ordered, register
 from farmroute.solvers.greedy import greedy_routes
 from farmroute.solvers.stop import deadline_of
 
@@ -561,15 +561,21 @@ def portfolio_search(
 @register(
     "ls",
     "greedy construction + local search (2-opt, or-opt, relocate, exchange) in an ILS",
-    capabilities=("fixed_first", "progress"),
+    capabilities=("fixed_first", "progress", "precedence"),
 )
 def solve_ls(
-    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None
+    graph: TaskGraph,
+    objective: str,
+    stop,
+    seed: int,
+    progress=None,
+    fixed_first: dict | None = None,
+    precedence=None,
 ) -> SolveResult:
     routes, stats = iterated_local_search(
         graph, objective, greedy_routes(graph, objective, fixed_first), stop, seed, progress, fixed_first=fixed_first
     )
-    return SolveResult(Plan.from_lists(routes), stats=search_stats(stats))
+    return ordered(SolveResult(Plan.from_lists(routes), stats=search_stats(stats)), precedence, objective, fixed_first)
 
 
 def search_stats(stats: dict) -> SolveStats:
@@ -583,5 +589,7 @@ def search_stats(stats: dict) -> SolveStats:
 def polish(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int = 0) -> tuple[Plan, dict]:
     """Improve any plan with the same iterated local search (``--polish``): the plan and the
     search's record (iterations, convergence)."""
+    from farmroute.plan.precedence import Precedence
+
     routes, stats = iterated_local_search(graph, objective, [list(r) for r in plan.routes], stop, seed)
-    return Plan.from_lists(routes), stats
+    return Precedence.of(graph).repair(Plan.from_lists(routes)), stats

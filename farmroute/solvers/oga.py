@@ -22,7 +22,7 @@ from farmroute.plan.evaluate import evaluate_population
 from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import register
+from farmroute.solvers.base import ordered, register
 from farmroute.solvers.random import random_arrays
 
 Route = list  # of (line, entrance) tuples
@@ -278,7 +278,7 @@ def _params(params: dict | None, ordered: bool) -> OGAParams:
 @register(
     "oga",
     "ordered genetic algorithm (the papers' baseline), 200 x 200",
-    capabilities=("fixed_first", "params", "progress"),
+    capabilities=("fixed_first", "params", "progress", "precedence"),
 )
 def solve_oga(
     graph: TaskGraph,
@@ -288,14 +288,20 @@ def solve_oga(
     progress=None,
     fixed_first: dict | None = None,
     params: dict | None = None,
+    precedence=None,
 ) -> Plan:
-    return run_oga(graph, objective, stop, seed, _params(params, True), progress, fixed_first)
+    return ordered(
+        run_oga(graph, objective, stop, seed, _params(params, True), progress, fixed_first),
+        precedence,
+        objective,
+        fixed_first,
+    )
 
 
 @register(
     "ga",
     "genetic algorithm without ordering operators (the OGA paper's ablation)",
-    capabilities=("fixed_first", "params", "progress"),
+    capabilities=("fixed_first", "params", "progress", "precedence"),
 )
 def solve_ga(
     graph: TaskGraph,
@@ -305,5 +311,11 @@ def solve_ga(
     progress=None,
     fixed_first: dict | None = None,
     params: dict | None = None,
+    precedence=None,
 ) -> Plan:
-    return run_oga(graph, objective, stop, seed, _params(params, False), progress, fixed_first)
+    return ordered(
+        run_oga(graph, objective, stop, seed, _params(params, False), progress, fixed_first),
+        precedence,
+        objective,
+        fixed_first,
+    )

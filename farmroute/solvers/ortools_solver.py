@@ -17,7 +17,7 @@ from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import fall_back, register
+from farmroute.solvers.base import fall_back, ordered, register
 from farmroute.solvers.budgets import ORTOOLS_UNLIMITED_S
 from farmroute.solvers.greedy import greedy_routes
 from farmroute.solvers.stop import deadline_of
@@ -58,7 +58,7 @@ def arc_matrices(graph: TaskGraph):
 
 
 def solve_ortools(
-    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None
+    graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first: dict | None = None, precedence=None
 ) -> Plan:
     pywrapcp, enums = _import()
     deadline = deadline_of(stop)  # the model building below counts against the time limit
@@ -106,7 +106,7 @@ def solve_ortools(
         record = fall_back(
             "ortools", "greedy", f"OR-Tools found no solution in {seconds:.1f} s (status {routing.status()})"
         )
-        return SolveResult(Plan.from_lists(warm), fallback=record)
+        return ordered(SolveResult(Plan.from_lists(warm), fallback=record), precedence, objective, fixed_first)
     routes = []
     for k in range(m):
         idx, route = routing.Start(k), []
@@ -117,7 +117,9 @@ def solve_ortools(
             idx = solution.Value(routing.NextVar(idx))
         routes.append(route)
     details = {"ortools_objective": solution.ObjectiveValue(), "time_limit_s": seconds}
-    return SolveResult(Plan.from_lists(routes), stats=SolveStats(details=details))
+    return ordered(
+        SolveResult(Plan.from_lists(routes), stats=SolveStats(details=details)), precedence, objective, fixed_first
+    )
 
 
 def _search(routing, warm_routes, params):
@@ -134,5 +136,5 @@ def _search(routing, warm_routes, params):
 register(
     "ortools",
     "OR-Tools routing with guided local search (reference; extra farmroute[ortools])",
-    capabilities=("fixed_first", "progress"),
+    capabilities=("fixed_first", "progress", "precedence"),
 )(solve_ortools)

@@ -7,7 +7,7 @@ import numpy as np
 from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import register
+from farmroute.solvers.base import ordered, register
 
 
 def random_arrays(graph: TaskGraph, rng: np.random.Generator, size: int, lines: np.ndarray | None = None):
@@ -23,8 +23,12 @@ def random_arrays(graph: TaskGraph, rng: np.random.Generator, size: int, lines: 
     return order, entrance, vehicle
 
 
-@register("random", "random order, entrances and split (the papers' RA baseline)", capabilities=("fixed_first",))
-def solve_random(graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None) -> SolveResult:
+@register(
+    "random", "random order, entrances and split (the papers' RA baseline)", capabilities=("fixed_first", "precedence")
+)
+def solve_random(
+    graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None, precedence=None
+) -> SolveResult:
     rng = np.random.default_rng(seed)
     fixed = fixed_first or {}
     forced = {i for i, _ in fixed.values()}
@@ -33,4 +37,4 @@ def solve_random(graph: TaskGraph, objective: str, stop, seed: int, fixed_first:
     routes = [[fixed[k]] if k in fixed else [] for k in range(graph.n_vehicles)]
     for i, e, k in zip(order[0].tolist(), entrance[0].tolist(), vehicle[0].tolist()):
         routes[k].append((i, e))
-    return SolveResult(Plan.from_lists(routes))
+    return ordered(SolveResult(Plan.from_lists(routes)), precedence, objective, fixed_first)

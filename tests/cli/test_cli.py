@@ -46,14 +46,16 @@ def test_lines_end_to_end_on_samples(sample, tmp_path):
     assert np.isfinite(g.D).all()
     lines = json.loads((out / "lines.geojson").read_text())
     kinds = [f["properties"]["kind"] for f in lines["features"]]
-    assert kinds.count("working_line") == n
+    n_rounds = g.task_kind.count("headland")
+    assert n_rounds > 0 and kinds.count("working_line") == n - n_rounds
+    assert kinds.count("headland_round") == n_rounds
     assert kinds.count("entrance") == 2 * n
     assert {"working_area", "network", "depot", "plot"} <= set(kinds)
-    # every working line's length and ends agree with the task graph
-    wl = [f for f in lines["features"] if f["properties"]["kind"] == "working_line"]
-    for f, lid, ent in zip(wl, g.line_ids, g.entrances_lonlat):
+    # every working line's length and ends agree with the task graph, every round's path too
+    wl = [f for f in lines["features"] if f["properties"]["kind"] in ("working_line", "headland_round")]
+    for f, lid, ent, path in zip(wl, g.line_ids, g.entrances_lonlat, g.work_path_lonlat):
         assert f["properties"]["id"] == lid
-        np.testing.assert_allclose(f["geometry"]["coordinates"], ent, atol=2e-7)
+        np.testing.assert_allclose(f["geometry"]["coordinates"], ent if path is None else path, atol=2e-7)
     # outer rings counter-clockwise (RFC 7946)
     from shapely.geometry import shape
 

@@ -3,6 +3,7 @@ lines, T = 0, phase totals recomputed from the written files, and every bad inpu
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import logging
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from shapely.geometry import box
 from typer.testing import CliRunner
 
@@ -17,7 +19,7 @@ from farmroute.cli import app
 from farmroute.dynamic import Phase1, build_phase2, solve_phase2
 from farmroute.plan.plan import Plan, validate
 from farmroute.plan.timeline import build_timeline
-from farmroute.problem.build import build_problem
+from farmroute.problem.build import build_problem, problem_from
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers import solve
 from tests.conftest import SAMPLES, assert_refused, tree, write_field, write_fleet
@@ -38,8 +40,12 @@ def load(folder: Path, name: str):
 
 def by_formula(tg: dict, summary: dict) -> dict:
     """docs/PROBLEM.md's formulas in plain Python on task_graph.json + summary.json (not the evaluator)."""
+    from tests.plan.test_plan import _waits_by_hand
+
     idx = {x["id"]: k for k, x in enumerate(tg["lines"])}
     D, O, E = tg["D"], tg["O"], tg["E"]
+    rounds = tg.get("headland") == "last" and any(x.get("kind") == "headland" for x in tg["lines"])
+    waits = _waits_by_hand(tg, summary) if rounds else [0.0] * len(tg["vehicles"])
     out = {}
     for k, (v, vt) in enumerate(zip(summary["vehicles"], tg["vehicles"])):
         route = [(idx[s["line"]], s["entrance"]) for s in v["route"]]
@@ -51,7 +57,7 @@ def by_formula(tg: dict, summary: dict) -> dict:
         out[v["name"]] = {
             "transfer": s,
             "work": work,
-            "time": s / vf + work / vw,
+            "time": s / vf + work / vw + waits[k],  # a round waits for its plot's last line
             "fuel": vt["transfer_fuel_lps"] * s / vf + vt["work_fuel_lps"] * work / vw,
         }
     return out
@@ -119,6 +125,20 @@ def plans(tmp_path_factory):
 # ------------------------------------------------------------------ end to end, checked from the files
 
 
+def _along(coords, share: float, crs: str) -> np.ndarray:
+    """The lon/lat point ``share`` of the way along a lon/lat path (measured in metres)."""
+    from pyproj import Transformer
+
+    ll = np.asarray(coords, dtype=float)
+    xy = np.column_stack(Transformer.from_crs(4326, crs, always_xy=True).transform(ll[:, 0], ll[:, 1]))
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+    target = share * cum[-1]
+    k = int(np.clip(np.searchsorted(cum, target, side="right") - 1, 0, len(xy) - 2))
+    r = 0.0 if cum[k + 1] == cum[k] else (target - cum[k]) / (cum[k + 1] - cum[k])
+    p = xy[k] + r * (xy[k + 1] - xy[k])
+    return np.array(Transformer.from_crs(crs, 4326, always_xy=True).transform(p[0], p[1]))
+
+
 @pytest.mark.parametrize("sample, remove", [("dk_farm", ["T2"]), ("synthetic", ["T1", "T3"])])
 def test_replan_files_against_truth(plans, sample, remove, tmp_path):
     plan_dir = plans[sample]
@@ -175,7 +195,7 @@ def test_replan_files_against_truth(plans, sample, remove, tmp_path):
         np.testing.assert_allclose(
             rest["entrances_lonlat"][1], lines1[lid]["entrances_lonlat"][1 - entrance], atol=1e-7
         )
-        here = np.asarray(coords[0]) + share * (np.asarray(coords[-1]) - np.asarray(coords[0]))
+        here = _along(coords, share, tg1["crs"])  # a line's or a round's path, by length
         np.testing.assert_allclose(rest["entrances_lonlat"][0], here, atol=2e-6)
     for name, v in p1.items():  # a vehicle on a transfer starts from its point (a task of length 0)
         running = [
@@ -258,6 +278,8 @@ def test_continuing_the_plan_costs_what_was_planned(sample):
     (roads and free travel) and their turns are all priced as the plan priced them."""
     logging.getLogger("farmroute").setLevel(logging.ERROR)
     pr = build_problem(SAMPLES / sample / "fields.geojson", SAMPLES / sample / "fleet.yaml")
+    # the formulas have no waits: the plan with its rounds in any order (the waits: test_precedence)
+    pr = problem_from(pr.field, dataclasses.replace(pr.fleet, headland="any"))
     g = pr.graph
     plan = solve(g, "time", solver="greedy").plan
     tl = build_timeline(g, plan)
@@ -574,23 +596,69 @@ def _drawn_m(xy: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
 
 
-@pytest.mark.parametrize("sample, remove", [("dk_farm", ()), ("dk_farm", ("T1",)), ("synthetic", ("T2",))])
-def test_replanned_transfers_are_drawn_where_they_are_priced(plans, sample, remove):
-    """Regression: phase-2 legs between points less than ~60 m apart were drawn as one point
-    (np.allclose's relative tolerance on UTM northings), while priced at their full length. Every
-    transfer of phase 2 must start where the previous task ends, end where the next begins, and
-    be drawn no longer than priced. (That turns are drawn shorter than priced — straight
-    connectors for Π/Ω turns — is issue 16's item 3, not checked here.)"""
+@pytest.fixture(scope="module")
+def generated_plan(tmp_path_factory):
+    """A generated farm (turning radius > 0) planned with greedy."""
+    root = tmp_path_factory.mktemp("generated")
+    args = ["--count", "1", "--seed", "11", "--plots", "3", "--vehicles", "3", "--workers", "1"]
+    assert run("generate", *args, "--out", root / "set").exit_code == 0
+    scen = min((root / "set" / "scenarios").iterdir())
+    fleet = yaml.safe_load((scen / "fleet.yaml").read_text())
+    assert fleet["operation"]["turning_radius_m"] > 0
+    out = root / "plan"
+    r = run(
+        "plan", scen / "fields.geojson", scen / "fleet.yaml", "--objective", "time", "--solver", "greedy", "--out", out
+    )
+    assert r.exit_code == 0, r.stderr
+    return out, [v["name"] for v in fleet["vehicles"]]
+
+
+MOMENTS = (5, 15, 25, 35, 45, 50, 55, 65, 75, 85, 95)  # % of the makespan
+
+
+@pytest.mark.parametrize(
+    "sample, remove",
+    [
+        ("dk_farm", ()),
+        ("dk_farm", ("T1",)),
+        ("synthetic", ()),
+        ("synthetic", ("T2",)),
+        ("generated", ()),
+        ("generated", 1),
+    ],
+)
+def test_replanned_legs_are_drawn_as_priced_and_every_line_is_worked_once(plans, generated_plan, sample, remove):
+    """At 11 moments: every phase-2 transfer starts where the previous task ends, ends where the
+    next begins and is drawn as long as it is priced (1% + 0.5 m), turns included; over both phases
+    every line of the plan is worked exactly once, whole. Regression: phase-2 legs between points
+    less than ~60 m apart were drawn as one point (np.allclose's relative tolerance on UTM
+    northings) while priced at their full length."""
     from farmroute.app.replan import replan
+    from farmroute.dynamic.graph import SUFFIX
 
     logging.getLogger("farmroute").setLevel(logging.ERROR)
-    for pct in (10, 25, 40, 50, 60, 75, 90):
-        r = replan(plans[sample], f"{pct}%", remove, solver="greedy")
+    plan_dir = generated_plan[0] if sample == "generated" else plans[sample]
+    if remove == 1:
+        remove = (generated_plan[1][0],)
+    for pct in MOMENTS:
+        r = replan(plan_dir, f"{pct}%", remove, solver="greedy")
+        g1, t = r.phase1.graph, r.phase2.t_s
+        worked = dict.fromkeys(g1.line_ids, 0.0)
+        for tl in (r.phase1.timeline.until(t), r.timeline):
+            ids = tl.line_ids
+            for segs in tl.segments:
+                for s in segs:
+                    if s.kind == "work" and ids[s.line] != "" and s.length_m > 0:
+                        worked[ids[s.line].removesuffix(SUFFIX)] += s.length_m
+        for k, lid in enumerate(g1.line_ids):
+            assert worked[lid] == pytest.approx(float(g1.length_m[k]), abs=0.01), (sample, pct, lid)
         for segs in r.timeline.segments:
-            for a, s, b in zip(segs, segs[1:], segs[2:]):
+            for n, s in enumerate(segs):
                 if s.kind != "transfer":
                     continue
                 drawn = _drawn_m(s.xy)
-                assert drawn <= s.length_m + 0.5, (sample, pct, s.seq, drawn, s.length_m)
-                assert np.allclose(s.xy[0], a.xy[-1], rtol=0, atol=0.5), (sample, pct, s.seq)
-                assert np.allclose(s.xy[-1], b.xy[0], rtol=0, atol=0.5), (sample, pct, s.seq)
+                assert drawn == pytest.approx(s.length_m, rel=0.01, abs=0.5), (sample, pct, s.seq, s.turn)
+                if n > 0:
+                    assert np.allclose(s.xy[0], segs[n - 1].xy[-1], rtol=0, atol=0.5), (sample, pct, s.seq)
+                if n + 1 < len(segs):
+                    assert np.allclose(s.xy[-1], segs[n + 1].xy[0], rtol=0, atol=0.5), (sample, pct, s.seq)

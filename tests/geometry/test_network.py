@@ -9,7 +9,7 @@ import shapely.affinity
 from shapely.geometry import LineString, box
 
 from farmroute.geometry.network import EDGE_CORRIDOR
-from farmroute.geometry.paths import turn_length_m
+from farmroute.geometry.turns import OMEGA, PI
 from farmroute.problem.build import build_problem
 from tests.conftest import to_local, write_field, write_fleet
 
@@ -123,12 +123,12 @@ def _check_metric(problem):
 @pytest.mark.parametrize("sample", ["dk_problem", "synthetic_problem"])
 def test_samples_metric_properties(sample, request, tmp_path):
     problem = request.getfixturevalue(sample)
-    if problem.graph.turning_radius_m > 0:  # rebuild the same field without turning
+    if problem.graph.turning_radius_m > 0 or problem.graph.headland != "skip":  # the lines alone, no turning
         import dataclasses
 
         from farmroute.problem.build import problem_from
 
-        fleet = dataclasses.replace(problem.fleet, turning_radius_m=0.0)
+        fleet = dataclasses.replace(problem.fleet, turning_radius_m=0.0, headland="skip")
         problem = problem_from(problem.field, fleet)
     _check_metric(problem)
 
@@ -184,16 +184,8 @@ def test_island_around_a_hole_is_reached_along_a_working_line(synthetic_problem)
     inside = path.intersection(pieces.buffer(-0.6))
     assert inside.length > 0
     assert inside.difference(lines.buffer(0.05)).length < 1e-6
-    assert (model.network.edge_kind == EDGE_CORRIDOR).sum() == g.n_lines
-
-
-def test_turn_length_formulas():
-    r = 6.0
-    assert turn_length_m(12.0, 0.0) == pytest.approx(12.0)  # radius 0: the papers' metric
-    assert turn_length_m(2 * r, r) == pytest.approx(np.pi * r)  # Π and Ω meet at d = 2R
-    assert turn_length_m(30.0, r) == pytest.approx(np.pi * r + 30.0 - 2 * r)
-    assert turn_length_m(0.0, r) == pytest.approx(r * (np.pi + 4 * np.pi / 3))  # bulb on the spot
-    assert turn_length_m(2 * r - 1e-9, r) == pytest.approx(np.pi * r, rel=1e-4)
+    sweep_lines = sum(p.lines.count for p in model.active_plots if p.has_lines)
+    assert (model.network.edge_kind == EDGE_CORRIDOR).sum() == sweep_lines
 
 
 def test_turning_radius_corrects_head_on_transfers_in_a_plot(tmp_path):
@@ -204,9 +196,14 @@ def test_turning_radius_corrects_head_on_transfers_in_a_plot(tmp_path):
     i, a = _by_y(ends, 24, 30)
     j, b = _by_y(ends, 24, 42)
     assert flat.D[i, j, a, b] == pytest.approx(12.0, abs=TOL)
-    assert turned.D[i, j, a, b] == pytest.approx(turn_length_m(12.0, 8.0), abs=TOL)  # Ω turn
-    far, c = _by_y(ends, 24, 270)
-    assert turned.D[i, far, a, c] == pytest.approx(max(flat.D[i, far, a, c], turn_length_m(240.0, 8.0)), abs=TOL)
+    assert turned.D[i, j, a, b] == pytest.approx(8.0 * (np.pi + 4 * np.arccos(28 / 32)), abs=TOL)  # bulb
+    assert turned.turn_kind[i, j, a, b] == OMEGA
+    wide, c = _by_y(ends, 24, 90)  # 60 m apart: a Π turn, 60 - 16 m straight between the arcs
+    assert turned.D[i, wide, a, c] == pytest.approx(8.0 * np.pi + 60.0 - 16.0, abs=TOL)
+    assert turned.turn_kind[i, wide, a, c] == PI
+    far, c = _by_y(ends, 24, 270)  # beyond 2R + 10 w: along the headland network
+    assert turned.D[i, far, a, c] == pytest.approx(flat.D[i, far, a, c], abs=TOL)
+    assert turned.turn_kind[i, far, a, c] == 0 and flat.turn_kind.max() == 0
     # entering the other line at the other side (no head-on turn): unchanged
     assert turned.D[i, far, a, 1 - c] == pytest.approx(flat.D[i, far, a, 1 - c], abs=1e-9)
     np.testing.assert_allclose(turned.O, flat.O)

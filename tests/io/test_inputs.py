@@ -142,6 +142,7 @@ def test_other_formats_give_the_same_lines(tmp_path, gdf_field, fmt):
             width=12,
             radius=5,
             depot=to_local([read_field_file(SAMPLES / "synthetic" / "fields.geojson").depot_lonlat])[0],
+            mode=None,  # as the sample's fleet: the default headland setting
         )
         want = _reference_counts(SAMPLES / "synthetic" / "fields.geojson", fleet)
         got = build_problem(path, fl)
@@ -178,13 +179,18 @@ def test_concave_real_field_lines_stay_inside(dk_problem):
     import shapely
 
     for plot in model.active_plots:
-        area = shapely.union_all(plot.pieces).buffer(1e-6)
+        if not plot.has_lines:  # a small plot, worked in rounds
+            continue
+        # lengthened to their swath, lines reach at most w/2 (square to the edge) into the headland
+        w = model.working_width_m
+        area = shapely.union_all(plot.pieces).buffer(w / 2 + 1e-6)
         segs = shapely.linestrings(plot.lines.ends_xy)
         assert shapely.contains(area, segs).all(), plot.id
+        assert shapely.contains(plot.polygon, segs).all(), plot.id
         holes = (
             [Polygon(r) for p in plot.polygon.geoms for r in p.interiors]
             if plot.polygon.geom_type == "MultiPolygon"
             else [Polygon(r) for r in plot.polygon.interiors]
         )
         for h in holes:
-            assert not shapely.intersects(h.buffer(plot.headland_m - 0.01), segs).any(), plot.id
+            assert not shapely.intersects(h.buffer(plot.headland_m - w / 2 - 0.01), segs).any(), plot.id

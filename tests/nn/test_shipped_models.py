@@ -31,6 +31,16 @@ def _shipped(monkeypatch):
     monkeypatch.delenv("FARMROUTE_MODELS", raising=False)
 
 
+def lines_only(problem):
+    """The sample's task graph with ``headland: skip``: the inner lines, the problem the shipped
+    checkpoints were trained for (with rounds: tests/plan/test_precedence.py)."""
+    import dataclasses
+
+    from farmroute.problem.build import problem_from
+
+    return problem_from(problem.field, dataclasses.replace(problem.fleet, headland="skip")).graph
+
+
 def test_the_shipped_models_are_the_repositorys():
     assert models_dir().resolve() == (ROOT / "models").resolve()
     assert checkpoint_path("distance").name == "jpds-distance.pt"
@@ -48,7 +58,7 @@ def ratios(graph, objective: str) -> dict:
 
 @pytest.mark.parametrize("sample", ["dk_problem", "synthetic_problem"])
 def test_shipped_models_plan_the_samples_with_no_fallback(sample, request):
-    graph = request.getfixturevalue(sample).graph
+    graph = lines_only(request.getfixturevalue(sample))
     for objective in OBJECTIVES:
         path = checkpoint_path(objective)
         sha = hashlib.sha256(path.read_bytes()).hexdigest()
@@ -90,7 +100,7 @@ def test_a_random_network_fails_the_floors(tmp_path, monkeypatch, synthetic_prob
     save_checkpoint(tmp_path / "jpds.pt", JPDSNet(cfg).eval(), {"name": "random"})
     monkeypatch.setenv("FARMROUTE_MODELS", str(tmp_path))
     jpds._load.cache_clear()
-    got = ratios(synthetic_problem.graph, "distance")
+    got = ratios(lines_only(synthetic_problem), "distance")
     assert got["jpds"][1].stats.checkpoint["name"] == "random"
     # (auto, time-limited, also falls short — 1.04–1.08 — but by too little to assert without flakiness)
     assert got["jpds"][0] > JPDS_FLOOR and got["jpds-greedy"][0] > GREEDY_FLOOR["distance"]

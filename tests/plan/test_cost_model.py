@@ -14,6 +14,8 @@ ls's 2-opt and reversed insertions assume (farmroute/solvers/ls.py says so).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 from hypothesis import given, settings
@@ -56,6 +58,8 @@ def instance(sample: TaskGraph, seed: int, n: int, m: int, real: bool):
     if real:
         m = min(m, sample.n_vehicles)
         g = sample.subset(rng.choice(sample.n_lines, n, replace=False), rng.choice(sample.n_vehicles, m, replace=False))
+        # the solvers' incremental costs are those without the headland precedence's waits
+        g = dataclasses.replace(g, headland="any")
     else:
         g = random_plane_graph(rng, n, m)
     veh = rng.integers(m, size=n)

@@ -209,10 +209,46 @@ def test_transfer_paths_follow_the_network_and_join(dk_plan):
     for segs in tl.segments:
         for a, b in zip(segs[:-1], segs[1:]):
             np.testing.assert_allclose(a.xy[-1], b.xy[0], atol=1e-6)
-            assert a.end_s == pytest.approx(b.start_s)
+            if b.kind == "work" and g.task_kind[b.line] == "headland":  # a round may wait for its plot
+                assert b.start_s >= a.end_s - 1e-6
+            else:
+                assert a.end_s == pytest.approx(b.start_s)
 
 
 # ------------------------------------------------------------ plan files, end to end
+
+
+def _waits_by_hand(tg: dict, summary: dict) -> list[float]:
+    """Each vehicle's waiting time from the files alone: a headland round may start only when every
+    line of its plot has ended (headland: last), on whichever vehicle; vehicles advance in turn."""
+    index = {x["id"]: k for k, x in enumerate(tg["lines"])}
+    kind = [x["kind"] for x in tg["lines"]]
+    plot = [x["plot"] for x in tg["lines"]]
+    routes = [[(index[s["line"]], s["entrance"]) for s in v["route"]] for v in summary["vehicles"]]
+    left = {p: sum(1 for i in range(len(kind)) if plot[i] == p and kind[i] == "line") for p in set(plot)}
+    last_end = dict.fromkeys(left, 0.0)
+    clock, pos, wait = [0.0] * len(routes), [0] * len(routes), [0.0] * len(routes)
+    while any(pos[k] < len(r) for k, r in enumerate(routes)):
+        moved = False
+        for k, r in enumerate(routes):
+            vt = tg["vehicles"][k]
+            while pos[k] < len(r):
+                i, e = r[pos[k]]
+                if kind[i] == "headland" and left[plot[i]] > 0:
+                    break
+                prev = r[pos[k] - 1] if pos[k] else None
+                leg = tg["O"][k][i][e] if prev is None else tg["D"][prev[0]][i][1 - prev[1]][e]
+                arrive = clock[k] + leg / vt["transfer_speed_mps"]
+                start = max(arrive, last_end[plot[i]]) if kind[i] == "headland" else arrive
+                wait[k] += start - arrive
+                clock[k] = start + tg["lines"][i]["length_m"] / vt["work_speed_mps"]
+                if kind[i] == "line":
+                    left[plot[i]] -= 1
+                    last_end[plot[i]] = max(last_end[plot[i]], clock[k])
+                pos[k] += 1
+                moved = True
+        assert moved, "the routes wait for each other"
+    return wait
 
 
 @pytest.mark.parametrize("objective", ["distance", "time", "fuel"])
@@ -238,6 +274,7 @@ def test_plan_cli_files_recomputed_independently(objective, tmp_path):
         "plan.csv",
         "plots.geojson",
         "map.png",
+        "timeline.png",
         "map.html",
     }
     summary = json.loads((out / "summary.json").read_text())
@@ -246,6 +283,8 @@ def test_plan_cli_files_recomputed_independently(objective, tmp_path):
     # recompute every figure from task_graph.json with plain Python (not the evaluator)
     lines = {x["id"]: (k, x["length_m"]) for k, x in enumerate(tg["lines"])}
     D, O, E = tg["D"], tg["O"], tg["E"]
+    waits = _waits_by_hand(tg, summary)
+    assert tg["headland"] == "last" and any(x["kind"] == "headland" for x in tg["lines"])
     seen = []
     tot_s = tot_c = makespan = 0.0
     for k, (v, vt) in enumerate(zip(summary["vehicles"], tg["vehicles"])):
@@ -258,8 +297,9 @@ def test_plan_cli_files_recomputed_independently(objective, tmp_path):
             work += tg["lines"][i]["length_m"]
         if route:
             s += E[k][route[-1][0]][1 - route[-1][1]]
-        t = s / vt["transfer_speed_mps"] + work / vt["work_speed_mps"]
+        t = s / vt["transfer_speed_mps"] + work / vt["work_speed_mps"] + waits[k]
         c = vt["transfer_fuel_lps"] * s / vt["transfer_speed_mps"] + vt["work_fuel_lps"] * work / vt["work_speed_mps"]
+        assert v["wait_s"] == pytest.approx(waits[k], abs=1e-3)
         assert v["transfer_distance_m"] == pytest.approx(s, abs=1e-3)
         assert v["work_distance_m"] == pytest.approx(work, abs=1e-3)
         assert v["time_s"] == pytest.approx(t, abs=1e-3)
@@ -281,7 +321,8 @@ def test_plan_cli_files_recomputed_independently(objective, tmp_path):
         assert len(feats) == (2 * len(v["route"]) + 1 if v["route"] else 0)
         for a, b in zip(feats[:-1], feats[1:]):
             np.testing.assert_allclose(a["geometry"]["coordinates"][-1], b["geometry"]["coordinates"][0], atol=2e-7)
-            assert a["properties"]["end_s"] == pytest.approx(b["properties"]["start_s"], abs=2e-3)
+            wait = b["properties"].get("wait_s", 0.0)  # a work segment may wait for its plot's lines
+            assert a["properties"]["end_s"] + wait == pytest.approx(b["properties"]["start_s"], abs=2e-3)
         route = [(s["line"], s["entrance"]) for s in v["route"]]
         works = [f for f in feats if f["properties"]["kind"] == "work"]
         transfers = [f for f in feats if f["properties"]["kind"] == "transfer"]

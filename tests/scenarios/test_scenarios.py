@@ -85,6 +85,22 @@ def test_scenario_round_trips_through_the_field_model(small_set):
         assert p.model.network.mode == "roads"
 
 
+def test_the_papers_sets_skip_the_headland_and_a_set_may_plan_it(small_set, tmp_path):
+    out, manifest = small_set
+    assert manifest["spec"]["headland"] == "skip"
+    d = out / "scenarios" / manifest["scenarios"][0]["id"]
+    assert yaml.safe_load((d / "fleet.yaml").read_text())["operation"]["headland"] == "skip"
+    assert set(Dataset(out / "dataset.npz").graph(0).task_kind) == {"line"}
+    generate_set(tmp_path, 2, 1, ScenarioSpec(plots=(2, 3), vehicles=(2, 3), headland="last"), workers=1)
+    ds = Dataset(tmp_path / "dataset.npz")
+    for k, d in enumerate(sorted((tmp_path / "scenarios").iterdir())):
+        p = build_problem(d / "fields.geojson", d / "fleet.yaml")
+        g = ds.graph(k)
+        assert g.headland == p.graph.headland == "last" and g.has_precedence
+        assert g.task_kind == p.graph.task_kind and "headland" in g.task_kind
+        np.testing.assert_allclose(p.graph.D, g.D, rtol=1e-6, atol=1e-2)
+
+
 @pytest.mark.parametrize("mode", ["per-vehicle", "shared-end"])
 def test_depot_settings(tmp_path, mode):
     generate_set(tmp_path, 3, 1, ScenarioSpec(plots=(2, 3), vehicles=(3, 3), depot=mode), workers=1)
