@@ -76,13 +76,21 @@ class Precedence:
             routes[k].append(routes[k].pop(pos))
         raise Deadlock("the routes could not be ordered for the headland precedence")  # pragma: no cover
 
-    def order(self, plan: Plan, objective: str, budget: int = RELOCATE_TRIES, keep: frozenset = frozenset()) -> Plan:
+    def order(
+        self,
+        plan: Plan,
+        objective: str,
+        budget: int = RELOCATE_TRIES,
+        keep: frozenset = frozenset(),
+        alternatives: tuple[Plan, ...] = (),
+    ) -> Plan:
         """The plan ordered for the precedence, as good as ``budget_s`` allows for ``objective``:
         the better of the plan repaired in place and the rounds moved next to the line that
         finishes (``first``: starts) their plot, then (the makespan) each round moved to where
         the evaluator, waits included, finds it best, trying at most ``budget`` places (a count,
-        not a time: the same plan on any machine). Tasks in ``keep`` (vehicles' fixed first
-        tasks) are not moved."""
+        not a time: the same plan on any machine). ``alternatives``: other plans for the same
+        graph (the solver's start, say), ordered the same way and kept if better. Tasks in
+        ``keep`` (vehicles' fixed first tasks) are not moved."""
         from farmroute.plan.evaluate import evaluate
         from farmroute.plan.objective import Objective
 
@@ -90,17 +98,25 @@ class Precedence:
             return plan
         assert self.graph is not None
         value = lambda p: evaluate(self.graph, p).objective(objective)  # noqa: E731
-        best = self.repair(plan, keep)
-        best_val = value(best)
-        try:
-            attached = self.repair(self._attach(best, keep), keep)
-            if value(attached) < best_val:
-                best, best_val = attached, value(attached)
-        except Deadlock:  # pragma: no cover - attaching never creates a circle
-            pass
+        best, best_val = plan, np.inf
+        for cand in (plan, *alternatives):  # e.g. a solver's start: ordered, it may do better
+            for p in self._orderings(cand, keep):
+                v = value(p)
+                if v < best_val:
+                    best, best_val = p, v
         if Objective.of(objective) is Objective.TIME:
             best = self._relocate(best, value, budget, keep)
         return best
+
+    def _orderings(self, plan: Plan, keep: frozenset) -> list[Plan]:
+        """The plan repaired in place, and with its rounds attached to the line ending their plot."""
+        repaired = self.repair(plan, keep)
+        out = [repaired]
+        try:
+            out.append(self.repair(self._attach(repaired, keep), keep))
+        except Deadlock:  # pragma: no cover - attaching never creates a circle
+            pass
+        return out
 
     def _rounds(self) -> np.ndarray:
         assert self.graph is not None

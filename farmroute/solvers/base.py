@@ -212,15 +212,20 @@ def solve(
 
 
 def ordered(
-    result: SolveResult, precedence: Precedence | None, objective: str, fixed_first: dict | None = None
+    result: SolveResult,
+    precedence: Precedence | None,
+    objective: str,
+    fixed_first: dict | None = None,
+    alternatives: tuple = (),
 ) -> SolveResult:
     """The result with its plan ordered for the headland precedence, for the solvers that plan
     without it and order afterwards (:meth:`Precedence.order`: the better for ``objective`` of
-    the plan repaired in place and of the rounds moved to the vehicle finishing their plot)."""
+    the plan repaired in place and of the rounds moved to the vehicle finishing their plot; the
+    same for ``alternatives``, plans the solver also had, e.g. its start)."""
     if precedence is None or not precedence.any:
         return result
     keep = frozenset((fixed_first or {}).values())  # a vehicle's fixed first task stays first
-    return result.replace(plan=precedence.order(result.plan, objective, keep=keep))
+    return result.replace(plan=precedence.order(result.plan, objective, keep=keep, alternatives=alternatives))
 
 
 def _check_fixed_first(graph: TaskGraph, fixed_first: dict) -> dict[int, tuple[int, int]]:

@@ -212,10 +212,10 @@ def solve_jpds_greedy(
 def solve_auto(
     graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
 ) -> SolveResult:
-    return ordered(_auto(graph, objective, stop, seed, progress, fixed_first), precedence, objective, fixed_first)
+    return _auto(graph, objective, stop, seed, progress, fixed_first, precedence)
 
 
-def _auto(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first) -> SolveResult:
+def _auto(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first, precedence) -> SolveResult:
     """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
     time (the one that has used less goes next) and the best plan wins. The greedy chain is
     ls's own (same seed), so auto loses to ls only by what ls gains in the other half of the time."""
@@ -227,7 +227,7 @@ def _auto(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_fir
         model, _, ckpt = network_for(graph, objective)
     except JpdsUnavailable as exc:
         record = fall_back("auto", "ls", str(exc))
-        res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first)
+        res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first, precedence=precedence)
         stats = replace(res.stats, details={**res.stats.details, "auto": "ls"})
         return res.replace(stats=stats, fallback=record)
     from farmroute.solvers.greedy import greedy_routes
@@ -249,9 +249,11 @@ def _auto(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_fir
         "jpds_objective": jpds_val,
         "greedy_objective": greedy_val,
     }
-    return SolveResult(
+    result = SolveResult(
         Plan.from_lists(routes),
         stats=SolveStats(
             convergence=search.convergence, iterations=search.iterations, checkpoint=ckpt, details=details
         ),
     )
+    # ordered for the headland precedence: the network's and the greedy start's plans compete too
+    return ordered(result, precedence, objective, fixed_first, alternatives=(first, Plan.from_lists(greedy)))

@@ -572,10 +572,12 @@ def solve_ls(
     fixed_first: dict | None = None,
     precedence=None,
 ) -> SolveResult:
+    start = greedy_routes(graph, objective, fixed_first)
     routes, stats = iterated_local_search(
-        graph, objective, greedy_routes(graph, objective, fixed_first), stop, seed, progress, fixed_first=fixed_first
+        graph, objective, [list(r) for r in start], stop, seed, progress, fixed_first=fixed_first
     )
-    return ordered(SolveResult(Plan.from_lists(routes), stats=search_stats(stats)), precedence, objective, fixed_first)
+    result = SolveResult(Plan.from_lists(routes), stats=search_stats(stats))
+    return ordered(result, precedence, objective, fixed_first, alternatives=(Plan.from_lists(start),))
 
 
 def search_stats(stats: dict) -> SolveStats:
