@@ -126,7 +126,7 @@ def write_plan_dir(
     )
     with atomic_output_dir(out, force, inputs) as tmp:
         PlanFolder.write_documents(tmp, graph, summary, routes_fc, plots_fc, result.timeline)
-        save_plan_map(tmp / "map.png", result.problem.model.plots, result.timeline, ev, title)
+        save_plan_map(tmp / "map.png", result.problem.model.plots, result.timeline, ev, title, graph.task_kind)
         save_timeline_chart(tmp / "timeline.png", result.timeline, title)
         extra = ["html"] + [f for f in formats if f in ("isoxml", "kml")]
         write_exports(tmp, extra, graph, summary, plots_fc, routes_fc, farm, basemap=basemap)

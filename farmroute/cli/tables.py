@@ -91,12 +91,14 @@ def vehicle_table(summary: dict) -> None:
         title=f"Plan — objective {summary['objective']}, solver {summary['solver']}"
         + fallback_note(summary.get("fallback"))
     )
-    for col in ("vehicle", "lines", "work (km)", "transfer (km)", "time (h:mm)", "fuel (L)"):
+    for col in ("vehicle", "lines", "rounds", "work (km)", "transfer (km)", "time (h:mm)", "fuel (L)"):
         t.add_column(col, justify="left" if col == "vehicle" else "right")
     for v in summary["vehicles"]:
+        rounds = v.get("rounds", 0)
         t.add_row(
             v["name"],
-            str(v["lines"]),
+            str(v["lines"] - rounds),
+            str(rounds),
             f"{v['work_distance_m'] / 1000:.2f}",
             f"{v['transfer_distance_m'] / 1000:.2f}",
             format_duration(v["time_s"]),
@@ -104,9 +106,11 @@ def vehicle_table(summary: dict) -> None:
         )
     tot = summary["totals"]
     t.add_section()
+    rounds = sum(v.get("rounds", 0) for v in summary["vehicles"])
     t.add_row(
         "total",
-        str(sum(v["lines"] for v in summary["vehicles"])),
+        str(sum(v["lines"] for v in summary["vehicles"]) - rounds),
+        str(rounds),
         f"{tot['work_distance_m'] / 1000:.2f}",
         f"{tot['transfer_distance_m'] / 1000:.2f}",
         format_duration(tot["makespan_s"]) + " (makespan)",

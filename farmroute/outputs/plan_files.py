@@ -38,7 +38,8 @@ def summary_dict(graph: TaskGraph, result: SolveResult, ev: Evaluation) -> dict:
             {
                 "name": v.name,
                 "route": [{"line": graph.line_ids[i], "entrance": e} for i, e in plan.routes[k]],
-                "lines": len(plan.routes[k]),
+                "lines": len(plan.routes[k]),  # tasks: lines and rounds
+                "rounds": sum(1 for i, _ in plan.routes[k] if graph.task_kind[i] == "headland"),
                 "transfer_distance_m": r(ev.transfer_m[k]),
                 "work_distance_m": r(ev.work_m[k]),
                 "time_s": r(ev.time_s[k]),

@@ -78,12 +78,15 @@ def draw_routes(
     alpha: float = 1.0,
     arrows: bool = True,
     label: bool = True,
+    kinds: tuple[str, ...] | None = None,
 ) -> list:
     """Each vehicle's segments: work solid with an arrow in the working direction, transfers dashed."""
     handles = []
     for k, segs in enumerate(timeline.segments):
         c = colours[k] if colours is not None else vehicle_colour(k)
         n_lines = sum(1 for s in segs if s.kind == "work")
+        n_rounds = sum(1 for s in segs if s.kind == "work" and kinds is not None and kinds[s.line] == "headland")
+        what = f"{n_lines - n_rounds} lines" + (f" + {n_rounds} rounds" if n_rounds else "")
         for s in segs:
             if s.kind == "work":
                 ax.plot(s.xy[:, 0], s.xy[:, 1], color=c, lw=1.1, alpha=alpha, zorder=5, solid_capstyle="butt")
@@ -104,11 +107,11 @@ def draw_routes(
         name = timeline.vehicle_names[k]
         if ev is not None and n_lines:
             text = (
-                f"{name}: {n_lines} lines, work {ev.work_m[k] / 1000:.1f} km, transfer "
+                f"{name}: {what}, work {ev.work_m[k] / 1000:.1f} km, transfer "
                 f"{ev.transfer_m[k] / 1000:.1f} km, {format_duration(ev.time_s[k])} h, {ev.fuel_l[k]:.1f} L"
             )
         else:
-            text = f"{name}: " + ("unused" if not n_lines else f"{n_lines} lines")
+            text = f"{name}: " + ("unused" if not n_lines else what)
         handles.append(Line2D([], [], color=c, lw=2, label=text))
     return handles
 
@@ -170,12 +173,13 @@ def map_figure(xy: np.ndarray, plots):
     return plt.subplots(figsize=(12, 12 * aspect), dpi=110)
 
 
-def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: str) -> None:
+def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: str, kinds=None) -> None:
+    """``map.png``; ``kinds``: the task graph's task kinds (the legend counts lines and rounds)."""
     xy = np.vstack([s.xy for segs in timeline.segments for s in segs] + [timeline.start_xy])
     fig, ax = map_figure(xy, plots)
     if plots:
         draw_background(ax, plots)
-    handles = draw_routes(ax, timeline, ev)
+    handles = draw_routes(ax, timeline, ev, kinds=kinds)
     handles += draw_points(ax, timeline)
     handles += [
         Line2D([], [], color="grey", lw=1.6, label="working line (arrow: direction)"),

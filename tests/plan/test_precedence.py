@@ -129,3 +129,15 @@ def test_ordering_keeps_a_fixed_first_round(farm):
     ordered = Precedence.of(g).order(plan, "time", keep=frozenset({(head, 0)}))
     assert ordered.routes[0][0] == (head, 0)
     schedule(g, ordered)  # drivable: the fixed round waits for plot A's lines on the other vehicle
+
+
+@pytest.mark.parametrize("solver", ["greedy", "ls"])
+def test_headland_first_works_the_rounds_before_the_lines(farm, solver):
+    g = dataclasses.replace(farm, headland="first")
+    r = solve(g, "time", stop=MaxRuntime(0.5), solver=solver)
+    work = [s for segs in build_timeline(g, r.plan).segments for s in segs if s.kind == "work"]
+    for plot in set(g.line_plot):
+        lines = [s for s in work if g.line_plot[s.line] == plot and g.task_kind[s.line] == "line"]
+        rounds = [s for s in work if g.line_plot[s.line] == plot and g.task_kind[s.line] == "headland"]
+        if lines:
+            assert min(s.start_s for s in lines) >= max(s.end_s for s in rounds) - 1e-6, plot
