@@ -9,7 +9,8 @@ Built with the ``isoxml`` package's bindings (xsdata) and its shapely converter.
 - one ``GGP`` (guidance group) per vehicle and visit of a plot (a guidance group lives inside its
   partfield), holding one ``GPN`` (guidance pattern) per working line in working order: type 1
   (AB), no propagation, no extension, ``LSG`` type 5 with the working width in mm, A (``PNT``
-  type 6) → B (type 7) in the working direction;
+  type 6) → B (type 7) in the working direction; a headland round is a type 3 (curve) along
+  its ring, its points between A and B of type 9 (guidance point);
 - one ``TSK`` (task, status planned) per vehicle with lines: its first partfield and one ``GAN``
   (guidance allocation) per guidance group, in working order.
 
@@ -179,21 +180,29 @@ def _tasks(
 def _guidance_pattern(
     conv, gpn_id: str, graph: TaskGraph, i: int, e: int, ends: np.ndarray, width_mm: int
 ) -> iso.GuidancePattern:
-    """AB line of line ``i`` entered at entrance ``e``, A → B in the working direction."""
-    a, b = ends[i, e], ends[i, 1 - e]
+    """AB line of line ``i`` entered at entrance ``e``, A → B in the working direction; a headland
+    round: a curve (A, its guidance points, B) along its ring in the working direction."""
+    path = graph.work_path_lonlat[i]
+    if path is None:
+        pts = [(ends[i, e], iso.PointType.GuidanceReferenceA), (ends[i, 1 - e], iso.PointType.GuidanceReferenceB)]
+    else:
+        ring = np.round(np.asarray(path, dtype=float), 7)
+        ring = ring if e == 0 else ring[::-1]
+        pts = (
+            [(ring[0], iso.PointType.GuidanceReferenceA)]
+            + [(q, iso.PointType.GuidancePoint) for q in ring[1:-1]]
+            + [(ring[-1], iso.PointType.GuidanceReferenceB)]
+        )
     lsg = iso.LineString(
         type=iso.LineStringType.GuidancePattern,
         width=width_mm,
         length=round(float(graph.length_m[i])),
-        points=[
-            conv.to_iso_point(Point(*a), iso.PointType.GuidanceReferenceA),
-            conv.to_iso_point(Point(*b), iso.PointType.GuidanceReferenceB),
-        ],
+        points=[conv.to_iso_point(Point(*q), kind) for q, kind in pts],
     )
     return iso.GuidancePattern(
         id=gpn_id,
         designator=_name(graph.line_ids[i]),
-        type=iso.GuidancePatternType.AB,
+        type=iso.GuidancePatternType.AB if path is None else iso.GuidancePatternType.Curve,
         propagation_direction=iso.GuidancePatternPropagationDirection.NoPropagation,
         extension=iso.GuidancePatternExtension.NoExtensions,
         gnss_method=iso.GuidancePatternGNSSMethod.DesktopGeneratedData,

@@ -112,11 +112,22 @@ def test_taskdata_round_trip_fields_holes_guidance_lines(dk_plan, tmp_path):
         for gan in task.guidance_allocations:
             pfd, ggp = ggps[gan.guidance_group_id_ref]
             for gpn in ggp.guidance_patterns:
-                assert (gpn.type.value, gpn.propagation_direction.value, gpn.extension.value) == ("1", "4", "4")
+                line = tg["lines"][[x["id"] for x in tg["lines"]].index(gpn.designator)]
+                kind = "1" if line["kind"] == "line" else "3"  # a headland round: a curve along its ring
+                assert (gpn.type.value, gpn.propagation_direction.value, gpn.extension.value) == (kind, "4", "4")
                 lsg = gpn.line_strings[0]
                 assert lsg.type.value == "5" and lsg.width == round(tg["working_width_m"] * 1000)
-                assert [p.type.value for p in lsg.points] == ["6", "7"]
-                a, b = ([float(p.east), float(p.north)] for p in lsg.points)
+                types = [p.type.value for p in lsg.points]
+                assert types == (["6", "7"] if kind == "1" else ["6"] + ["9"] * (len(types) - 2) + ["7"])
+                if kind == "3":
+                    ring = [[float(p.east), float(p.north)] for p in lsg.points]
+                    path = (
+                        line["path_lonlat"]
+                        if ring[1] == pytest.approx(line["path_lonlat"][1])
+                        else line["path_lonlat"][::-1]
+                    )
+                    np.testing.assert_allclose(ring, path, atol=1e-7)
+                a, b = ([float(p.east), float(p.north)] for p in lsg.points[:: len(lsg.points) - 1])
                 got.append((gpn.designator, pfd.designator, a, b))
         assert task.partfield_id_ref == ggps[task.guidance_allocations[0].guidance_group_id_ref][0].id
         assert [g[0] for g in got] == [s["line"] for s in v["route"]]
