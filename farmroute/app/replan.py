@@ -17,7 +17,7 @@ from farmroute.outputs.plan_folder import PlanFolder
 from farmroute.plan.evaluate import Evaluation, evaluate
 from farmroute.plan.plan import OBJECTIVES
 from farmroute.plan.result import SolveResult
-from farmroute.plan.timeline import Timeline, build_timeline
+from farmroute.plan.timeline import Timeline, build_timeline, format_duration
 from farmroute.solvers import available
 
 log = logging.getLogger("farmroute")
@@ -166,11 +166,19 @@ def default_replan_dir(plan_dir: str | Path) -> Path:
     return plan_dir.parent / f"{plan_dir.name}-replan"
 
 
+def _both_phases(result: ReplanResult) -> Timeline:
+    """Each vehicle's segments of phase 1 up to T, then of phase 2 (for the timeline chart)."""
+    before = result.phase1.timeline.until(result.phase2.t_s)
+    segs = tuple(a + b for a, b in zip(before.segments, result.timeline.segments))
+    return Timeline(before.vehicle_names, before.line_ids, segs, before.start_xy, result.timeline.end_xy)
+
+
 def write_replan_dir(result: ReplanResult, out: str | Path, force: bool) -> dict:
     """The same files as a plan (for phase 2; routes on the operation's clock) plus replan.json
     and maps of both phases: map.png and map.html (phase 1, driven up to T, in grey; phase 2 per
-    vehicle in its colour). Returns replan.json's content."""
+    vehicle in its colour), timeline.png (both phases on the clock). Returns replan.json's content."""
     from farmroute.outputs.lines_geojson import plots_feature_collection
+    from farmroute.plotting.plan_map import save_timeline_chart
     from farmroute.plotting.replan_map import save_replan_map
     from farmroute.plotting.web_map import save_web_map
 
@@ -208,6 +216,8 @@ def write_replan_dir(result: ReplanResult, out: str | Path, force: bool) -> dict
         PlanFolder.write_documents(tmp, graph, summary, routes_fc, plots_fc, result.timeline)
         write_json(tmp / "replan.json", report)
         save_replan_map(tmp / "map.png", result, report)
+        chart_title = f"replan at T = {format_duration(p2.t_s)} h: phase 1 up to T, phase 2 from T"
+        save_timeline_chart(tmp / "timeline.png", _both_phases(result), chart_title, mark_s=p2.t_s)
         save_web_map(
             tmp / "map.html",
             plots_fc,

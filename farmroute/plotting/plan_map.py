@@ -237,9 +237,10 @@ def save_convergence(path: Path, curve: list[float], solver: str, objective: str
 TRANSFER_GREY = "#b8b8b8"
 
 
-def save_timeline_chart(path: Path, timeline: Timeline, title: str, colours=None) -> None:
+def save_timeline_chart(path: Path, timeline: Timeline, title: str, colours=None, mark_s: float | None = None) -> None:
     """``timeline.png``: one bar per vehicle on the clock (h:mm), work in the vehicle's colour,
-    transfers grey, waits (time standing between two segments) hatched."""
+    transfers grey, waits (time standing between two segments) hatched; ``mark_s``: a moment
+    marked across the bars (a replan's T)."""
     m = len(timeline.vehicle_names)
     fig, ax = plt.subplots(figsize=(12, 1.2 + 0.55 * m), dpi=110)
     for k, segs in enumerate(timeline.segments):
@@ -251,6 +252,9 @@ def save_timeline_chart(path: Path, timeline: Timeline, title: str, colours=None
         ax.broken_barh(moves, (y - 0.3, 0.6), facecolors=TRANSFER_GREY, lw=0)
         ax.broken_barh(work, (y - 0.3, 0.6), facecolors=c, lw=0)
         ax.broken_barh(waits, (y - 0.3, 0.6), facecolors="white", edgecolor="#555555", hatch="////", lw=0.5)
+    if mark_s is not None:
+        ax.axvline(mark_s, color="black", lw=1.0, ls=(0, (4, 3)), zorder=5)
+        ax.annotate("T", (mark_s, m - 0.35), ha="center", va="bottom", fontsize=8)
     end = max(timeline.makespan_s, 1.0)
     ax.set_xlim(0, end * 1.01)
     ax.set_ylim(-0.7, m - 0.3)

@@ -167,6 +167,7 @@ def test_replan_files_against_truth(plans, sample, remove, tmp_path):
         "plan.csv",
         "plots.geojson",
         "map.png",
+        "timeline.png",
         "map.html",
         "replan.json",
     }
