@@ -129,11 +129,12 @@ def area_table(plots: list[dict]) -> None:
         t.add_column(col, justify="left" if col in ("plot", "note") else "right")
     for p in plots:
         rounds = p.get("rounds", 0)
-        note = (
-            f"left out: {p['left_out']}"
-            if p.get("left_out")
-            else (f"{rounds} headland round(s)" if rounds else "headland not planned")
-        )
+        if p.get("left_out"):
+            note = f"left out: {p['left_out']}"
+        elif rounds:
+            note = f"{rounds} headland round(s)"
+        else:
+            note = "" if p.get("headland_planned", False) else "headland not planned"
         t.add_row(Text(p["id"]), f"{p['area_ha']:.2f}", f"{p['worked_ha']:.2f}", f"{p['left_out_ha']:.2f}", note)
     area, worked = sum(p["area_ha"] for p in plots), sum(p["worked_ha"] for p in plots)
     t.add_section()

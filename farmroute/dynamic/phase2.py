@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -233,7 +233,9 @@ def _rebuild(phase1: Phase1, added: FieldInput | None, frame: FarmFrame) -> tupl
     the model, its graph, the index in it of each plan line, the added plots and their lines."""
     g1 = phase1.graph
     field = _merge_fields(phase1.field, added, frame)
-    problem = problem_from(field, phase1.fleet, phase1.width_m, phase1.headland_m, frame=frame)
+    # the plan's headland setting (a plan written before the rounds: skip), not the fleet file's now
+    fleet = replace(phase1.fleet, headland=g1.headland)
+    problem = problem_from(field, fleet, phase1.width_m, phase1.headland_m, frame=frame)
     model, gf = problem.model, problem.graph
     added_ids = tuple(p.id for p in added.plots) if added is not None else ()
     to_full = _check_same_lines(g1, gf, phase1.field.path, added_ids)

@@ -150,10 +150,11 @@ def build_field_model(
     t1 = time.perf_counter()
 
     pieces, piece_plot, ends_xy, line_piece = _working_pieces(active)
-    if len(ends_xy) > MAX_LINES:
+    n_tasks = len(ends_xy) + sum(len(p.rounds.rings) + len(p.rounds.cores) for p in active if p.rounds is not None)
+    if n_tasks > MAX_LINES:
         raise InputError(
-            f"{len(ends_xy)} working lines at a width of {working_width_m:g} m: more than farmroute "
-            f"plans at once ({MAX_LINES})",
+            f"{n_tasks} working lines and headland rounds at a width of {working_width_m:g} m: more than "
+            f"farmroute plans at once ({MAX_LINES})",
             path=field.path,
             fix="check the working width (metres), or plan the farm in parts",
         )

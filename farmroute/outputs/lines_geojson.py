@@ -120,8 +120,9 @@ def plot_summary_rows(model: FieldModel) -> list[dict]:
                 "headland_m": p.headland_m,
                 "worked_ha": p.working_area_ha,
                 "heading_deg": None if p.bearing_true_deg is None else p.bearing_true_deg % 180.0,
-                "lines": lines.count if p.has_lines and lines is not None else 0,
-                "rounds": 0 if p.rounds is None else len(p.rounds.rings) + len(p.rounds.cores),
+                "lines": (lines.count if p.has_lines and lines is not None else 0)
+                + (0 if p.rounds is None else len(p.rounds.cores)),  # a small plot's core line is a line
+                "rounds": 0 if p.rounds is None else len(p.rounds.rings),
                 "length_m": 0.0 if lines is None else float(np.sum(lines.length_m)),
                 "dropped_m": 0.0 if lines is None else lines.dropped_length_m,
                 "skipped": p.skipped,

@@ -80,6 +80,7 @@ def plot_areas(graph: TaskGraph) -> list[dict]:
                 "left_out_ha": round(meta["area_ha"] - worked, 4),
                 "left_out": meta.get("skipped"),
                 "rounds": meta.get("rounds", 0),
+                "headland_planned": graph.headland != "skip",
             }
         )
     return out

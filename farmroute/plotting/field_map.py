@@ -110,7 +110,8 @@ def save_field_map(model: FieldModel, path: Path, title: str = "") -> None:
     handles = draw_field(model, ax)
     map_frame(ax)
     n = sum(p.lines.count for p in model.active_plots if p.has_lines and p.lines is not None)
-    n_rounds = sum(len(p.rounds.rings) + len(p.rounds.cores) for p in model.active_plots if p.rounds is not None)
+    n += sum(len(p.rounds.cores) for p in model.active_plots if p.rounds is not None)  # core lines
+    n_rounds = sum(len(p.rounds.rings) for p in model.active_plots if p.rounds is not None)
     src = Path(model.source)
     travel = "roads" if model.network.mode == "roads" else "free travel (straight, around the working areas)"
     ax.set_title(

@@ -126,7 +126,8 @@ def _plot_meta(p) -> dict:
         "headland_width_m": p.headland_m,
         "working_area_ha": round(p.working_area_ha, 4),
         "heading_deg": None if p.bearing_true_deg is None else round(p.bearing_true_deg % 180.0, 3),
-        "lines": p.lines.count if p.has_lines else 0,
+        "lines": (p.lines.count if p.has_lines and p.lines is not None else 0)
+        + (0 if p.rounds is None else len(p.rounds.cores)),  # a small plot's core line is a line
         "rounds": 0 if p.rounds is None else len(p.rounds.rings),
         "skipped": p.skipped,
     }

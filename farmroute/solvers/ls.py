@@ -594,4 +594,5 @@ def polish(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int = 0) ->
     from farmroute.plan.precedence import Precedence
 
     routes, stats = iterated_local_search(graph, objective, [list(r) for r in plan.routes], stop, seed)
-    return Precedence.of(graph).repair(Plan.from_lists(routes)), stats
+    # searched without the headland waits: ordered for them, and the plan it started from competes
+    return Precedence.of(graph).order(Plan.from_lists(routes), objective, alternatives=(plan,)), stats

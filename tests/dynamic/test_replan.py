@@ -663,3 +663,20 @@ def test_replanned_legs_are_drawn_as_priced_and_every_line_is_worked_once(plans,
                     assert np.allclose(s.xy[0], segs[n - 1].xy[-1], rtol=0, atol=0.5), (sample, pct, s.seq)
                 if n + 1 < len(segs):
                     assert np.allclose(s.xy[-1], segs[n + 1].xy[0], rtol=0, atol=0.5), (sample, pct, s.seq)
+
+
+def test_replan_keeps_the_plans_headland_setting(tmp_path):
+    """A plan made with `headland: skip` (or before rounds existed) replans as it was planned,
+    even when the fleet file given now says (or defaults to) `last`."""
+    from farmroute.app.replan import replan
+    from tests.conftest import write_field, write_fleet
+
+    field = write_field(
+        tmp_path / "f.geojson", {"A": box(0, 0, 300, 200), "B": box(350, 0, 600, 180)}, depot=(320, -40)
+    )
+    skip = write_fleet(tmp_path / "skip.yaml", width=12.0, radius=6.0, mode="skip")
+    r = run("plan", field, skip, "--solver", "greedy", "--out", tmp_path / "plan")
+    assert r.exit_code == 0, r.stderr
+    later = write_fleet(tmp_path / "later.yaml", width=12.0, radius=6.0, mode=None)  # the default: last
+    res = replan(tmp_path / "plan", "50%", solver="greedy", fleet=later)
+    assert res.phase2.graph.headland == "skip" and "headland" not in res.phase2.graph.task_kind
