@@ -13,7 +13,7 @@ from farmroute.dynamic.states import VehicleAtT, target_entrance
 from farmroute.errors import InputError
 from farmroute.geometry.paths import NetworkPaths
 from farmroute.io.projection import FarmFrame
-from farmroute.plan.timeline import Timeline, format_duration, remaining_xy
+from farmroute.plan.timeline import Timeline, format_duration, remaining_of, remaining_xy
 from farmroute.problem.task_graph import TaskGraph
 
 SUFFIX = "@T"
@@ -172,8 +172,6 @@ def _rest_path(frame: FarmFrame, path_ll, e_in: int, done_m: float):
     from the vehicle's point on; None for a straight line."""
     if path_ll is None:
         return None
-    from farmroute.plan.timeline import remaining_of
-
     xy = frame.xy(path_ll)
     xy = xy if e_in == 0 else xy[::-1]
     return frame.lonlat(remaining_of(xy, done_m))

@@ -150,7 +150,7 @@ def build_field_model(
     t1 = time.perf_counter()
 
     pieces, piece_plot, ends_xy, line_piece = _working_pieces(active)
-    n_tasks = len(ends_xy) + sum(len(p.rounds.rings) + len(p.rounds.cores) for p in active if p.rounds is not None)
+    n_tasks = len(ends_xy) + sum(len(p.rounds.tasks()) for p in active if p.rounds is not None)
     if n_tasks > MAX_LINES:
         raise InputError(
             f"{n_tasks} working lines and headland rounds at a width of {working_width_m:g} m: more than "
@@ -212,11 +212,7 @@ def obstacle_holes(plots: list[PlotGeometry]) -> list[Polygon]:
 def headland_points(plots: list[PlotGeometry]) -> np.ndarray:
     """The network points of the headland tasks, in task order: each round's entry point, each
     core line's two ends (see :func:`farmroute.problem.build.task_graph_from_model`)."""
-    pts = []
-    for p in plots:
-        if p.rounds is not None:
-            pts += [r[0] for r in p.rounds.rings]
-            pts += [e for c in p.rounds.cores for e in c]
+    pts = [q for p in plots if p.rounds is not None for *_, points in p.rounds.tasks() for q in points]
     return np.asarray(pts, dtype=float).reshape(-1, 2)
 
 
@@ -229,13 +225,9 @@ def _task_entrances(plots: list[PlotGeometry], line_nodes: np.ndarray, nodes: np
         if p.has_lines and p.lines is not None:
             out += line_nodes[n : n + p.lines.count].tolist()
             n += p.lines.count
-        if p.rounds is not None:
-            for _ in p.rounds.rings:
-                out.append([nodes[q], nodes[q]])
-                q += 1
-            for _ in p.rounds.cores:
-                out.append([nodes[q], nodes[q + 1]])
-                q += 2
+        for *_, points in p.rounds.tasks() if p.rounds is not None else ():
+            out.append([nodes[q], nodes[q + len(points) - 1]])  # a round: both at its one point
+            q += len(points)
     return np.asarray(out, dtype=np.int64).reshape(-1, 2)
 
 

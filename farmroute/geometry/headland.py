@@ -38,6 +38,18 @@ class Rounds:
     cores: tuple[np.ndarray, ...] = ()
     left_out: str | None = None
 
+    def tasks(self) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
+        """The plot's headland tasks in task order, the one order everyone uses: (name suffix —
+        ``H1``, ``H2a``, ``C1`` —, kind — "headland" or a core's "line" —, its path, its network
+        points: a round's entry point, a core line's two ends)."""
+        out, seen = [], {}
+        for ring, n in zip(self.rings, self.number):
+            seen[n] = seen.get(n, 0) + 1
+            part = chr(ord("a") + seen[n] - 1) if self.number.count(n) > 1 else ""
+            out.append((f"H{n}{part}", "headland", ring, ring[:1]))
+        out += [(f"C{c + 1}", "line", core, core) for c, core in enumerate(self.cores)]
+        return out
+
 
 def _parts(g: BaseGeometry) -> list[Polygon]:
     return [p for p in shapely.get_parts(g) if isinstance(p, Polygon) and not p.is_empty and p.area > 1e-6]

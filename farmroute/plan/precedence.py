@@ -14,6 +14,7 @@ while routes still wait in a circle, to the end of a route.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,14 +38,26 @@ class Precedence:
     member: np.ndarray  # (N,) int
     waits_on: np.ndarray  # (N,) int
     n_groups: int
-    graph: TaskGraph | None = field(default=None, repr=False, compare=False)
+    graph_ref: weakref.ref | None = field(default=None, repr=False, compare=False)  # not kept alive by the cache
+
+    @property
+    def graph(self) -> TaskGraph | None:
+        return None if self.graph_ref is None else self.graph_ref()
 
     @classmethod
     def of(cls, graph: TaskGraph) -> Precedence:
+        """The graph's groups, made once per graph (the evaluator asks on every call)."""
+        found = _MADE.get(graph)
+        if found is None:
+            found = _MADE[graph] = cls._make(graph)
+        return found
+
+    @classmethod
+    def _make(cls, graph: TaskGraph) -> Precedence:
         n = graph.n_lines
         member, waits_on = np.full(n, -1), np.full(n, -1)
         if not graph.has_precedence:
-            return cls(member, waits_on, 0, graph)
+            return cls(member, waits_on, 0, weakref.ref(graph))
         head = graph.is_headland
         first_go = ~head if graph.headland == "last" else head  # the group waited for
         plots = sorted(set(graph.line_plot))
@@ -55,7 +68,7 @@ class Precedence:
         member[first_go] = group[first_go]
         wait = ~first_go & has[group]
         waits_on[wait] = group[wait]
-        return cls(member, waits_on, len(plots), graph)
+        return cls(member, waits_on, len(plots), weakref.ref(graph))
 
     @property
     def any(self) -> bool:
@@ -230,6 +243,9 @@ class Precedence:
                     moved = True
         stuck = np.array([pos[k] < len(r) for k, r in enumerate(routes)])
         return pos, stuck
+
+
+_MADE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # task graph -> its Precedence
 
 
 @dataclass(frozen=True)

@@ -160,27 +160,15 @@ def _tasks(model: FieldModel):
             paths += [None] * lines.count
         if p.rounds is None:
             continue
-        seen: dict[int, int] = {}
-        for ring, number in zip(p.rounds.rings, p.rounds.number):
-            seen[number] = seen.get(number, 0) + 1
-            many = p.rounds.number.count(number) > 1
-            ids.append(f"{p.id}-H{number}" + (chr(ord("a") + seen[number] - 1) if many else ""))
+        for suffix, kind, path, _ in p.rounds.tasks():
+            ids.append(f"{p.id}-{suffix}")
             plot_of.append(p.id)
-            kinds.append("headland")
-            ends.append(np.array([ring[0], ring[0]]))
-            lengths.append(float(np.linalg.norm(np.diff(ring, axis=0), axis=1).sum()))
+            kinds.append(kind)
+            ends.append(path[[0, -1]])  # a round: its entry point twice
+            lengths.append(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()))
             offsets.append(np.nan)
             bearings.append(None)
-            paths.append(ring)
-        for c, core in enumerate(p.rounds.cores):
-            ids.append(f"{p.id}-C{c + 1}")
-            plot_of.append(p.id)
-            kinds.append("line")
-            ends.append(core)
-            lengths.append(float(np.linalg.norm(core[1] - core[0])))
-            offsets.append(np.nan)
-            bearings.append(None)
-            paths.append(None)
+            paths.append(path if kind == "headland" else None)
     return ids, plot_of, kinds, np.asarray(ends).reshape(-1, 2, 2), lengths, offsets, bearings, paths
 
 

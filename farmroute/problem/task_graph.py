@@ -19,6 +19,7 @@ length ``D`` holds and which the routes draw.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -109,10 +110,12 @@ class TaskGraph:
     def n_vehicles(self) -> int:
         return len(self.vehicles)
 
-    @property
+    @cached_property
     def is_headland(self) -> np.ndarray:
-        """(N,) bool: the task is a headland round."""
-        return np.array([k == "headland" for k in self.task_kind], dtype=bool)
+        """(N,) bool: the task is a headland round (computed once: the evaluator asks every call)."""
+        out = np.array([k == "headland" for k in self.task_kind], dtype=bool)
+        out.setflags(write=False)
+        return out
 
     @property
     def has_precedence(self) -> bool:
