@@ -5,8 +5,10 @@ Usage: python benchmarks/headland.py [--count 8] [--seed 5] [--seconds 2] [--out
 1. On the dk sample and on the 20-field farm bundled in farmroute/data (the dk fleet, its depot
    at the farm yard): per ``headland`` setting (skip, last) the area its passes cover / the plot
    area, and the default plan's (auto, 2 s) makespan and fuel for ``time`` and ``fuel``.
-2. On a generated set with ``headland: last`` (the papers' distribution otherwise): ls, jpds and
-   auto for each objective, their ratio to ls per scenario (mean, worst).
+2. On a generated set with ``headland: last`` (the papers' distribution otherwise): ls, jpds,
+   jpds-greedy (the network's greedy plan alone) and auto for each objective, their ratio to ls
+   per scenario (mean, worst) and how often each fell back from the network.
+   ``FARMROUTE_MODELS=DIR`` benchmarks the checkpoints in DIR (an older model, say).
 
 Prints a table and writes ``results.json`` into ``--out``. Figures depend on the machine only
 through the time limits (ls, auto; jpds decodes within the same limit).
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import logging
 import tempfile
@@ -31,6 +34,7 @@ from farmroute.problem.build import problem_from
 from farmroute.scenarios.dataset import Dataset, generate_set
 from farmroute.scenarios.generator import ScenarioSpec
 from farmroute.solvers import solve
+from farmroute.solvers.jpds import models_dir
 from farmroute.solvers.stop import MaxRuntime
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,6 +66,9 @@ def farm_figures(seconds: float) -> dict:
     return out
 
 
+SOLVERS = ("jpds", "jpds-greedy", "auto")
+
+
 def solver_figures(count: int, seed: int, seconds: float) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         generate_set(Path(tmp), count, seed, ScenarioSpec(headland="last"), workers=2)
@@ -69,13 +76,18 @@ def solver_figures(count: int, seed: int, seconds: float) -> dict:
         graphs = [ds.graph(i) for i in range(len(ds))]
     out = {}
     for objective in ("distance", "time", "fuel"):
-        ratios: dict[str, list[float]] = {"jpds": [], "auto": []}
+        ratios: dict[str, list[float]] = {n: [] for n in SOLVERS}
+        fell_back = dict.fromkeys(SOLVERS, 0)
         for g in graphs:
             ls = evaluate(g, solve(g, objective, MaxRuntime(seconds), seed=0, solver="ls").plan).objective(objective)
             for name in ratios:
                 r = solve(g, objective, MaxRuntime(seconds), seed=0, solver=name)
                 ratios[name].append(evaluate(g, r.plan).objective(objective) / ls)
-        out[objective] = {n: {"mean": float(np.mean(v)), "worst": float(np.max(v))} for n, v in ratios.items()}
+                fell_back[name] += r.fallback is not None
+        out[objective] = {
+            n: {"mean": float(np.mean(v)), "worst": float(np.max(v)), "fell_back": fell_back[n]}
+            for n, v in ratios.items()
+        }
     out["tasks"] = [g.n_lines for g in graphs]
     return out
 
@@ -86,9 +98,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--out", default="runs/bench-headland")
+    ap.add_argument("--no-farms", action="store_true", help="only the generated set")
     a = ap.parse_args()
     logging.getLogger("farmroute").setLevel(logging.ERROR)
-    res = {"farms": farm_figures(a.seconds), "generated": solver_figures(a.count, a.seed, a.seconds)}
+    res = {
+        "farms": {} if a.no_farms else farm_figures(a.seconds),
+        "generated": solver_figures(a.count, a.seed, a.seconds),
+        "models": {p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:12] for p in sorted(models_dir().glob("*.pt"))},
+    }
     for key, row in res["farms"].items():
         share = row["worked_ha"] / row["plot_ha"]
         print(

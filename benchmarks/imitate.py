@@ -4,11 +4,17 @@
     python benchmarks/imitate.py train --plans PLANS.jsonl [--plans …] --data SET [--data SET …] --objective distance \
         --init models/jpds.pt --val SET [--val SET …] --minutes 30 --out DIR
 
+``--objective`` may name several objectives (``time,fuel``) for the objective-conditioned
+network: the batches take them in turn and validation is the mean of each objective's greedy
+value over its value at the start.
+
 The work is done by :mod:`farmroute.nn.imitation`; this is its command line. ``plans`` solves
 training scenarios with ``ls`` (one thread, ``--seconds`` each) in a seeded random order and
 appends one JSON line per scenario (resumable: scenarios already in the file are skipped).
 ``train`` starts from ``--init`` and maximises the teacher-forced log-likelihood of
-those plans' action sequences (vehicles in index order: start node, lines with their
+those plans' action sequences (vehicles in index order, or the first order the headland
+precedence allows; a plan no order allows is replaced by its projection
+``farmroute.nn.env.decodable``: start node, lines with their
 entrances, end node; the last line closes its route) under random exact symmetries of the
 instance (heading rotation/reflection, entrance relabelling), validates greedy decoding every
 few minutes and writes ``DIR/model.pt`` (atomic) with the card of ``--init`` plus an
@@ -28,6 +34,8 @@ from farmroute.nn.data import TrainData
 
 
 def make_plans(args) -> None:
+    if "," in args.objective:
+        raise SystemExit("plans: one objective per run (-o time), the same file may collect several")
     from farmroute.solvers import solve
     from farmroute.solvers.stop import MaxRuntime
 
@@ -50,9 +58,12 @@ def make_plans(args) -> None:
 def train(args) -> None:
     torch.set_num_threads(1)
     data = TrainData(args.data)
-    items = imitation.read_plans(args.plans, data, [str(p) for p in args.data], args.objective)
-    if not items:
-        raise SystemExit("no plans for these sets and objective")
+    names = [str(p) for p in args.data]
+    objectives = [o.strip() for o in args.objective.split(",") if o.strip()]
+    items = {o: imitation.read_plans(args.plans, data, names, o) for o in objectives}
+    if not any(items.values()):
+        raise SystemExit("no plans for these sets and objectives")
+    print("plans: " + ", ".join(f"{o} {len(v)}" for o, v in items.items()), flush=True)
     model, card = load_model(args.init)
     val = TrainData(args.val)
     cfg = imitation.ImitationConfig(

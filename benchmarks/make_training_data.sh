@@ -13,3 +13,17 @@ $F generate --out $D/train-real --count 600 --seed 9003 --plots 1-6 --vehicles 1
 # then, e.g.:
 #   nohup $F train -o all --data $D/train-shared --data $D/train-pv --data $D/train-real \
 #     --val $D/val --val $D/val-real --hours 1.6 --out runs/train-all --seed 1 &
+
+# The sets and teacher plans jpds-time.pt was fine-tuned on (headland rounds, issue 16); about
+# 30 minutes on 2 cores (the plans: ls 1 s each, time objective):
+#   D=runs/hl; P=.venv/bin/python
+#   $F generate --out $D/val --count 48 --seed 9301 --plots 1-6 --vehicles 1-6 --headland-rounds last --force
+#   $F generate --out $D/val-skip --count 32 --seed 9402 --plots 1-6 --vehicles 1-6 --force
+#   $F generate --out $D/train-shared --count 700 --seed 9201 --plots 1-6 --vehicles 1-6 --headland-rounds last --force
+#   $F generate --out $D/train-real --count 250 --seed 9203 --plots 1-6 --vehicles 1-6 --source real --headland-rounds last --force
+#   $F generate --out $D/skip-shared --count 300 --seed 9401 --plots 1-6 --vehicles 1-6 --force
+#   $P benchmarks/imitate.py plans --data $D/train-shared --data $D/train-real -o time --seconds 1 --out $D/plans-time.jsonl
+#   $P benchmarks/imitate.py plans --data $D/skip-shared -o time --seconds 1 --out $D/plans-time-skip.jsonl
+#   $P benchmarks/imitate.py train --plans $D/plans-time.jsonl --plans $D/plans-time-skip.jsonl \
+#     --data $D/train-shared --data $D/train-real --data $D/skip-shared --val $D/val --val $D/val-skip \
+#     -o time --init models/jpds.pt --minutes 35 --lr 2e-4 --every-s 240 --out $D/ft-time

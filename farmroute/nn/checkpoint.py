@@ -22,6 +22,7 @@ from torch import nn
 
 from farmroute.errors import summarise_error
 from farmroute.nn.config import ALL, ModelConfig
+from farmroute.nn.encoder import NODE_TYPES
 from farmroute.nn.model import JPDSNet
 
 FORMAT = "farmroute.jpds/1"
@@ -70,7 +71,28 @@ def read_checkpoint(path: str | Path) -> dict:
     for key in ("config", "model", "card"):
         if key not in doc:
             raise CheckpointError(f"{path}: checkpoint has no {key!r}")
+    _add_round_type(doc["model"])
     return doc
+
+
+def _fit_moments(opt: torch.optim.Optimizer) -> None:
+    """Optimiser moments saved before a parameter gained rows (the round's node type, see
+    :func:`_add_round_type`): the new rows start at zero, as a fresh parameter's would."""
+    for p, st in opt.state.items():
+        for key, v in list(st.items()):
+            if isinstance(v, torch.Tensor) and v.dim() == p.dim() >= 1 and v.shape[1:] == p.shape[1:]:
+                if v.shape[0] < p.shape[0]:
+                    st[key] = torch.cat([v, v.new_zeros((p.shape[0] - v.shape[0], *v.shape[1:]))], 0)
+
+
+def _add_round_type(state: dict) -> None:
+    """Checkpoints made before the task kind was a node feature have 3 node types (start, end,
+    line): the headland round's type is added as a copy of the line's, so such a network reads a
+    round as a line (what it did before) and plans without rounds exactly as it did."""
+    key = "node_type.weight"
+    w = state.get(key)
+    if isinstance(w, torch.Tensor) and w.dim() == 2 and w.shape[0] == NODE_TYPES - 1:
+        state[key] = torch.cat([w, w[2:3]], 0)
 
 
 def load_model(path: str | Path) -> tuple[JPDSNet, dict]:
@@ -132,6 +154,8 @@ def resume_training(
     t = doc["training"]
     opt.load_state_dict(t["optimizer"])
     pre_opt.load_state_dict(t["pre_optimizer"])
+    for o in (opt, pre_opt):
+        _fit_moments(o)
     proj.load_state_dict(t["proj"])
     torch.set_rng_state(t["torch_rng"])
     gen.set_state(t["generator"])

@@ -272,8 +272,15 @@ def best_plans(r: Rollout, graphs: Sequence[TaskGraph], objective: str) -> tuple
     best: list[Plan | None] = [None] * len(graphs)
     val = np.full(len(graphs), np.inf)
     order = [Precedence.of(g) for g in graphs]
-    for p, s in zip(plans, r.source.tolist()):
-        p = order[s].repair(p)  # the plan as it will be driven (headland rounds after their lines)
+    fixed, flipped = r.inst.fixed_line.tolist(), r.inst.flipped.tolist()
+    for row, (p, s) in enumerate(zip(plans, r.source.tolist())):
+        # forced first tasks (replanning) stay where they are; entrances as in the plan
+        keep = frozenset(
+            (j, int(e) ^ int(flipped[row][j]))
+            for j, e in zip(fixed[row], r.inst.fixed_entrance[row].tolist())
+            if j >= 0
+        )
+        p = order[s].repair(p, keep)  # the plan as it will be driven (headland rounds after their lines)
         v = evaluate(graphs[s], p).objective(objective)
         if v < val[s] - 1e-9:
             best[s], val[s] = p, v

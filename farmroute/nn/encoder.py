@@ -26,6 +26,7 @@ def node_valid(inst: InstanceBatch) -> torch.Tensor:
 
 
 EDGE_FEATURES = 11
+NODE_TYPES = 4  # start, end, line, headland round (checkpoints with 3 read the round as a line)
 
 
 def edge_tokens(inst: InstanceBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -129,7 +130,7 @@ class Encoder(nn.Module):
         d, h = cfg.d_model, cfg.n_heads
         # graph encoder
         self.node_in = mlp(3, d, d)
-        self.node_type = nn.Embedding(3, d)  # start, end, line
+        self.node_type = nn.Embedding(NODE_TYPES, d)  # start, end, line, headland round
         self.edge_block = EdgeBlock(cfg)
         self.layers = nn.ModuleList(GraphLayer(cfg) for _ in range(cfg.n_layers))
         self.readout_n = mlp(2 * d, d, d)
@@ -152,12 +153,11 @@ class Encoder(nn.Module):
 
     def encode_graph(self, inst: InstanceBatch) -> torch.Tensor:
         """The node embeddings (B, N', d) of the graph layers."""
-        b, m, n = inst.batch_size, inst.n_vehicles, inst.n_lines
+        b, m = inst.batch_size, inst.n_vehicles
         feat = torch.cat([inst.line_feat.new_zeros((b, 2 * m, 3)), inst.line_feat], 1)
-        types = torch.cat(
-            [torch.zeros(m, dtype=torch.long), torch.ones(m, dtype=torch.long), torch.full((n,), 2, dtype=torch.long)]
-        )
-        x = self.node_in(feat) + self.node_type(types)[None]
+        ends = torch.cat([torch.zeros(m, dtype=torch.long), torch.ones(m, dtype=torch.long)])
+        types = torch.cat([ends.expand(b, 2 * m), 2 + inst.task_kind], 1)  # the task kind: a node feature
+        x = self.node_in(feat) + self.node_type(types)
         tok, _, adj = edge_tokens(inst)
         f = self.edge_block(tok)
         for layer in self.layers:

@@ -8,11 +8,18 @@ is finished; finished instances take a no-op (node 0, entrance 0) at zero cost.
 
 Per-step costs (float64, SI): the leg's transfer metres (distance), the increase of the running
 maximum of vehicle times (time; sums to the makespan), the leg's and the line's fuel (fuel).
+
+Headland precedence (``InstanceBatch.waits_on``/``member``): a task that waits for a group (a
+plot's rounds for its lines with ``headland: last``) is open only once no member of that group is
+free, so the decoding order is an order in which the plan can be driven (no circular waits); the
+vehicle that takes it stands until the group's last member has ended, and that wait counts in its
+time — the same clock as ``farmroute.plan.precedence.schedule``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import permutations
 
 import torch
 
@@ -76,6 +83,17 @@ class EDVRPEnv:
             rows, ks = torch.nonzero(inst.fixed_line >= 0, as_tuple=True)
             owner[rows, inst.fixed_line[rows, ks]] = ks
             self.owner = owner
+        # the headland precedence: a waiting task is open once its group has no free member left
+        # (hence every plan decoded is one that can be driven), and a vehicle that takes it
+        # stands until the group's last member has ended (the wait counts in its time)
+        self.has_prec = bool((inst.waits_on >= 0).any())
+        if self.has_prec:
+            g = int(inst.member.max()) + 1
+            onehot = (inst.member[:, :, None] == torch.arange(max(g, 1))[None, None]) & inst.line_mask[:, :, None]
+            self.pending = onehot.sum(1)  # (B, G) free members per group
+            self.group_end = torch.zeros(self.pending.shape, dtype=torch.float64)
+            self.waiting = inst.waits_on >= 0
+            self.wait_group = inst.waits_on.clamp(min=0)
         self.unused = inst.veh_mask.clone()
         self.cur_veh = torch.full((b,), -1, dtype=torch.long)
         self.loc = torch.full((b,), n, dtype=torch.long)
@@ -106,6 +124,8 @@ class EDVRPEnv:
         is_cur = self.ar_m == self.cur_veh[:, None]
         starts_ok = self.unused & select[:, None] | self.done[:, None] & self.first_col
         lines_ok = self.free & route[:, None]
+        if self.has_prec:
+            lines_ok = lines_ok & (~self.waiting | (self.pending.gather(1, self.wait_group) == 0))
         if self.has_fixed:
             lines_ok = lines_ok & ((self.owner < 0) | (self.owner == self.cur_veh[:, None]))
         can_end = route & self.unused.any(1)
@@ -155,14 +175,26 @@ class EDVRPEnv:
             is_line, self.legs64[ar, self.loc, self.exit, j, entrance], self.back64[ar, k, self.loc, self.exit] * is_end
         )
         work = inst.length_m[ar, j] * is_line
+        vp = self.vp[ar, k]
+        wait = leg.new_zeros(self.b)
+        if self.has_prec:  # stand at the entrance until the task's group has ended
+            arrive = self.veh_time[ar, k] + leg * vp[:, 0]
+            waits = is_line & self.waiting[ar, j]
+            wait = torch.where(waits, (self.group_end[ar, self.wait_group[ar, j]] - arrive).clamp(min=0), wait)
+            g = inst.member[ar, j]
+            ends = is_line & (g >= 0)
+            gi = g.clamp(min=0)
+            t_end = arrive + wait + work * vp[:, 1]
+            self.pending[ar, gi] -= ends.long()
+            before = self.group_end[ar, gi]
+            self.group_end[ar, gi] = torch.where(ends, torch.maximum(before, t_end), before)
         # a line: worked from entrance e, left at 1 - e; the last one closes the route
         self.free = self.free & ~((self.ar_n == j[:, None]) & is_line[:, None])
         self.loc = torch.where(is_line, j, self.loc)
         self.exit = torch.where(is_line, 1 - entrance, self.exit)
         closing = is_line & ~self.free.any(1)
         leg = leg + self.back64[ar, k, self.loc, self.exit] * closing
-        vp = self.vp[ar, k]
-        dt = leg * vp[:, 0] + work * vp[:, 1]
+        dt = leg * vp[:, 0] + work * vp[:, 1] + wait
         fuel = leg * vp[:, 2] + work * vp[:, 3]
         self.veh_time = self.veh_time + (self.ar_m == k[:, None]) * dt[:, None]
         new_max = torch.maximum(self.max_time, self.veh_time[ar, k])
@@ -223,14 +255,16 @@ class _Recorder:
 
 def plan_actions(inst: InstanceBatch, plans: list[Plan]) -> tuple[torch.Tensor, torch.Tensor]:
     """The action sequences (nodes (B, T), entrances (B, T)) that make the environment work
-    ``plans`` (one per instance): per non-empty route in vehicle order its start node, its lines
+    ``plans`` (one per instance): per non-empty route in :func:`decoding_order` its start node, its lines
     (entrances through any relabelling), its end node — except after the very last line, which
     closes its route by itself; finished rows are padded with the no-op (0, 0)."""
     m = inst.n_vehicles
     flipped = inst.flipped.tolist()
     seqs = []
     for b, plan in enumerate(plans):
-        busy = [k for k, r in enumerate(plan.routes) if r]
+        busy = decoding_order(plan, inst.member[b].tolist(), inst.waits_on[b].tolist())
+        if busy is None:
+            raise ValueError(f"plan {b}: no vehicle order in which the environment can decode it (headland precedence)")
         seq = []
         for k in busy:
             seq.append((k, 0))
@@ -245,6 +279,85 @@ def plan_actions(inst: InstanceBatch, plans: list[Plan]) -> tuple[torch.Tensor, 
         node[b, : len(seq)] = torch.tensor([a for a, _ in seq])
         ent[b, : len(seq)] = torch.tensor([e for _, e in seq])
     return node, ent
+
+
+def decoding_order(plan: Plan, member: list[int], waits_on: list[int]) -> list[int] | None:
+    """The non-empty routes in an order the environment can decode them: vehicle index order
+    where the headland precedence allows it, else the first order (by index, greedily) in which
+    every waiting task comes after all members of its group; ``None`` if there is none (the
+    routes wait on each other across vehicles, as a driven plan may)."""
+    busy = [k for k, r in enumerate(plan.routes) if r]
+    if not any(w >= 0 for w in waits_on):
+        return busy
+    left: dict[int, int] = {}
+    for g in member:
+        if g >= 0:
+            left[g] = left.get(g, 0) + 1
+
+    def fits(route, left) -> dict | None:
+        left = dict(left)
+        for j, _ in route:
+            if waits_on[j] >= 0 and left.get(waits_on[j], 0) > 0:
+                return None
+            if member[j] >= 0:
+                left[member[j]] -= 1
+        return left
+
+    order = []
+    while busy:
+        for k in busy:
+            after = fits(plan.routes[k], left)
+            if after is not None:
+                order.append(k)
+                busy.remove(k)
+                left = after
+                break
+        else:
+            return None
+    return order
+
+
+def decodable(plan: Plan, member: list[int], waits_on: list[int]) -> Plan:
+    """``plan`` made decodable (:func:`decoding_order` finds an order): for the vehicle order that
+    needs fewest moves (every order tried up to 6 routes, else index order), each waiting task
+    that would come before a member of its group is moved to just after the group's last member
+    on the route decoded last among those holding its members — the projection of a teacher's
+    plan onto what the network can build (at inference, ``Precedence.order`` may move rounds
+    across routes again)."""
+    if decoding_order(plan, member, waits_on) is not None:
+        return plan
+    busy = [k for k, r in enumerate(plan.routes) if r]
+    orders = permutations(busy) if len(busy) <= 6 else [tuple(busy)]
+
+    def late(order) -> list[tuple[int, int]]:
+        """(vehicle, position) of the waiting tasks out of place in this vehicle order."""
+        rank = {k: n for n, k in enumerate(order)}
+        last = {}  # group -> (rank of vehicle, position) of its last member in decoding order
+        for k in order:
+            for p, (j, _) in enumerate(plan.routes[k]):
+                if member[j] >= 0:
+                    last[member[j]] = max(last.get(member[j], (-1, -1)), (rank[k], p))
+        return [
+            (k, p)
+            for k in order
+            for p, (j, _) in enumerate(plan.routes[k])
+            if waits_on[j] >= 0 and last.get(waits_on[j], (-1, -1)) > (rank[k], p)
+        ]
+
+    best = min(orders, key=lambda o: len(late(o)))
+    out = set(late(best))
+    rank = {k: n for n, k in enumerate(best)}
+    routes = [[t for p, t in enumerate(r) if (k, p) not in out] for k, r in enumerate(plan.routes)]
+    for k, p in sorted(out):
+        task = plan.routes[k][p]
+        g = waits_on[task[0]]
+        holders = [h for h in best if any(member[j] == g for j, _ in routes[h])]
+        h = max(holders, key=rank.__getitem__)
+        at = max(q for q, (j, _) in enumerate(routes[h]) if member[j] == g) + 1
+        while at < len(routes[h]) and waits_on[routes[h][at][0]] == g:  # after rounds moved there before
+            at += 1
+        routes[h].insert(at, task)
+    return Plan.from_lists(routes)
 
 
 def plans_from_record(inst: InstanceBatch, rec: Record, vehicles_per_instance: list[int]) -> list[Plan]:

@@ -11,7 +11,8 @@ weights applied to one query (:meth:`JPDSNet.query_logits`) — the same arithme
 Same MDP as the environment: between routes an unused vehicle's start node; inside a route a
 (line, entrance) or the vehicle's own end node, which the last vehicle may not take while lines
 remain; the last line closes the route; a vehicle with a forced first task (replanning) takes it
-first and nobody else may take that line.
+first and nobody else may take that line; a task waiting for its plot's group (headland
+precedence) opens once the group has no free member, and the vehicle waits for the group's end.
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ class _Tables:
                 self.owner[j] = k
         self.flipped = inst.flipped[0].tolist()
         self.veh_mask = inst.veh_mask[0]
+        self.member = inst.member[0].tolist()
+        self.waits_on = inst.waits_on[0].tolist()
+        self.has_prec = any(w >= 0 for w in self.waits_on)
 
 
 class _State:
@@ -74,6 +78,22 @@ class _State:
         self.inside = torch.zeros((t.nodes, 2), dtype=torch.bool)
         self.inside[2 * m :] = t.lm[:, None]
         self.reserved = [j for j in range(n) if t.owner[j] >= 0]
+        # the headland precedence, as in the environment: waiting tasks closed until their
+        # group has no free member; the group's end time makes the wait
+        groups = max(t.member, default=-1) + 1
+        self.pending = [0] * groups
+        self.group_end = [0.0] * groups
+        self.waiters: list[list[int]] = [[] for _ in range(groups)]
+        if t.has_prec:
+            for j in range(n):
+                if t.member[j] >= 0 and self.free[j]:
+                    self.pending[t.member[j]] += 1
+            for j in range(n):
+                g = t.waits_on[j]
+                if g >= 0 and self.free[j]:
+                    self.waiters[g].append(j)
+                    if self.pending[g]:
+                        self.inside[2 * m + j] = False
         self.legs = torch.zeros((t.nodes, 2))
         self.routes: list[list[tuple[int, int]]] = [[] for _ in range(t.m_real)]
         self.cur, self.loc, self.ex = -1, -1, 0  # loc: a line, or n + k at vehicle k's start
@@ -138,9 +158,22 @@ class _State:
                 self.reserved.remove(j)
             self.routes[cur].append((j, ent ^ int(t.flipped[j])))
             self.loc, self.ex = j, 1 - ent
+            wait = 0.0
+            if t.has_prec:
+                arrive = self.veh_time[cur] + leg * t.inv_vf[cur]
+                if t.waits_on[j] >= 0:
+                    wait = max(0.0, self.group_end[t.waits_on[j]] - arrive)
+                g = t.member[j]
+                if g >= 0:
+                    self.group_end[g] = max(self.group_end[g], arrive + wait + t.length[j] * t.inv_vw[cur])
+                    self.pending[g] -= 1
+                    if self.pending[g] == 0:  # its waiting tasks open
+                        for w in self.waiters[g]:
+                            if self.free[w]:
+                                self.inside[2 * m + w] = True
             if self.n_free == 0:  # the last line closes the route
                 leg = leg + float(t.E64[cur, j, self.ex])
-            dt = leg * t.inv_vf[cur] + t.length[j] * t.inv_vw[cur]
+            dt = leg * t.inv_vf[cur] + t.length[j] * t.inv_vw[cur] + wait
             self.veh_time[cur] = self.veh_time[cur] + dt
             self.max_time = max(self.max_time, self.veh_time[cur])
             self.remaining = self.remaining - t.length[j]

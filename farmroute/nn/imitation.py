@@ -15,20 +15,22 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from farmroute.nn.checkpoint import lineage, save_checkpoint
+from farmroute.nn.config import OBJECTIVE_INDEX
 from farmroute.nn.data import TrainData
 from farmroute.nn.decode import TeacherForced
-from farmroute.nn.env import plan_actions, replay
+from farmroute.nn.env import decodable, plan_actions, replay
 from farmroute.nn.fast import greedy_plan
 from farmroute.nn.instance import from_graphs, relabel_entrances, rotate_headings
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan
+from farmroute.plan.precedence import Precedence
 from farmroute.problem.task_graph import TaskGraph
 
 Teacher = Callable[[TaskGraph, str], Plan]  # (graph, objective) → the teacher's plan
@@ -37,7 +39,7 @@ LOG_HEADER = "step,wall_s,examples,loss,val_greedy\n"
 
 @dataclass(frozen=True)
 class ImitationConfig:
-    objective: str = "distance"
+    objective: str = "distance"  # one objective, or several comma-separated (an objective-conditioned network)
     minutes: float = 30.0
     steps: int | None = None  # a step budget besides the time (tests, short runs)
     lr: float = 3e-4
@@ -46,6 +48,21 @@ class ImitationConfig:
     bucket: int = 4  # lines: the examples of a batch differ by at most this from a drawn anchor
     teacher: str = "ls 1 s"  # what made the plans, for the card
     seed: int = 0
+
+    @property
+    def objectives(self) -> tuple[str, ...]:
+        return tuple(o.strip() for o in self.objective.split(",") if o.strip())
+
+    @property
+    def name(self) -> str:
+        """The checkpoint's name: ``jpds-<objective>``, or ``jpds`` for several objectives."""
+        return f"jpds-{self.objective}" if len(self.objectives) == 1 else "jpds"
+
+    @property
+    def card_objective(self) -> str:
+        """The card's ``objective``: the one objective, ``all`` for the three, else the list."""
+        objs = self.objectives
+        return objs[0] if len(objs) == 1 else "all" if set(objs) == set(OBJECTIVE_INDEX) else ",".join(objs)
 
 
 def make_plans(
@@ -59,20 +76,20 @@ def make_plans(
     report: Callable[[int, float], None] | None = None,
 ) -> int:
     """The teacher's plan of each scenario in a seeded random order, one JSON line each appended
-    to ``out`` (resumable: scenarios already there are skipped); the number made."""
+    to ``out`` (resumable: scenarios already there for this objective are skipped); the number made."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     done = set()
     if out.exists():
         for line in out.read_text().splitlines():
             d = json.loads(line)
-            done.add((d["set"], d["index"]))
+            done.add((d["set"], d["index"], d["objective"]))
     order = np.random.default_rng(seed).permutation(len(data))
     t0, made = time.perf_counter(), 0
     with out.open("a") as f:
         for k in order:
             s, i = data.items[int(k)]
-            if (names[s], i) in done:
+            if (names[s], i, objective) in done:
                 continue
             g = data.graph(int(k))
             plan = teacher(g, objective)
@@ -100,7 +117,9 @@ def make_plans(
 
 def read_plans(paths: list[Path], data: TrainData, names: list[str], objective: str) -> list[tuple[int, list]]:
     """(index into ``data``, routes) of the plans for ``objective`` of scenarios in ``data``
-    (the first plan of a scenario counts)."""
+    (the first plan of a scenario counts). A plan the environment cannot decode in any vehicle
+    order (routes waiting on each other's plots; the network builds its routes one after
+    another) is replaced by its projection :func:`farmroute.nn.env.decodable`."""
     index = {(names[s], i): k for k, (s, i) in enumerate(data.items)}
     items, taken = [], set()
     for path in paths:
@@ -109,7 +128,12 @@ def read_plans(paths: list[Path], data: TrainData, names: list[str], objective: 
             key = (d["set"], d["index"])
             if d["objective"] == objective and key in index and key not in taken:
                 taken.add(key)
-                items.append((index[key], d["routes"]))
+                routes = d["routes"]
+                pr = Precedence.of(data.graph(index[key]))
+                if pr.any:
+                    plan = decodable(Plan.from_lists(routes), pr.member.tolist(), pr.waits_on.tolist())
+                    routes = [[list(t) for t in r] for r in plan.routes]
+                items.append((index[key], routes))
     return items
 
 
@@ -152,20 +176,33 @@ def imitation_card(
     n_plans: int,
     train: list[str],
     val: list[str],
+    per_objective: dict | None = None,
+    scenarios: int | None = None,
 ) -> dict:
     """The fine-tuned model's card: its own figures at the top level; the parent's (its
     training, validation, benchmark) only under ``init_from``."""
     from farmroute import __version__
 
     parent = {k: v for k, v in card.items() if k not in ("name", "objective", "model_config", "init_from")}
+    several = len(cfg.objectives) > 1
     return {
-        "name": f"jpds-{cfg.objective}",
-        "objective": cfg.objective,
+        "name": cfg.name,
+        "objective": cfg.card_objective,
         "model_config": card.get("model_config"),
         "farmroute": __version__,
         "method": f"imitation of ls plans, fine-tuned from {Path(init).name} (no pre-training, no PPO)",
-        "training_data": {"train": train, "train_scenarios_with_plans": n_plans},
-        "validation": {"val_objective": val_objective, "decoding": "greedy", "at_imitation_step": step, "sets": val},
+        "training_data": {
+            "train": train,
+            "train_scenarios_with_plans": scenarios if scenarios is not None else n_plans,
+        },
+        "validation": {
+            "val_objective": val_objective,
+            "decoding": "greedy",
+            "at_imitation_step": step,
+            "sets": val,
+            **({"measure": "mean over the objectives of greedy / greedy at the start"} if several else {}),
+            **({"per_objective": per_objective} if per_objective else {}),
+        },
         "init_from": {**lineage(init, card), **parent},
         "imitation": {
             "plans": n_plans,
@@ -188,12 +225,34 @@ def _pick(items: list, n_lines: np.ndarray, cfg: ImitationConfig, rng: np.random
     return rng.choice(near, size=cfg.batch, replace=len(near) < cfg.batch)
 
 
+def _by_objective(model, items, cfg: ImitationConfig) -> tuple[dict, ImitationConfig]:
+    """The plans per objective (a list: for ``cfg.objective``) and the config naming only the
+    objectives that have plans (for the card)."""
+    by_objective = items if isinstance(items, dict) else {cfg.objective: items}
+    objectives = [o for o in cfg.objectives if by_objective.get(o)]
+    if not objectives:
+        raise ValueError("no plans for the objectives " + cfg.objective)
+    if len(objectives) > 1 and not model.cfg.objective_conditioned:
+        raise ValueError("imitation on several objectives needs an objective-conditioned network")
+    return by_objective, replace(cfg, objective=",".join(objectives))
+
+
+def _step(model, opt, graphs, plans, objective: str, rng, gen) -> float:
+    """One gradient step on a batch of the teacher's plans; its loss."""
+    loss = imitation_loss(model, graphs, plans, objective, rng, gen)
+    opt.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+    opt.step()
+    return loss.item()
+
+
 def imitate(
     model,
     card: dict,
     init: Path,
     data: TrainData,
-    items: list[tuple[int, list]],
+    items: list[tuple[int, list]] | dict[str, list[tuple[int, list]]],
     val_graphs: list[TaskGraph],
     cfg: ImitationConfig,
     out: Path,
@@ -202,23 +261,37 @@ def imitate(
     report: Callable[[str], None] | None = None,
 ) -> dict:
     """Fine-tune ``model`` (loaded from ``init``, whose card is ``card``) on the teacher's plans
-    ``items`` (:func:`read_plans`) until ``cfg.minutes`` (or ``cfg.steps``) are spent; every
-    ``cfg.every_s`` validate greedy decoding, log a line to ``out/imitate_log.csv`` and, if it is
-    the best so far (better than the start too), write ``out/model.pt``. Returns the steps,
-    examples seen, every step's loss, the start and the best validation objective."""
+    ``items`` (:func:`read_plans`; for several objectives a dict objective → plans, the batches
+    taking the objectives in turn) until ``cfg.minutes`` (or ``cfg.steps``) are spent; every
+    ``cfg.every_s`` validate greedy decoding (several objectives: the mean of each objective's
+    value over its value at the start), log a line to ``out/imitate_log.csv`` and, if it is the
+    best so far (better than the start too), write ``out/model.pt``. Returns the steps, examples
+    seen, every step's loss, the start and the best validation figure."""
     report = report or (lambda msg: None)
+    by_objective, cfg = _by_objective(model, items, cfg)
+    objectives = list(cfg.objectives)
+    n_plans = sum(len(by_objective[o]) for o in objectives)
+    n_scenarios = len({k for o in objectives for k, _ in by_objective[o]})
     model.train()
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    n_lines = np.array([data.graph(k).n_lines for k, _ in items])
+    n_lines = {o: np.array([data.graph(k).n_lines for k, _ in by_objective[o]]) for o in objectives}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    start = {o: greedy_value(model, val_graphs, o) for o in objectives}
+
+    def validation() -> tuple[float, dict]:
+        now = {o: greedy_value(model, val_graphs, o) for o in objectives}
+        if len(objectives) == 1:
+            return now[objectives[0]], now
+        return float(np.mean([now[o] / start[o] for o in objectives])), now
+
     with (out / "imitate_log.csv").open("a") as log:
         if log.tell() == 0:
             log.write(LOG_HEADER)
-        v0 = greedy_value(model, val_graphs, cfg.objective)
-        report(f"{len(items)} plans; validation greedy {v0:.2f} at the start")
+        v0 = start[objectives[0]] if len(objectives) == 1 else 1.0
+        report(f"{n_plans} plans; validation greedy {v0:.4g} at the start {_fmt(start)}")
         log.write(f"0,0,0,,{v0:.6g}\n")
         log.flush()
         t_start = time.perf_counter()
@@ -229,29 +302,21 @@ def imitate(
             return over or (cfg.steps is not None and step >= cfg.steps)
 
         while not spent():
-            pick = _pick(items, n_lines, cfg, rng)
-            loss = imitation_loss(
-                model,
-                [data.graph(items[p][0]) for p in pick],
-                [Plan.from_lists(items[p][1]) for p in pick],
-                cfg.objective,
-                rng,
-                gen,
-            )
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
+            objective = objectives[step % len(objectives)]
+            its = by_objective[objective]
+            pick = _pick(its, n_lines[objective], cfg, rng)
+            graphs = [data.graph(its[p][0]) for p in pick]
+            loss = _step(model, opt, graphs, [Plan.from_lists(its[p][1]) for p in pick], objective, rng, gen)
             step, seen = step + 1, seen + len(pick)
-            losses.append(loss.item())
+            losses.append(loss)
             window.append(losses[-1])
             now = time.perf_counter()
             if now - last < cfg.every_s and not spent():
                 continue
-            v, wall = greedy_value(model, val_graphs, cfg.objective), now - t_start
+            (v, per), wall = validation(), now - t_start
             report(
                 f"step {step} ({seen} examples, {wall / 60:.1f} min): loss {np.mean(window):.4f}, "
-                f"validation greedy {v:.2f}"
+                f"validation greedy {v:.4g} {_fmt(per)}"
             )
             log.write(f"{step},{wall:.1f},{seen},{np.mean(window):.6g},{v:.6g}\n")
             log.flush()
@@ -262,8 +327,30 @@ def imitate(
                 save_checkpoint(
                     out / "model.pt",
                     model,
-                    imitation_card(card, init, cfg, v, v0, step, seen, wall, len(items), train_names, val_names),
+                    imitation_card(
+                        card,
+                        init,
+                        cfg,
+                        v,
+                        v0,
+                        step,
+                        seen,
+                        wall,
+                        n_plans,
+                        train_names,
+                        val_names,
+                        per_objective=(
+                            {o: {"greedy": per[o], "greedy_start": start[o]} for o in objectives}
+                            if len(objectives) > 1
+                            else None
+                        ),
+                        scenarios=n_scenarios,
+                    ),
                 )
                 model.train()
             last = time.perf_counter()
     return {"steps": step, "examples": seen, "losses": losses, "val_start": v0, "val_best": best}
+
+
+def _fmt(values: dict) -> str:
+    return "(" + ", ".join(f"{o} {v:.4g}" for o, v in values.items()) + ")" if len(values) > 1 else ""

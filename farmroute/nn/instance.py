@@ -1,7 +1,8 @@
 """Task graphs → batched, padded, normalised tensors (and exact symmetry augmentations).
 
-Node order inside the network: M start nodes, M end nodes, N line nodes (``M``/``N`` are the
-batch's maxima; padded vehicles and lines are masked). Distances are divided by a per-instance
+Node order inside the network: M start nodes, M end nodes, N task nodes — lines and headland
+rounds, told apart by ``task_kind`` (``M``/``N`` are the batch's maxima; padded vehicles and tasks
+are masked). Distances are divided by a per-instance
 scale (the mean line-to-line distance) for the network; the environment computes costs from the
 unscaled metres in float64.
 """
@@ -15,6 +16,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 import torch
 
+from farmroute.plan.precedence import Precedence
 from farmroute.problem.task_graph import TaskGraph
 
 
@@ -42,6 +44,10 @@ class InstanceBatch:
     flipped: torch.Tensor  # (B, N) bool: entrances relabelled by augmentation (plans map back)
     fixed_line: torch.Tensor  # (B, M) long: the line forced as the vehicle's first task, −1 none
     fixed_entrance: torch.Tensor  # (B, M) long: its entrance
+    # the task kinds and the headland precedence (farmroute.plan.precedence.Precedence)
+    task_kind: torch.Tensor  # (B, N) long: 0 a line (or padding), 1 a headland round
+    member: torch.Tensor  # (B, N) long: the group the task belongs to (others wait for it), -1 none
+    waits_on: torch.Tensor  # (B, N) long: the group the task waits for, -1 none
 
     @property
     def batch_size(self) -> int:
@@ -98,6 +104,9 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
     veh = np.ones((b, m, 4))  # padded vehicles: harmless positive values
     cluster = np.zeros((b, 2 * m + n), dtype=np.int64)
     scale = np.zeros(b)
+    kind = np.zeros((b, n), dtype=np.int64)
+    member = np.full((b, n), -1, dtype=np.int64)
+    waits_on = np.full((b, n), -1, dtype=np.int64)
     for r, g in enumerate(graphs):
         gn, gm = g.n_lines, g.n_vehicles
         D[r, :gn, :gn] = g.D
@@ -115,6 +124,9 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         cluster[r, gm:m] = -1
         cluster[r, m + gm : 2 * m] = -1
         scale[r] = _scale(g)
+        kind[r, :gn] = g.is_headland
+        prec = Precedence.of(g)
+        member[r, :gn], waits_on[r, :gn] = prec.member, prec.waits_on
     fl = np.full((b, m), -1, dtype=np.int64)
     fe = np.zeros((b, m), dtype=np.int64)
     for r, ff in enumerate(fixed_first or []):
@@ -146,6 +158,9 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         flipped=torch.zeros((b, n), dtype=torch.bool),
         fixed_line=torch.from_numpy(fl),
         fixed_entrance=torch.from_numpy(fe),
+        task_kind=torch.from_numpy(kind),
+        member=torch.from_numpy(member),
+        waits_on=torch.from_numpy(waits_on),
     )
 
 

@@ -58,7 +58,8 @@ def decode(
         inst = from_graphs([graph], [fixed_first])
         cache = model.encode(inst, objective)
         t0 = time.perf_counter()
-        best = Precedence.of(graph).repair(greedy_plan(model, inst, cache))
+        keep = frozenset((int(j), int(e)) for j, e in (fixed_first or {}).values())  # forced first tasks stay first
+        best = Precedence.of(graph).repair(greedy_plan(model, inst, cache), keep)
         greedy_s = time.perf_counter() - t0
         best_val = evaluate(graph, best).objective(objective)
         runs, greedy_val, after = ["greedy"], best_val, {"greedy": best_val}

@@ -4,7 +4,7 @@ untrained network fails (the last test shows that a random network of the same s
 
 Floors, as ratios to ls (1 s) on the same task graph, each with a margin over what the shipped
 models reach (measured on 2 cores: jpds 0.99–1.12, jpds-greedy 1.01–1.14 on distance and fuel,
-2.6–4.3 on time, auto 0.97–1.00) and under what a random network reaches on distance (jpds
+2.6–4.3 on time before jpds-time.pt, auto 0.97–1.00) and under what a random network reaches on distance (jpds
 1.6–2.0, jpds-greedy 1.7–2.1, auto 1.04–1.08).
 """
 
@@ -23,6 +23,10 @@ from tests.conftest import ROOT
 
 JPDS_FLOOR = 1.15  # every objective
 GREEDY_FLOOR = {"distance": 1.25, "fuel": 1.25, "time": 5.0}  # greedy does not split work: poor for time
+# with headland rounds on the dk sample (measured: distance 0.95, fuel 1.00; time 1.30 with
+# jpds-time.pt, 1.19 with jpds.pt before it — the network builds routes one after another and
+# this 109-task, 4-vehicle farm is at the edge of its training sizes; auto: 1.00)
+HEADLAND_FLOOR = {"distance": JPDS_FLOOR, "fuel": JPDS_FLOOR, "time": 1.4}
 AUTO_FLOOR = 1.05  # auto at its default 2 s (decoding + two chains) against ls at 1 s; time-limited both
 
 
@@ -44,7 +48,8 @@ def lines_only(problem):
 def test_the_shipped_models_are_the_repositorys():
     assert models_dir().resolve() == (ROOT / "models").resolve()
     assert checkpoint_path("distance").name == "jpds-distance.pt"
-    assert checkpoint_path("time").name == checkpoint_path("fuel").name == "jpds.pt"
+    assert checkpoint_path("time").name == "jpds-time.pt"
+    assert checkpoint_path("fuel").name == "jpds.pt"
 
 
 def ratios(graph, objective: str) -> dict:
@@ -105,3 +110,30 @@ def test_a_random_network_fails_the_floors(tmp_path, monkeypatch, synthetic_prob
     # (auto, time-limited, also falls short — 1.04–1.08 — but by too little to assert without flakiness)
     assert got["jpds"][0] > JPDS_FLOOR and got["jpds-greedy"][0] > GREEDY_FLOOR["distance"]
     jpds._load.cache_clear()
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_shipped_models_plan_headland_rounds_with_no_fallback(dk_problem, objective):
+    """On the dk sample as a farmer plans it (headland rounds after each plot's lines): the
+    network's greedy plan can be driven as decoded (no repair moves anything), jpds plans with
+    no fallback and meets the floor against ls."""
+    import torch
+
+    from farmroute.nn.checkpoint import load_model
+    from farmroute.nn.fast import greedy_plan
+    from farmroute.nn.instance import from_graphs
+    from farmroute.plan.precedence import Precedence, schedule
+
+    graph = dk_problem.graph
+    assert graph.has_precedence
+    model, _ = load_model(checkpoint_path(objective))
+    with torch.inference_mode():
+        inst = from_graphs([graph])
+        plan = greedy_plan(model, inst, model.encode(inst, objective))
+    schedule(graph, plan)
+    assert Precedence.of(graph).repair(plan).routes == plan.routes
+    ls = evaluate(graph, solve(graph, objective, MaxRuntime(1.0), seed=0, solver="ls").plan).objective(objective)
+    r = solve(graph, objective, MaxRuntime(10.0), seed=0, solver="jpds", allow_fallback=False)
+    assert r.fallback is None and r.planned_by == "jpds"
+    ratio = evaluate(graph, r.plan).objective(objective) / ls
+    assert ratio <= HEADLAND_FLOOR[objective], (objective, ratio)

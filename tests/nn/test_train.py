@@ -325,3 +325,59 @@ def test_imitation_lowers_the_loss_and_writes_its_card(data, tmp_path):
     assert c["validation"]["val_objective"] == 0.9 and c["imitation"]["validation_greedy_start"] == 1.0
     assert c["imitation"]["steps"] == 20 and "ppo_steps" not in c and c["init_from"]["ppo_steps"] == 7
     assert c["init_from"]["validation"] == {"val_objective": 1.0} and c["model_config"] == TINY.to_dict()
+
+
+def test_imitation_on_several_objectives_with_headland_rounds(tmp_path):
+    """The objective-conditioned network imitates plans for time and fuel on farms with headland
+    rounds: teacher plans that wait across routes are projected onto decodable ones, the batches
+    take the objectives in turn, validation is the mean of the objectives' ratios to the start
+    and the card says so."""
+    from farmroute.nn import imitation
+    from farmroute.nn.checkpoint import save_checkpoint
+    from farmroute.nn.data import TrainData
+    from farmroute.nn.env import decoding_order, plan_actions
+    from farmroute.nn.instance import from_graphs
+    from farmroute.nn.model import JPDSNet
+    from farmroute.plan.plan import Plan
+    from farmroute.plan.precedence import Precedence
+
+    spec = ScenarioSpec(plots=(2, 3), vehicles=(2, 3), headland="last")
+    generate_set(tmp_path / "train", 4, 21, spec, workers=1)
+    generate_set(tmp_path / "val", 2, 22, spec, workers=1)
+    train = TrainData([tmp_path / "train"])
+    names = [str(tmp_path / "train")]
+    assert all(train.graph(k).has_precedence for k in range(len(train)))
+
+    def teacher(g, o):  # the greedy heuristic's routes, ordered for the precedence
+        return Precedence.of(g).order(Plan.from_lists(greedy_routes(g, o)), o)
+
+    plans = tmp_path / "plans.jsonl"
+    for o in ("time", "fuel"):
+        assert imitation.make_plans(train, names, o, teacher, plans) == 4
+    items = {o: imitation.read_plans([plans], train, names, o) for o in ("time", "fuel")}
+    for its in items.values():
+        assert len(its) == 4
+        for k, routes in its:
+            pr = Precedence.of(train.graph(k))
+            assert decoding_order(Plan.from_lists(routes), pr.member.tolist(), pr.waits_on.tolist()) is not None
+            plan_actions(from_graphs([train.graph(k)]), [Plan.from_lists(routes)])
+    conditioned = dataclasses.replace(TINY, objective_conditioned=True)
+    torch.manual_seed(0)
+    init = tmp_path / "parent.pt"
+    save_checkpoint(init, JPDSNet(conditioned).eval(), {"name": "jpds", "objective": "all", "ppo_steps": 3})
+    model, card = load_model(init)
+    val = TrainData([tmp_path / "val"])
+    cfg = imitation.ImitationConfig(objective="time,fuel", steps=12, lr=3e-3, batch=2, every_s=1e9, teacher="greedy")
+    res = imitation.imitate(
+        model, card, init, train, items, [val.graph(i) for i in range(len(val))], cfg, tmp_path / "out", names, ["v"]
+    )
+    assert res["steps"] == 12 and res["val_start"] == 1.0
+    losses = res["losses"]
+    assert sum(losses[-4:]) < sum(losses[:4]), losses
+    c = imitation.imitation_card(
+        card, init, cfg, 0.95, 1.0, 12, 24, 1.0, 8, names, ["v"], per_objective={"time": {"greedy": 1.0}}
+    )
+    assert c["name"] == "jpds" and c["objective"] == "time,fuel"
+    assert "mean over the objectives" in c["validation"]["measure"] and c["validation"]["per_objective"]
+    with pytest.raises(ValueError, match="objective-conditioned"):
+        imitation.imitate(JPDSNet(TINY), card, init, train, items, [], cfg, tmp_path / "no", names, ["v"])

@@ -367,7 +367,8 @@ def test_simulate_cli(tmp_path):
     assert r.exit_code == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["t_s"] == pytest.approx(doc["makespan_s"] / 2)
-    assert {v["status"] for v in doc["vehicles"]} <= {"working", "transfer", "finished", "unused", "at start"}
+    statuses = {"working", "transfer", "waiting", "finished", "unused", "at start"}  # waiting: for a round
+    assert {v["status"] for v in doc["vehicles"]} <= statuses
     r = runner.invoke(app, ["simulate", str(out), "--at", "0h20m"])
     assert r.exit_code == 0 and "State at 0:20" in r.stdout
     snap = tree(out)

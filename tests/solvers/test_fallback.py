@@ -168,8 +168,8 @@ def test_plan_with_the_shipped_models_has_no_fallback(tmp_path):
     assert r.exit_code == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["fallback"] is None and s["planned_by"] == "auto" and "FALLBACK" not in r.stdout
-    assert s["checkpoint"]["file"] == "jpds.pt"
-    assert s["checkpoint"]["sha256"] == hashlib.sha256((ROOT / "models" / "jpds.pt").read_bytes()).hexdigest()
+    assert s["checkpoint"]["file"] == "jpds-time.pt"  # the makespan's own network
+    assert s["checkpoint"]["sha256"] == hashlib.sha256((ROOT / "models" / "jpds-time.pt").read_bytes()).hexdigest()
 
 
 # ---- ortools: no solution is a recorded fallback to the greedy plan ----
