@@ -37,6 +37,11 @@ def stages(objective: str, starts: int) -> list[tuple[str, object, float]]:
     out = [(f"multistart x{starts}", MultiStart(starts, need_logp=False), STAGE_COST)]
     if Objective.of(objective) is Objective.TIME:  # for the makespan also the searched split (the network orders)
         out.append(("split x7", SplitSearch(need_logp=False), STAGE_COST))
+        # the split searched on exact symmetric copies too: other orders, other splits (on 11
+        # farms with headland rounds 1.062 → 1.042 × ls after ordering; ~4 × the split's time)
+        out.append(
+            (f"augmented split x{starts}", Augmented(SplitSearch(need_logp=False), starts, seed=0), 4 * STAGE_COST)
+        )
     # exact symmetries (heading rotations/reflections, entrance relabelling): on the
     # validation farms worth 2.5% of distance beyond multi-start's 0.6%
     out.append((f"augmented x{starts}", Augmented(Greedy(need_logp=False), starts, seed=0), STAGE_COST))

@@ -238,7 +238,7 @@ def test_jpds_with_a_checkpoint(models, net):
         plan = _solve("jpds", g, obj)
         assert plan.fallback is None and plan.solver == "jpds"
         assert plan.stats.details["jpds"]["decoding"] == ["greedy", "multistart x8"] + (
-            ["split x7"] if obj == "time" else []
+            ["split x7", "augmented split x8"] if obj == "time" else []
         ) + ["augmented x8"]
         greedy_only = _solve("jpds-greedy", g, obj)
         assert greedy_only.stats.details["jpds"]["decoding"] == ["greedy"]
@@ -426,7 +426,7 @@ def shipped():
     return load_model(ROOT / "models" / "jpds.pt")[0]
 
 
-STAGES = ["greedy", "multistart x8", "split x7", "augmented x8"]  # decode's stages for time
+STAGES = ["greedy", "multistart x8", "split x7", "augmented split x8", "augmented x8"]  # decode's stages for time
 
 
 @pytest.mark.parametrize("failing", ["multistart x8", "split x7", "augmented x8"])
@@ -465,11 +465,13 @@ def test_a_failing_decoding_stage_keeps_the_best_plan_so_far(shipped, failing, m
     validate(g, plan)
     assert evaluate(g, plan).makespan_s == pytest.approx(stats["objective"])
     assert stats["objective"] <= stats["greedy_objective"] + 1e-9
-    assert stats["decoding"] == [s for s in STAGES if s != failing]  # the others still ran
+    # Augmented.run broken: both augmented stages fail
+    failed = [s for s in STAGES if s == failing or (failing.startswith("augmented") and s.startswith("augmented"))]
+    assert stats["decoding"] == [s for s in STAGES if s not in failed]  # the others still ran
     assert failing not in stats["after"] and list(stats["after"]) == stats["decoding"]
     warned = [r for r in caplog.records if r.name == "farmroute" and r.levelname == "WARNING"]
     assert [r.getMessage() for r in warned] == [
-        f"jpds: {failing} decoding failed ({reason}); kept the best plan so far"
+        f"jpds: {s} decoding failed ({reason}); kept the best plan so far" for s in failed
     ]
 
 

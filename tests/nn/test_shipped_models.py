@@ -23,10 +23,9 @@ from tests.conftest import ROOT
 
 JPDS_FLOOR = 1.15  # every objective
 GREEDY_FLOOR = {"distance": 1.25, "fuel": 1.25, "time": 5.0}  # greedy does not split work: poor for time
-# with headland rounds on the dk sample (measured: distance 0.95, fuel 1.00; time 1.30 with
-# jpds-time.pt, 1.19 with jpds.pt before it — the network builds routes one after another and
-# this 109-task, 4-vehicle farm is at the edge of its training sizes; auto: 1.00)
-HEADLAND_FLOOR = {"distance": JPDS_FLOOR, "fuel": JPDS_FLOOR, "time": 1.4}
+# with headland rounds on the dk sample (measured: distance 0.95, fuel 1.00, time 1.17; time
+# was 1.30 with jpds-time.pt before the augmented split stage, 1.19 with jpds.pt; auto 1.00)
+HEADLAND_FLOOR = {"distance": JPDS_FLOOR, "fuel": JPDS_FLOOR, "time": 1.3}
 AUTO_FLOOR = 1.05  # auto at its default 2 s (decoding + two chains) against ls at 1 s; time-limited both
 
 
