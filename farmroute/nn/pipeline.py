@@ -21,7 +21,7 @@ from farmroute.nn.instance import from_graphs
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan, PlanError, validate
-from farmroute.plan.precedence import Precedence
+from farmroute.plan.precedence import Precedence, fixed_tasks
 from farmroute.problem.task_graph import TaskGraph
 
 log = logging.getLogger("farmroute")
@@ -63,8 +63,7 @@ def decode(
         inst = from_graphs([graph], [fixed_first])
         cache = model.encode(inst, objective)
         t0 = time.perf_counter()
-        keep = frozenset((int(j), int(e)) for j, e in (fixed_first or {}).values())  # forced first tasks stay first
-        best = Precedence.of(graph).repair(greedy_plan(model, inst, cache), keep)
+        best = Precedence.of(graph).repair(greedy_plan(model, inst, cache), fixed_tasks(fixed_first))
         greedy_s = time.perf_counter() - t0
         best_val = evaluate(graph, best).objective(objective)
         runs, greedy_val, after = ["greedy"], best_val, {"greedy": best_val}

@@ -25,6 +25,12 @@ from farmroute.problem.task_graph import TaskGraph
 RELOCATE_TRIES = 300  # places tried for the rounds when ordering for the makespan
 
 
+def fixed_tasks(fixed_first: dict | None) -> frozenset:
+    """The (task, entrance) pairs forced as vehicles' first tasks (vehicle → (task, entrance),
+    replanning): what ``repair`` and ``order`` leave in place."""
+    return frozenset((int(j), int(e)) for j, e in (fixed_first or {}).values())
+
+
 class Deadlock(PlanError):
     """The routes wait on each other in a circle: the plan cannot be driven."""
 

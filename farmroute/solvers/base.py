@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from farmroute.errors import FallbackRefused, summarise_error  # noqa: F401 - re-exported for solvers
 from farmroute.plan.plan import OBJECTIVES, PlanError, validate
-from farmroute.plan.precedence import Precedence, schedule
+from farmroute.plan.precedence import Precedence, fixed_tasks, schedule
 from farmroute.plan.result import Fallback, SolveResult, SolveStats  # noqa: F401 - re-exported for solvers
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.stop import MaxRuntime, StoppingCriterion
@@ -224,7 +224,7 @@ def ordered(
     same for ``alternatives``, plans the solver also had, e.g. its start)."""
     if precedence is None or not precedence.any:
         return result
-    keep = frozenset((fixed_first or {}).values())  # a vehicle's fixed first task stays first
+    keep = fixed_tasks(fixed_first)  # a vehicle's fixed first task stays first
     return result.replace(plan=precedence.order(result.plan, objective, keep=keep, alternatives=alternatives))
 
 

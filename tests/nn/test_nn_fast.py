@@ -33,19 +33,24 @@ CASES = [(g, None) for g in GRAPHS] + [
 ]
 
 
+def both_greedy(net, g, fixed, obj):
+    """(the one-instance decoder's plan, the batched greedy's plan) of one instance."""
+    with torch.inference_mode():
+        inst = from_graphs([g], [fixed])
+        cache = net.encode(inst, obj)
+        want = row_plans(Greedy(need_logp=False).run(net, inst, obj, cache), [g])[0]
+        return greedy_plan(net, inst, cache), want
+
+
 @pytest.mark.parametrize("case", range(len(CASES)))
 def test_same_plan_as_the_batched_greedy(net, case):
     g, fixed = CASES[case]
-    with torch.inference_mode():
-        for obj in OBJECTIVES:
-            inst = from_graphs([g], [fixed])
-            cache = net.encode(inst, obj)
-            want = row_plans(Greedy(need_logp=False).run(net, inst, obj, cache), [g])[0]
-            got = greedy_plan(net, inst, cache)
-            validate(g, got)
-            assert _routes(got) == _routes(want)
-            for k, task in (fixed or {}).items():
-                assert got.routes[k][0] == task
+    for obj in OBJECTIVES:
+        got, want = both_greedy(net, g, fixed, obj)
+        validate(g, got)
+        assert _routes(got) == _routes(want)
+        for k, task in (fixed or {}).items():
+            assert got.routes[k][0] == task
 
 
 def test_relabelled_entrances_map_back(net):

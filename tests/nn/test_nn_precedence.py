@@ -14,7 +14,6 @@ from farmroute.nn.checkpoint import FORMAT, load_model, save_checkpoint
 from farmroute.nn.config import ModelConfig
 from farmroute.nn.decode import Greedy, MultiStart, Sampling, SplitSearch, TeacherForced, row_plans
 from farmroute.nn.env import decodable, decoding_order, plan_actions, replay
-from farmroute.nn.fast import greedy_plan
 from farmroute.nn.instance import augmentations, from_graphs
 from farmroute.nn.model import JPDSNet
 from farmroute.plan.evaluate import evaluate
@@ -23,6 +22,7 @@ from farmroute.plan.precedence import Precedence, schedule
 from farmroute.solvers import solve
 from farmroute.solvers.stop import MaxRuntime
 from tests.nn.test_nn import SMALL
+from tests.nn.test_nn_fast import both_greedy
 from tests.plan.test_plan import random_graph
 
 
@@ -111,13 +111,9 @@ def test_waits_happen_in_these_instances(net):
 def test_the_one_instance_decoder_matches_the_batched_one(net, case):
     g = GRAPHS[case]
     fixed = {0: (0, 1)} if case == 1 else None
-    with torch.inference_mode():
-        for obj in OBJECTIVES:
-            inst = from_graphs([g], [fixed])
-            cache = net.encode(inst, obj)
-            want = row_plans(Greedy(need_logp=False).run(net, inst, obj, cache), [g])[0]
-            got = greedy_plan(net, inst, cache)
-            assert [list(r) for r in got.routes] == [list(r) for r in want.routes]
+    for obj in OBJECTIVES:
+        got, want = both_greedy(net, g, fixed, obj)
+        assert [list(r) for r in got.routes] == [list(r) for r in want.routes]
 
 
 def test_expert_plans_become_actions_in_a_decodable_vehicle_order(net):
