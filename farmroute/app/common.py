@@ -53,7 +53,7 @@ def run_solver(
     input error. With ``allow_fallback=False`` a solver that cannot plan raises
     :class:`farmroute.errors.FallbackRefused` instead of handing over."""
     from farmroute.solvers import UnsupportedSolver
-    from farmroute.solvers.ortools_solver import OrToolsMissing
+    from farmroute.solvers.base import OptionalSolverMissing
 
     stop = MaxRuntime(time_limit_s if time_limit_s is not None else default_time_limit(solver))
     try:
@@ -67,7 +67,7 @@ def run_solver(
             fixed_first=fixed_first,
             allow_fallback=allow_fallback,
         )
-    except OrToolsMissing as exc:
+    except OptionalSolverMissing as exc:
         raise InputError(
             str(exc), item=f"{{opt:solver}} {solver}", fix="install the extra or choose another solver"
         ) from None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -9,6 +10,7 @@ import typer
 
 from farmroute.cli.main import app, err, log, out
 from farmroute.cli.options import (
+    Capacity,
     Depot,
     Dynamic,
     ForceOpt,
@@ -49,6 +51,14 @@ def generate(
             help="The fleets' headland setting: skip (the papers' problem, lines only) | last | first | any.",
         ),
     ] = Headland.SKIP,
+    capacity: Annotated[
+        Capacity,
+        typer.Option(
+            "--capacity",
+            help="Tanks and shifts: none | apply (sprayers, 100-300 L/ha, 1,000-4,000 L) | "
+            "collect (combines, 6-10 t/ha, 8-14 t); shifts 4-10 h, stops 5-15 min.",
+        ),
+    ] = Capacity.NONE,
     workers: WorkersOpt = 2,
     force: ForceOpt = False,
 ):
@@ -60,11 +70,14 @@ def generate(
     \b
     Example:
       farmroute generate --plots 2-6 --vehicles 2-6 --count 100 --seed 1 --out runs/set-a
+      farmroute generate --capacity apply --headland-rounds last --count 20 --out runs/set-tanks
     """
     from farmroute.app.generate import generate as generate_fn
     from farmroute.app.generate import scenario_spec
 
     spec = scenario_spec(plots, vehicles, width, depot.value, source.value, headland.value)
+    if capacity is not Capacity.NONE:
+        spec = dataclasses.replace(spec, capacity=capacity.value)
     result = generate_fn(out_dir, count, seed, spec, workers, force)
     lines = result.lines
     log.info(

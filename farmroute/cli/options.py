@@ -118,6 +118,12 @@ class Headland(StrEnum):  # farmroute.io.fleet.HEADLAND_MODES
     SKIP = "skip"
 
 
+class Capacity(StrEnum):  # farmroute.scenarios.generator.TANK_RANGES
+    NONE = "none"
+    APPLY = "apply"
+    COLLECT = "collect"
+
+
 class Source(StrEnum):  # farmroute.app.generate.SOURCES
     SYNTHETIC = "synthetic"
     REAL = "real"

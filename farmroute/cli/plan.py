@@ -240,4 +240,5 @@ def solvers():
     from farmroute.solvers import available
 
     for name, info in sorted(available().items()):
-        typer.echo(f"{name:12s} {info.description}")
+        tanks = "tanks/days: own" if "resources" in info.capabilities else "tanks/days: stops placed"
+        typer.echo(f"{name:12s} {info.description} [{tanks}]")

@@ -91,8 +91,18 @@ def vehicle_table(summary: dict) -> None:
         title=f"Plan — objective {summary['objective']}, solver {summary['solver']}"
         + fallback_note(summary.get("fallback"))
     )
-    for col in ("vehicle", "lines", "rounds", "work (km)", "transfer (km)", "time (h:mm)", "fuel (L)"):
+    tanks = any("service_stops" in v for v in summary["vehicles"])
+    unit = next((v["unit"] for v in summary["vehicles"] if "unit" in v), "")
+    extra = ("stops", "days") + ((f"material ({unit})",) if unit else ()) if tanks else ()
+    for col in ("vehicle", "lines", "rounds", "work (km)", "transfer (km)", "time (h:mm)", "fuel (L)", *extra):
         t.add_column(col, justify="left" if col == "vehicle" else "right")
+
+    def use(v) -> list[str]:
+        if not tanks:
+            return []
+        out = [str(v.get("service_stops", 0)), str(v.get("days", 0))]
+        return out + ([f"{v.get('material', 0.0):,.0f}"] if unit else [])
+
     for v in summary["vehicles"]:
         rounds = v.get("rounds", 0)
         t.add_row(
@@ -103,6 +113,7 @@ def vehicle_table(summary: dict) -> None:
             f"{v['transfer_distance_m'] / 1000:.2f}",
             format_duration(v["time_s"]),
             f"{v['fuel_l']:.1f}",
+            *use(v),
         )
     tot = summary["totals"]
     t.add_section()
@@ -115,6 +126,15 @@ def vehicle_table(summary: dict) -> None:
         f"{tot['transfer_distance_m'] / 1000:.2f}",
         format_duration(tot["makespan_s"]) + " (makespan)",
         f"{tot['fuel_l']:.1f}",
+        *(
+            [
+                str(sum(v.get("service_stops", 0) for v in summary["vehicles"])),
+                str(max(v.get("days", 0) for v in summary["vehicles"])),
+            ]
+            + ([f"{sum(v.get('material', 0.0) for v in summary['vehicles']):,.0f}"] if unit else [])
+            if tanks
+            else []
+        ),
     )
     t.caption = turns_note(summary.get("turns") or {})
     out.print(t)

@@ -44,6 +44,7 @@ class FieldInput:
     plots: tuple[PlotInput, ...]
     roads: tuple[LineString, ...]
     depot_lonlat: tuple[float, float] | None
+    service_lonlat: tuple[tuple[float, float], ...] = ()  # Points with role "service" (refill/unload)
 
 
 def _looks_projected(geom) -> bool:
@@ -238,6 +239,7 @@ def read_field_file(path: str | Path, source_crs: str | None = None) -> FieldInp
         plots=tuple(found.plots),
         roads=tuple(found.roads),
         depot_lonlat=found.depots[0] if found.depots else None,
+        service_lonlat=tuple(found.services),
     )
 
 
@@ -300,6 +302,7 @@ class _Found:
     plots: list[PlotInput] = field(default_factory=list)
     roads: list[LineString] = field(default_factory=list)
     depots: list[tuple[float, float]] = field(default_factory=list)
+    services: list[tuple[float, float]] = field(default_factory=list)
     used_ids: set[str] = field(default_factory=set)
     ignored: dict[str, list[str]] = field(default_factory=dict)  # why -> features (one warning per reason)
 
@@ -326,8 +329,10 @@ class _Found:
             # a Point named 'depot' (e.g. a Google Earth placemark) needs no role
             if role == "depot" or (not role and (fid or "").strip().lower() == "depot"):
                 self.depots.append((geom.x, geom.y))
+            elif role == "service":  # a water point, a fertiliser store, a trailer for the grain
+                self.services.append((geom.x, geom.y))
             else:
-                self.ignore("points without role 'depot'", where)
+                self.ignore("points without role 'depot' or 'service'", where)
         else:
             self.ignore(f"{geom.geom_type} geometries", where)
 

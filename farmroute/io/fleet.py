@@ -20,6 +20,12 @@ LPH_TO_LPS = 1.0 / 3600.0
 
 LonLat = tuple[float, float]
 HEADLAND_MODES = ("last", "first", "any", "skip")
+# A refill or unload stop when the fleet file gives none: filling a 3,000 L sprayer from a
+# 1,000 L/min yard pump takes a few minutes, coupling and checks add as many (docs/PROBLEM.md).
+DEFAULT_SERVICE_MIN = 10.0
+# A 100-200 kW tractor idling burns about 2-4 L/h (tractor test reports); 3 L/h unless stated.
+DEFAULT_IDLE_FUEL_LPH = 3.0
+HA_M2 = 10_000.0
 
 
 def _check_lonlat(value: LonLat) -> LonLat:
@@ -39,6 +45,21 @@ class OperationSpec(BaseModel):
     # the headland rounds: after a plot's lines (last), before them (first), in any order, or not
     # planned at all (skip: the inner lines only, the papers' problem)
     headland: Literal["last", "first", "any", "skip"] = "last"
+    # tanks and hoppers (all optional): what the work does with material and at what rate
+    material: Literal["apply", "collect"] | None = None
+    rate_per_ha: float | None = Field(default=None, gt=0)
+    unit: Literal["L", "kg", "t"] = "L"
+    service_time_min: float = Field(default=DEFAULT_SERVICE_MIN, ge=0)
+    service_points: Literal["depot"] | list[LonLat] = "depot"
+
+    @field_validator("service_points")
+    @classmethod
+    def _points(cls, v):
+        if v == "depot":
+            return v
+        if not v:
+            raise ValueError("is empty; write service_points: depot or a list of [lon, lat]")
+        return [_check_lonlat(p) for p in v]
 
 
 class VehicleSpec(BaseModel):
@@ -55,6 +76,9 @@ class VehicleSpec(BaseModel):
     transfer_fuel_lps: float | None = Field(default=None, ge=0)
     start: Literal["depot"] | LonLat = "depot"
     end: Literal["depot"] | LonLat = "depot"
+    capacity: float | None = Field(default=None, gt=0)  # tank / hopper / grain tank, in operation.unit
+    shift_h: float | None = Field(default=None, gt=0, le=24)  # longest working day, start to end point
+    idle_fuel_lph: float = Field(default=DEFAULT_IDLE_FUEL_LPH, ge=0)  # engine idling at a service stop
 
     @field_validator("start", "end")
     @classmethod
@@ -120,6 +144,33 @@ class FleetSpec(BaseModel):
             seen.add(v.name)
         return self
 
+    @model_validator(mode="after")
+    def _tanks(self):
+        op = self.operation
+        tanks = [v.name for v in self.vehicles if v.capacity is not None]
+        if tanks and op.rate_per_ha is None:
+            raise ValueError(
+                f"vehicle {tanks[0]!r} has a capacity but operation.rate_per_ha is missing: "
+                "give the material per hectare (and operation.material: apply or collect)"
+            )
+        if op.rate_per_ha is not None:
+            if not tanks:
+                raise ValueError(
+                    "operation.rate_per_ha is given but no vehicle has a capacity: give each "
+                    "vehicle its tank or hopper size (capacity), or leave rate_per_ha out"
+                )
+            without = [v.name for v in self.vehicles if v.capacity is None]
+            if without:
+                raise ValueError(
+                    f"vehicle {without[0]!r} has no capacity while the others carry material: "
+                    "give every vehicle a capacity"
+                )
+            if op.material is None:
+                raise ValueError("operation.rate_per_ha is given without operation.material: write apply or collect")
+        elif op.material is not None:
+            raise ValueError(f"operation.material is {op.material!r} but operation.rate_per_ha is missing")
+        return self
+
 
 @dataclass(frozen=True)
 class VehicleParams:
@@ -132,6 +183,26 @@ class VehicleParams:
     transfer_fuel_lps: float
     start_lonlat: LonLat | None
     end_lonlat: LonLat | None
+    capacity: float | None = None  # in the operation's unit; None: no tank
+    shift_s: float | None = None  # longest working day; None: no limit
+    idle_fuel_lps: float = DEFAULT_IDLE_FUEL_LPH * LPH_TO_LPS
+
+
+@dataclass(frozen=True)
+class Operation:
+    """What the work does with material: ``apply`` (leaves full, runs empty) or ``collect``
+    (leaves empty, fills), ``rate_per_m2`` of the worked area, refilled or unloaded at
+    ``service_points_lonlat`` (None: the depot) in ``service_s`` per stop."""
+
+    material: str | None = None
+    rate_per_m2: float = 0.0
+    unit: str = "L"
+    service_s: float = DEFAULT_SERVICE_MIN * 60.0
+    service_points_lonlat: tuple[LonLat, ...] | None = None
+
+    @property
+    def has_tanks(self) -> bool:
+        return self.material is not None
 
 
 @dataclass(frozen=True)
@@ -144,6 +215,12 @@ class Fleet:
     vehicles: tuple[VehicleParams, ...]
     path: str
     headland: str = "last"  # last | first | any | skip (HEADLAND_MODES)
+    operation: Operation = Operation()
+
+    @property
+    def has_resources(self) -> bool:
+        """Tanks or shifts: plans get service stops and day breaks."""
+        return self.operation.has_tanks or any(v.shift_s is not None for v in self.vehicles)
 
 
 def _loc(parts) -> str:
@@ -240,6 +317,9 @@ def load_fleet(path: str | Path) -> Fleet:
             transfer_fuel_lps=v.transfer_fuel_lps_si,
             start_lonlat=None if v.start == "depot" else tuple(v.start),
             end_lonlat=None if v.end == "depot" else tuple(v.end),
+            capacity=v.capacity,
+            shift_s=None if v.shift_h is None else v.shift_h * 3600.0,
+            idle_fuel_lps=v.idle_fuel_lph * LPH_TO_LPS,
         )
         for v in spec.vehicles
     )
@@ -252,4 +332,13 @@ def load_fleet(path: str | Path) -> Fleet:
         vehicles=vehicles,
         path=str(path),
         headland=op.headland,
+        operation=Operation(
+            material=op.material,
+            rate_per_m2=0.0 if op.rate_per_ha is None else op.rate_per_ha / HA_M2,
+            unit=op.unit,
+            service_s=op.service_time_min * 60.0,
+            service_points_lonlat=None
+            if op.service_points == "depot"
+            else tuple((float(a), float(b)) for a, b in op.service_points),
+        ),
     )

@@ -281,7 +281,7 @@ def best_plans(r: Rollout, graphs: Sequence[TaskGraph], objective: str) -> tuple
             if j >= 0
         )
         p = order[s].repair(p, keep)  # the plan as it will be driven (headland rounds after their lines)
-        v = evaluate(graphs[s], p).objective(objective)
+        v = evaluate(graphs[s], p, objective).objective(objective)
         if v < val[s] - 1e-9:
             best[s], val[s] = p, v
     return best, val

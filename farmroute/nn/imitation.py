@@ -93,7 +93,7 @@ def make_plans(
                 continue
             g = data.graph(int(k))
             plan = teacher(g, objective)
-            v = evaluate(g, plan).objective(objective)
+            v = evaluate(g, plan, objective).objective(objective)
             f.write(
                 json.dumps(
                     {

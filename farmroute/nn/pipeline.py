@@ -65,7 +65,7 @@ def decode(
         t0 = time.perf_counter()
         best = Precedence.of(graph).repair(greedy_plan(model, inst, cache), fixed_tasks(fixed_first))
         greedy_s = time.perf_counter() - t0
-        best_val = evaluate(graph, best).objective(objective)
+        best_val = evaluate(graph, best, objective).objective(objective)
         runs, greedy_val, after = ["greedy"], best_val, {"greedy": best_val}
         for name, strategy, cost in stages(objective, starts):
             if deadline is not None and time.perf_counter() + cost * greedy_s >= deadline:

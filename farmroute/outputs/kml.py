@@ -64,6 +64,9 @@ _ROUTE_DATA = (
     "end_s",
     "length_m",
     "fuel_l",
+    "day",
+    "leg",
+    "level",
 )
 
 
@@ -117,13 +120,22 @@ def _route_text(v: dict, p: dict, n_line: int) -> tuple[str, str]:
             f"{p.get('entrance')}; {format_hms(p['start_s'])} → {format_hms(p['end_s'])}, "
             f"{p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
         )
+    elif p.get("leg") == "serve":
+        name = "service stop"
+        desc = (
+            f"{v['name']}, refill / unload at a service point; {format_hms(p['start_s'])} → "
+            f"{format_hms(p['end_s'])}, {p['fuel_l']:.2f} L idling"
+        )
     else:
         to = p.get("to_line")
+        leg = {"service": " via a service point", "home": " home (end of the day)", "out": " (start of the day)"}
         name = f"→ {to}" if to else "→ end"
         desc = (
-            f"{v['name']}, transfer to {to or 'the end point'}; {format_hms(p['start_s'])} → "
-            f"{format_hms(p['end_s'])}, {p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
+            f"{v['name']}, transfer{leg.get(p.get('leg') or '', '')} to {to or 'the end point'}; "
+            f"{format_hms(p['start_s'])} → {format_hms(p['end_s'])}, {p['length_m']:.0f} m, {p['fuel_l']:.2f} L"
         )
+    if p.get("day") is not None:
+        desc = f"day {p['day']}: {desc}"
     return name, desc
 
 
@@ -139,7 +151,10 @@ def _vehicle_folder(doc, k: int, v: dict, feats: list) -> None:
         else f"{v['name']} — unused",
     )
     sub = {}
-    for kind, label in (("work", "Working lines"), ("transfer", "Transfers")):
+    kinds = [("work", "Working lines"), ("transfer", "Transfers")]
+    if any(f["properties"]["kind"] == "service" for f in feats):
+        kinds.append(("service", "Service trips and stops"))
+    for kind, label in kinds:
         sub[kind] = _sub(folder, "Folder")
         _sub(sub[kind], "name", label)
     n_line = 0
@@ -151,7 +166,7 @@ def _vehicle_folder(doc, k: int, v: dict, feats: list) -> None:
         name, desc = _route_text(v, p, n_line)
         _sub(pm, "name", name)
         _sub(pm, "description", desc)
-        _sub(pm, "styleUrl", f"#{p['kind']}-{k}")
+        _sub(pm, "styleUrl", f"#{'work' if p['kind'] == 'work' else 'transfer'}-{k}")
         _extended(pm, {key: p.get(key) for key in _ROUTE_DATA})
         ls = _sub(pm, "LineString")
         _sub(ls, "tessellate", "1")

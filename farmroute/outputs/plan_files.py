@@ -45,11 +45,33 @@ def summary_dict(graph: TaskGraph, result: SolveResult, ev: Evaluation) -> dict:
                 "time_s": r(ev.time_s[k]),
                 "wait_s": r(0.0 if ev.wait_s is None else ev.wait_s[k]),
                 "fuel_l": r(ev.fuel_l[k], 4),
+                **_use(graph, ev, k, plan),
             }
             for k, v in enumerate(graph.vehicles)
         ],
         **({"stats": stats} if stats else {}),
     }
+
+
+def _use(graph: TaskGraph, ev: Evaluation, k: int, plan: Plan) -> dict:
+    """Tanks and shifts of vehicle ``k``: service stops, material, days, its plan of stops."""
+    res, use = graph.resources, ev.use
+    if res is None or use is None:
+        return {}
+    out: dict = {
+        "days": int(use.days[k]),
+        "service_stops": int(use.stops[k]),
+        "service_s": round(float(use.service_s[k]), 3),
+    }
+    if res.has_tanks:
+        out["material"] = round(float(use.material[k]), 3)
+        out["unit"] = res.unit
+        out["capacity"] = float(res.capacity[k])
+    if np.isfinite(res.shift_s[k]):
+        out["shift_s"] = float(res.shift_s[k])
+    stops = () if plan.stops is None else plan.stops[k]
+    out["stops"] = [{"before": s.before, "kind": s.kind, "point": s.point} for s in stops]
+    return out
 
 
 def plot_areas(graph: TaskGraph) -> list[dict]:
@@ -120,8 +142,17 @@ def result_from_summary(graph: TaskGraph, doc: dict, path: str = "summary.json")
                 fix="the summary and task_graph.json must come from the same plan",
             ) from None
     plan = Plan.from_lists(routes)
+    if graph.resources is not None:
+        names_order = {v["name"]: v for v in doc["vehicles"]}
+        plan = plan.with_stops(
+            [[(s["before"], s["kind"], s["point"]) for s in names_order.get(n, {}).get("stops", [])] for n in names]
+        )
     try:
         validate(graph, plan)
+        if plan.stops is not None:
+            from farmroute.plan.stops import check_stops
+
+            check_stops(graph, plan)
     except PlanError as exc:
         raise InputError(str(exc), path=path, fix="the plan folder is damaged; plan again") from None
     solver = doc.get("solver", "")
@@ -140,9 +171,11 @@ def result_from_summary(graph: TaskGraph, doc: dict, path: str = "summary.json")
 def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
     tr = Transformer.from_crs(graph.crs, 4326, always_xy=True)
     feats = []
+    res = graph.resources
     for segs in timeline.segments:
         prev_end = segs[0].start_s if segs else 0.0
         for s in segs:
+            day0 = _day_start(graph, s)
             lon, lat = tr.transform(s.xy[:, 0], s.xy[:, 1])
             coords = np.round(np.column_stack([lon, lat]), 7)
             if len(coords) < 2:
@@ -150,18 +183,26 @@ def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
             props = {
                 "vehicle": graph.vehicle_names[s.vehicle],
                 "seq": s.seq,
-                "kind": s.kind,
+                "kind": "service" if s.leg in ("service", "serve") else s.kind,
                 "line": graph.line_ids[s.line] if s.kind == "work" else None,
                 "length_m": round(s.length_m, 3),
-                "start_s": round(s.start_s, 3),
-                "end_s": round(s.end_s, 3),
+                "start_s": round(s.start_s - day0, 3),
+                "end_s": round(s.end_s - day0, 3),
                 "fuel_l": round(s.fuel_l, 5),
             }
+            if res is not None:  # tanks and shifts: the day (times on its clock), the leg, the tank
+                props["day"] = s.day
+                props["leg"] = s.leg or None
+                if res.has_tanks:
+                    props["level"] = None if s.level is None else round(float(s.level), 3)
+                    props["unit"] = res.unit
             if s.kind == "work":
                 props["entrance"] = s.entrance
                 props["plot"] = graph.line_plot[s.line]
                 props["task"] = graph.task_kind[s.line]
                 props["wait_s"] = round(max(s.start_s - prev_end, 0.0), 3)
+                if res is not None and res.has_tanks:
+                    props["material"] = round(float(res.demand[s.line]), 3)
             else:
                 props["to_line"] = graph.line_ids[s.line] if s.line is not None else None
                 props["turn"] = s.turn
@@ -176,6 +217,14 @@ def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
     return {"type": "FeatureCollection", "features": feats}
 
 
+def _day_start(graph: TaskGraph, s) -> float:
+    """Where segment ``s``'s day begins on the working clock (0 without shifts)."""
+    if graph.resources is None:
+        return 0.0
+    shift = float(graph.resources.shift_s[s.vehicle])
+    return 0.0 if not np.isfinite(shift) else (s.day - 1) * shift
+
+
 CSV_COLUMNS = ["vehicle", "seq", "line", "plot", "entrance", "start_s", "end_s", "transfer_before_m", "fuel_l"]
 
 
@@ -184,15 +233,34 @@ def write_plan_csv(path: Path, graph: TaskGraph, timeline: Timeline) -> None:
 
     The drive back to the end point follows the last row (see routes.geojson).
     """
+    res = graph.resources
+    extra = [] if res is None else ["day", "stop_before"] + (["material", "level_after"] if res.has_tanks else [])
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(CSV_COLUMNS)
+        w.writerow(CSV_COLUMNS + extra)
         for segs in timeline.segments:
             n = 0
+            since = []  # the segments since the last work: a service stop or a day break among them
             for a, b in zip(segs[:-1], segs[1:]):
+                since.append(a)
                 if b.kind != "work":
                     continue
                 n += 1
+                more = []
+                if res is not None:
+                    legs = {x.leg for x in since}
+                    stop = (
+                        ("service+break" if "serve" in legs else "break")
+                        if "home" in legs
+                        else ("service" if "serve" in legs else "")
+                    )
+                    day0 = _day_start(graph, b)
+                    more = [b.day, stop] + ([f"{res.demand[b.line]:.3f}", f"{b.level:.3f}"] if res.has_tanks else [])
+                    b_start, b_end = b.start_s - day0, b.end_s - day0
+                else:
+                    b_start, b_end = b.start_s, b.end_s
+                before_m, before_fuel = sum(x.length_m for x in since), sum(x.fuel_l for x in since)
+                since = []
                 w.writerow(
                     [
                         graph.vehicle_names[b.vehicle],
@@ -200,9 +268,10 @@ def write_plan_csv(path: Path, graph: TaskGraph, timeline: Timeline) -> None:
                         graph.line_ids[b.line],
                         graph.line_plot[b.line],
                         b.entrance,
-                        f"{b.start_s:.3f}",
-                        f"{b.end_s:.3f}",
-                        f"{a.length_m:.3f}",
-                        f"{a.fuel_l + b.fuel_l:.5f}",
+                        f"{b_start:.3f}",
+                        f"{b_end:.3f}",
+                        f"{before_m:.3f}",
+                        f"{before_fuel + b.fuel_l:.5f}",
                     ]
+                    + more
                 )

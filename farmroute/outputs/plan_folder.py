@@ -140,7 +140,12 @@ def _check_routes_match(plan: Plan, timeline: Timeline, graph: TaskGraph, path: 
     """routes.geojson must work the summary's lines in the summary's order and directions."""
     for k, segs in enumerate(timeline.segments):
         worked = [(s.line, s.entrance) for s in segs if s.kind == "work"]
-        if worked != list(plan.routes[k]) or (segs and len(segs) != 2 * len(worked) + 1):
+        legs = 2 * len(worked) + 1  # a transfer before each task and the drive to the end
+        if plan.stops is not None:  # a service adds a leg and the stop; a break the drive home
+            legs += sum(
+                {"service": 2, "break": 1, "service_break": 3, "break_service": 3}[s.kind] for s in plan.stops[k]
+            )
+        if worked != list(plan.routes[k]) or (segs and len(segs) != legs):
             raise InputError(
                 f"routes.geojson does not match summary.json for vehicle {graph.vehicle_names[k]}",
                 path=path,

@@ -134,6 +134,19 @@ def _visits(route: list, index: dict[str, int], graph: TaskGraph) -> list[tuple[
     return visits
 
 
+def _days(summary: dict):
+    """(task name, route steps) per vehicle, or per vehicle and working day when its
+    route has day breaks (summary.json's ``stops``)."""
+    for v in summary["vehicles"]:
+        cuts = [s["before"] for s in v.get("stops", []) if "break" in s["kind"]]
+        if not cuts:
+            yield v["name"], v["route"]
+            continue
+        bounds = [0, *cuts, len(v["route"])]
+        for d, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]), start=1):
+            yield f"{v['name']} day {d}", v["route"][a:b]
+
+
 def _tasks(
     conv,
     graph: TaskGraph,
@@ -143,20 +156,19 @@ def _tasks(
     customer: iso.Customer,
     farm: iso.Farm,
 ) -> list[iso.Task]:
-    """One task per vehicle with lines; its guidance groups go into the partfields they belong to."""
+    """One task per vehicle with lines (with working days: per vehicle and day); its guidance
+    groups go into the partfields they belong to."""
     index = {lid: i for i, lid in enumerate(graph.line_ids)}
     width_mm = round(graph.working_width_m * 1000)
     ggp_ids, gpn_ids = itertools.count(1), itertools.count(1)
     tasks = []
-    for v in summary["vehicles"]:
-        visits = _visits(v["route"], index, graph)
+    for name, route in _days(summary):
+        visits = _visits(route, index, graph)
         if not visits:
             continue
         allocations = []
         for nv, (plot, steps) in enumerate(visits, start=1):
-            ggp = iso.GuidanceGroup(
-                id=f"GGP{next(ggp_ids)}", designator=_name(f"{v['name']} {nv}/{len(visits)} {plot}")
-            )
+            ggp = iso.GuidanceGroup(id=f"GGP{next(ggp_ids)}", designator=_name(f"{name} {nv}/{len(visits)} {plot}"))
             for i, e in steps:
                 ggp.guidance_patterns.append(
                     _guidance_pattern(conv, f"GPN{next(gpn_ids)}", graph, i, e, ends, width_mm)
@@ -166,7 +178,7 @@ def _tasks(
         tasks.append(
             iso.Task(
                 id=f"TSK{len(tasks) + 1}",
-                designator=_name(v["name"]),
+                designator=_name(name),
                 customer_id_ref=customer.id,
                 farm_id_ref=farm.id,
                 partfield_id_ref=partfields[visits[0][0]].id,

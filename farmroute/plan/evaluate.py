@@ -10,6 +10,10 @@ Totals: distance = Σ s_k, time = max t_k (makespan), fuel = Σ c_k. An unused v
 nothing. With the headland precedence (``headland: last | first``) a vehicle may have to wait
 before a task; ``t_k`` then includes its waits (:mod:`farmroute.plan.precedence`), which cost no
 distance and no fuel. The population evaluator (the solvers' inner loop) leaves waits out.
+With tanks or shifts (``graph.resources``) a plan is driven with its service stops and day
+breaks by :func:`farmroute.plan.stops.simulate`: transfer includes the trips to the service
+points and home before a break, fuel the idling at a stop, and time is the end of the last day
+on the working clock. The population evaluator leaves stops out (the solvers' inner loop).
 Whole populations are evaluated at once (numpy, no Python loop over plans). The formula's pieces
 (legs, time, fuel) are in :mod:`farmroute.plan.costs`, shared with the solvers' incremental
 costs.
@@ -94,6 +98,18 @@ def evaluate_population(
 
 
 @dataclass(frozen=True)
+class ResourceUse:
+    """Per vehicle: service stops, days, material used or collected, time standing at service
+    points; and what the drive found impossible (an empty tank, an overlong day)."""
+
+    stops: np.ndarray  # (M,) int
+    days: np.ndarray  # (M,) int
+    material: np.ndarray  # (M,)
+    service_s: np.ndarray  # (M,)
+    violations: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class Evaluation:
     """One plan's figures; per-vehicle arrays are indexed like the task graph's vehicles."""
 
@@ -102,6 +118,7 @@ class Evaluation:
     time_s: np.ndarray  # waits included
     fuel_l: np.ndarray
     wait_s: np.ndarray | None = None  # standing before a task that may not start yet (headland precedence)
+    use: ResourceUse | None = None  # tanks and shifts
 
     @property
     def distance_m(self) -> float:
@@ -131,8 +148,12 @@ class Evaluation:
         }
 
 
-def evaluate(graph: TaskGraph, plan: Plan) -> Evaluation:
-    """The figures of one plan (the population evaluator on a population of one)."""
+def evaluate(graph: TaskGraph, plan: Plan, objective: str | None = None) -> Evaluation:
+    """The figures of one plan (the population evaluator on a population of one). With tanks or
+    shifts the plan is driven with its stops; a plan without them has them placed for
+    ``objective`` (which must then be given)."""
+    if graph.has_resources:
+        return _driven(graph, plan, objective)
     order, ent, veh = plan.to_arrays()
     if len(order) == 0:
         z = np.zeros(graph.n_vehicles)
@@ -145,3 +166,25 @@ def evaluate(graph: TaskGraph, plan: Plan) -> Evaluation:
     except Deadlock:  # routes waiting on each other in a circle never finish
         wait = np.where([len(r) > 0 for r in plan.routes], np.inf, 0.0)
     return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0] + wait, pe.fuel_l[0], wait)
+
+
+def _driven(graph: TaskGraph, plan: Plan, objective: str | None) -> Evaluation:
+    from farmroute.plan.plan import PlanError
+    from farmroute.plan.stops import place_stops, simulate
+
+    if plan.stops is None:
+        if objective is None:
+            raise PlanError(
+                "with tanks or shifts a plan is evaluated with its stops: place them first or give the objective"
+            )
+        plan = place_stops(graph, plan, objective)
+    drives = simulate(graph, plan)
+    col = lambda a: np.array([getattr(d, a) for d in drives], dtype=float)  # noqa: E731
+    use = ResourceUse(
+        stops=col("stops").astype(int),
+        days=col("days").astype(int),
+        material=col("material"),
+        service_s=col("service_s"),
+        violations=tuple(v for d in drives for v in d.violations),
+    )
+    return Evaluation(col("transfer_m"), col("work_m"), col("time_s"), col("fuel_l"), col("wait_s"), use)

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -14,17 +15,41 @@ class PlanError(ValueError):
     """A plan that does not fit its task graph (a line missing or twice, a bad entrance, …)."""
 
 
+STOP_KINDS = ("service", "break", "service_break", "break_service")
+
+
+class Stop(NamedTuple):
+    """What a vehicle does in the gap ``before`` position ``before`` of its route (0: leaving its
+    start, ``len(route)``: going to its end): ``service`` drives to service point ``point``,
+    refills or unloads and drives on; ``break`` ends the day at the end point and starts the next
+    at the start point; ``service_break`` serves on the way home, ``break_service`` on the way out
+    the next morning (``point`` -1 for a plain break)."""
+
+    before: int
+    kind: str
+    point: int = -1
+
+
 @dataclass(frozen=True)
 class Plan:
-    """``routes[k]`` is vehicle k's route: a tuple of (line index, entrance 0/1) in working order.
+    """``routes[k]`` is vehicle k's route: a tuple of (line index, entrance 0/1) in working order;
+    with tanks or shifts, ``stops[k]`` its service stops and day breaks (None: not placed yet,
+    :func:`farmroute.plan.stops.place_stops`).
 
     Only the routes: who planned them and how is the run's record (farmroute.plan.result)."""
 
     routes: tuple[tuple[tuple[int, int], ...], ...]
+    stops: tuple[tuple[Stop, ...], ...] | None = None
 
     @classmethod
     def from_lists(cls, routes) -> Plan:
         return cls(tuple(tuple((int(i), int(e)) for i, e in r) for r in routes))
+
+    def with_stops(self, stops) -> Plan:
+        return replace(self, stops=tuple(tuple(Stop(int(b), str(k), int(p)) for b, k, p in s) for s in stops))
+
+    def without_stops(self) -> Plan:
+        return replace(self, stops=None)
 
     @classmethod
     def from_arrays(cls, order: np.ndarray, entrance: np.ndarray, vehicle: np.ndarray, n_vehicles: int) -> Plan:

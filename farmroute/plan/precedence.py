@@ -116,7 +116,7 @@ class Precedence:
         if not self.any:
             return plan
         assert self.graph is not None
-        value = lambda p: evaluate(self.graph, p).objective(objective)  # noqa: E731
+        value = lambda p: evaluate(self.graph, p, objective).objective(objective)  # noqa: E731
         best, best_val = plan, np.inf
         for cand in (plan, *alternatives):  # e.g. a solver's start: ordered, it may do better
             for p in self._orderings(cand, keep):

@@ -30,6 +30,9 @@ class Segment:
     end_s: float
     fuel_l: float
     turn: str | None = None  # a transfer driven as a turn shape ("pi", "omega", "three-point")
+    leg: str = ""  # tanks and shifts: "service" (to/from a service point), "serve" (standing there), "home", "out"
+    day: int = 1  # the working day (1-based); times are on the working clock (day d starts at (d-1) x shift)
+    level: float | None = None  # the tank after the segment
 
     def point_at(self, t: float) -> tuple[np.ndarray, float]:
         """Position at time t within the segment and the distance driven along it (m)."""
@@ -103,6 +106,9 @@ class Timeline:
                             t,
                             s.fuel_l * frac,
                             s.turn,
+                            s.leg,
+                            s.day,
+                            s.level,
                         )
                     )
             out.append(tuple(keep))
@@ -185,6 +191,8 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
 
     Every vehicle sets off at ``start_s`` (seconds on the operation's clock; 0 for a plan, the
     replanning moment for a second phase)."""
+    if graph.has_resources:
+        return _driven_timeline(graph, plan, start_s)
     vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
     ends_xy = _entrances_xy(graph)
@@ -257,6 +265,96 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
     return Timeline(graph.vehicle_names, graph.line_ids, tuple(all_segs), start_xy, end_xy)
 
 
+def _driven_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeline:
+    """The timeline of a plan with tanks or shifts: the pieces of :func:`farmroute.plan.stops.simulate`
+    with their geometry (service legs and the drives home and out of a day break included)."""
+    from farmroute.plan.stops import simulate
+
+    res = graph.resources
+    if plan.stops is None or res is None:
+        raise ValueError("the plan's stops are not placed")
+    geo = _Geometry(graph)
+    out = []
+    for k, drive in enumerate(simulate(graph, plan)):
+        shift = float(res.shift_s[k])
+        segs: list[Segment] = []
+        nxt = [s.task[0] for s in drive.segments if s.task is not None]
+        for s in drive.segments:
+            if s.kind == "wait":
+                continue
+            line: int | None
+            ent: int | None
+            day0 = start_s + (0.0 if not np.isfinite(shift) else (s.day - 1) * shift)
+            t0, t1 = day0 + s.start_s, day0 + s.end_s
+            if s.task is not None:
+                i, e = s.task
+                xy, length, kind, line, ent, turn, leg = (
+                    geo.work(i, e),
+                    float(graph.length_m[i]),
+                    "work",
+                    i,
+                    e,
+                    None,
+                    "",
+                )
+                nxt.pop(0)
+            else:
+                xy, turn = geo.leg(k, s)
+                length, kind, line, ent = s.distance_m, "transfer", (nxt[0] if nxt else None), None
+                leg = "" if s.kind == "transfer" else s.kind
+            segs.append(Segment(k, len(segs), kind, line, ent, xy, length, t0, t1, s.fuel_l, turn, leg, s.day, s.level))
+        out.append(tuple(segs))
+    return Timeline(graph.vehicle_names, graph.line_ids, tuple(out), geo.start_xy, geo.end_xy)
+
+
+class _Geometry:
+    """Where the pieces of a driven route lie (metres): tasks, service points, starts and ends."""
+
+    def __init__(self, graph: TaskGraph):
+        self.g = graph
+        self.ends_xy = _entrances_xy(graph)
+        self.work_xy = _work_paths_xy(graph)
+        self.start_xy, self.end_xy = _points_xy(graph)
+        pts = graph.resources.points_lonlat if graph.resources is not None else np.zeros((0, 2))
+        tr = _transformer(graph)
+        self.point_xy = np.column_stack(tr.transform(pts[:, 0], pts[:, 1])) if len(pts) else np.zeros((0, 2))
+        self.net = graph.paths.net if graph.paths is not None else None
+
+    def work(self, i: int, e: int) -> np.ndarray:
+        w = self.work_xy[i]
+        if w is None:
+            return np.vstack([self.ends_xy[i, e], self.ends_xy[i, 1 - e]])
+        return w if e == 0 else w[::-1]
+
+    def place(self, k: int, where: str):
+        g = self.g
+        kind, *rest = where.split(":")
+        if kind == "start":
+            return _start_node(g, k), self.start_xy[k]
+        if kind == "end":
+            return _end_node(g, k), self.end_xy[k]
+        if kind == "point":
+            q = int(rest[0])
+            return (None if g.service_node is None else g.service_node[q]), self.point_xy[q]
+        i, e = int(rest[0]), int(rest[1])
+        return _ent_node(g, i, e), self.ends_xy[i, e]
+
+    def leg(self, k: int, s):
+        """(xy, turn name) of a driven leg or a stop (a point drawn as a zero-length line)."""
+        (an, axy), (bn, bxy) = self.place(k, s.frm), self.place(k, s.to)
+        if s.kind == "transfer" and s.frm.startswith("task") and s.to.startswith("task"):
+            fi, fa = s.frm.split(":")[1:]
+            ti, tb = s.to.split(":")[1:]
+            turn = self.g.turn_path(int(fi), int(ti), int(fa), int(tb), self.ends_xy)
+            if turn is not None:
+                return turn
+        if s.kind == "serve":
+            return np.vstack([axy, axy]), None
+        if self.net is not None and an is not None and bn is not None:
+            return self.g.paths.path_xy(int(an), int(bn)), None
+        return np.vstack([axy, bxy]), None
+
+
 def _work_paths_xy(graph: TaskGraph) -> list:
     """Each task's worked path in metres (entrance 0's direction) where it is not straight."""
     tr = _transformer(graph)
@@ -312,19 +410,25 @@ def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
         ll = np.asarray(f["geometry"]["coordinates"], dtype=float).reshape(-1, 2)
         xy = np.column_stack(tr.transform(ll[:, 0], ll[:, 1]))
         line = p.get("line") if p["kind"] == "work" else p.get("to_line")
+        day = int(p.get("day", 1))
+        shift = np.inf if graph.resources is None else float(graph.resources.shift_s[k])
+        day0 = 0.0 if not np.isfinite(shift) else (day - 1) * shift
         per[k].append(
             Segment(
                 k,
                 int(p["seq"]),
-                p["kind"],
+                "work" if p["kind"] == "work" else "transfer",
                 index.get(line) if line else None,
                 p.get("entrance"),
                 xy,
                 float(p["length_m"]),
-                float(p["start_s"]),
-                float(p["end_s"]),
+                day0 + float(p["start_s"]),
+                day0 + float(p["end_s"]),
                 float(p["fuel_l"]),
                 p.get("turn"),
+                p.get("leg", ""),
+                day,
+                p.get("level"),
             )
         )
     start_xy, end_xy = _points_xy(graph)

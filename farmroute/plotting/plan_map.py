@@ -163,6 +163,37 @@ def draw_points(ax, timeline: Timeline) -> list:
     return [Line2D([], [], marker="*", color="black", ls="", markersize=12, label="depot / start / end")]
 
 
+def draw_stops(ax, timeline: Timeline, colours=None) -> list:
+    """Service stops: a triangle at the service point, numbered per vehicle in its colour."""
+    handles: list = []
+    for k, segs in enumerate(timeline.segments):
+        c = (colours or vehicle_colour)(k)
+        n = 0
+        for s in segs:
+            if s.leg != "serve":
+                continue
+            n += 1
+            x, y = s.xy[0]
+            ax.scatter(x, y, marker="^", s=150, facecolor="white", edgecolor="black", lw=1.2, zorder=9)
+            ax.annotate(
+                f"{n}", (x, y), xytext=(6 + 9 * k, 6), textcoords="offset points", color=c, fontsize=8, zorder=11
+            )
+    if any(s.leg == "serve" for segs in timeline.segments for s in segs):
+        handles.append(
+            Line2D(
+                [],
+                [],
+                ls="",
+                marker="^",
+                mfc="white",
+                mec="black",
+                markersize=9,
+                label="service point (stops numbered)",
+            )
+        )
+    return handles
+
+
 def map_figure(xy: np.ndarray, plots):
     """A figure 12 in wide whose height follows the extent of the points ``xy`` and the plots."""
     if plots:
@@ -181,6 +212,7 @@ def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: 
         draw_background(ax, plots)
     handles = draw_routes(ax, timeline, ev, kinds=kinds)
     handles += draw_points(ax, timeline)
+    handles += draw_stops(ax, timeline)
     handles += [
         Line2D([], [], color="grey", lw=1.6, label="working line (arrow: direction)"),
         Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer (turns as driven)"),

@@ -66,7 +66,33 @@ def _resolve_points(field: FieldInput, fleet: Fleet):
                 out.append(depot_index)
             else:
                 out.append(index(p, (f"vehicle {v.name!r}'s {key} (vehicles[{k}].{key})", fleet.path)))
-    return points, labels, depot_index, starts, ends
+    services = _service_points(field, fleet, depot, depot_label, index)
+    return points, labels, depot_index, starts, ends, services
+
+
+def _service_points(field: FieldInput, fleet: Fleet, depot, depot_label, index) -> list[int]:
+    """The refill / unload points (indices into the points): the fleet file's
+    ``operation.service_points`` (or the depot) and the field file's Points with role "service"."""
+    op = fleet.operation
+    if not op.has_tanks:
+        return []
+    out: list[int] = []
+    if op.service_points_lonlat is None:
+        if depot is None and not field.service_lonlat:
+            raise InputError(
+                "the tanks are refilled at the depot (operation.service_points: depot), but no depot is given",
+                path=fleet.path,
+                item="operation.service_points",
+                fix="add 'depot: [lon, lat]', or list the service points as [[lon, lat], ...]",
+            )
+        if depot is not None:
+            out.append(index(depot, depot_label))
+    else:
+        for q, p in enumerate(op.service_points_lonlat):
+            out.append(index(p, (f"service point {q + 1} (operation.service_points[{q}])", fleet.path)))
+    for q, p in enumerate(field.service_lonlat):
+        out.append(index(p, (f"service point (the Point with role 'service', {q + 1} of the file)", field.path)))
+    return list(dict.fromkeys(out))
 
 
 def build_problem(
@@ -103,7 +129,7 @@ def problem_from(
     """The field model and task graph of read inputs; ``frame`` forces the metric frame."""
     width = width_m if width_m is not None else fleet.working_width_m
     headland = headland_m if headland_m is not None else fleet.headland_width_m
-    points, labels, depot_index, starts, ends = _resolve_points(field, fleet)
+    points, labels, depot_index, starts, ends, services = _resolve_points(field, fleet)
     model = build_field_model(
         field,
         width,
@@ -116,7 +142,8 @@ def problem_from(
         frame=frame,
         headland_mode=fleet.headland,
     )
-    return Problem(field, fleet, model, task_graph_from_model(model, fleet, starts, ends))
+    _check_service_points(model, services, labels)
+    return Problem(field, fleet, model, task_graph_from_model(model, fleet, starts, ends, services))
 
 
 def _plot_meta(p) -> dict:
@@ -187,7 +214,9 @@ def _true_bearings(model: FieldModel, ends_xy: np.ndarray, bearings: list, work_
     return out
 
 
-def task_graph_from_model(model: FieldModel, fleet: Fleet, starts: list[int], ends: list[int]) -> TaskGraph:
+def task_graph_from_model(
+    model: FieldModel, fleet: Fleet, starts: list[int], ends: list[int], services: tuple[int, ...] | list[int] = ()
+) -> TaskGraph:
     plots_meta = [_plot_meta(p) for p in model.plots]
     ids, plot_of, kinds, ends_xy, lengths, offsets, bearings, work_paths = _tasks(model)
     headings = _true_bearings(model, ends_xy, bearings, work_paths)
@@ -233,9 +262,11 @@ def task_graph_from_model(model: FieldModel, fleet: Fleet, starts: list[int], en
         task_kind=tuple(kinds),
         work_path_lonlat=tuple(None if q is None else model.frame.lonlat(q) for q in work_paths),
         headland=model.headland_mode,
+        resources=_resources(model, fleet, starts, ends, list(services), np.asarray(lengths, dtype=float), ids, O, E),
         paths=paths,
         start_node=start_node,
         end_node=end_node,
+        service_node=net.point_node[np.asarray(list(services), dtype=np.int64)] if len(services) else None,
     )
 
 
@@ -250,4 +281,113 @@ def _check_reachable(D, O, E, ids, model: FieldModel) -> None:
         )
         raise InputError(
             f"plot(s) {', '.join(plots)} cannot be reached on the drivable network", path=model.source, fix=hint
+        )
+
+
+SERVICE_OFF_NETWORK_M = 250.0  # a service point this far from every road and headland cannot be reached
+
+
+def _check_service_points(model: FieldModel, services: list[int], labels) -> None:
+    """Service points inside a working area are refused with the depot's check; with roads, one
+    far from every road and plot edge is off the network."""
+    if not services or model.network.mode != "roads":
+        return
+    import shapely
+
+    reach = shapely.union_all([*model.roads, *[p.polygon.exterior for p in model.active_plots]])
+    for q in services:
+        xy = model.points_xy[q]
+        d = reach.distance(shapely.Point(xy))
+        if d > SERVICE_OFF_NETWORK_M:
+            what, path = labels[q]
+            lon, lat = model.points_lonlat[q]
+            raise InputError(
+                f"{what} at [{lon:.6f}, {lat:.6f}] is {d:,.0f} m from the nearest road or plot edge: "
+                "off the drivable network",
+                path=path,
+                fix="move it onto a farm road or the yard, or draw the road that reaches it",
+            )
+
+
+def _resources(model: FieldModel, fleet: Fleet, starts, ends, services: list[int], lengths, ids, O, E):
+    """The task graph's tanks and shifts (None without either); checks that every task fits a
+    tank and a day."""
+    if not fleet.has_resources:
+        return None
+    from farmroute.problem.task_graph import Resources
+
+    op = fleet.operation
+    vs = fleet.vehicles
+    demand = op.rate_per_m2 * model.working_width_m * lengths if op.has_tanks else np.zeros(len(lengths))
+    capacity = np.array([np.inf if v.capacity is None else v.capacity for v in vs])
+    shift = np.array([np.inf if v.shift_s is None else v.shift_s for v in vs])
+    net, paths = model.network, model.paths
+    snode = net.point_node[np.asarray(services, dtype=np.int64)]
+    n, m, p = len(lengths), len(vs), len(services)
+    if p:
+        frm = paths.distances(snode, net.entrance_node.reshape(-1))
+        to = paths.distances(net.entrance_node.reshape(-1), snode)
+        start_to = paths.distances(net.point_node[np.asarray(starts)], snode)
+        to_end = paths.distances(snode, net.point_node[np.asarray(ends)]).T
+    else:
+        frm, to = np.zeros((0, 2 * n)), np.zeros((2 * n, 0))
+        start_to, to_end = np.zeros((m, 0)), np.zeros((m, 0))
+    res = Resources(
+        material=op.material,
+        unit=op.unit,
+        rate_per_m2=op.rate_per_m2,
+        demand=demand,
+        capacity=capacity,
+        shift_s=shift,
+        service_s=op.service_s,
+        idle_fuel_lps=np.array([v.idle_fuel_lps for v in vs]),
+        points_lonlat=np.array([model.points_lonlat[q] for q in services], dtype=float).reshape(p, 2),
+        to_point_m=np.asarray(to).reshape(n, 2, p),
+        from_point_m=np.asarray(frm).reshape(p, n, 2),
+        start_to_point_m=start_to,
+        point_to_end_m=to_end,
+    )
+    _check_fits(res, fleet, ids)
+    _check_shifts(res, fleet, ids, lengths, O, E)
+    return res
+
+
+def _check_shifts(res, fleet: Fleet, ids, lengths, O, E) -> None:
+    """Every vehicle's day fits the drive from its start to every task, the task and back."""
+    for k, v in enumerate(fleet.vehicles):
+        if v.shift_s is None:
+            continue
+        trip = (O[k] + E[k][:, ::-1]) / v.transfer_speed_mps + (lengths / v.work_speed_mps)[:, None]
+        need = trip.min(axis=1)  # per task, the better direction
+        i = int(np.argmax(need))
+        if need[i] > v.shift_s:
+            nearest = float(need.min())
+            what = (
+                f"even the nearest task takes {nearest / 3600:.2f} h there, worked and back"
+                if nearest > v.shift_s
+                else f"task {ids[i]} takes {need[i] / 3600:.2f} h there, worked and back"
+            )
+            raise InputError(
+                f"vehicle {v.name!r}'s shift is {v.shift_s / 3600:g} h, but {what}",
+                path=fleet.path,
+                item=f"vehicles[{k}].shift_h",
+                fix=f"give a shift of at least {math.ceil(need[i] / 360) / 10:g} h, or start the vehicle nearer",
+            )
+
+
+def _check_fits(res, fleet: Fleet, ids) -> None:
+    """Every task fits in the smallest tank (one larger is refused: splitting a line where the
+    tank runs out is not built yet)."""
+    if not res.has_tanks:
+        return
+    k = int(np.argmin(res.capacity))
+    i = int(np.argmax(res.demand))
+    if res.demand[i] > res.capacity[k] + 1e-9:
+        unit = res.unit
+        raise InputError(
+            f"task {ids[i]} needs {res.demand[i]:,.0f} {unit} but vehicle {fleet.vehicles[k].name!r}'s "
+            f"capacity is {res.capacity[k]:,.0f} {unit}: a task is worked without a refill stop inside it",
+            path=fleet.path,
+            item=f"vehicles[{k}].capacity",
+            fix="give a larger capacity or a lower rate_per_ha, or cut the plot into shorter pieces",
         )

@@ -47,6 +47,108 @@ def _frozen(a, dtype=float) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
+class Resources:
+    """Tanks and working days (docs/PROBLEM.md, tanks and shifts).
+
+    ``material``: "apply" (a vehicle leaves full and runs empty) or "collect" (leaves empty and
+    fills), None: no tanks (shifts only). ``demand[i]``: material task ``i`` uses or yields
+    (rate × working width × length, in ``unit``); ``capacity[k]`` vehicle ``k``'s tank (inf: no
+    limit); ``shift_s[k]`` its longest working day (inf: none); a service stop takes
+    ``service_s`` with the engine idling at ``idle_fuel_lps[k]``. Service points ``0..P-1``
+    (``points_lonlat``) with distances along the network: ``to_point_m[i, e, p]`` from entrance
+    ``e`` of task ``i`` to point ``p``, ``from_point_m[p, i, e]`` from ``p`` to entrance ``e``,
+    ``start_to_point_m[k, p]`` and ``point_to_end_m[k, p]`` for vehicle ``k``'s start and end."""
+
+    material: str | None
+    unit: str
+    rate_per_m2: float
+    demand: np.ndarray  # (N,)
+    capacity: np.ndarray  # (M,)
+    shift_s: np.ndarray  # (M,)
+    service_s: float
+    idle_fuel_lps: np.ndarray  # (M,)
+    points_lonlat: np.ndarray  # (P, 2)
+    to_point_m: np.ndarray  # (N, 2, P)
+    from_point_m: np.ndarray  # (P, N, 2)
+    start_to_point_m: np.ndarray  # (M, P)
+    point_to_end_m: np.ndarray  # (M, P)
+
+    def __post_init__(self):
+        for name in ("demand", "to_point_m", "from_point_m", "start_to_point_m", "point_to_end_m"):
+            object.__setattr__(self, name, _frozen(np.round(np.asarray(getattr(self, name), dtype=float), 3)))
+        for name in ("capacity", "shift_s", "idle_fuel_lps", "points_lonlat"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+
+    @property
+    def has_tanks(self) -> bool:
+        return self.material is not None
+
+    @property
+    def has_shifts(self) -> bool:
+        return bool(np.isfinite(self.shift_s).any())
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points_lonlat)
+
+    def subset(self, li: np.ndarray, vi: np.ndarray) -> Resources:
+        return Resources(
+            self.material,
+            self.unit,
+            self.rate_per_m2,
+            self.demand[li],
+            self.capacity[vi],
+            self.shift_s[vi],
+            self.service_s,
+            self.idle_fuel_lps[vi],
+            self.points_lonlat,
+            self.to_point_m[li],
+            self.from_point_m[:, li],
+            self.start_to_point_m[vi],
+            self.point_to_end_m[vi],
+        )
+
+    def to_json_dict(self) -> dict:
+        r = lambda a, d=3: np.round(np.asarray(a, dtype=float), d).tolist()  # noqa: E731
+        inf = lambda a: [None if not np.isfinite(x) else float(x) for x in a]  # noqa: E731
+        return {
+            "material": self.material,
+            "unit": self.unit,
+            "rate_per_m2": self.rate_per_m2,
+            "demand": r(self.demand),
+            "capacity": inf(self.capacity),
+            "shift_s": inf(self.shift_s),
+            "service_s": self.service_s,
+            "idle_fuel_lps": r(self.idle_fuel_lps, 9),
+            "points_lonlat": r(self.points_lonlat, 7),
+            "to_point_m": r(self.to_point_m),
+            "from_point_m": r(self.from_point_m),
+            "start_to_point_m": r(self.start_to_point_m),
+            "point_to_end_m": r(self.point_to_end_m),
+        }
+
+    @classmethod
+    def from_json_dict(cls, doc: dict, n: int, m: int) -> Resources:
+        inf = lambda a: np.array([np.inf if x is None else x for x in a], dtype=float)  # noqa: E731
+        p = len(doc["points_lonlat"])
+        return cls(
+            doc["material"],
+            doc["unit"],
+            float(doc["rate_per_m2"]),
+            np.asarray(doc["demand"], dtype=float),
+            inf(doc["capacity"]),
+            inf(doc["shift_s"]),
+            float(doc["service_s"]),
+            np.asarray(doc["idle_fuel_lps"], dtype=float),
+            np.asarray(doc["points_lonlat"], dtype=float).reshape(p, 2),
+            np.asarray(doc["to_point_m"], dtype=float).reshape(n, 2, p),
+            np.asarray(doc["from_point_m"], dtype=float).reshape(p, n, 2),
+            np.asarray(doc["start_to_point_m"], dtype=float).reshape(m, p),
+            np.asarray(doc["point_to_end_m"], dtype=float).reshape(m, p),
+        )
+
+
+@dataclass(frozen=True, eq=False)
 class TaskGraph:
     crs: str
     line_ids: tuple[str, ...]
@@ -65,10 +167,12 @@ class TaskGraph:
     task_kind: tuple[str, ...] = ()  # per task "line" | "headland" (a round); () = every task a line
     work_path_lonlat: tuple = ()  # per task its worked path (k, 2) lon/lat when not straight (rounds)
     headland: str = "skip"  # when rounds are worked: last | first | any (after/before/with the lines)
+    resources: Resources | None = None  # tanks and working days; None: neither
     # in-memory only: the network paths and node ids, for drawing routes along the network
     paths: Any = field(default=None, repr=False, compare=False)
     start_node: np.ndarray | None = field(default=None, repr=False, compare=False)
     end_node: np.ndarray | None = field(default=None, repr=False, compare=False)
+    service_node: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         # distances and lengths are kept at the millimetre, exactly as task_graph.json writes
@@ -122,6 +226,21 @@ class TaskGraph:
         """Whether some task must wait for others (rounds after or before their plot's lines)."""
         return self.headland in ("last", "first") and bool(self.is_headland.any())
 
+    @cached_property
+    def base(self) -> TaskGraph:
+        """The same instance without tanks and shifts: what the solvers that plan only task
+        sequences see (their stops are placed afterwards, farmroute.plan.stops)."""
+        if self.resources is None:
+            return self
+        from dataclasses import replace
+
+        return replace(self, resources=None)
+
+    @property
+    def has_resources(self) -> bool:
+        """Tanks or shifts: routes get service stops and day breaks (farmroute.plan.stops)."""
+        return self.resources is not None
+
     @property
     def vehicle_names(self) -> tuple[str, ...]:
         return tuple(v.name for v in self.vehicles)
@@ -174,6 +293,7 @@ class TaskGraph:
             task_kind=tuple(self.task_kind[i] for i in li),
             work_path_lonlat=tuple(self.work_path_lonlat[i] for i in li),
             headland=self.headland,
+            resources=None if self.resources is None else self.resources.subset(li, vi),
         )
 
     def turn_of(self, i: int, j: int, a: int, b: int) -> int:
@@ -248,6 +368,7 @@ class TaskGraph:
                 "legs": [] if self.turn_kind is None else np.argwhere(self.turn_kind > 0).tolist(),
                 "kind": [] if self.turn_kind is None else self.turn_kind[self.turn_kind > 0].tolist(),
             },
+            **({} if self.resources is None else {"resources": self.resources.to_json_dict()}),
         }
 
     @classmethod
@@ -288,6 +409,7 @@ class TaskGraph:
                 for x in lines
             ),
             headland=doc.get("headland", "skip"),
+            resources=None if doc.get("resources") is None else Resources.from_json_dict(doc["resources"], n, m),
         )
 
 

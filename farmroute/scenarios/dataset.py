@@ -17,10 +17,12 @@ import numpy as np
 
 from farmroute.io.fleet import HEADLAND_MODES
 from farmroute.parallel import worker_pool
-from farmroute.problem.task_graph import TaskGraph, Vehicle
+from farmroute.problem.task_graph import Resources, TaskGraph, Vehicle
 from farmroute.scenarios.generator import ScenarioSpec, scenario_texts
 
 DATASET_SCHEMA = "farmroute.dataset/1"
+RESOURCES_SCHEMA = "farmroute.dataset-resources/1"
+RESOURCES_FILE = "resources.json"  # per scenario its tanks and shifts (task_graph.json's "resources"), or null
 
 
 def _one(args):
@@ -49,6 +51,7 @@ def _one(args):
                 [[v.work_speed_mps, v.transfer_speed_mps, v.work_fuel_lps, v.transfer_fuel_lps] for v in g.vehicles],
                 dtype=np.float64,
             ),
+            "resources": None if g.resources is None else g.resources.to_json_dict(),
             "meta": {
                 "lines": g.n_lines,
                 "vehicles": g.n_vehicles,
@@ -86,6 +89,9 @@ def generate_set(out: Path, count: int, seed: int, spec: ScenarioSpec, workers: 
         (d / "fleet.yaml").write_text(fleet_text, encoding="utf-8")
     arrays = [r[3] for r in results]
     write_dataset(out / "dataset.npz", arrays)
+    if any(a["resources"] is not None for a in arrays):  # tanks and shifts, beside the npz
+        doc = {"schema": RESOURCES_SCHEMA, "scenarios": [a["resources"] for a in arrays]}
+        (out / RESOURCES_FILE).write_text(json.dumps(doc) + "\n", encoding="utf-8")
     manifest = {
         "schema": DATASET_SCHEMA,
         "seed": seed,
@@ -134,6 +140,8 @@ class Dataset:
         self.n_lines = self._z["n_lines"]
         self.n_vehicles = self._z["n_vehicles"]
         self._rounds = "headland_mode" in self._z  # sets written before the headland rounds: lines only
+        res = Path(path).with_name(RESOURCES_FILE)
+        self._resources = json.loads(res.read_text(encoding="utf-8"))["scenarios"] if res.exists() else None
 
     def __len__(self) -> int:
         return len(self.n_lines)
@@ -161,4 +169,7 @@ class Dataset:
             turning_radius_m=float(self._z["turning_radius_m"][i]),
             task_kind=tuple("headland" if h else "line" for h in self._get("headland", i)) if self._rounds else (),
             headland=HEADLAND_MODES[int(self._z["headland_mode"][i])] if self._rounds else "skip",
+            resources=None
+            if self._resources is None or self._resources[i] is None
+            else Resources.from_json_dict(self._resources[i], n, m),
         )

@@ -41,6 +41,7 @@ class ScenarioSpec:
     depot: str = "shared"
     source: str = "synthetic"  # or "real"
     headland: str = "skip"  # the fleets' headland setting (io.fleet.HEADLAND_MODES); skip: the papers' problem
+    capacity: str = ""  # "" no tanks | "apply" (sprayers) | "collect" (combines): TANK_RANGES
 
 
 def _ll_coords(xy) -> list:
@@ -202,6 +203,35 @@ def real_scenario(rng: np.random.Generator, n_plots: int, n_vehicles: int, width
     return {"type": "FeatureCollection", "features": feats}, _fleet_doc(rng, n_vehicles, w, starts, ends, depot)
 
 
+# Tanks of generated fleets (docs/SCENARIOS.md in the repository's docs: sources and reasoning):
+# sprayers apply 100-300 L/ha of water and product from 1,000-4,000 L tanks (mounted 1,000-1,800
+# L, trailed 2,000-4,000 L); combines collect 6-10 t/ha of grain into 8-14 t grain tanks. A stop
+# takes 5-15 min; shifts (spraying windows, working days) last 4-10 h.
+TANK_RANGES = {
+    "apply": {"unit": "L", "rate_per_ha": (100.0, 300.0), "capacity": (1000.0, 4000.0)},
+    "collect": {"unit": "t", "rate_per_ha": (6.0, 10.0), "capacity": (8.0, 14.0)},
+}
+SERVICE_MIN = (5.0, 15.0)
+SHIFT_H = (4.0, 10.0)
+TANK_STREAM = 17  # the tanks' random stream: a set with tanks has the same farms as one without
+
+
+def add_tanks(doc: dict, material: str, rng: np.random.Generator) -> None:
+    """Tanks, service points (the depot, else the vehicles' starts) and shifts into a fleet doc."""
+    r = TANK_RANGES[material]
+    op = doc["operation"]
+    op["material"] = material
+    op["unit"] = r["unit"]
+    op["rate_per_ha"] = round(float(rng.uniform(*r["rate_per_ha"])), 1)
+    op["service_time_min"] = round(float(rng.uniform(*SERVICE_MIN)), 1)
+    if "depot" not in doc:
+        starts = [v["start"] for v in doc["vehicles"] if isinstance(v.get("start"), list)]
+        op["service_points"] = [list(p) for p in dict.fromkeys(tuple(p) for p in starts)]
+    for v in doc["vehicles"]:
+        v["capacity"] = round(float(rng.uniform(*r["capacity"])), 1 if r["unit"] == "t" else 0)
+        v["shift_h"] = round(float(rng.uniform(*SHIFT_H)), 1)
+
+
 def parse_range(text: str, param: str, lo: int, hi: int) -> tuple[int, int]:
     try:
         parts = [int(x) for x in text.split("-")] if "-" in text else [int(text)] * 2
@@ -239,6 +269,8 @@ def scenario_texts(seed: int, index: int, spec: ScenarioSpec, max_tries: int = 2
         if made is None:
             continue
         made[1]["operation"]["headland"] = spec.headland
+        if spec.capacity:
+            add_tanks(made[1], spec.capacity, np.random.default_rng([seed, index, TANK_STREAM]))
         field_text, fleet_text = dump_field(made[0]), dump_fleet(made[1])
         # through the files and the same reader as user fields: one source of truth
         with tempfile.TemporaryDirectory() as tmp:

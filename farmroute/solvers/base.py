@@ -24,7 +24,10 @@ log = logging.getLogger("farmroute")
 # one place (the next issues add precedence between tasks, tank capacity, shift limits).
 FIXED_FIRST = "fixed_first"
 PRECEDENCE = "precedence"
+RESOURCES = "resources"
 CAPABILITIES = {
+    RESOURCES: "tanks and working days planned by the solver itself (others plan the task sequence "
+    "and get the best stops for it, farmroute.plan.stops)",
     FIXED_FIRST: "keeping given (line, entrance) tasks as vehicles' first tasks (needed to replan)",
     PRECEDENCE: "headland rounds after (or before) their plot's lines (headland: last / first)",
     "params": "solver parameters (solve(params=...))",
@@ -48,8 +51,13 @@ _MODULES = (
     "farmroute.solvers.oga",
     "farmroute.solvers.ls",
     "farmroute.solvers.ortools_solver",
+    "farmroute.solvers.pyvrp_solver",
     "farmroute.solvers.jpds",
 )
+
+
+class OptionalSolverMissing(RuntimeError):
+    """An optional solver's library is not installed (its extra names the install)."""
 
 
 class UnknownSolver(ValueError):
@@ -85,7 +93,8 @@ def register(
     (the result's plan, stats and fallback; solve() adds the run's record). ``capabilities``
     (keys of CAPABILITIES) say what it supports; each is passed as the keyword of the same name
     (``fixed_first=``, ``params=``, ``progress=``), which the function must accept (checked here,
-    once)."""
+    once); ``resources`` instead hands it the task graph with its tanks and shifts (others get
+    ``graph.base``)."""
     caps = frozenset(capabilities)
 
     def deco(fn: SolveFn) -> SolveFn:
@@ -94,7 +103,7 @@ def register(
         unknown = caps - CAPABILITIES.keys()
         if unknown:
             raise ValueError(f"solver {name}: unknown capabilities {sorted(unknown)}")
-        missing = sorted(c for c in caps if c not in inspect.signature(fn).parameters)
+        missing = sorted(c for c in caps - {RESOURCES} if c not in inspect.signature(fn).parameters)
         if missing:
             raise ValueError(f"solver {name} declares {missing} but its function takes no such keyword")
         SOLVERS[name] = SolverInfo(name, fn, description, prepare, caps)
@@ -193,14 +202,23 @@ def solve(
     if precedence.any:
         kwargs["precedence"] = precedence
     token = _ALLOW_FALLBACK.set(allow_fallback)
+    # a solver that does not plan tanks and days plans the sequence; the stops come after
+    sees = graph if RESOURCES in info.capabilities else graph.base
+    if sees is not graph:
+        kwargs.pop("precedence", None)
+        if precedence.any:
+            kwargs["precedence"] = Precedence.of(sees)
     try:
-        result = fn(graph, objective, stop, seed, **kwargs)
+        result = fn(sees, objective, stop, seed, **kwargs)
     finally:
         _ALLOW_FALLBACK.reset(token)
-    runtime = time.perf_counter() - t0
     plan = result.plan
     validate(graph, plan)
-    if precedence.any:
+    if graph.has_resources:
+        plan = _with_stops(graph, plan, objective, solver)
+        result = result.replace(plan=plan)
+    runtime = time.perf_counter() - t0
+    if precedence.any and not graph.has_resources:
         schedule(graph, plan, precedence=precedence)  # Deadlock (a PlanError) when it cannot be driven
     for k, task in (fixed_first or {}).items():
         if not plan.routes[k] or plan.routes[k][0] != task:
@@ -209,6 +227,21 @@ def solve(
                 f"{graph.line_ids[task[0]]} (entrance {task[1]})"
             )
     return result.replace(solver=solver, objective=objective, seed=seed, runtime_s=runtime)
+
+
+def _with_stops(graph: TaskGraph, plan, objective: str, solver: str):
+    """The plan with its service stops and day breaks (placed unless the solver placed them),
+    driven once: an empty tank or an overlong day is a solver's error."""
+    from farmroute.plan.evaluate import evaluate
+    from farmroute.plan.stops import place_stops
+
+    if plan.stops is None:
+        plan = place_stops(graph, plan, objective)
+    use = evaluate(graph, plan).use
+    assert use is not None
+    if use.violations:
+        raise PlanError(f"solver {solver}'s plan cannot be driven: {use.violations[0]}")
+    return plan
 
 
 def ordered(

@@ -11,7 +11,7 @@ SOLVE_DEFAULT_S = 10.0  # solve() called with no stopping criterion
 ORTOOLS_UNLIMITED_S = 30.0  # ortools asked without any time limit
 
 # farmroute benchmark (static and dynamic; per run, or per phase)
-BENCHMARK_TIME_S = {"ls": 1.0, "auto": 1.0, "ortools": 30.0}
+BENCHMARK_TIME_S = {"ls": 1.0, "auto": 1.0, "ortools": 30.0, "pyvrp": 30.0}
 BENCHMARK_DEFAULT_S = 10.0  # other time-limited solvers (jpds stops well before)
 BENCHMARK_OGA = {"population": 100, "generations": 100}  # ga/oga: the papers' comparison setting
 

@@ -207,11 +207,19 @@ def solve_jpds_greedy(
     "auto",
     "jpds + local search from both jpds's plan and the greedy start; falls back to ls",
     _prepare,
-    capabilities=("fixed_first", "progress", "precedence"),
+    capabilities=("fixed_first", "progress", "precedence", "resources"),
 )
 def solve_auto(
     graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
 ) -> SolveResult:
+    if graph.has_resources:  # tanks and shifts: auto's sequences, then ls's moves scored with the stops
+        from farmroute.solvers.ls import with_resources
+
+        def sequences(base, first):
+            prec = Precedence.of(base) if precedence is not None else None
+            return _auto(base, objective, first, seed, progress, fixed_first, prec)
+
+        return with_resources(graph, objective, stop, seed, fixed_first, sequences)
     return _auto(graph, objective, stop, seed, progress, fixed_first, precedence)
 
 
@@ -235,7 +243,7 @@ def _auto(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_fir
     first, stats = _decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
     jpds_val = stats["objective"]
     greedy = [list(r) for r in greedy_routes(graph, objective, fixed_first)]
-    greedy_val = evaluate(graph, Precedence.of(graph).repair(Plan.from_lists(greedy))).objective(objective)
+    greedy_val = evaluate(graph, Precedence.of(graph).repair(Plan.from_lists(greedy)), objective).objective(objective)
     mine = [list(r) for r in first.routes]
     # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed)
     starts, seeds = ([mine, greedy], [seed + 1, seed]) if mine != greedy else ([greedy], [seed])

@@ -18,6 +18,7 @@ back by cheapest insertion) and keeps the best plan until the stop criterion say
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -561,7 +562,7 @@ def portfolio_search(
 @register(
     "ls",
     "greedy construction + local search (2-opt, or-opt, relocate, exchange) in an ILS",
-    capabilities=("fixed_first", "progress", "precedence"),
+    capabilities=("fixed_first", "progress", "precedence", "resources"),
 )
 def solve_ls(
     graph: TaskGraph,
@@ -572,12 +573,48 @@ def solve_ls(
     fixed_first: dict | None = None,
     precedence=None,
 ) -> SolveResult:
+    if graph.has_resources:
+        return _solve_ls_resources(graph, objective, stop, seed, progress, fixed_first)
     start = greedy_routes(graph, objective, fixed_first)
     routes, stats = iterated_local_search(
         graph, objective, [list(r) for r in start], stop, seed, progress, fixed_first=fixed_first
     )
     result = SolveResult(Plan.from_lists(routes), stats=search_stats(stats))
     return ordered(result, precedence, objective, fixed_first, alternatives=(Plan.from_lists(start),))
+
+
+RESOURCE_SHARE = 0.5  # of the time limit for the moves scored with stops (tanks and shifts)
+
+
+def _solve_ls_resources(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first) -> SolveResult:
+    """Tanks and shifts: the sequence search on the graph without them, then the moves scored
+    with the stops (:func:`with_resources`)."""
+    from farmroute.plan.precedence import Precedence
+
+    def sequences(base, first):
+        return solve_ls(base, objective, first, seed, progress, fixed_first, Precedence.of(base))
+
+    return with_resources(graph, objective, stop, seed, fixed_first, sequences)
+
+
+def with_resources(graph: TaskGraph, objective: str, stop, seed: int, fixed_first, sequences) -> SolveResult:
+    """A sequence solver made to plan tanks and shifts: ``sequences(graph.base, stop)`` for
+    ``1 - RESOURCE_SHARE`` of the time limit (ordered for the headland precedence), then the
+    moves scored with the stops placed (:mod:`farmroute.solvers.ls_resources`) for the rest;
+    ``solve`` places the final stops. The sequence solver's record is kept."""
+    from farmroute.solvers.ls_resources import ResourceSearch
+    from farmroute.solvers.stop import MaxRuntime, MultipleCriteria
+
+    deadline = deadline_of(stop)
+    first = stop
+    if deadline is not None:
+        first = MultipleCriteria([stop, MaxRuntime(max(0.0, deadline - time.perf_counter()) * (1 - RESOURCE_SHARE))])
+        first.start()
+    seq = sequences(graph.base, first)
+    search = ResourceSearch(graph, objective, seq.plan.routes, seed, fixed_first)
+    routes, more = search.run(deadline)
+    details = {**dict(seq.stats.details or {}), **more}
+    return seq.replace(plan=Plan.from_lists(routes), stats=replace(seq.stats, details=details))
 
 
 def search_stats(stats: dict) -> SolveStats:

@@ -17,7 +17,7 @@ from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
-from farmroute.solvers.base import fall_back, ordered, register
+from farmroute.solvers.base import OptionalSolverMissing, fall_back, ordered, register
 from farmroute.solvers.budgets import ORTOOLS_UNLIMITED_S
 from farmroute.solvers.greedy import greedy_routes
 from farmroute.solvers.stop import deadline_of
@@ -25,7 +25,7 @@ from farmroute.solvers.stop import deadline_of
 SCALE = {"distance": 10.0, "fuel": 1e5, "time": 10.0}  # decimetres, 10 µL, deciseconds
 
 
-class OrToolsMissing(RuntimeError):
+class OrToolsMissing(OptionalSolverMissing):
     pass
 
 

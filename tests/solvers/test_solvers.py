@@ -195,6 +195,7 @@ FAST = {
     "ga": MaxIterations(3),
     "ls": MaxRuntime(0.1),
     "ortools": MaxRuntime(0.3),
+    "pyvrp": MaxRuntime(0.3),
     "jpds": MaxIterations(3),
     "auto": MaxRuntime(0.1),
 }
@@ -209,8 +210,8 @@ def test_every_solver_returns_a_valid_plan(n, m):
             stop = type(stop)(*([stop.seconds] if hasattr(stop, "seconds") else [stop.iterations]))
             res = solve(g, objective, stop=stop, seed=1, solver=name)
             validate(g, res.plan)
-            # (OR-Tools at 0.3 s on 300 lines may legitimately find nothing: a recorded fallback)
-            assert res.fallback is None or (name == "ortools" and n >= 300), (name, objective, res.fallback)
+            # (OR-Tools or PyVRP at 0.3 s on 300 lines may legitimately find nothing: a recorded fallback)
+            assert res.fallback is None or (name in ("ortools", "pyvrp") and n >= 300), (name, objective, res.fallback)
 
 
 @pytest.mark.parametrize(
@@ -447,7 +448,10 @@ def test_ls_finds_the_optimum_with_forced_first_tasks(n, m, seed, fixed, objecti
 def test_every_solver_keeps_forced_first_tasks(n, m):
     g = random_graph(n, m, seed=n + m)
     fixed = {k: (k * 2 % n, k % 2) for k in range(0, m, 2)}
-    for name in available():  # ortools included: the test extra installs OR-Tools
+    from farmroute.solvers.base import able
+
+    assert set(available()) - set(able("fixed_first")) == {"pyvrp"}  # PyVRP cannot fix a first visit
+    for name in able("fixed_first"):  # ortools included: the test extra installs OR-Tools
         for objective in ("distance", "time"):
             stop = FAST.get(name, MaxRuntime(1.0))
             stop = type(stop)(*([stop.seconds] if hasattr(stop, "seconds") else [stop.iterations]))
@@ -518,8 +522,10 @@ def test_capabilities_are_declared_at_registration_and_checked_in_one_place():
     from farmroute.solvers import UnsupportedSolver
     from farmroute.solvers.base import able, register, supports
 
-    # every built-in solver keeps forced first tasks; only oga/ga take parameters
-    assert able("fixed_first") == sorted(available())
+    # every built-in solver but pyvrp keeps forced first tasks; only oga/ga take parameters;
+    # auto, ls and pyvrp plan tanks and days themselves
+    assert able("fixed_first") == sorted(set(available()) - {"pyvrp"})
+    assert able("resources") == ["auto", "ls", "pyvrp"]
     assert able("params") == ["ga", "oga"]
     assert supports("ls", "progress") and not supports("greedy", "params")
     g = random_graph(4, 2)

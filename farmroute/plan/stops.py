@@ -1,0 +1,556 @@
+"""Service stops and day breaks: where a vehicle refills or unloads and where its days end.
+
+docs/PROBLEM.md (tanks and shifts). A vehicle leaves its start full (``apply``) or empty
+(``collect``); a task uses or yields ``demand[i]`` and is worked without interruption, so it must
+fit in what is left. A service stop in the gap between two tasks drives from the first task's
+exit to a service point, serves for ``service_s`` (engine idling) and drives on to the next
+task. A day break drives home to the vehicle's end point; the next day starts at its start point.
+Every day, from leaving the start to reaching the end, lasts at most ``shift_s``.
+
+The clock is the vehicle's working clock: day ``d`` (0-based) begins at ``d · shift_s``, so a
+plan's time is the finish of its last day in working hours (earlier days count ``shift_s`` each).
+A task that waits for its plot's group (headland precedence) starts once the group has ended on
+that clock; when a break comes before it and the group ends days later, the vehicle resumes on
+the day the group ends.
+
+:func:`simulate` drives a plan with its stops exactly (every leg, wait, level and day: the
+evaluator's and the outputs' figures). :func:`place_stops` places the stops of each route,
+optimally for the objective given the task sequence: a label-setting shortest path over the
+positions of the route (the split of route-first / cluster-second VRP heuristics), the labels
+being the material since the last service, the day and the time into the day; labels dominated
+on (cost, material, time into the day) are dropped.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from farmroute.plan.objective import Objective
+from farmroute.plan.plan import STOP_KINDS, Plan, PlanError, Stop
+from farmroute.plan.precedence import Deadlock, Precedence
+from farmroute.problem.task_graph import Resources, TaskGraph
+
+EPS = 1e-6
+LABEL_CAP = 24  # labels kept per gap and day (the lowest costs); exact below it
+DAY_SPREAD = 3  # makespan (or release times): labels of the 3 earliest days at a gap compete
+RELEASE_ROUNDS = 12  # placements with the group end times of the last one (headland precedence)
+
+
+class Infeasible(PlanError):
+    """No placement of stops lets the route be driven (a task too large, a day too short)."""
+
+
+@dataclass
+class Segment:
+    """One piece of a driven route: ``kind`` "work" (a task), "transfer" (between tasks),
+    "service" (to or from a service point), "serve" (standing at it), "home"/"out" (to the end
+    point before a break, from the start point after it), "wait" (standing before a task). Times
+    on the clock of its ``day`` (1-based); ``level`` is the tank after the piece."""
+
+    kind: str
+    day: int
+    start_s: float
+    end_s: float
+    distance_m: float = 0.0
+    fuel_l: float = 0.0
+    level: float = 0.0
+    task: tuple[int, int] | None = None  # (task, entrance) of a work piece
+    frm: str = ""  # "start" | "task:i:side" | "point:p" | "end"
+    to: str = ""
+    point: int = -1
+
+
+@dataclass
+class Drive:
+    """A vehicle's route as driven: its pieces and totals."""
+
+    segments: list[Segment] = field(default_factory=list)
+    transfer_m: float = 0.0
+    work_m: float = 0.0
+    time_s: float = 0.0  # end of the last day on the working clock
+    fuel_l: float = 0.0
+    wait_s: float = 0.0
+    service_s: float = 0.0
+    stops: int = 0
+    days: int = 0
+    material: float = 0.0
+    violations: list[str] = field(default_factory=list)
+
+
+def _res(g: TaskGraph) -> Resources:
+    if g.resources is None:
+        raise PlanError("the task graph has no tanks or shifts")
+    return g.resources
+
+
+def resume_day(day: int, release: float | None, shift: float, out_s: float, work_s: float) -> int:
+    """The day a vehicle resumes after a break on day ``day``: the next one, or the day its next
+    task's group ends (``release``, working clock) if later, or the day after that when the task,
+    started at the release, would not end within that day (``out_s`` the drive out)."""
+    d = day + 1
+    if release is None or not math.isfinite(shift):
+        return d
+    d = max(d, int(release // shift))
+    if max(d * shift + out_s, release) + work_s > (d + 1) * shift + EPS:
+        d += 1
+    return d
+
+
+def _clock(day: int, tau: float, shift: float) -> float:
+    return tau if not math.isfinite(shift) else day * shift + tau
+
+
+def _gap_legs(g: TaskGraph, k: int, route, gap: int, kind: str, point: int):
+    """The legs of gap ``gap`` of vehicle ``k``'s route for a stop of ``kind`` at ``point``:
+    (before the break, after it), each a list of (kind, distance, frm, to, serve_here)."""
+    r = _res(g)
+    n = len(route)
+    a = None if gap == 0 else route[gap - 1]  # the task left, exit side 1 - e
+    b = None if gap == n else route[gap]
+    fa = "start" if a is None else f"task:{a[0]}:{1 - a[1]}"
+    tb = "end" if b is None else f"task:{b[0]}:{b[1]}"
+
+    def direct():
+        if a is None:
+            return g.O[k, b[0], b[1]]
+        if b is None:
+            return g.E[k, a[0], 1 - a[1]]
+        return g.D[a[0], b[0], 1 - a[1], b[1]]
+
+    def to_p(p):
+        return r.start_to_point_m[k, p] if a is None else r.to_point_m[a[0], 1 - a[1], p]
+
+    def from_p(p):
+        return r.point_to_end_m[k, p] if b is None else r.from_point_m[p, b[0], b[1]]
+
+    home = g.E[k, a[0], 1 - a[1]] if a is not None else 0.0
+    out = g.O[k, b[0], b[1]] if b is not None else 0.0
+    pt = f"point:{point}"
+    if kind == "none":
+        return [("transfer", float(direct()), fa, tb, False)], None
+    if kind == "service":
+        return [("service", float(to_p(point)), fa, pt, True), ("service", float(from_p(point)), pt, tb, False)], None
+    if kind == "break":
+        return [("home", float(home), fa, "end", False)], [("out", float(out), "start", tb, False)]
+    if kind == "service_break":
+        return (
+            [
+                ("service", float(to_p(point)), fa, pt, True),
+                ("home", float(r.point_to_end_m[k, point]), pt, "end", False),
+            ],
+            [("out", float(out), "start", tb, False)],
+        )
+    if kind == "break_service":
+        assert b is not None  # never in the last gap (check_stops)
+        return (
+            [("home", float(home), fa, "end", False)],
+            [
+                ("out", float(r.start_to_point_m[k, point]), "start", pt, True),
+                ("service", float(r.from_point_m[point, b[0], b[1]]), pt, tb, False),
+            ],
+        )
+    raise PlanError(f"unknown stop kind {kind!r}")  # pragma: no cover - validated
+
+
+def check_stops(g: TaskGraph, plan: Plan) -> None:
+    """The stops fit the routes: one list per vehicle, gaps in range and increasing, known kinds,
+    existing service points, breaks only with a shift, services only with tanks."""
+    r = g.resources
+    if plan.stops is None:
+        return
+    if len(plan.stops) != g.n_vehicles:
+        raise PlanError(f"plan has stops for {len(plan.stops)} vehicles, not {g.n_vehicles}")
+    for k, (route, stops) in enumerate(zip(plan.routes, plan.stops)):
+        name = g.vehicles[k].name
+        last = -1
+        for s in stops:
+            if s.kind not in STOP_KINDS:
+                raise PlanError(f"vehicle {name}: unknown stop kind {s.kind!r}")
+            if not 0 < s.before <= len(route) or s.before <= last:
+                raise PlanError(f"vehicle {name}: stop before position {s.before} is out of order or range")
+            last = s.before
+            service = s.kind != "break"
+            if service and (r is None or not r.has_tanks or not 0 <= s.point < r.n_points):
+                raise PlanError(f"vehicle {name}: service stop at unknown point {s.point}")
+            if "break" in s.kind and (r is None or not math.isfinite(r.shift_s[k]) or s.before == len(route)):
+                raise PlanError(f"vehicle {name}: a day break without a shift or after the last task")
+
+
+class _Driver:
+    """One vehicle driving its route with its stops; :meth:`advance` goes as far as the
+    precedence lets it (``done`` the groups' end times, ``left`` their unfinished counts)."""
+
+    def __init__(self, g: TaskGraph, k: int, route, stops):
+        self.g, self.k, self.route = g, k, route
+        self.by_gap = {s.before: s for s in stops}
+        self.out = Drive()
+        self.r = _res(g)
+        self.day, self.tau, self.level_used = 0, 0.0, 0.0
+        self.pos = 0
+        self.shift = float(self.r.shift_s[k])
+        self.cap = float(self.r.capacity[k])
+        self.vf, self.vw = g.transfer_speed_mps[k], g.work_speed_mps[k]
+        self.cf, self.cw = g.transfer_fuel_lps[k], g.work_fuel_lps[k]
+        self.finished = False
+
+    def level(self) -> float:
+        if not self.r.has_tanks:
+            return 0.0
+        return self.cap - self.level_used if self.r.material == "apply" else self.level_used
+
+    def _drive(self, kind, dist, frm, to, serve):
+        t = dist / self.vf
+        f = self.cf * t
+        seg = Segment(kind, self.day + 1, self.tau, self.tau + t, dist, f, self.level(), frm=frm, to=to)
+        self.out.segments.append(seg)
+        self.out.transfer_m += dist
+        self.out.fuel_l += f
+        self.tau += t
+        if serve:
+            p = int(to.split(":")[1])
+            ss = self.r.service_s
+            self.level_used = 0.0
+            fi = float(self.r.idle_fuel_lps[self.k]) * ss
+            self.out.segments.append(
+                Segment("serve", self.day + 1, self.tau, self.tau + ss, 0.0, fi, self.level(), frm=to, to=to, point=p)
+            )
+            self.tau += ss
+            self.out.fuel_l += fi
+            self.out.service_s += ss
+            self.out.stops += 1
+
+    def _end_day(self, at: str):
+        if self.tau > self.shift + EPS:
+            self.out.violations.append(
+                f"vehicle {self.g.vehicles[self.k].name}: day {self.day + 1} lasts {self.tau / 3600:.2f} h, "
+                f"longer than its shift ({self.shift / 3600:.2f} h) {at}"
+            )
+
+    def _gap(self, gap: int, release: float | None):
+        s = self.by_gap.get(gap)
+        before, after = _gap_legs(
+            self.g, self.k, self.route, gap, "none" if s is None else s.kind, -1 if s is None else s.point
+        )
+        for leg in before:
+            self._drive(*leg)
+        if after is not None:
+            self._end_day("before its break")
+            out_s = sum(d / self.vf + (self.r.service_s if serve else 0.0) for _, d, _, _, serve in after)
+            i = self.route[gap][0]
+            self.day = resume_day(self.day, release, self.shift, out_s, self.g.length_m[i] / self.vw)
+            self.tau = 0.0
+            for leg in after:
+                self._drive(*leg)
+
+    def advance(self, prec: Precedence, left: np.ndarray, done: np.ndarray) -> bool:
+        moved = False
+        n = len(self.route)
+        while self.pos < n:
+            i, e = self.route[self.pos]
+            grp = prec.waits_on[i]
+            if grp >= 0 and left[grp] > 0:
+                return moved
+            release = float(done[grp]) if grp >= 0 else None
+            self._gap(self.pos, release)
+            self._work(i, e, release)
+            if prec.member[i] >= 0:
+                left[prec.member[i]] -= 1
+                done[prec.member[i]] = max(done[prec.member[i]], _clock(self.day, self.tau, self.shift))
+            self.pos += 1
+            moved = True
+        if n and not self.finished:
+            self._gap(n, None)
+            self._finish()
+            self.finished = True
+        return moved
+
+    def _work(self, i, e, release):
+        g, r = self.g, self.r
+        now = _clock(self.day, self.tau, self.shift)
+        if release is not None and release > now:
+            w = release - now
+            self.out.segments.append(Segment("wait", self.day + 1, self.tau, self.tau + w, level=self.level()))
+            self.tau += w
+            self.out.wait_s += w
+        t = g.length_m[i] / self.vw
+        self.level_used += float(r.demand[i])
+        if r.has_tanks and self.level_used > self.cap + EPS:
+            self.out.violations.append(
+                f"vehicle {g.vehicles[self.k].name}: the tank runs out in task {g.line_ids[i]} "
+                f"({self.level_used:,.0f} of {self.cap:,.0f} {r.unit} since the last service)"
+            )
+        f = self.cw * t
+        self.out.segments.append(
+            Segment(
+                "work",
+                self.day + 1,
+                self.tau,
+                self.tau + t,
+                0.0,
+                f,
+                self.level(),
+                task=(i, e),
+                frm=f"task:{i}:{e}",
+                to=f"task:{i}:{1 - e}",
+            )
+        )
+        self.tau += t
+        self.out.work_m += float(g.length_m[i])
+        self.out.fuel_l += f
+        self.out.material += float(r.demand[i])
+
+    def _finish(self):
+        r = self.r
+        self._end_day("at its end")
+        if r.has_tanks and r.material == "collect" and self.level_used > EPS:
+            self.out.violations.append(
+                f"vehicle {self.g.vehicles[self.k].name}: ends with {self.level_used:,.0f} {r.unit} "
+                "in its tank (a collecting route unloads before its end)"
+            )
+        self.out.days = self.day + 1
+        self.out.time_s = _clock(self.day, self.tau, self.shift)
+
+
+def simulate(g: TaskGraph, plan: Plan) -> list[Drive]:
+    """Every vehicle's route driven with its stops, waits for the headland precedence included
+    (:class:`Deadlock` when routes wait on each other in a circle). Violations (an empty tank,
+    an overlong day) are listed in each :class:`Drive`, not raised."""
+    return _drive(g, plan)[0]
+
+
+def _drive(g: TaskGraph, plan: Plan) -> tuple[list[Drive], np.ndarray]:
+    """The drives and when each precedence group ends (working clock)."""
+    if g.resources is None:
+        raise PlanError("the task graph has no tanks or shifts")
+    if plan.stops is None:
+        raise PlanError("the plan's service stops and day breaks are not placed (place_stops)")
+    check_stops(g, plan)
+    prec = Precedence.of(g)
+    drivers = [_Driver(g, k, r, s) for k, (r, s) in enumerate(zip(plan.routes, plan.stops))]
+    left = np.bincount(prec.member[prec.member >= 0], minlength=prec.n_groups)
+    done = np.full(max(prec.n_groups, 1), -np.inf)
+    moved = True
+    while moved:
+        moved = False
+        for d in drivers:
+            moved |= d.advance(prec, left, done)
+    stuck = [g.vehicles[d.k].name for d in drivers if d.pos < len(d.route)]
+    if stuck:
+        raise Deadlock(f"vehicles {', '.join(stuck)} wait for each other's lines before their headland rounds")
+    return [d.out for d in drivers], done
+
+
+# ---------------------------------------------------------------------------------------------
+# placing the stops: the split as a shortest path with resource labels
+
+
+@dataclass
+class _Label:
+    used: float
+    day: int
+    tau: float
+    dist: float
+    fuel: float
+    parent: _Label | None
+    stop: Stop | None
+    cost: float = 0.0
+
+
+def _options(g: TaskGraph, k: int, gap: int, n: int, material: str | None) -> list[tuple[str, int]]:
+    r = _res(g)
+    tanks, shifts = r.has_tanks, math.isfinite(r.shift_s[k])
+    pts = range(r.n_points) if tanks else range(0)
+    if gap == 0:
+        return [("none", -1)]
+    if gap == n:
+        return [("none", -1)] + ([("service", p) for p in pts] if material == "collect" else [])
+    out = [("none", -1)] + [("service", p) for p in pts]
+    if shifts:
+        out.append(("break", -1))
+        out += [("service_break", p) for p in pts] + [("break_service", p) for p in pts]
+    return out
+
+
+class _Split:
+    """The split of one vehicle's route for one objective (``release``: each task's earliest
+    start on the working clock, -inf none)."""
+
+    def __init__(
+        self, g: TaskGraph, k: int, route, objective: str, release: np.ndarray | None, labels: int = LABEL_CAP
+    ):
+        self.g, self.k, self.route = g, k, route
+        self.cap_labels = labels
+        self.r = _res(g)
+        self.obj = Objective.of(objective)
+        self.release = release
+        self.shift = float(self.r.shift_s[k])
+        self.cap = float(self.r.capacity[k]) if self.r.has_tanks else math.inf
+        self.vf, self.vw = g.transfer_speed_mps[k], g.work_speed_mps[k]
+        self.cf, self.cw = g.transfer_fuel_lps[k], g.work_fuel_lps[k]
+        self.idle = float(self.r.idle_fuel_lps[k]) * self.r.service_s
+        self.legs: dict = {}  # (gap, kind, point) -> legs
+
+    def value(self, lab: _Label) -> float:
+        if self.obj is Objective.DISTANCE:
+            return lab.dist
+        if self.obj is Objective.FUEL:
+            return lab.fuel
+        return _clock(lab.day, lab.tau, self.shift)
+
+    def _key(self, lab: _Label):
+        # equal costs (to 1e-6: a break and a stop at a depot that is also the yard cost alike):
+        # the shorter, then the earlier finish
+        return (round(lab.cost, 6), round(lab.dist, 3), _clock(lab.day, lab.tau, self.shift), lab.fuel)
+
+    def _through(self, lab: _Label, gap: int, kind: str, point: int) -> _Label | None:
+        """The label after gap ``gap`` (and its task, if any) with a stop of ``kind``."""
+        key = (gap, kind, point)
+        if key not in self.legs:
+            self.legs[key] = _gap_legs(self.g, self.k, self.route, gap, kind, point)
+        before, after = self.legs[key]
+        ss = self.r.service_s
+        used, day, tau, dist, fuel = lab.used, lab.day, lab.tau, lab.dist, lab.fuel
+        n = len(self.route)
+        task = self.route[gap] if gap < n else None
+        rel = None
+        if task is not None and self.release is not None and np.isfinite(self.release[task[0]]):
+            rel = float(self.release[task[0]])
+        for part, legs in enumerate((before, after)):
+            if legs is None:
+                continue
+            if part == 1:
+                if tau > self.shift + EPS:
+                    return None
+                out_s = sum(d / self.vf + (ss if serve else 0.0) for _, d, _, _, serve in legs)
+                work_s = 0.0 if task is None else self.g.length_m[task[0]] / self.vw
+                day = resume_day(day, rel, self.shift, out_s, work_s)
+                tau = 0.0
+            for _, d, _, _, serve in legs:
+                t = d / self.vf
+                tau += t + (ss if serve else 0.0)
+                dist += d
+                fuel += self.cf * t + (self.idle if serve else 0.0)
+                used = 0.0 if serve else used
+        if task is None:
+            if tau > self.shift + EPS or (self.r.material == "collect" and used > EPS):
+                return None
+        else:
+            i = task[0]
+            now = _clock(day, tau, self.shift)
+            if rel is not None and rel > now:
+                tau += rel - now
+            used += float(self.r.demand[i])
+            if used > self.cap + EPS:
+                return None
+            t = self.g.length_m[i] / self.vw
+            tau += t
+            fuel += self.cw * t
+            if tau > self.shift + EPS:
+                return None
+        stop = None if kind == "none" else Stop(gap, kind, point)
+        out = _Label(used, day, tau, dist, fuel, lab, stop)
+        out.cost = self.value(out)
+        return out
+
+    def _prune(self, labels: list[_Label]) -> list[_Label]:
+        # distance and fuel without release times: the rest of the route does not depend on
+        # the day, so labels of all days compete; else per day, the DAY_SPREAD earliest days
+        by_day: dict[int, list[_Label]] = {}
+        across = self.obj is not Objective.TIME and self.release is None
+        for lab in labels:
+            by_day.setdefault(0 if across else lab.day, []).append(lab)
+        if not across and len(by_day) > DAY_SPREAD:
+            by_day = {d: by_day[d] for d in sorted(by_day)[:DAY_SPREAD]}
+        use_tau = math.isfinite(self.shift) and self.obj is not Objective.TIME
+        out = []
+        for labs in by_day.values():
+            labs.sort(key=self._key)  # by cost: a kept label costs no more than a later one
+            kept: list[_Label] = []
+            ku: list[float] = []
+            kt: list[float] = []
+            for lab in labs:
+                u, t = lab.used + 1e-9, (lab.tau + 1e-9 if use_tau else 0.0)
+                if any(a <= u and b <= t for a, b in zip(ku, kt)):
+                    continue
+                kept.append(lab)
+                ku.append(lab.used)
+                kt.append(lab.tau if use_tau else 0.0)
+                if len(kept) >= self.cap_labels:
+                    break
+            out += kept
+        return out
+
+    def run(self) -> tuple[tuple[Stop, ...], float]:
+        n = len(self.route)
+        if n == 0:
+            return (), 0.0
+        labels = [_Label(0.0, 0, 0.0, 0.0, 0.0, None, None)]
+        material = self.r.material
+        for gap in range(n + 1):
+            nxt = []
+            for lab in labels:
+                for kind, point in _options(self.g, self.k, gap, n, material):
+                    q = self._through(lab, gap, kind, point)
+                    if q is not None:
+                        nxt.append(q)
+            labels = self._prune(nxt)
+            if not labels:
+                raise Infeasible(self._why(gap))
+        best = min(labels, key=self._key)
+        stops = []
+        at: _Label | None = best
+        while at is not None:
+            if at.stop is not None:
+                stops.append(at.stop)
+            at = at.parent
+        return tuple(reversed(stops)), best.cost
+
+    def _why(self, gap: int) -> str:
+        name = self.g.vehicles[self.k].name
+        if gap < len(self.route):
+            task = self.g.line_ids[self.route[gap][0]]
+            return f"vehicle {name} cannot work task {task}: it fits neither its tank nor its day with any stops"
+        return f"vehicle {name} cannot get back to its end point within its shift"
+
+
+def split_route(
+    g: TaskGraph, k: int, route, objective: str, release: np.ndarray | None = None, labels: int = LABEL_CAP
+):
+    """The stops of vehicle ``k``'s ``route`` best for ``objective`` and the route's value
+    (metres, seconds on the working clock or litres); :class:`Infeasible` if none can be driven.
+    ``labels``: kept per gap and day (fewer: faster, possibly not the best)."""
+    return _Split(g, k, tuple(route), objective, release, labels).run()
+
+
+def place_stops(g: TaskGraph, plan: Plan, objective: str) -> Plan:
+    """The plan with the stops of every route placed best for ``objective`` (the routes kept).
+
+    With the headland precedence, a route's waiting tasks start when their group ends on other
+    routes; the split then places each route with the group end times of the previous
+    placement, raised until the driven plan waits no longer than the split assumed (so every
+    day it planned still fits)."""
+    if g.resources is None:
+        return plan
+    prec = Precedence.of(g)
+    release = None
+    stops = [split_route(g, k, r, objective)[0] for k, r in enumerate(plan.routes)]
+    placed = plan.with_stops(stops)
+    if not prec.any:
+        return placed
+    waiting = [np.array([i for i, _ in r if prec.waits_on[i] >= 0], dtype=np.int64) for r in plan.routes]
+    for _ in range(RELEASE_ROUNDS):
+        ends = _drive(g, placed)[1]
+        rel = np.where(prec.waits_on >= 0, ends[np.maximum(prec.waits_on, 0)], -np.inf)
+        if release is not None and (rel <= release + EPS).all():
+            return placed
+        new = rel if release is None else np.maximum(release, rel)
+        for k, r in enumerate(plan.routes):  # only the routes whose waiting tasks' releases moved
+            w = waiting[k]
+            if len(w) and (release is None or (new[w] > release[w] + EPS).any()):
+                stops[k] = split_route(g, k, r, objective, new)[0]
+        release = new
+        placed = plan.with_stops(stops)
+    return placed
