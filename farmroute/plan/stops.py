@@ -87,9 +87,10 @@ def _res(g: TaskGraph) -> Resources:
 
 
 def resume_day(day: int, release: float | None, shift: float, out_s: float, work_s: float) -> int:
-    """The day a vehicle resumes after a break on day ``day``: the next one, or the day its next
-    task's group ends (``release``, working clock) if later, or the day after that when the task,
-    started at the release, would not end within that day (``out_s`` the drive out)."""
+    """The day a vehicle resumes after a break on day ``day`` (-1: the day it sets off): the next
+    one, or the day its next task's group ends (``release``, working clock) if later, or the day
+    after that when the task, started at the release, would not end within that day (``out_s``
+    the drive out)."""
     d = day + 1
     if release is None or not math.isfinite(shift):
         return d
@@ -234,6 +235,9 @@ class _Driver:
         before, after = _gap_legs(
             self.g, self.k, self.route, gap, "none" if s is None else s.kind, -1 if s is None else s.point
         )
+        if gap == 0:  # a first task that waits for days: the vehicle sets off on the day it can work
+            out_s = sum(d / self.vf + (self.r.service_s if serve else 0.0) for _, d, _, _, serve in before)
+            self.day = resume_day(-1, release, self.shift, out_s, self.g.length_m[self.route[0][0]] / self.vw)
         for leg in before:
             self._drive(*leg)
         if after is not None:
@@ -418,6 +422,9 @@ class _Split:
         rel = None
         if task is not None and self.release is not None and np.isfinite(self.release[task[0]]):
             rel = float(self.release[task[0]])
+        if gap == 0 and task is not None:  # a first task that waits: the vehicle sets off on its day
+            out_s = sum(d / self.vf + (ss if serve else 0.0) for _, d, _, _, serve in before)
+            day = resume_day(-1, rel, self.shift, out_s, self.g.length_m[task[0]] / self.vw)
         for part, legs in enumerate((before, after)):
             if legs is None:
                 continue

@@ -110,6 +110,8 @@ def draw_routes(
                 f"{name}: {what}, work {ev.work_m[k] / 1000:.1f} km, transfer "
                 f"{ev.transfer_m[k] / 1000:.1f} km, {format_duration(ev.time_s[k])} h, {ev.fuel_l[k]:.1f} L"
             )
+            if ev.use is not None:  # tanks and shifts
+                text += f", {ev.use.stops[k]} stops, {ev.use.days[k]} day{'s' if ev.use.days[k] != 1 else ''}"
         else:
             text = f"{name}: " + ("unused" if not n_lines else what)
         handles.append(Line2D([], [], color=c, lw=2, label=text))
@@ -164,34 +166,31 @@ def draw_points(ax, timeline: Timeline) -> list:
 
 
 def draw_stops(ax, timeline: Timeline, colours=None) -> list:
-    """Service stops: a triangle at the service point, numbered per vehicle in its colour."""
-    handles: list = []
+    """Service points as triangles (drawn over the depot's star when they are the yard), each
+    with the numbers of the stops every vehicle makes there, in the vehicle's colour."""
+    at: dict[tuple, dict[int, list[int]]] = {}
     for k, segs in enumerate(timeline.segments):
-        c = (colours or vehicle_colour)(k)
         n = 0
         for s in segs:
-            if s.leg != "serve":
-                continue
-            n += 1
-            x, y = s.xy[0]
-            ax.scatter(x, y, marker="^", s=150, facecolor="white", edgecolor="black", lw=1.2, zorder=9)
+            if s.leg == "serve":
+                n += 1
+                at.setdefault(tuple(np.round(s.xy[0], 1)), {}).setdefault(k, []).append(n)
+    if not at:
+        return []
+    names = timeline.vehicle_names
+    for (x, y), by in at.items():
+        ax.scatter(x, y, marker="^", s=110, facecolor="white", edgecolor="black", lw=1.3, zorder=12)
+        for row, (k, nums) in enumerate(sorted(by.items())):
+            c = (colours or vehicle_colour)(k)
+            text = f"{names[k]} stops {', '.join(map(str, nums))}"
             ax.annotate(
-                f"{n}", (x, y), xytext=(6 + 9 * k, 6), textcoords="offset points", color=c, fontsize=8, zorder=11
+                text, (x, y), xytext=(9, -4 - 10 * row), textcoords="offset points", color=c, fontsize=7, zorder=12
             )
-    if any(s.leg == "serve" for segs in timeline.segments for s in segs):
-        handles.append(
-            Line2D(
-                [],
-                [],
-                ls="",
-                marker="^",
-                mfc="white",
-                mec="black",
-                markersize=9,
-                label="service point (stops numbered)",
-            )
+    return [
+        Line2D(
+            [], [], ls="", marker="^", mfc="white", mec="black", markersize=9, label="service point (stops numbered)"
         )
-    return handles
+    ]
 
 
 def map_figure(xy: np.ndarray, plots):
@@ -269,21 +268,31 @@ def save_convergence(path: Path, curve: list[float], solver: str, objective: str
 TRANSFER_GREY = "#b8b8b8"
 
 
+SERVICE_COLOUR = "#333333"
+
+
 def save_timeline_chart(path: Path, timeline: Timeline, title: str, colours=None, mark_s: float | None = None) -> None:
     """``timeline.png``: one bar per vehicle on the clock (h:mm), work in the vehicle's colour,
     transfers grey, waits (time standing between two segments) hatched; ``mark_s``: a moment
     marked across the bars (a replan's T)."""
     m = len(timeline.vehicle_names)
     fig, ax = plt.subplots(figsize=(12, 1.2 + 0.55 * m), dpi=110)
+    any_serve = any_night = False
     for k, segs in enumerate(timeline.segments):
         c = colours[k] if colours is not None else vehicle_colour(k)
         y = m - 1 - k
         work = [(s.start_s, s.end_s - s.start_s) for s in segs if s.kind == "work"]
-        moves = [(s.start_s, s.end_s - s.start_s) for s in segs if s.kind != "work"]
-        waits = [(a.end_s, b.start_s - a.end_s) for a, b in zip(segs[:-1], segs[1:]) if b.start_s - a.end_s > 0.5]
+        moves = [(s.start_s, s.end_s - s.start_s) for s in segs if s.kind != "work" and s.leg != "serve"]
+        serve = [(s.start_s, s.end_s - s.start_s) for s in segs if s.leg == "serve"]
+        gaps = [(a, b) for a, b in zip(segs[:-1], segs[1:]) if b.start_s - a.end_s > 0.5]
+        waits = [(a.end_s, b.start_s - a.end_s) for a, b in gaps if a.leg != "home"]
+        nights = [(a.end_s, b.start_s - a.end_s) for a, b in gaps if a.leg == "home"]  # a day break: off work
         ax.broken_barh(moves, (y - 0.3, 0.6), facecolors=TRANSFER_GREY, lw=0)
         ax.broken_barh(work, (y - 0.3, 0.6), facecolors=c, lw=0)
+        ax.broken_barh(serve, (y - 0.3, 0.6), facecolors=SERVICE_COLOUR, lw=0)
         ax.broken_barh(waits, (y - 0.3, 0.6), facecolors="white", edgecolor="#555555", hatch="////", lw=0.5)
+        ax.broken_barh(nights, (y - 0.08, 0.16), facecolors="#dddddd", lw=0)
+        any_serve, any_night = any_serve or bool(serve), any_night or bool(nights)
     if mark_s is not None:
         ax.axvline(mark_s, color="black", lw=1.0, ls=(0, (4, 3)), zorder=5)
         ax.annotate("T", (mark_s, m - 0.35), ha="center", va="bottom", fontsize=8)
@@ -293,18 +302,27 @@ def save_timeline_chart(path: Path, timeline: Timeline, title: str, colours=None
     ax.set_yticks(range(m), list(reversed(timeline.vehicle_names)))
     ticks = _clock_ticks(end)
     ax.set_xticks(ticks, [format_duration(t) for t in ticks])
-    ax.set_xlabel("time since the start (h:mm)")
+    ax.set_xlabel(
+        "working time (h:mm; the days of each vehicle's shift end to end)"
+        if any_night
+        else "time since the start (h:mm)"
+    )
     ax.grid(axis="x", alpha=0.3)
     ax.set_title(title, fontsize=10)
+    handles = [
+        Patch(facecolor="grey", label="work (vehicle's colour)"),
+        Patch(facecolor=TRANSFER_GREY, label="transfer"),
+        Patch(facecolor="white", edgecolor="#555555", hatch="////", label="wait"),
+    ]
+    if any_serve:
+        handles.append(Patch(facecolor=SERVICE_COLOUR, label="service stop (refill / unload)"))
+    if any_night:
+        handles.append(Patch(facecolor="#dddddd", label="after the day's end (break)"))
     ax.legend(
-        handles=[
-            Patch(facecolor="grey", label="work (vehicle's colour)"),
-            Patch(facecolor=TRANSFER_GREY, label="transfer"),
-            Patch(facecolor="white", edgecolor="#555555", hatch="////", label="wait"),
-        ],
+        handles=handles,
         loc="upper left",
         bbox_to_anchor=(0.0, -0.25 if m < 3 else -0.12),
-        ncol=3,
+        ncol=len(handles),
         fontsize=8,
         frameon=False,
     )

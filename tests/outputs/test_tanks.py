@@ -127,3 +127,9 @@ def test_bad_tank_input_is_refused(tmp_path, change, needles):
     out = tmp_path / "out"
     r = runner.invoke(app, ["plan", str(FIELD), str(fleet), "--out", str(out)])
     assert_refused(r, out, "fleet.yaml", *needles)
+
+
+def test_replan_of_a_plan_with_tanks_is_refused_with_a_message(sprayed, tmp_path):
+    out = tmp_path / "r"
+    r = runner.invoke(app, ["replan", str(sprayed), "--at", "50%", "--out", str(out)])
+    assert_refused(r, out, "tanks or working days", "not built yet")

@@ -187,3 +187,15 @@ def test_ls_with_tanks_and_days_equals_brute_force(seed):
         res = solve(g, objective, MaxRuntime(0.6), seed=seed, solver="ls")
         got = evaluate(g, res.plan).objective(objective)
         assert got == pytest.approx(want, rel=1e-6), (objective, got, want)
+
+
+def test_a_first_task_that_waits_for_days_starts_on_its_day():
+    """A generated farm whose vehicle's first task is a round waiting for another vehicle's lines
+    that end days later (on its working clock): it sets off on that day, every day fits."""
+    from farmroute.scenarios.generator import ScenarioSpec, scenario_texts
+
+    g = scenario_texts(7, 3, ScenarioSpec(headland="last", capacity="apply"))[2].graph
+    for objective in ("distance", "time"):
+        res = solve(g, objective, MaxRuntime(1.0), seed=0, solver="ls")
+        ev = evaluate(g, res.plan)
+        assert not ev.use.violations and ev.use.days.max() >= 1
