@@ -69,17 +69,28 @@ def solver_figures(count: int, seed: int, seconds: float, references: float) -> 
     for objective in OBJECTIVES:
         ratios: dict[str, list[float]] = {n: [] for n in solvers}
         fell_back = dict.fromkeys(solvers, 0)
+        failed = dict.fromkeys(solvers, 0)
         stops = []
         for g in graphs:
             ev_ls, _, _ = _run(g, objective, "ls", seconds)
             ls = ev_ls.objective(objective)
             stops.append(int(ev_ls.use.stops.sum()))
             for name in solvers:
-                ev, fb, _ = _run(g, objective, name, references if name in ("pyvrp", "ortools") else seconds)
+                try:
+                    ev, fb, _ = _run(g, objective, name, references if name in ("pyvrp", "ortools") else seconds)
+                except Exception as exc:  # reported, not hidden: a failed run counts in "failed"
+                    print(f"FAILED {name} {objective} farm {graphs.index(g)}: {type(exc).__name__}: {exc}")
+                    failed[name] += 1
+                    continue
                 ratios[name].append(ev.objective(objective) / ls)
                 fell_back[name] += fb
         out[objective] = {
-            n: {"mean": float(np.mean(v)), "worst": float(np.max(v)), "fell_back": fell_back[n]}
+            n: {
+                "mean": float(np.mean(v)) if v else None,
+                "worst": float(np.max(v)) if v else None,
+                "fell_back": fell_back[n],
+                "failed": failed[n],
+            }
             for n, v in ratios.items()
         }
         out["stops_ls"][objective] = stops
@@ -116,7 +127,11 @@ def main() -> None:
         r = res["generated"][objective]
         print(
             f"generated ({a.count}, tanks) {objective:8s} "
-            + ", ".join(f"{n}/ls mean {v['mean']:.3f} worst {v['worst']:.3f} fb {v['fell_back']}" for n, v in r.items())
+            + ", ".join(
+                f"{n}/ls mean {v['mean']:.3f} worst {v['worst']:.3f} fb {v['fell_back']} failed {v['failed']}"
+                for n, v in r.items()
+                if v["mean"] is not None
+            )
         )
     Path(a.out).mkdir(parents=True, exist_ok=True)
     (Path(a.out) / "results.json").write_text(json.dumps(res, indent=1) + "\n")

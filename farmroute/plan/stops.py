@@ -89,8 +89,8 @@ def _res(g: TaskGraph) -> Resources:
 def resume_day(day: int, release: float | None, shift: float, out_s: float, work_s: float) -> int:
     """The day a vehicle resumes after a break on day ``day`` (-1: the day it sets off): the next
     one, or the day its next task's group ends (``release``, working clock) if later, or the day
-    after that when the task, started at the release, would not end within that day (``out_s``
-    the drive out)."""
+    after that when the task, started at the release, and the drive home after it would not end
+    within that day (``out_s`` the drive out, ``work_s`` the task and the drive home)."""
     d = day + 1
     if release is None or not math.isfinite(shift):
         return d
@@ -98,6 +98,12 @@ def resume_day(day: int, release: float | None, shift: float, out_s: float, work
     if max(d * shift + out_s, release) + work_s > (d + 1) * shift + EPS:
         d += 1
     return d
+
+
+def _work_and_home_s(g: TaskGraph, k: int, task) -> float:
+    """Working ``task`` (line, entrance) and driving home from its exit, for vehicle ``k``."""
+    i, e = task
+    return g.length_m[i] / g.work_speed_mps[k] + g.E[k, i, 1 - e] / g.transfer_speed_mps[k]
 
 
 def _clock(day: int, tau: float, shift: float) -> float:
@@ -237,14 +243,15 @@ class _Driver:
         )
         if gap == 0:  # a first task that waits for days: the vehicle sets off on the day it can work
             out_s = sum(d / self.vf + (self.r.service_s if serve else 0.0) for _, d, _, _, serve in before)
-            self.day = resume_day(-1, release, self.shift, out_s, self.g.length_m[self.route[0][0]] / self.vw)
+            self.day = resume_day(-1, release, self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[0]))
         for leg in before:
             self._drive(*leg)
         if after is not None:
             self._end_day("before its break")
             out_s = sum(d / self.vf + (self.r.service_s if serve else 0.0) for _, d, _, _, serve in after)
-            i = self.route[gap][0]
-            self.day = resume_day(self.day, release, self.shift, out_s, self.g.length_m[i] / self.vw)
+            self.day = resume_day(
+                self.day, release, self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[gap])
+            )
             self.tau = 0.0
             for leg in after:
                 self._drive(*leg)
@@ -387,6 +394,7 @@ class _Split:
     ):
         self.g, self.k, self.route = g, k, route
         self.cap_labels = labels
+        self.day_spread = DAY_SPREAD if labels <= LABEL_CAP else 10**9
         self.r = _res(g)
         self.obj = Objective.of(objective)
         self.release = release
@@ -424,7 +432,7 @@ class _Split:
             rel = float(self.release[task[0]])
         if gap == 0 and task is not None:  # a first task that waits: the vehicle sets off on its day
             out_s = sum(d / self.vf + (ss if serve else 0.0) for _, d, _, _, serve in before)
-            day = resume_day(-1, rel, self.shift, out_s, self.g.length_m[task[0]] / self.vw)
+            day = resume_day(-1, rel, self.shift, out_s, _work_and_home_s(self.g, self.k, task))
         for part, legs in enumerate((before, after)):
             if legs is None:
                 continue
@@ -432,7 +440,7 @@ class _Split:
                 if tau > self.shift + EPS:
                     return None
                 out_s = sum(d / self.vf + (ss if serve else 0.0) for _, d, _, _, serve in legs)
-                work_s = 0.0 if task is None else self.g.length_m[task[0]] / self.vw
+                work_s = 0.0 if task is None else _work_and_home_s(self.g, self.k, task)
                 day = resume_day(day, rel, self.shift, out_s, work_s)
                 tau = 0.0
             for _, d, _, _, serve in legs:
@@ -469,8 +477,8 @@ class _Split:
         across = self.obj is not Objective.TIME and self.release is None
         for lab in labels:
             by_day.setdefault(0 if across else lab.day, []).append(lab)
-        if not across and len(by_day) > DAY_SPREAD:
-            by_day = {d: by_day[d] for d in sorted(by_day)[:DAY_SPREAD]}
+        if not across and len(by_day) > self.day_spread:
+            by_day = {d: by_day[d] for d in sorted(by_day)[: self.day_spread]}
         use_tau = math.isfinite(self.shift) and self.obj is not Objective.TIME
         out = []
         for labs in by_day.values():
@@ -528,8 +536,15 @@ def split_route(
 ):
     """The stops of vehicle ``k``'s ``route`` best for ``objective`` and the route's value
     (metres, seconds on the working clock or litres); :class:`Infeasible` if none can be driven.
-    ``labels``: kept per gap and day (fewer: faster, possibly not the best)."""
-    return _Split(g, k, tuple(route), objective, release, labels).run()
+    ``labels``: kept per gap and day (fewer: faster, possibly not the best). A route the split
+    finds no stops for is split again keeping 8 × the labels of every day (pruning may have
+    dropped the only labels that get through a long wait)."""
+    try:
+        return _Split(g, k, tuple(route), objective, release, labels).run()
+    except Infeasible:
+        if labels > LABEL_CAP:
+            raise
+        return _Split(g, k, tuple(route), objective, release, 8 * LABEL_CAP).run()
 
 
 def place_stops(g: TaskGraph, plan: Plan, objective: str) -> Plan:

@@ -353,19 +353,21 @@ def _resources(model: FieldModel, fleet: Fleet, starts, ends, services: list[int
 
 
 def _check_shifts(res, fleet: Fleet, ids, lengths, O, E) -> None:
-    """Every vehicle's day fits the drive from its start to every task, the task and back."""
+    """Every vehicle's day fits the drive from its start to every task, a refill (with tanks),
+    the task and back, in either direction: then every sequence has stops and breaks that work."""
     for k, v in enumerate(fleet.vehicles):
         if v.shift_s is None:
             continue
         trip = (O[k] + E[k][:, ::-1]) / v.transfer_speed_mps + (lengths / v.work_speed_mps)[:, None]
-        need = trip.min(axis=1)  # per task, the better direction
+        # per task, in either direction (a plan may work it either way), with a refill before it
+        need = trip.max(axis=1) + (res.service_s if res.has_tanks else 0.0)
         i = int(np.argmax(need))
         if need[i] > v.shift_s:
             nearest = float(need.min())
             what = (
-                f"even the nearest task takes {nearest / 3600:.2f} h there, worked and back"
+                f"even the nearest task takes {nearest / 3600:.2f} h there, worked and back (with a refill)"
                 if nearest > v.shift_s
-                else f"task {ids[i]} takes {need[i] / 3600:.2f} h there, worked and back"
+                else f"task {ids[i]} takes {need[i] / 3600:.2f} h there, worked and back (with a refill)"
             )
             raise InputError(
                 f"vehicle {v.name!r}'s shift is {v.shift_s / 3600:g} h, but {what}",

@@ -177,11 +177,20 @@ def _solve_network(
     "jpds",
     "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint",
     _prepare,
-    capabilities=("fixed_first", "progress", "precedence"),
+    capabilities=("fixed_first", "progress", "precedence", "resources"),
 )
 def solve_jpds(
     graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
 ) -> SolveResult:
+    if graph.has_resources:
+        # tanks and shifts: the network decodes the sequences (its context has no tank level yet)
+        # and its candidates compete with their stops placed; a fallback plans on the base graph
+        try:
+            network_for(graph, objective)
+        except JpdsUnavailable:
+            graph = graph.base
+        if precedence is not None:
+            precedence = Precedence.of(graph.base)
     res = _solve_network("jpds", graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
     return ordered(res, precedence, objective, fixed_first)
 

@@ -199,3 +199,22 @@ def test_a_first_task_that_waits_for_days_starts_on_its_day():
         res = solve(g, objective, MaxRuntime(1.0), seed=0, solver="ls")
         ev = evaluate(g, res.plan)
         assert not ev.use.violations and ev.use.days.max() >= 1
+
+
+def test_a_round_released_late_in_the_day_waits_for_the_next_day():
+    """Vehicle V0's only task is a round waiting for V1's two lines; the shift is long enough to
+    work the round after the release but not to drive home after it: V0 sets off on day 2."""
+    g0 = tank_graph(3, 2, 21, cap=10_000.0)
+    g0 = replace(g0, task_kind=("line", "line", "headland"), headland="last")
+    lines = Plan.from_lists([[], [(0, 0), (1, 0)]]).with_stops([[], []])
+    release = simulate(g0, lines)[1].segments[-2].end_s  # V1's last line ends (before its drive home)
+    v0 = g0.vehicles[0]
+    work2, home2 = g0.length_m[2] / v0.work_speed_mps, g0.E[0, 2, 1] / v0.transfer_speed_mps
+    shift = release + work2 + 0.5 * home2  # the round fits after the release, the drive home does not
+    res = replace(g0.resources, shift_s=np.full(2, max(shift, release + g0.E[1, 1, 1] / 5.0 + 1.0)))
+    g = replace(g0, resources=res)
+    plan = place_stops(g, Plan.from_lists([[(2, 0)], [(0, 0), (1, 0)]]), "time")
+    d = simulate(g, plan)
+    assert not d[0].violations and not d[1].violations
+    assert d[0].days == 2 and d[1].days == 1
+    assert [s.day for s in d[0].segments if s.kind == "work"] == [2]

@@ -523,9 +523,9 @@ def test_capabilities_are_declared_at_registration_and_checked_in_one_place():
     from farmroute.solvers.base import able, register, supports
 
     # every built-in solver but pyvrp keeps forced first tasks; only oga/ga take parameters;
-    # auto, ls and pyvrp plan tanks and days themselves
+    # auto, jpds (its candidates compete with their stops), ls and pyvrp see the tanks and days
     assert able("fixed_first") == sorted(set(available()) - {"pyvrp"})
-    assert able("resources") == ["auto", "ls", "pyvrp"]
+    assert able("resources") == ["auto", "jpds", "ls", "pyvrp"]
     assert able("params") == ["ga", "oga"]
     assert supports("ls", "progress") and not supports("greedy", "params")
     g = random_graph(4, 2)
