@@ -106,21 +106,12 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
         feats = sorted(by_vehicle.get(v["name"], []), key=lambda f: f["properties"]["seq"])
         c = PHASE1_GREY if phase1 else vehicle_hex(k)
         # the layer's own figures (a replan's phases each have theirs)
-        n_lines = sum(1 for f in feats if f["properties"]["kind"] == "work")
-        if n_lines:
-            span_s = feats[-1]["properties"]["end_s"] - feats[0]["properties"]["start_s"]
-            transfer_km = sum(f["properties"]["length_m"] for f in feats if f["properties"]["kind"] == "transfer") / 1e3
-            info = (
-                f"{n_lines} lines, {format_duration(span_s)} h, {sum(f['properties']['fuel_l'] for f in feats):.1f} L, "
-                f"transfer {transfer_km:.2f} km"
-            )
-        else:
-            info = "unused"
+        info = _layer_info(feats, v)
         name = (
             f'<span style="color:{c}">&#9632;</span> {html.escape(label)}{html.escape(v["name"])} — {html.escape(info)}'
         )
         group = folium.FeatureGroup(name=name, show=True)
-        n = 0
+        n = stops = 0
         for f in feats:
             p = f["properties"]
             pts = _latlngs(f["geometry"]["coordinates"])
@@ -144,6 +135,10 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
                 line.add_child(_tooltip(f"{label}{v['name']} {n}: {p['line']}"))
                 if not phase1:
                     _arrow(pts, c, n).add_to(group)
+            elif p.get("leg") == "serve":  # a service stop (tanks): a marker at the service point
+                stops += 1
+                _service_marker(pts[0], c, base, f"{label}{v['name']}", stops, p).add_to(group)
+                continue
             else:
                 to = p.get("to_line") or "end point"
                 text = (
@@ -159,9 +154,52 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
                     dash_array="2 6" if phase1 else "6 5",
                     class_name=f"fr-transfer {base}",
                 )
+            if p.get("day") is not None:
+                text += f"<br>day {p['day']}" + (
+                    f", tank {p['level']:,.0f} {p.get('unit', '')}" if p.get("level") is not None else ""
+                )
             line.add_child(_popup(text))
             line.add_to(group)
         group.add_to(m)
+
+
+def _layer_info(feats: list, v: dict) -> str:
+    """A route layer's figures: its lines, time (days and working time with shifts), fuel, transfer."""
+    n_lines = sum(1 for f in feats if f["properties"]["kind"] == "work")
+    if not n_lines:
+        return "unused"
+    span_s = feats[-1]["properties"]["end_s"] - feats[0]["properties"]["start_s"]
+    transfer_km = sum(f["properties"]["length_m"] for f in feats if f["properties"]["kind"] != "work") / 1e3
+    days = max((f["properties"].get("day") or 1) for f in feats)
+    when = (
+        f"{format_duration(span_s)} h" if days == 1 else f"{days} days, {format_duration(v['time_s'])} h working time"
+    )
+    return (
+        f"{n_lines} lines, {when}, {sum(f['properties']['fuel_l'] for f in feats):.1f} L, transfer {transfer_km:.2f} km"
+    )
+
+
+def _service_marker(at, colour: str, base: str, who: str, n: int, p: dict) -> folium.CircleMarker:
+    """Service stop ``n`` of a vehicle: a marker at its service point, its day, times and idling."""
+    return (
+        folium.CircleMarker(
+            at,
+            radius=7,
+            color="black",
+            weight=2,
+            fill=True,
+            fill_color=colour,
+            fill_opacity=0.9,
+            class_name=f"fr-service {base}",
+        )
+        .add_child(
+            _popup(
+                f"<b>{html.escape(who)}</b>: service stop {n} (day {p.get('day')})<br>"
+                f"{format_hms(p['start_s'])} → {format_hms(p['end_s'])}, {p['fuel_l']:.2f} L idling"
+            )
+        )
+        .add_child(_tooltip(f"{who} stop {n}"))
+    )
 
 
 def _base_map(basemap: str | None) -> folium.Map:

@@ -630,6 +630,29 @@ def polish(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int = 0) ->
     search's record (iterations, convergence)."""
     from farmroute.plan.precedence import Precedence
 
+    if graph.has_resources:  # the sequences polished, then the moves scored with the stops
+        return _polish_resources(graph, objective, plan, stop, seed)
     routes, stats = iterated_local_search(graph, objective, [list(r) for r in plan.routes], stop, seed)
     # searched without the headland waits: ordered for them, and the plan it started from competes
     return Precedence.of(graph).order(Plan.from_lists(routes), objective, alternatives=(plan,)), stats
+
+
+def _polish_resources(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int) -> tuple[Plan, dict]:
+    """``--polish`` with tanks and shifts: :func:`with_resources` from the plan; the plan it
+    started from competes (stops placed on both)."""
+    from farmroute.plan.evaluate import evaluate
+    from farmroute.plan.stops import place_stops
+
+    def sequences(base, first):
+        p, st = polish(base, objective, plan.without_stops(), first, seed)
+        return SolveResult(p, stats=search_stats(st))
+
+    res = with_resources(graph, objective, stop, seed, None, sequences)
+    mine = place_stops(graph, res.plan, objective)
+    start = plan if plan.stops is not None else place_stops(graph, plan, objective)
+    best = min((mine, start), key=lambda p: evaluate(graph, p).objective(objective))
+    return best, {
+        **dict(res.stats.details),
+        "iterations": res.stats.iterations,
+        "convergence": list(res.stats.convergence),
+    }

@@ -97,8 +97,20 @@ def test_tank_levels_days_and_service_legs_from_routes_geojson(sprayed):
 def test_simulate_and_export_read_a_plan_with_tanks(sprayed, tmp_path):
     r = runner.invoke(app, ["simulate", str(sprayed), "--at", "50%"])
     assert r.exit_code == 0, r.output
-    r = runner.invoke(app, ["export", str(sprayed), "--format", "kml", "--out", str(tmp_path / "x")])
+    r = runner.invoke(app, ["export", str(sprayed), "--format", "kml,html,isoxml", "--out", str(tmp_path / "x")])
     assert r.exit_code == 0, r.output
+    summary = json.loads((sprayed / "summary.json").read_text())
+    stops = sum(v["service_stops"] for v in summary["vehicles"])
+    page = (tmp_path / "x" / "map.html").read_text()
+    assert page.count("fr-service fr-v") == stops  # a marker per service stop
+    kml = (tmp_path / "x" / "routes.kml").read_text()
+    assert kml.count("<name>service stop</name>") == stops
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "x" / "taskdata.zip") as z:
+        xml = z.read(next(n for n in z.namelist() if n.upper().endswith("TASKDATA.XML"))).decode()
+    days = sum(v["days"] for v in summary["vehicles"] if v["lines"])
+    assert xml.count("<TSK ") == days  # one ISOXML task per vehicle and day
 
 
 def _fleet(tmp_path: Path, change) -> Path:
@@ -133,3 +145,17 @@ def test_replan_of_a_plan_with_tanks_is_refused_with_a_message(sprayed, tmp_path
     out = tmp_path / "r"
     r = runner.invoke(app, ["replan", str(sprayed), "--at", "50%", "--out", str(out)])
     assert_refused(r, out, "tanks or working days", "not built yet")
+
+
+def test_polish_keeps_a_plan_with_tanks_drivable(tmp_path):
+    out = tmp_path / "p"
+    r = runner.invoke(
+        app,
+        ["plan", str(FIELD), str(SPRAYERS), "--solver", "greedy", "--polish", "--time-limit", "0.5", "--out", str(out)],
+    )
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["solver"] == "greedy+ls"
+    assert all("stops" in v and v["days"] >= (1 if v["lines"] else 0) for v in summary["vehicles"])
+    r = runner.invoke(app, ["simulate", str(out), "--at", "25%"])  # read back: stops and routes agree
+    assert r.exit_code == 0, r.output
