@@ -254,6 +254,8 @@ def _format_validation_error(err: ValidationError) -> tuple[str, str]:
         msg, fix = "must be 'depot' or [lon, lat]", "write start: depot or start: [9.93, 56.99]"
     elif e["type"] == "tuple_type" or "tuple" in e["type"]:
         fix = "write it as [lon, lat]"
+    elif not e["loc"] and ("rate_per_ha" in msg or "capacity" in msg):  # the tank keys together
+        return f"operation: {msg}", "see the tank keys in the README (fleet file: tanks, hoppers and working days)"
     else:
         fix = "correct the value"
     return f"{_loc(e['loc']) or 'vehicles'}: {msg}", fix

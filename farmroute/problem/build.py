@@ -370,7 +370,7 @@ def _check_shifts(res, fleet: Fleet, ids, lengths, O, E) -> None:
                 else f"task {ids[i]} takes {need[i] / 3600:.2f} h there, worked and back (with a refill)"
             )
             raise InputError(
-                f"vehicle {v.name!r}'s shift is {v.shift_s / 3600:g} h, but {what}",
+                f"vehicle {v.name}'s shift is {v.shift_s / 3600:g} h, but {what}",
                 path=fleet.path,
                 item=f"vehicles[{k}].shift_h",
                 fix=f"give a shift of at least {math.ceil(need[i] / 360) / 10:g} h, or start the vehicle nearer",
@@ -387,7 +387,7 @@ def _check_fits(res, fleet: Fleet, ids) -> None:
     if res.demand[i] > res.capacity[k] + 1e-9:
         unit = res.unit
         raise InputError(
-            f"task {ids[i]} needs {res.demand[i]:,.0f} {unit} but vehicle {fleet.vehicles[k].name!r}'s "
+            f"task {ids[i]} needs {res.demand[i]:,.0f} {unit} but vehicle {fleet.vehicles[k].name}'s "
             f"capacity is {res.capacity[k]:,.0f} {unit}: a task is worked without a refill stop inside it",
             path=fleet.path,
             item=f"vehicles[{k}].capacity",
