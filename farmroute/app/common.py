@@ -52,6 +52,7 @@ def run_solver(
     """One solver run; a missing optional dependency or an unsupported request becomes a clear
     input error. With ``allow_fallback=False`` a solver that cannot plan raises
     :class:`farmroute.errors.FallbackRefused` instead of handing over."""
+    from farmroute.plan.stops import Infeasible
     from farmroute.solvers import UnsupportedSolver
     from farmroute.solvers.base import OptionalSolverMissing
 
@@ -73,6 +74,10 @@ def run_solver(
         ) from None
     except UnsupportedSolver as exc:
         raise InputError(str(exc), item=f"{{opt:solver}} {solver}", fix="choose another solver") from None
+    except Infeasible as exc:  # tanks and shifts: a day too short for a task with its detours
+        raise InputError(
+            str(exc), item="shift_h", fix="give a longer shift_h, or service points nearer the fields"
+        ) from None
 
 
 def farm_name(field: str | Path) -> str:

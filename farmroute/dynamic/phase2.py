@@ -159,7 +159,15 @@ def _check_same_lines(g1: TaskGraph, g: TaskGraph, field_path: str, added_ids=()
 
 
 def check_changes(graph: TaskGraph, timeline: Timeline, t_s: float, remove: tuple[str, ...]) -> None:
-    """Bad input for a replan: unknown or every vehicle removed, T outside the plan."""
+    """Bad input for a replan: tanks or shifts (not built yet), unknown or every vehicle removed,
+    T outside the plan."""
+    if graph.has_resources:
+        raise InputError(
+            "replanning a plan with tanks or working days (each vehicle's tank level and day time at T) "
+            "is not built yet",
+            param="at",
+            fix="plan the remaining work again with 'farmroute plan' on the remaining plots",
+        )
     names = graph.vehicle_names
     for r in remove:
         if r not in names:

@@ -144,7 +144,7 @@ def greedy_value(model, graphs: list[TaskGraph], objective: str) -> float:
     with torch.inference_mode():
         for g in graphs:
             inst = from_graphs([g])
-            vals.append(evaluate(g, greedy_plan(model, inst, model.encode(inst, objective))).objective(objective))
+            vals.append(evaluate(g.base, greedy_plan(model, inst, model.encode(inst, objective))).objective(objective))
     model.train()
     return float(np.mean(vals))
 

@@ -200,7 +200,9 @@ class Trainer:
             {}
             if baseline is None
             else {
-                o: np.array([evaluate(g, Plan.from_lists(baseline(g, o))).objective(o) for g in self.val_graphs])
+                o: np.array(
+                    [evaluate(g.base, Plan.from_lists(baseline(g.base, o))).objective(o) for g in self.val_graphs]
+                )
                 for o in self.objectives
             }
         )
@@ -295,7 +297,7 @@ class Trainer:
                     plans, v = best_plans(Greedy().run(model, from_graphs(gs), o), gs, o)
                     ov.extend(v.tolist())
                     for gr, p in zip(gs, plans):
-                        ev = evaluate(gr, p)
+                        ev = evaluate(gr.base, p)  # the network's problem (tanks are placed after it)
                         vals["distance"].append(ev.distance_m)
                         vals["time"].append(ev.makespan_s)
                         vals["fuel"].append(ev.total_fuel_l)

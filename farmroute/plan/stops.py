@@ -552,27 +552,41 @@ def place_stops(g: TaskGraph, plan: Plan, objective: str) -> Plan:
 
     With the headland precedence, a route's waiting tasks start when their group ends on other
     routes; the split then places each route with the group end times of the previous
-    placement, raised until the driven plan waits no longer than the split assumed (so every
-    day it planned still fits)."""
+    placement as release times, until the drive agrees with them (its group end times are the
+    ones assumed) and breaks no tank or day. Each round's placement is driven; the best one
+    that can be driven is returned (the last one if none can: the caller reports it)."""
     if g.resources is None:
         return plan
     prec = Precedence.of(g)
-    release = None
     stops = [split_route(g, k, r, objective)[0] for k, r in enumerate(plan.routes)]
     placed = plan.with_stops(stops)
     if not prec.any:
         return placed
     waiting = [np.array([i for i, _ in r if prec.waits_on[i] >= 0], dtype=np.int64) for r in plan.routes]
+    release = None
+    best, best_val = None, math.inf
     for _ in range(RELEASE_ROUNDS):
-        ends = _drive(g, placed)[1]
+        drives, ends = _drive(g, placed)
+        if not any(d.violations for d in drives):
+            val = _plan_value(drives, objective)
+            if val < best_val - 1e-9:
+                best, best_val = placed, val
         rel = np.where(prec.waits_on >= 0, ends[np.maximum(prec.waits_on, 0)], -np.inf)
-        if release is not None and (rel <= release + EPS).all():
-            return placed
-        new = rel if release is None else np.maximum(release, rel)
-        for k, r in enumerate(plan.routes):  # only the routes whose waiting tasks' releases moved
+        if release is not None and np.allclose(rel, release, atol=1e-6):
+            break  # the drive agrees with the release times the split assumed
+        for k, r in enumerate(plan.routes):  # the routes whose waiting tasks' releases moved
             w = waiting[k]
-            if len(w) and (release is None or (new[w] > release[w] + EPS).any()):
-                stops[k] = split_route(g, k, r, objective, new)[0]
-        release = new
+            if len(w) and (release is None or not np.allclose(rel[w], release[w], atol=1e-6)):
+                stops[k] = split_route(g, k, r, objective, rel)[0]
+        release = rel
         placed = plan.with_stops(stops)
-    return placed
+    return best if best is not None else placed
+
+
+def _plan_value(drives: list[Drive], objective: str) -> float:
+    obj = Objective.of(objective)
+    if obj is Objective.DISTANCE:
+        return sum(d.transfer_m for d in drives)
+    if obj is Objective.FUEL:
+        return sum(d.fuel_l for d in drives)
+    return max((d.time_s for d in drives), default=0.0)

@@ -614,7 +614,29 @@ def with_resources(graph: TaskGraph, objective: str, stop, seed: int, fixed_firs
     search = ResourceSearch(graph, objective, seq.plan.routes, seed, fixed_first)
     routes, more = search.run(deadline)
     details = {**dict(seq.stats.details or {}), **more}
-    return seq.replace(plan=Plan.from_lists(routes), stats=replace(seq.stats, details=details))
+    # the search scores without the headland waits: the evaluator, stops placed, has the last word
+    plan = _better(graph, objective, Plan.from_lists(routes), Plan.from_lists(seq.plan.routes))
+    return seq.replace(plan=plan, stats=replace(seq.stats, details=details))
+
+
+def _better(graph: TaskGraph, objective: str, *plans: Plan) -> Plan:
+    """The best of ``plans`` by the evaluator with their stops placed; plans whose drive breaks a
+    tank or a day lose (the first plan if every one does: solve reports it)."""
+    from farmroute.plan.evaluate import evaluate
+    from farmroute.plan.stops import Infeasible, place_stops
+
+    best, best_val = plans[0], np.inf
+    for p in plans:
+        try:
+            placed = place_stops(graph, p.without_stops(), objective) if p.stops is None else p
+        except Infeasible:
+            continue
+        ev = evaluate(graph, placed)
+        if ev.use is not None and ev.use.violations:
+            continue
+        if ev.objective(objective) < best_val - 1e-9:
+            best, best_val = placed, ev.objective(objective)
+    return best
 
 
 def search_stats(stats: dict) -> SolveStats:
@@ -640,17 +662,13 @@ def polish(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int = 0) ->
 def _polish_resources(graph: TaskGraph, objective: str, plan: Plan, stop, seed: int) -> tuple[Plan, dict]:
     """``--polish`` with tanks and shifts: :func:`with_resources` from the plan; the plan it
     started from competes (stops placed on both)."""
-    from farmroute.plan.evaluate import evaluate
-    from farmroute.plan.stops import place_stops
 
     def sequences(base, first):
         p, st = polish(base, objective, plan.without_stops(), first, seed)
         return SolveResult(p, stats=search_stats(st))
 
     res = with_resources(graph, objective, stop, seed, None, sequences)
-    mine = place_stops(graph, res.plan, objective)
-    start = plan if plan.stops is not None else place_stops(graph, plan, objective)
-    best = min((mine, start), key=lambda p: evaluate(graph, p).objective(objective))
+    best = _better(graph, objective, res.plan, plan)
     return best, {
         **dict(res.stats.details),
         "iterations": res.stats.iterations,

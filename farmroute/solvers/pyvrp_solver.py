@@ -12,8 +12,10 @@ the vehicle's task sequence. Start and end points are depots of their own.
 
 The objective: distance — the transfer metres; fuel — each vehicle's litres (transfer and
 work); time — PyVRP has no makespan objective, so it minimises the total duration of all
-routes (the sum of the vehicles' times, service stops included) and the makespan is left to
-the stops placed afterwards. The plan returned is the task sequences: farmroute places its own
+routes (the sum of the vehicles' driving and working times; a reload's service time counts
+in the shift, not in the cost) and the makespan is left to the stops placed afterwards. Each
+extra route (day) of a vehicle leaves its start full, where farmroute carries the tank over
+the night: the stops farmroute places decide. The plan returned is the task sequences: farmroute places its own
 stops and day breaks on them (farmroute.plan.stops, optimal for the sequence, so never worse
 than PyVRP's own reloads under the same model). Integer data: decimetres, millilitres × 10,
 deciseconds, demand in 1/100 of the unit (capacities rounded down, demands up).
@@ -86,7 +88,7 @@ def _matrices(graph: TaskGraph, objective: str):
             T[2 * m : c0, c0:] = r.from_point_m.reshape(p, 2 * n)
             T[k, 2 * m : c0] = r.start_to_point_m[k]
             T[2 * m : c0, m + k] = r.point_to_end_m[k]
-            T[2 * m : c0, 2 * m : c0] = 0.0
+            T[2 * m : c0, 2 * m : c0] = np.inf  # no drive from one service point straight to another
         T[k, m + k] = 0.0  # an unused vehicle (or day)
         np.fill_diagonal(T, 0.0)
         W = np.zeros(size)
