@@ -127,13 +127,6 @@ def replan(
     from farmroute.plan.plan import validate
 
     pdir = PlanFolder.read(plan_dir)
-    if pdir.graph.has_resources:
-        raise InputError(
-            "this plan has tanks or working days; replanning such a plan (each vehicle's tank level and "
-            "day time at T) is not built yet",
-            path=str(plan_dir),
-            fix="plan the remaining work again with 'farmroute plan' on the remaining plots",
-        )
     t_s = _moment(pdir, at)
     remove = tuple(dict.fromkeys(remove))
     check_changes(pdir.graph, pdir.timeline, t_s, remove)

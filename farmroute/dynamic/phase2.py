@@ -165,7 +165,7 @@ def check_changes(graph: TaskGraph, timeline: Timeline, t_s: float, remove: tupl
         raise InputError(
             "replanning a plan with tanks or working days (each vehicle's tank level and day time at T) "
             "is not built yet",
-            param="at",
+            item="the plan's tanks and shifts",
             fix="plan the remaining work again with 'farmroute plan' on the remaining plots",
         )
     names = graph.vehicle_names

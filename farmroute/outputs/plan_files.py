@@ -219,10 +219,7 @@ def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
 
 def _day_start(graph: TaskGraph, s) -> float:
     """Where segment ``s``'s day begins on the working clock (0 without shifts)."""
-    if graph.resources is None:
-        return 0.0
-    shift = float(graph.resources.shift_s[s.vehicle])
-    return 0.0 if not np.isfinite(shift) else (s.day - 1) * shift
+    return 0.0 if graph.resources is None else graph.resources.day_start_s(s.vehicle, s.day)
 
 
 CSV_COLUMNS = ["vehicle", "seq", "line", "plot", "entrance", "start_s", "end_s", "transfer_before_m", "fuel_l"]

@@ -106,6 +106,11 @@ def _work_and_home_s(g: TaskGraph, k: int, task) -> float:
     return g.length_m[i] / g.work_speed_mps[k] + g.E[k, i, 1 - e] / g.transfer_speed_mps[k]
 
 
+def _legs_s(legs, vf: float, service_s: float) -> float:
+    """How long driving ``legs`` (as _gap_legs gives them) and serving at their stops takes."""
+    return sum(d / vf + (service_s if serve else 0.0) for _, d, _, _, serve in legs)
+
+
 def _clock(day: int, tau: float, shift: float) -> float:
     return tau if not math.isfinite(shift) else day * shift + tau
 
@@ -242,13 +247,13 @@ class _Driver:
             self.g, self.k, self.route, gap, "none" if s is None else s.kind, -1 if s is None else s.point
         )
         if gap == 0:  # a first task that waits for days: the vehicle sets off on the day it can work
-            out_s = sum(d / self.vf + (self.r.service_s if serve else 0.0) for _, d, _, _, serve in before)
+            out_s = _legs_s(before, self.vf, self.r.service_s)
             self.day = resume_day(-1, release, self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[0]))
         for leg in before:
             self._drive(*leg)
         if after is not None:
             self._end_day("before its break")
-            out_s = sum(d / self.vf + (self.r.service_s if serve else 0.0) for _, d, _, _, serve in after)
+            out_s = _legs_s(after, self.vf, self.r.service_s)
             self.day = resume_day(
                 self.day, release, self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[gap])
             )
@@ -431,7 +436,7 @@ class _Split:
         if task is not None and self.release is not None and np.isfinite(self.release[task[0]]):
             rel = float(self.release[task[0]])
         if gap == 0 and task is not None:  # a first task that waits: the vehicle sets off on its day
-            out_s = sum(d / self.vf + (ss if serve else 0.0) for _, d, _, _, serve in before)
+            out_s = _legs_s(before, self.vf, ss)
             day = resume_day(-1, rel, self.shift, out_s, _work_and_home_s(self.g, self.k, task))
         for part, legs in enumerate((before, after)):
             if legs is None:
@@ -439,7 +444,7 @@ class _Split:
             if part == 1:
                 if tau > self.shift + EPS:
                     return None
-                out_s = sum(d / self.vf + (ss if serve else 0.0) for _, d, _, _, serve in legs)
+                out_s = _legs_s(legs, self.vf, ss)
                 work_s = 0.0 if task is None else _work_and_home_s(self.g, self.k, task)
                 day = resume_day(day, rel, self.shift, out_s, work_s)
                 tau = 0.0

@@ -276,7 +276,6 @@ def _driven_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Time
     geo = _Geometry(graph)
     out = []
     for k, drive in enumerate(simulate(graph, plan)):
-        shift = float(res.shift_s[k])
         segs: list[Segment] = []
         nxt = [s.task[0] for s in drive.segments if s.task is not None]
         for s in drive.segments:
@@ -284,7 +283,7 @@ def _driven_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Time
                 continue
             line: int | None
             ent: int | None
-            day0 = start_s + (0.0 if not np.isfinite(shift) else (s.day - 1) * shift)
+            day0 = start_s + res.day_start_s(k, s.day)
             t0, t1 = day0 + s.start_s, day0 + s.end_s
             if s.task is not None:
                 i, e = s.task
@@ -411,8 +410,7 @@ def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
         xy = np.column_stack(tr.transform(ll[:, 0], ll[:, 1]))
         line = p.get("line") if p["kind"] == "work" else p.get("to_line")
         day = int(p.get("day", 1))
-        shift = np.inf if graph.resources is None else float(graph.resources.shift_s[k])
-        day0 = 0.0 if not np.isfinite(shift) else (day - 1) * shift
+        day0 = 0.0 if graph.resources is None else graph.resources.day_start_s(k, day)
         per[k].append(
             Segment(
                 k,

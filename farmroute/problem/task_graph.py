@@ -91,6 +91,11 @@ class Resources:
     def n_points(self) -> int:
         return len(self.points_lonlat)
 
+    def day_start_s(self, k: int, day: int) -> float:
+        """Where vehicle ``k``'s ``day`` (1-based) begins on its working clock (0 without a shift)."""
+        shift = float(self.shift_s[k])
+        return 0.0 if not np.isfinite(shift) else (day - 1) * shift
+
     def subset(self, li: np.ndarray, vi: np.ndarray) -> Resources:
         return Resources(
             self.material,
