@@ -133,7 +133,7 @@ def _replan(phase1, t_s: float, removed, added, objective: str, solver: str, see
     from farmroute.plan.evaluate import evaluate
 
     p2 = build_phase2(phase1, t_s, removed, added)
-    plan2 = solve_phase2(p2, lambda sub, ff: run_solver(sub, objective, solver, seed, ff))
+    plan2 = solve_phase2(p2, lambda sub, ff: run_solver(sub, objective, solver, seed, ff), objective)
     ev2 = evaluate(p2.graph, plan2.plan)
     rep = replan_report(phase1, p2, plan2, ev2)
     return p2, plan2, rep

@@ -142,6 +142,7 @@ def replan(
         lambda g, ff: run_solver(
             g, objective, solver, seed, time_limit_s, progress, fixed_first=ff, allow_fallback=allow_fallback
         ),
+        objective,
     )
     res2 = res2.replace(objective=objective, solver=res2.solver if res2.solver != "none" else solver)
     validate(p2.graph, res2.plan)

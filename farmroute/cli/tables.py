@@ -195,6 +195,10 @@ def replan_table(report: dict) -> None:
     for v in report["vehicles"]:
         st = v["state_at_t"]
         where = st["status"] + (f" {st['line']}" if st["line"] else "")
+        if "tank_level" in st:
+            where += f", {st['tank_level']:,.0f} {st['unit']}"
+        if "day" in st:
+            where += f", day {st['day']} at {format_duration(st['day_time_s'])}"
         p1, p2, tot = v["phase1"], v["phase2"], v["total"]
         table.add_row(
             v["name"] + (" (withdrawn)" if v["removed"] else ""),

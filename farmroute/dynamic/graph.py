@@ -14,7 +14,7 @@ from farmroute.errors import InputError
 from farmroute.geometry.paths import NetworkPaths
 from farmroute.io.projection import FarmFrame
 from farmroute.plan.timeline import Timeline, format_duration, remaining_of, remaining_xy
-from farmroute.problem.task_graph import TaskGraph
+from farmroute.problem.task_graph import Resources, Resume, TaskGraph
 
 SUFFIX = "@T"
 
@@ -49,6 +49,7 @@ class _Anchors:
     pnodes: list[int]
     ppos: dict
     A: np.ndarray
+    snodes: list[int]  # the service points' network nodes
 
     def anc(self, f, e):
         return 2 * self.lpos[f] + e
@@ -72,8 +73,9 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
     O, E, start_ll = _start_end_tables(x, an, opt_a, opt_x, fixed_first, D)
     vehicles = tuple(replace(v, start_lonlat=start_ll[k]) for k, v in enumerate(g1.vehicles))
     plots_meta = tuple({**p, "added": p["id"] in x.added_ids} for p in gf.plots)
-    drawing = _drawing(x.paths, x.net, an.needed, an.pnodes, opt_a, opt_x, x.states, fixed_first, an.ppos, gf)
+    drawing = _drawing(x.paths, x.net, an, opt_a, opt_x, x.states, fixed_first, gf)
     drawing.fixed.update(rests)
+    res = _resources(x, an, opt_a, opt_x, ids, kind, length) if gf.resources is not None else None
     g2 = TaskGraph(
         crs=g1.crs,
         line_ids=tuple(ids),
@@ -95,19 +97,93 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
         paths=drawing,
         start_node=drawing.start_ids,
         end_node=drawing.end_ids,
+        resources=res,
+        service_node=drawing.point_ids if res is not None and res.n_points else None,
+        yard_node=drawing.yard_ids,
     )
     return g2, fixed_first, tuple(kind)
+
+
+def _here_to_points(an: _Anchors, gf: TaskGraph, s: VehicleAtT, sp: np.ndarray) -> np.ndarray:
+    """From where a vehicle stands at T (its start or end point; under way: unused) to each
+    service point."""
+    if s.status in ("working", "transfer"):
+        return np.full(len(sp), np.inf)
+    q = gf.end_node[s.vehicle] if s.status in ("finished", "resting") else gf.start_node[s.vehicle]
+    return an.A[an.ppos[int(q)], sp]
+
+
+def _nearest_point(x: GraphInputs, r: Resources, s: VehicleAtT) -> int:
+    """The service point a vehicle serving at T stands at."""
+    xy = x.frame.xy(r.points_lonlat)
+    return int(np.argmin(np.linalg.norm(xy - s.xy[None], axis=1)))
+
+
+def _resources(x: GraphInputs, an: _Anchors, opt_a, opt_x, ids, kind, length) -> Resources:
+    """The phase-2 tanks and shifts: the rebuilt graph's, with each phase-2 task's demand (a rest
+    line's pro rata of what is left), the service points' distances to and from the phase-2
+    ends, and where every vehicle stands at T (:class:`Resume`: its tank, day and time)."""
+    gf, r = x.gf, x.gf.resources
+    assert r is not None
+    index = {lid: i for i, lid in enumerate(gf.line_ids)}
+    demand = []
+    for lid, what, L in zip(ids, kind, length):
+        if what == "position":
+            demand.append(0.0)
+        else:
+            f = index[lid[: -len(SUFFIX)] if what == "rest" else lid]
+            full = float(gf.length_m[f])
+            demand.append(float(r.demand[f]) * (L / full if full > 0 else 0.0))
+    n2, m, p = len(ids), gf.n_vehicles, r.n_points
+    sp = np.array([[an.ppos[int(q)]] * 2 for q in an.snodes], dtype=np.int64).reshape(p, 2)
+    yards = np.array([[an.ppos[int(q)]] * 2 for q in gf.start_node], dtype=np.int64)
+    ends = np.array([an.ppos[int(q)] for q in gf.end_node], dtype=np.int64)
+    to_point = _between(an.A, opt_a, opt_x, sp, np.zeros((p, 2))).reshape(n2, 2, p)
+    from_point = _between(an.A, sp, np.zeros((p, 2)), opt_a, opt_x).reshape(p, n2, 2)
+    out = _between(an.A, yards, np.zeros((m, 2)), opt_a, opt_x).reshape(m, n2, 2)
+    st = x.states
+    resume = Resume(
+        used=np.array([s.used for s in st]),
+        day=np.array([s.day for s in st], dtype=np.int64),
+        tau_s=np.array([s.tau_s for s in st]),
+        moving=np.array([s.status in ("working", "transfer") for s in st], dtype=bool),
+        clock0_s=float(x.t_s),
+        out_m=out,
+        yard_lonlat=np.array([v.start_lonlat for v in x.g1.vehicles], dtype=float),
+        serving_s=np.array([s.serving_s for s in st]),
+        serving_point=np.array([_nearest_point(x, r, s) if s.serving_s > 0 else -1 for s in st], dtype=np.int64),
+        here_to_point_m=np.array([_here_to_points(an, x.gf, s, sp[:, 0]) for s in st]).reshape(m, p),
+    )
+    return Resources(
+        r.material,
+        r.unit,
+        r.rate_per_m2,
+        np.array(demand),
+        r.capacity,
+        r.shift_s,
+        r.service_s,
+        r.idle_fuel_lps,
+        r.points_lonlat,
+        to_point,
+        from_point,
+        an.A[yards[:, 0][:, None], sp[:, 0][None, :]].reshape(m, p),
+        an.A[sp[:, 0][:, None], ends[None, :]].T.reshape(m, p),
+        resume,
+    )
 
 
 def _anchors(x: GraphInputs) -> _Anchors:
     needed = list(dict.fromkeys([int(x.to_full[i]) for i in x.remaining + x.in_progress] + x.added_full))
     lpos = {f: j for j, f in enumerate(needed)}
+    snodes = [] if x.gf.service_node is None else [int(q) for q in x.gf.service_node]
     pnodes = list(
-        dict.fromkeys([int(q) for q in x.gf.start_node] + [int(q) for q in x.gf.end_node] + list(x.stub_node.values()))
+        dict.fromkeys(
+            [int(q) for q in x.gf.start_node] + [int(q) for q in x.gf.end_node] + list(x.stub_node.values()) + snodes
+        )
     )
     ppos = {q: len(needed) * 2 + j for j, q in enumerate(pnodes)}
     A = _anchor_distances(x.gf, x.paths, x.net, needed, pnodes)
-    return _Anchors(needed, lpos, pnodes, ppos, A)
+    return _Anchors(needed, lpos, pnodes, ppos, A, snodes)
 
 
 def _lines(x: GraphInputs, an: _Anchors) -> tuple:
@@ -213,7 +289,8 @@ def _line_table(x: GraphInputs, A, opt_a, opt_x, ids) -> tuple[np.ndarray, dict]
     g2_index = {lid: i for i, lid in enumerate(ids)}
     rests = {}
     for s in x.states:  # a vehicle on its way to a line may finish that leg as it was drawn and priced
-        if s.status == "transfer" and s.line is not None and x.g1.line_ids[s.line] in g2_index:
+        plain = s.leg == ""  # not a service leg, nor the drive home or out of a day break
+        if s.status == "transfer" and plain and s.line is not None and x.g1.line_ids[s.line] in g2_index:
             j, b = g2_index[x.g1.line_ids[s.line]], target_entrance(x.tl, s.vehicle, x.t_s)
             D[s.forced, j, :, b] = s.segment_length_m - s.along_m
             rest_xy = remaining_xy(x.tl, s.vehicle, x.t_s)
@@ -230,7 +307,7 @@ def _start_end_tables(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, D
         k, v = s.vehicle, g1.vehicles[s.vehicle]
         if s.status in ("working", "transfer"):
             start_ll.append(tuple(float(c) for c in x.frame.lonlat(s.xy)[0]))
-        elif s.status == "finished":
+        elif s.status in ("finished", "resting"):
             starts.append((k, ppos[int(gf.end_node[k])]))
             start_ll.append(v.end_lonlat)
         else:  # at its start, or unused
@@ -257,7 +334,8 @@ def _anchor_distances(gf: TaskGraph, paths: NetworkPaths, net, needed: list[int]
     return np.block([[ent, pe.T], [pe, pp]])
 
 
-def _drawing(paths, net, needed, pnodes, opt_a, opt_x, states, fixed_first, ppos, gf) -> _AnchorPaths:
+def _drawing(paths, net, an: _Anchors, opt_a, opt_x, states, fixed_first, gf) -> _AnchorPaths:
+    needed, pnodes, ppos = an.needed, an.pnodes, an.ppos
     anchor_node = np.concatenate([net.entrance_node[needed].reshape(-1), np.asarray(pnodes)]).astype(np.int64)
     anchor_xy = net.node_xy[anchor_node]
     n2, m = len(opt_a) // 2, len(states)
@@ -271,13 +349,12 @@ def _drawing(paths, net, needed, pnodes, opt_a, opt_x, states, fixed_first, ppos
             options.append(options[e])
             points.append(points[e])
         else:
-            a = ppos[int(gf.end_node[k] if s.status == "finished" else gf.start_node[k])]
+            a = ppos[int(gf.end_node[k] if s.status in ("finished", "resting") else gf.start_node[k])]
             options.append([(a, 0.0)])
             points.append(anchor_xy[a])
-    for k in range(m):  # ends
-        a = ppos[int(gf.end_node[k])]
-        options.append([(a, 0.0)])
-        points.append(anchor_xy[a])
+    for q in [int(q) for q in gf.end_node] + [int(q) for q in gf.start_node] + an.snodes:  # ends, yards, points
+        options.append([(ppos[q], 0.0)])
+        points.append(anchor_xy[ppos[q]])
     return _AnchorPaths(paths, anchor_node, points, options, n2, m)
 
 
@@ -291,6 +368,8 @@ class _AnchorPaths:
         self.paths, self.anchor_node, self.points, self.options = paths, anchor_node, points, options
         self.start_ids = 2 * n2 + np.arange(m)
         self.end_ids = 2 * n2 + m + np.arange(m)
+        self.yard_ids = 2 * n2 + 2 * m + np.arange(m)  # where the days start (tanks and shifts)
+        self.point_ids = 2 * n2 + 3 * m + np.arange(len(points) - 2 * n2 - 3 * m)  # service points
         self.net = SimpleNamespace(entrance_node=np.arange(2 * n2).reshape(n2, 2))
         self.fixed: dict = {}  # (end, end) -> the drawn rest of a leg being driven at T
 

@@ -159,15 +159,7 @@ def _check_same_lines(g1: TaskGraph, g: TaskGraph, field_path: str, added_ids=()
 
 
 def check_changes(graph: TaskGraph, timeline: Timeline, t_s: float, remove: tuple[str, ...]) -> None:
-    """Bad input for a replan: tanks or shifts (not built yet), unknown or every vehicle removed,
-    T outside the plan."""
-    if graph.has_resources:
-        raise InputError(
-            "replanning a plan with tanks or working days (each vehicle's tank level and day time at T) "
-            "is not built yet",
-            item="the plan's tanks and shifts",
-            fix="plan the remaining work again with 'farmroute plan' on the remaining plots",
-        )
+    """Bad input for a replan: unknown or every vehicle removed, T outside the plan."""
     names = graph.vehicle_names
     for r in remove:
         if r not in names:
@@ -253,10 +245,14 @@ def _rebuild(phase1: Phase1, added: FieldInput | None, frame: FarmFrame) -> tupl
     return model, gf, to_full, added_ids, added_full
 
 
-def solve_phase2(p2: Phase2, solve_fn: Callable[[TaskGraph, dict], SolveResult]) -> SolveResult:
+def solve_phase2(
+    p2: Phase2, solve_fn: Callable[[TaskGraph, dict], SolveResult], objective: str = "time"
+) -> SolveResult:
     """Solve phase 2: the vehicles that stay share every line (their forced tasks first); a
     withdrawn vehicle does its forced task only. ``solve_fn(graph, fixed_first)`` runs a solver;
-    with nothing left to plan the result's solver is ``none``."""
+    with nothing left to plan the result's solver is ``none``. With tanks or shifts the stops of
+    every route are placed for ``objective`` on the whole phase-2 graph (a withdrawn vehicle's
+    too, and the headland waits between all of them)."""
     g, fixed = p2.graph, p2.fixed_first
     removed = set(p2.removed)
     routes: list[list[tuple[int, int]]] = [[] for _ in range(g.n_vehicles)]
@@ -266,7 +262,7 @@ def solve_phase2(p2: Phase2, solve_fn: Callable[[TaskGraph, dict], SolveResult])
     skip = {fixed[k][0] for k in removed if k in fixed}
     lines = [i for i in range(g.n_lines) if i not in skip]
     if not lines:
-        return SolveResult(Plan.from_lists(routes), solver="none")
+        return SolveResult(_stops(g, Plan.from_lists(routes), objective), solver="none")
     active = list(p2.active)
     sub = g.subset(lines, active)
     pos = {i: j for j, i in enumerate(lines)}
@@ -274,4 +270,12 @@ def solve_phase2(p2: Phase2, solve_fn: Callable[[TaskGraph, dict], SolveResult])
     result = solve_fn(sub, ff)
     for a, k in enumerate(active):
         routes[k] = [(lines[i], e) for i, e in result.plan.routes[a]]
-    return result.replace(plan=Plan.from_lists(routes))
+    return result.replace(plan=_stops(g, Plan.from_lists(routes), objective))
+
+
+def _stops(g: TaskGraph, plan: Plan, objective: str) -> Plan:
+    if not g.has_resources:
+        return plan
+    from farmroute.plan.stops import place_stops
+
+    return place_stops(g, plan, objective)

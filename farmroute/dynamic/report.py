@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from farmroute.dynamic.phase2 import Phase1, Phase2
 from farmroute.io.projection import FarmFrame
 from farmroute.plan.evaluate import Evaluation
@@ -17,6 +19,10 @@ DEFINITIONS = {
     "total": "phase 1 + phase 2 (the papers' two-phase totals); makespan_s = the clock time (from the operation's "
     "start) when the last vehicle is back; a vehicle's completion_s likewise",
     "planned": "the phase-1 plan as written, had nothing changed",
+    "state_at_t": "where each vehicle is at T; with tanks its tank_level (in unit), with shifts its working day "
+    "(1-based) and day_time_s, the time into that day on the working clock (day d begins at (d-1) x shift)",
+    "service_stops": "phase 2's service stops (a stop under way at T is finished first and not counted again); "
+    "last_day: the working day (1-based) on which the vehicle ends",
 }
 
 
@@ -44,7 +50,38 @@ def _state_at_t(s, g1, g2, lonlat) -> dict:
         "lonlat": [round(float(x), 7) for x in lonlat],
         "forced_first": g2.line_ids[s.forced] if s.forced is not None else None,
         **({"connector_m": _r(s.connector_m)} if s.status == "transfer" else {}),
+        **_resources_at_t(s, g1),
     }
+
+
+def _phase2_use(ev2: Evaluation, k: int) -> dict:
+    """Tanks and shifts: phase 2's service stops, last working day and material of vehicle ``k``."""
+    use = ev2.use
+    if use is None:
+        return {}
+    return {
+        "service_stops": int(use.stops[k]),
+        "last_day": int(use.days[k]),
+        "material": _r(use.material[k]),
+        "service_s": _r(use.service_s[k]),
+    }
+
+
+def _resources_at_t(s, g1) -> dict:
+    """Tanks and shifts: the vehicle's tank level, working day (1-based) and the time into it
+    at which it goes on (a service stop under way at T is finished first)."""
+    r = g1.resources
+    if r is None:
+        return {}
+    out: dict = {}
+    if r.has_tanks:
+        level = float(r.capacity[s.vehicle]) - s.used if r.material == "apply" else s.used
+        out["tank_level"] = _r(level)
+        out["unit"] = r.unit
+    if np.isfinite(float(r.shift_s[s.vehicle])):
+        out["day"] = int(s.day) + 1
+        out["day_time_s"] = _r(s.tau_s)
+    return out
 
 
 def _vehicle_entry(s, phase1: Phase1, tl1, p2: Phase2, plan2: Plan, ev2: Evaluation, frame) -> tuple[dict, dict, float]:
@@ -78,6 +115,7 @@ def _vehicle_entry(s, phase1: Phase1, tl1, p2: Phase2, plan2: Plan, ev2: Evaluat
             "work_distance_m": _r(ev2.work_m[k]),
             "time_s": _r(ev2.time_s[k]),
             "fuel_l": _r(ev2.fuel_l[k], 5),
+            **_phase2_use(ev2, k),
         },
         "total": {
             "transfer_distance_m": _r(v1["transfer_distance_m"] + ev2.transfer_m[k]),

@@ -19,7 +19,7 @@ from farmroute.problem.task_graph import TaskGraph
 class VehicleAtT:
     vehicle: int
     name: str
-    status: str  # "at start" | "working" | "transfer" | "finished" | "unused"
+    status: str  # "at start" | "working" | "transfer" | "finished" | "resting" (home between days) | "unused"
     xy: np.ndarray  # metres, the task graph's CRS
     line: int | None  # phase-1 line: the one being worked, or the one the transfer leads to
     entrance: int | None  # working: the entrance the line was entered at
@@ -28,6 +28,11 @@ class VehicleAtT:
     removed: bool
     forced: int | None = None  # phase-2 line index of its forced first task
     connector_m: float = 0.0  # transfer: straight drive from its point to the network (0: on it)
+    leg: str = ""  # transfer: the kind of leg driven (tanks and shifts: "service", "serve", "home", "out")
+    used: float = 0.0  # tanks: the material used (apply) or held (collect) since its last service
+    day: int = 0  # shifts: its working day (0-based)
+    tau_s: float = 0.0  # shifts: the time into that day (no shift: 0, T)
+    serving_s: float = 0.0  # tanks: what is left of a service stop under way at T
 
 
 def states_at(
@@ -40,22 +45,73 @@ def states_at(
     for k, s in enumerate(raw):
         line = g1.line_index(s.line) if s.line is not None else None
         waiting = s.status == "waiting"  # at the next line's entrance: a transfer with nothing left
-        states.append(
-            VehicleAtT(
-                k,
-                s.vehicle,
-                "transfer" if waiting else s.status,
-                np.asarray(s.xy, dtype=float),
-                line,
-                s.entrance if s.status == "working" else None,
-                0.0 if waiting else float(s.along_m),
-                0.0 if waiting else float(s.segment_length_m),
-                s.vehicle in removed,
-            )
+        status = "transfer" if waiting else s.status
+        if waiting and _resting(tl, k, t_s):
+            status, line = "resting", None
+        xy = tl.end_xy[k] if status == "resting" else np.asarray(s.xy, dtype=float)
+        at = VehicleAtT(
+            k,
+            s.vehicle,
+            status,
+            np.asarray(xy, dtype=float),
+            line,
+            s.entrance if s.status == "working" else None,
+            0.0 if waiting else float(s.along_m),
+            0.0 if waiting else float(s.segment_length_m),
+            s.vehicle in removed,
         )
+        states.append(with_resources(g1, tl, at, t_s) if g1.has_resources else at)
     in_progress = [s.line for s in states if s.status == "working"]
     remaining = [i for i in range(g1.n_lines) if i not in set(done) | set(in_progress)]
     return states, done, in_progress, remaining
+
+
+def _resting(tl: Timeline, k: int, t_s: float) -> bool:
+    """Whether vehicle ``k`` is home between two working days at ``t_s`` (its last piece driven
+    was the drive home before a break)."""
+    before = [x for x in tl.segments[k] if x.end_s <= t_s]
+    return bool(before) and before[-1].leg == "home"
+
+
+def _used(g1: TaskGraph, k: int, level: float | None) -> float:
+    """The material used (apply) or held (collect) at tank ``level``."""
+    r = g1.resources
+    if r is None or not r.has_tanks or level is None:
+        return 0.0
+    return float(r.capacity[k]) - level if r.material == "apply" else level
+
+
+def with_resources(g1: TaskGraph, tl: Timeline, s: VehicleAtT, t_s: float) -> VehicleAtT:
+    """``s`` with the vehicle's tank, day and time at ``t_s`` read off the phase-1 timeline.
+
+    Under way (working, on a transfer, standing at an entrance or a service point): the day of
+    the piece it is on and the time into it; a service stop under way counts as served, the
+    vehicle standing there for the rest of it (``serving_s``). Standing at its start or end point (or home
+    between days): the day on the working clock at ``t_s``, from which it may set off."""
+    r = g1.resources
+    assert r is not None
+    k = s.vehicle
+    shift = float(r.shift_s[k])
+    segs = tl.segments[k]
+    before = [x for x in segs if x.end_s <= t_s]
+    running = next((x for x in segs if x.start_s <= t_s < x.end_s), None)
+    level = before[-1].level if before else None
+    used = _used(g1, k, level) if before else 0.0
+    if s.status not in ("working", "transfer"):
+        d = int(t_s // shift) if np.isfinite(shift) else 0
+        tau = t_s - d * shift if np.isfinite(shift) else 0.0
+        return replace(s, used=used, day=d, tau_s=tau)
+    at = running if running is not None else before[-1]  # standing at an entrance: its last piece's day
+    d = at.day - 1
+    serving = 0.0
+    leg = at.leg if running is not None and running.kind == "transfer" else ""
+    if running is not None and running.kind == "work":
+        frac = (t_s - running.start_s) / (running.end_s - running.start_s)
+        used = used + frac * (_used(g1, k, running.level) - used)
+    elif leg == "serve":
+        used, serving = _used(g1, k, running.level), running.end_s - t_s
+    tau = t_s - r.day_start_s(k, at.day) if np.isfinite(shift) else 0.0
+    return replace(s, used=float(used), day=int(d), tau_s=float(tau), leg=leg, serving_s=float(serving))
 
 
 def join_transfers(model: FieldModel, states: list[VehicleAtT]) -> tuple[object, dict, NetworkPaths]:

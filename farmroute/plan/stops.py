@@ -58,7 +58,7 @@ class Segment:
     fuel_l: float = 0.0
     level: float = 0.0
     task: tuple[int, int] | None = None  # (task, entrance) of a work piece
-    frm: str = ""  # "start" | "task:i:side" | "point:p" | "end"
+    frm: str = ""  # "start" | "yard" (a replan's day start) | "task:i:side" | "point:p" | "end"
     to: str = ""
     point: int = -1
 
@@ -111,13 +111,30 @@ def _legs_s(legs, vf: float, service_s: float) -> float:
     return sum(d / vf + (service_s if serve else 0.0) for _, d, _, _, serve in legs)
 
 
-def _clock(day: int, tau: float, shift: float) -> float:
-    return tau if not math.isfinite(shift) else day * shift + tau
+def _clock(day: int, tau: float, shift: float, c0: float = 0.0) -> float:
+    """Seconds from the graph's time origin (working clock ``c0`` there: T in a replan)."""
+    return tau if not math.isfinite(shift) else day * shift + tau - c0
+
+
+def _abs(release: float | None, c0: float) -> float | None:
+    """A release time (from the origin) on the working clock, as :func:`resume_day` takes it."""
+    return None if release is None else release + c0
+
+
+def _out_m(g: TaskGraph, r: Resources, k: int, b) -> float:
+    """From vehicle ``k``'s yard (where its days start) to entrance ``b[1]`` of task ``b[0]``."""
+    return float(g.O[k, b[0], b[1]] if r.resume is None else r.resume.out_m[k, b[0], b[1]])
+
+
+def _yard(r: Resources) -> str:
+    return "start" if r.resume is None else "yard"
 
 
 def _gap_legs(g: TaskGraph, k: int, route, gap: int, kind: str, point: int):
     """The legs of gap ``gap`` of vehicle ``k``'s route for a stop of ``kind`` at ``point``:
-    (before the break, after it), each a list of (kind, distance, frm, to, serve_here)."""
+    (before the break, after it), each a list of (kind, distance, frm, to, serve_here). In a
+    replan the first gap leaves from where the vehicle stands, or (a break there) from its yard
+    on a later day."""
     r = _res(g)
     n = len(route)
     a = None if gap == 0 else route[gap - 1]  # the task left, exit side 1 - e
@@ -133,34 +150,38 @@ def _gap_legs(g: TaskGraph, k: int, route, gap: int, kind: str, point: int):
         return g.D[a[0], b[0], 1 - a[1], b[1]]
 
     def to_p(p):
-        return r.start_to_point_m[k, p] if a is None else r.to_point_m[a[0], 1 - a[1], p]
+        if a is not None:
+            return r.to_point_m[a[0], 1 - a[1], p]
+        return r.start_to_point_m[k, p] if r.resume is None else r.resume.here_to_point_m[k, p]
 
     def from_p(p):
         return r.point_to_end_m[k, p] if b is None else r.from_point_m[p, b[0], b[1]]
 
     home = g.E[k, a[0], 1 - a[1]] if a is not None else 0.0
-    out = g.O[k, b[0], b[1]] if b is not None else 0.0
+    out = _out_m(g, r, k, b) if b is not None else 0.0
+    yd = _yard(r)
     pt = f"point:{point}"
     if kind == "none":
         return [("transfer", float(direct()), fa, tb, False)], None
     if kind == "service":
         return [("service", float(to_p(point)), fa, pt, True), ("service", float(from_p(point)), pt, tb, False)], None
+    home_leg = [] if a is None else [("home", float(home), fa, "end", False)]  # a replan's vehicle at home
     if kind == "break":
-        return [("home", float(home), fa, "end", False)], [("out", float(out), "start", tb, False)]
+        return home_leg, [("out", out, yd, tb, False)]
     if kind == "service_break":
         return (
             [
                 ("service", float(to_p(point)), fa, pt, True),
                 ("home", float(r.point_to_end_m[k, point]), pt, "end", False),
             ],
-            [("out", float(out), "start", tb, False)],
+            [("out", out, yd, tb, False)],
         )
     if kind == "break_service":
         assert b is not None  # never in the last gap (check_stops)
         return (
-            [("home", float(home), fa, "end", False)],
+            home_leg,
             [
-                ("out", float(r.start_to_point_m[k, point]), "start", pt, True),
+                ("out", float(r.start_to_point_m[k, point]), yd, pt, True),
                 ("service", float(r.from_point_m[point, b[0], b[1]]), pt, tb, False),
             ],
         )
@@ -181,7 +202,8 @@ def check_stops(g: TaskGraph, plan: Plan) -> None:
         for s in stops:
             if s.kind not in STOP_KINDS:
                 raise PlanError(f"vehicle {name}: unknown stop kind {s.kind!r}")
-            if not 0 < s.before <= len(route) or s.before <= last:
+            first = s.before == 0 and s.kind != "service_break" and r is not None and _may_stop_first(r, k)
+            if not (0 < s.before <= len(route) or first) or s.before <= last:
                 raise PlanError(f"vehicle {name}: stop before position {s.before} is out of order or range")
             last = s.before
             service = s.kind != "break"
@@ -189,6 +211,12 @@ def check_stops(g: TaskGraph, plan: Plan) -> None:
                 raise PlanError(f"vehicle {name}: service stop at unknown point {s.point}")
             if "break" in s.kind and (r is None or not math.isfinite(r.shift_s[k]) or s.before == len(route)):
                 raise PlanError(f"vehicle {name}: a day break without a shift or after the last task")
+
+
+def _may_stop_first(r: Resources, k: int) -> bool:
+    """A replan's vehicle standing at its start or end point may serve before its first task or
+    rest first (set off from its yard on a later day)."""
+    return r.resume is not None and not bool(r.resume.moving[k])
 
 
 class _Driver:
@@ -200,8 +228,13 @@ class _Driver:
         self.by_gap = {s.before: s for s in stops}
         self.out = Drive()
         self.r = _res(g)
+        rs = self.r.resume
         self.day, self.tau, self.level_used = 0, 0.0, 0.0
+        self.c0 = 0.0 if rs is None else float(rs.clock0_s)
+        if rs is not None:
+            self.day, self.tau, self.level_used = int(rs.day[k]), float(rs.tau_s[k]), float(rs.used[k])
         self.pos = 0
+        self.serving_s = 0.0 if rs is None else float(rs.serving_s[k])
         self.shift = float(self.r.shift_s[k])
         self.cap = float(self.r.capacity[k])
         self.vf, self.vw = g.transfer_speed_mps[k], g.work_speed_mps[k]
@@ -246,7 +279,9 @@ class _Driver:
         before, after = _gap_legs(
             self.g, self.k, self.route, gap, "none" if s is None else s.kind, -1 if s is None else s.point
         )
-        if gap == 0:  # a first task that waits for days: the vehicle sets off on the day it can work
+        if gap == 0 and self.serving_s > 0:  # the rest of a service stop under way at the origin
+            self._serve_rest()
+        if gap == 0 and self.r.resume is None:  # a first task that waits days: set off on the day it can work
             out_s = _legs_s(before, self.vf, self.r.service_s)
             self.day = resume_day(-1, release, self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[0]))
         for leg in before:
@@ -255,11 +290,24 @@ class _Driver:
             self._end_day("before its break")
             out_s = _legs_s(after, self.vf, self.r.service_s)
             self.day = resume_day(
-                self.day, release, self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[gap])
+                self.day, _abs(release, self.c0), self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[gap])
             )
             self.tau = 0.0
             for leg in after:
                 self._drive(*leg)
+
+    def _serve_rest(self):
+        rs = self.r.resume
+        assert rs is not None
+        p, ss = int(rs.serving_point[self.k]), self.serving_s
+        fi = float(self.r.idle_fuel_lps[self.k]) * ss
+        at = f"point:{p}"
+        self.out.segments.append(
+            Segment("serve", self.day + 1, self.tau, self.tau + ss, 0.0, fi, self.level(), frm=at, to=at, point=p)
+        )
+        self.tau += ss
+        self.out.fuel_l += fi
+        self.out.service_s += ss
 
     def advance(self, prec: Precedence, left: np.ndarray, done: np.ndarray) -> bool:
         moved = False
@@ -274,7 +322,7 @@ class _Driver:
             self._work(i, e, release)
             if prec.member[i] >= 0:
                 left[prec.member[i]] -= 1
-                done[prec.member[i]] = max(done[prec.member[i]], _clock(self.day, self.tau, self.shift))
+                done[prec.member[i]] = max(done[prec.member[i]], _clock(self.day, self.tau, self.shift, self.c0))
             self.pos += 1
             moved = True
         if n and not self.finished:
@@ -285,7 +333,7 @@ class _Driver:
 
     def _work(self, i, e, release):
         g, r = self.g, self.r
-        now = _clock(self.day, self.tau, self.shift)
+        now = _clock(self.day, self.tau, self.shift, self.c0)
         if release is not None and release > now:
             w = release - now
             self.out.segments.append(Segment("wait", self.day + 1, self.tau, self.tau + w, level=self.level()))
@@ -327,7 +375,7 @@ class _Driver:
                 "in its tank (a collecting route unloads before its end)"
             )
         self.out.days = self.day + 1
-        self.out.time_s = _clock(self.day, self.tau, self.shift)
+        self.out.time_s = _clock(self.day, self.tau, self.shift, self.c0)
 
 
 def simulate(g: TaskGraph, plan: Plan) -> list[Drive]:
@@ -379,8 +427,11 @@ def _options(g: TaskGraph, k: int, gap: int, n: int, material: str | None) -> li
     r = _res(g)
     tanks, shifts = r.has_tanks, math.isfinite(r.shift_s[k])
     pts = range(r.n_points) if tanks else range(0)
-    if gap == 0:
-        return [("none", -1)]
+    if gap == 0:  # a replan's vehicle standing at its start or end point: serve first, or rest first
+        if not _may_stop_first(r, k):
+            return [("none", -1)]
+        out = [("none", -1)] + [("service", p) for p in pts]
+        return out + ([("break", -1)] + [("break_service", p) for p in pts] if shifts else [])
     if gap == n:
         return [("none", -1)] + ([("service", p) for p in pts] if material == "collect" else [])
     out = [("none", -1)] + [("service", p) for p in pts]
@@ -408,6 +459,7 @@ class _Split:
         self.vf, self.vw = g.transfer_speed_mps[k], g.work_speed_mps[k]
         self.cf, self.cw = g.transfer_fuel_lps[k], g.work_fuel_lps[k]
         self.idle = float(self.r.idle_fuel_lps[k]) * self.r.service_s
+        self.c0 = 0.0 if self.r.resume is None else float(self.r.resume.clock0_s)
         self.legs: dict = {}  # (gap, kind, point) -> legs
 
     def value(self, lab: _Label) -> float:
@@ -415,19 +467,16 @@ class _Split:
             return lab.dist
         if self.obj is Objective.FUEL:
             return lab.fuel
-        return _clock(lab.day, lab.tau, self.shift)
+        return _clock(lab.day, lab.tau, self.shift, self.c0)
 
     def _key(self, lab: _Label):
         # equal costs (to 1e-6: a break and a stop at a depot that is also the yard cost alike):
         # the shorter, then the earlier finish
-        return (round(lab.cost, 6), round(lab.dist, 3), _clock(lab.day, lab.tau, self.shift), lab.fuel)
+        return (round(lab.cost, 6), round(lab.dist, 3), _clock(lab.day, lab.tau, self.shift, self.c0), lab.fuel)
 
     def _through(self, lab: _Label, gap: int, kind: str, point: int) -> _Label | None:
         """The label after gap ``gap`` (and its task, if any) with a stop of ``kind``."""
-        key = (gap, kind, point)
-        if key not in self.legs:
-            self.legs[key] = _gap_legs(self.g, self.k, self.route, gap, kind, point)
-        before, after = self.legs[key]
+        before, after = self._legs(gap, kind, point)
         ss = self.r.service_s
         used, day, tau, dist, fuel = lab.used, lab.day, lab.tau, lab.dist, lab.fuel
         n = len(self.route)
@@ -435,7 +484,7 @@ class _Split:
         rel = None
         if task is not None and self.release is not None and np.isfinite(self.release[task[0]]):
             rel = float(self.release[task[0]])
-        if gap == 0 and task is not None:  # a first task that waits: the vehicle sets off on its day
+        if gap == 0 and task is not None and self.r.resume is None:  # a first task that waits: set off on its day
             out_s = _legs_s(before, self.vf, ss)
             day = resume_day(-1, rel, self.shift, out_s, _work_and_home_s(self.g, self.k, task))
         for part, legs in enumerate((before, after)):
@@ -446,7 +495,7 @@ class _Split:
                     return None
                 out_s = _legs_s(legs, self.vf, ss)
                 work_s = 0.0 if task is None else _work_and_home_s(self.g, self.k, task)
-                day = resume_day(day, rel, self.shift, out_s, work_s)
+                day = resume_day(day, _abs(rel, self.c0), self.shift, out_s, work_s)
                 tau = 0.0
             for _, d, _, _, serve in legs:
                 t = d / self.vf
@@ -459,7 +508,7 @@ class _Split:
                 return None
         else:
             i = task[0]
-            now = _clock(day, tau, self.shift)
+            now = _clock(day, tau, self.shift, self.c0)
             if rel is not None and rel > now:
                 tau += rel - now
             used += float(self.r.demand[i])
@@ -474,6 +523,12 @@ class _Split:
         out = _Label(used, day, tau, dist, fuel, lab, stop)
         out.cost = self.value(out)
         return out
+
+    def _legs(self, gap: int, kind: str, point: int):
+        key = (gap, kind, point)
+        if key not in self.legs:
+            self.legs[key] = _gap_legs(self.g, self.k, self.route, gap, kind, point)
+        return self.legs[key]
 
     def _prune(self, labels: list[_Label]) -> list[_Label]:
         # distance and fuel without release times: the rest of the route does not depend on
@@ -507,7 +562,12 @@ class _Split:
         n = len(self.route)
         if n == 0:
             return (), 0.0
+        rs = self.r.resume
+        k = self.k
         labels = [_Label(0.0, 0, 0.0, 0.0, 0.0, None, None)]
+        if rs is not None:
+            ss, idle = float(rs.serving_s[k]), float(self.r.idle_fuel_lps[k])
+            labels = [_Label(float(rs.used[k]), int(rs.day[k]), float(rs.tau_s[k]) + ss, 0.0, idle * ss, None, None)]
         material = self.r.material
         for gap in range(n + 1):
             nxt = []

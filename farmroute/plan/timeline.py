@@ -283,7 +283,7 @@ def _driven_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Time
                 continue
             line: int | None
             ent: int | None
-            day0 = start_s + res.day_start_s(k, s.day)
+            day0 = start_s + res.origin_s(k, s.day)
             t0, t1 = day0 + s.start_s, day0 + s.end_s
             if s.task is not None:
                 i, e = s.task
@@ -318,6 +318,8 @@ class _Geometry:
         tr = _transformer(graph)
         self.point_xy = np.column_stack(tr.transform(pts[:, 0], pts[:, 1])) if len(pts) else np.zeros((0, 2))
         self.net = graph.paths.net if graph.paths is not None else None
+        rs = graph.resources.resume if graph.resources is not None else None
+        self.yard_xy = self.start_xy if rs is None else np.column_stack(tr.transform(*rs.yard_lonlat.T))
 
     def work(self, i: int, e: int) -> np.ndarray:
         w = self.work_xy[i]
@@ -330,6 +332,9 @@ class _Geometry:
         kind, *rest = where.split(":")
         if kind == "start":
             return _start_node(g, k), self.start_xy[k]
+        if kind == "yard":  # a replan: where the vehicle's days start
+            node = _start_node(g, k) if g.yard_node is None else g.yard_node[k]
+            return node, self.yard_xy[k]
         if kind == "end":
             return _end_node(g, k), self.end_xy[k]
         if kind == "point":

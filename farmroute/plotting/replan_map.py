@@ -15,6 +15,7 @@ from farmroute.plotting.common import map_frame
 from farmroute.plotting.plan_map import (  # sets the Agg backend
     draw_background,
     draw_routes,
+    draw_stops,
     map_figure,
     vehicle_colour,
 )
@@ -37,6 +38,13 @@ def _vehicle_label(s, v: dict, graph) -> str:
     """A vehicle's legend entry: its state at T and its figures after T and over both phases."""
     tot, ph2 = v["total"], v["phase2"]
     where = s.status if s.line is None else f"{s.status} {graph.line_ids[s.line]}"
+    st = v.get("state_at_t", {})
+    if "tank_level" in st:
+        where += f", {st['tank_level']:,.0f} {st['unit']}"
+    if "day" in st:
+        where += f", day {st['day']}"
+    if ph2.get("service_stops"):
+        where += f"; after T {ph2['service_stops']} service stop(s)"
     return (
         f"{s.name}{' (withdrawn)' if s.removed else ''}: at T {where}; after T {ph2['new_lines']} new "
         f"lines, transfer {ph2['transfer_distance_m'] / 1000:.1f} km; total transfer "
@@ -131,6 +139,7 @@ def save_replan_map(path: Path, result, report: dict) -> None:
     pts = np.unique(np.round(np.vstack([before.start_xy, before.end_xy]), 2), axis=0)
     ax.scatter(pts[:, 0], pts[:, 1], marker="s", s=70, color="black", zorder=10)
     handles = _draw_positions(ax, p1, p2, report)
+    handles += draw_stops(ax, after)  # phase 2's service stops, numbered from T
     handles += _key_handles(t, added)
     map_frame(ax)
     ax.set_title(_map_title(result, report, t), fontsize=10)

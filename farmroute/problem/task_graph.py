@@ -47,6 +47,95 @@ def _frozen(a, dtype=float) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
+class Resume:
+    """Where each vehicle stands at the task graph's time origin when that is not the start of
+    the operation (a replan at T, docs/PROBLEM.md "Dynamic replanning"): ``used[k]`` the
+    material used (``apply``) or held (``collect``) since its last service, ``day[k]`` its
+    working day (0-based), ``tau_s[k]`` the time into that day when it can set off (without a
+    shift: seconds from the origin), ``moving[k]`` whether it is under way (its first task is
+    forced and worked at once; a vehicle standing at its start or end point may set off on a
+    later day). ``serving_s[k]`` is what is left of a service stop under way at the origin, at
+    service point ``serving_point[k]`` (-1: none; the tank is counted as served and the vehicle
+    stands there, idling, before it goes on). ``clock0_s`` is the working-clock time of the
+    origin (T), so that the plan's times are durations from it. Days start at the vehicle's yard (its start point):
+    ``out_m[k, i, e]`` from there to entrance ``e`` of task ``i``, ``yard_lonlat[k]`` where it is;
+    ``here_to_point_m[k, p]`` from where the vehicle stands to service point ``p``."""
+
+    used: np.ndarray  # (M,)
+    day: np.ndarray  # (M,) int
+    tau_s: np.ndarray  # (M,)
+    moving: np.ndarray  # (M,) bool
+    clock0_s: float
+    out_m: np.ndarray  # (M, N, 2)
+    yard_lonlat: np.ndarray  # (M, 2)
+    serving_s: np.ndarray  # (M,)
+    serving_point: np.ndarray  # (M,) int
+    here_to_point_m: np.ndarray  # (M, P)
+
+    def __post_init__(self):
+        for name in ("out_m", "here_to_point_m"):
+            object.__setattr__(self, name, _frozen(np.round(np.asarray(getattr(self, name), dtype=float), 3)))
+        for name, dtype in (
+            ("used", float),
+            ("tau_s", float),
+            ("yard_lonlat", float),
+            ("day", np.int64),
+            ("serving_s", float),
+            ("serving_point", np.int64),
+        ):
+            object.__setattr__(self, name, _frozen(getattr(self, name), dtype))
+        object.__setattr__(self, "moving", _frozen(self.moving, bool))
+
+    def subset(self, li: np.ndarray, vi: np.ndarray) -> Resume:
+        return Resume(
+            self.used[vi],
+            self.day[vi],
+            self.tau_s[vi],
+            self.moving[vi],
+            self.clock0_s,
+            self.out_m[np.ix_(vi, li)],
+            self.yard_lonlat[vi],
+            self.serving_s[vi],
+            self.serving_point[vi],
+            self.here_to_point_m[vi],
+        )
+
+    def to_json_dict(self) -> dict:
+        r = lambda a, d=3: np.round(np.asarray(a, dtype=float), d).tolist()  # noqa: E731
+        return {
+            "used": r(self.used),
+            "day": [int(d) for d in self.day],
+            "tau_s": r(self.tau_s),
+            "moving": [bool(x) for x in self.moving],
+            "clock0_s": round(float(self.clock0_s), 3),
+            "out_m": r(self.out_m),
+            "yard_lonlat": r(self.yard_lonlat, 7),
+            "serving_s": r(self.serving_s),
+            "serving_point": [int(q) for q in self.serving_point],
+            "here_to_point_m": [
+                [None if not np.isfinite(x) else round(float(x), 3) for x in row] for row in self.here_to_point_m
+            ],
+        }
+
+    @classmethod
+    def from_json_dict(cls, doc: dict, n: int, m: int) -> Resume:
+        return cls(
+            np.asarray(doc["used"], dtype=float),
+            np.asarray(doc["day"], dtype=np.int64),
+            np.asarray(doc["tau_s"], dtype=float),
+            np.asarray(doc["moving"], dtype=bool),
+            float(doc["clock0_s"]),
+            np.asarray(doc["out_m"], dtype=float).reshape(m, n, 2),
+            np.asarray(doc["yard_lonlat"], dtype=float).reshape(m, 2),
+            np.asarray(doc["serving_s"], dtype=float),
+            np.asarray(doc["serving_point"], dtype=np.int64),
+            np.array(
+                [[np.inf if x is None else x for x in row] for row in doc["here_to_point_m"]], dtype=float
+            ).reshape(m, -1),
+        )
+
+
+@dataclass(frozen=True, eq=False)
 class Resources:
     """Tanks and working days (docs/PROBLEM.md, tanks and shifts).
 
@@ -57,7 +146,8 @@ class Resources:
     ``service_s`` with the engine idling at ``idle_fuel_lps[k]``. Service points ``0..P-1``
     (``points_lonlat``) with distances along the network: ``to_point_m[i, e, p]`` from entrance
     ``e`` of task ``i`` to point ``p``, ``from_point_m[p, i, e]`` from ``p`` to entrance ``e``,
-    ``start_to_point_m[k, p]`` and ``point_to_end_m[k, p]`` for vehicle ``k``'s start and end."""
+    ``start_to_point_m[k, p]`` and ``point_to_end_m[k, p]`` for vehicle ``k``'s start (its yard
+    in a replan: ``resume``) and end."""
 
     material: str | None
     unit: str
@@ -72,6 +162,7 @@ class Resources:
     from_point_m: np.ndarray  # (P, N, 2)
     start_to_point_m: np.ndarray  # (M, P)
     point_to_end_m: np.ndarray  # (M, P)
+    resume: Resume | None = None  # a replan: each vehicle's tank, day and time at the origin
 
     def __post_init__(self):
         for name in ("demand", "to_point_m", "from_point_m", "start_to_point_m", "point_to_end_m"):
@@ -96,6 +187,13 @@ class Resources:
         shift = float(self.shift_s[k])
         return 0.0 if not np.isfinite(shift) else (day - 1) * shift
 
+    def origin_s(self, k: int, day: int) -> float:
+        """Where vehicle ``k``'s ``day`` (1-based) begins, in seconds from the graph's time
+        origin (the plan's clock: equal to :meth:`day_start_s` but in a replan)."""
+        if self.resume is None or not np.isfinite(float(self.shift_s[k])):
+            return self.day_start_s(k, day)
+        return self.day_start_s(k, day) - self.resume.clock0_s
+
     def subset(self, li: np.ndarray, vi: np.ndarray) -> Resources:
         return Resources(
             self.material,
@@ -111,6 +209,7 @@ class Resources:
             self.from_point_m[:, li],
             self.start_to_point_m[vi],
             self.point_to_end_m[vi],
+            None if self.resume is None else self.resume.subset(li, vi),
         )
 
     def to_json_dict(self) -> dict:
@@ -130,6 +229,7 @@ class Resources:
             "from_point_m": r(self.from_point_m),
             "start_to_point_m": r(self.start_to_point_m),
             "point_to_end_m": r(self.point_to_end_m),
+            **({} if self.resume is None else {"resume": self.resume.to_json_dict()}),
         }
 
     @classmethod
@@ -150,6 +250,7 @@ class Resources:
             np.asarray(doc["from_point_m"], dtype=float).reshape(p, n, 2),
             np.asarray(doc["start_to_point_m"], dtype=float).reshape(m, p),
             np.asarray(doc["point_to_end_m"], dtype=float).reshape(m, p),
+            None if doc.get("resume") is None else Resume.from_json_dict(doc["resume"], n, m),
         )
 
 
@@ -178,6 +279,7 @@ class TaskGraph:
     start_node: np.ndarray | None = field(default=None, repr=False, compare=False)
     end_node: np.ndarray | None = field(default=None, repr=False, compare=False)
     service_node: np.ndarray | None = field(default=None, repr=False, compare=False)
+    yard_node: np.ndarray | None = field(default=None, repr=False, compare=False)  # a replan's day starts
 
     def __post_init__(self):
         # distances and lengths are kept at the millimetre, exactly as task_graph.json writes

@@ -15,14 +15,16 @@ from tests.conftest import to_local, write_field, write_fleet
 
 def circumradii(xy: np.ndarray) -> np.ndarray:
     """Radius of the circle through every three consecutive points (inf where they are collinear,
-    and at a three-point turn's cusps, where the vehicle stops and reverses)."""
+    at a three-point turn's cusps, where the vehicle stops and reverses, and where a chord is
+    under 1 cm: on UTM coordinates (6e6 m, rounded at 1e-9 m) the sagitta of such a chord, under
+    1e-5 m, cannot be resolved; hypothesis found an Ω at spacing 2R − 2e-5 m measured 0.25% tight)."""
     a, b, c = xy[:-2], xy[1:-1], xy[2:]
     cusp = np.einsum("ij,ij->i", b - a, c - b) < 0
     ab, bc, ca = (np.linalg.norm(p - q, axis=1) for p, q in ((b, a), (c, b), (a, c)))
     cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(cross > 1e-9 * np.maximum(ab * bc, 1e-12), ab * bc * ca / (2 * cross), np.inf)
-    return np.where(cusp, np.inf, r)
+    return np.where(cusp | (np.minimum(ab, bc) < 0.01), np.inf, r)
 
 
 def unit(v):

@@ -141,12 +141,6 @@ def test_bad_tank_input_is_refused(tmp_path, change, needles):
     assert_refused(r, out, "fleet.yaml", *needles)
 
 
-def test_replan_of_a_plan_with_tanks_is_refused_with_a_message(sprayed, tmp_path):
-    out = tmp_path / "r"
-    r = runner.invoke(app, ["replan", str(sprayed), "--at", "50%", "--out", str(out)])
-    assert_refused(r, out, "tanks or working days", "not built yet")
-
-
 def test_polish_keeps_a_plan_with_tanks_drivable(tmp_path):
     out = tmp_path / "p"
     r = runner.invoke(
@@ -159,14 +153,3 @@ def test_polish_keeps_a_plan_with_tanks_drivable(tmp_path):
     assert all("stops" in v and v["days"] >= (1 if v["lines"] else 0) for v in summary["vehicles"])
     r = runner.invoke(app, ["simulate", str(out), "--at", "25%"])  # read back: stops and routes agree
     assert r.exit_code == 0, r.output
-
-
-def test_phase2_refuses_tanks_wherever_it_is_built(sprayed):
-    """Not only the replan command: the dynamic benchmark builds phase 2 through check_changes."""
-    from farmroute.dynamic.phase2 import check_changes
-    from farmroute.errors import InputError
-    from farmroute.outputs.plan_folder import PlanFolder
-
-    pdir = PlanFolder.read(sprayed)
-    with pytest.raises(InputError, match="not built yet"):
-        check_changes(pdir.graph, pdir.timeline, 60.0, ())
