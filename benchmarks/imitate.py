@@ -65,6 +65,11 @@ def train(args) -> None:
         raise SystemExit("no plans for these sets and objectives")
     print("plans: " + ", ".join(f"{o} {len(v)}" for o, v in items.items()), flush=True)
     model, card = load_model(args.init)
+    if args.resource_context:  # tanks and shifts: the two new context inputs, zero-weighted at first
+        from farmroute.nn.checkpoint import with_resource_context
+
+        model = with_resource_context(model)
+        card = {**card, "model_config": model.cfg.to_dict()}
     val = TrainData(args.val)
     cfg = imitation.ImitationConfig(
         objective=args.objective,
@@ -74,6 +79,9 @@ def train(args) -> None:
         every_s=args.every_s,
         teacher=f"ls {args.teacher_seconds:g} s",
         seed=args.seed,
+        model_name=args.name,
+        trainable=tuple(x for x in args.trainable.split(",") if x),
+        validate_on=args.validate_on,
     )
     imitation.imitate(
         model,
@@ -112,6 +120,10 @@ def main() -> None:
     t.add_argument("--every-s", type=float, default=240)
     t.add_argument("--teacher-seconds", type=float, default=1.0)
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--resource-context", action="store_true", help="add the tank-left and day-left context inputs")
+    t.add_argument("--name", default="", help="the checkpoint's name (default: from the objectives)")
+    t.add_argument("--validate-on", default="", help="objectives validated (default: the trained ones)")
+    t.add_argument("--trainable", default="", help="parameter-name prefixes to train, comma-separated (default: all)")
     t.add_argument("--out", required=True)
     args = ap.parse_args()
     make_plans(args) if args.cmd == "plans" else train(args)

@@ -27,3 +27,17 @@ $F generate --out $D/train-real --count 600 --seed 9003 --plots 1-6 --vehicles 1
 #   $P benchmarks/imitate.py train --plans $D/plans-time.jsonl --plans $D/plans-time-skip.jsonl \
 #     --data $D/train-shared --data $D/train-real --data $D/skip-shared --val $D/val --val $D/val-skip \
 #     -o time --init models/jpds.pt --minutes 35 --lr 2e-4 --every-s 240 --out $D/ft-time
+
+# The sets and teacher plans of the tank fine-tunes (issue 17; none shipped, models/README.md,
+# "Tanks and shifts: fine-tune experiments"); about 15 minutes on 2 cores:
+#   D=runs/tk; P=.venv/bin/python
+#   $F generate --out $D/val-apply --count 32 --seed 9601 --plots 1-6 --vehicles 1-6 --capacity apply --headland-rounds last --force
+#   $F generate --out $D/val-collect --count 16 --seed 9602 --plots 1-6 --vehicles 1-6 --capacity collect --force
+#   $F generate --out $D/train-apply --count 260 --seed 9501 --plots 1-6 --vehicles 1-6 --capacity apply --headland-rounds last --force
+#   $F generate --out $D/train-collect --count 140 --seed 9502 --plots 1-6 --vehicles 1-6 --capacity collect --force
+#   for o in distance time fuel; do
+#     $P benchmarks/imitate.py plans --data $D/train-apply --data $D/train-collect -o $o --seconds 1 --out $D/plans-$o.jsonl
+#   done
+#   $P benchmarks/imitate.py train --plans $D/plans-distance.jsonl --data $D/train-apply --data $D/train-collect \
+#     --val $D/val-apply --val $D/val-collect -o distance --init models/jpds-distance.pt --resource-context \
+#     --name jpds-tanks-distance --minutes 14 --lr 1e-4 --every-s 120 --out $D/ft-tanks-distance

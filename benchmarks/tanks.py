@@ -1,14 +1,15 @@
 """Benchmark: tanks and working days (issue 17).
 
 Usage: python benchmarks/tanks.py [--count 12] [--seed 7] [--seconds 2] [--references 30]
-       [--out runs/bench-tanks]
+       [--solvers oga,jpds,jpds-greedy,auto] [--out runs/bench-tanks]
 
 1. The dk sample with its two 24 m sprayers (``samples/dk_farm/sprayers.yaml``): per objective
    the default plan (auto, ``--seconds``): service stops, litres applied, days, makespan, fuel.
 2. A generated set with tanks (``farmroute generate --capacity apply``'s distribution, headland
-   rounds ``last``): ls, oga, jpds and auto per objective, each as a ratio to ls on the same
-   farm (mean, worst), the fallbacks counted; with ``--references S`` also pyvrp and ortools
-   for S seconds each (distance and fuel; pyvrp's ``time`` is its total duration, reported too).
+   rounds ``last``): ls and ``--solvers`` per objective, each as a ratio to ls on the same
+   farm (mean, worst), the fallbacks counted, the checkpoints the network solvers loaded named;
+   with ``--references S`` also pyvrp and ortools for S seconds each (distance and fuel; pyvrp's
+   ``time`` is its total duration, reported too).
 
 Prints a table and writes ``results.json`` into ``--out``. ls, auto, pyvrp and ortools are
 time-limited: figures depend a little on the machine's load.
@@ -58,13 +59,18 @@ def _run(g, objective: str, solver: str, seconds: float):
     params = {"population": 100} if solver == "oga" else None
     t0 = time.perf_counter()
     r = solve(g, objective, stop, seed=0, solver=solver, params=params)
+    if r.stats.checkpoint:
+        CHECKPOINTS.setdefault(solver, set()).add(r.stats.checkpoint["name"])
     return evaluate(g, r.plan), r.fallback is not None, time.perf_counter() - t0
 
 
-def solver_figures(count: int, seed: int, seconds: float, references: float) -> dict:
+CHECKPOINTS: dict[str, set] = {}  # solver -> the checkpoints it loaded
+
+
+def solver_figures(count: int, seed: int, seconds: float, references: float, solvers: list[str]) -> dict:
     spec = ScenarioSpec(headland="last", capacity="apply")
     graphs = [scenario_texts(seed, i, spec)[2].graph for i in range(count)]
-    solvers = ["oga", "jpds", "auto"] + (["pyvrp", "ortools"] if references else [])
+    solvers = solvers + (["pyvrp", "ortools"] if references else [])
     out: dict = {"tasks": [g.n_lines for g in graphs], "stops_ls": {}}
     for objective in OBJECTIVES:
         ratios: dict[str, list[float]] = {n: [] for n in solvers}
@@ -103,6 +109,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--references", type=float, default=0.0, help="seconds for pyvrp and ortools (0: skip them)")
+    ap.add_argument("--solvers", default="oga,jpds,jpds-greedy,auto", help="compared with ls (comma-separated)")
     ap.add_argument("--out", default="runs/bench-tanks")
     a = ap.parse_args()
     logging.getLogger("farmroute").setLevel(logging.ERROR)
@@ -110,12 +117,19 @@ def main() -> None:
         "provenance": "python benchmarks/tanks.py "
         + " ".join(
             f"--{k} {v}"
-            for k, v in (("count", a.count), ("seed", a.seed), ("seconds", a.seconds), ("references", a.references))
+            for k, v in (
+                ("count", a.count),
+                ("seed", a.seed),
+                ("seconds", a.seconds),
+                ("references", a.references),
+                ("solvers", a.solvers),
+            )
         ),
         "sample": sample_figures(a.seconds),
-        "generated": solver_figures(a.count, a.seed, a.seconds, a.references),
+        "generated": solver_figures(a.count, a.seed, a.seconds, a.references, a.solvers.split(",")),
         "models": {p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:12] for p in sorted(models_dir().glob("*.pt"))},
     }
+    res["checkpoints_used"] = {k: sorted(v) for k, v in CHECKPOINTS.items()}
     s = res["sample"]
     for objective in OBJECTIVES:
         r = s[objective]

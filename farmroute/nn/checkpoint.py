@@ -108,6 +108,24 @@ def load_model(path: str | Path) -> tuple[JPDSNet, dict]:
     return model, doc["card"]
 
 
+def with_resource_context(model: JPDSNet) -> JPDSNet:
+    """``model`` with the tank-left and day-left context features (``resource_context``): the
+    same weights, the decoder's and the critic's query layers given zero weights for the two new
+    inputs, so that it decides exactly as before until it is trained on tanks and shifts."""
+    from dataclasses import replace
+
+    if model.cfg.resource_context:
+        return model
+    out = JPDSNet(replace(model.cfg, resource_context=True))
+    state = model.state_dict()
+    for key in ("query.0.weight", "critic_query.0.weight"):
+        w = state[key]
+        state[key] = torch.cat([w, w.new_zeros((w.shape[0], out.cfg.n_context - model.cfg.n_context))], 1)
+    out.load_state_dict(state, strict=True)
+    out.train(model.training)
+    return out
+
+
 # ---- training checkpoints ----
 
 

@@ -7,7 +7,8 @@ from dataclasses import asdict, dataclass, fields
 from farmroute.plan.objective import Objective
 
 OBJECTIVE_INDEX = {o.value: o.position for o in Objective}  # the objective one-hot's columns
-N_CONTEXT = 6  # decoder context features, see env.EDVRPEnv.context
+N_CONTEXT = 6  # decoder context features, see env.EDVRPEnv.observe
+RESOURCE_CONTEXT = 2  # with ``resource_context``: the tank left and the day left
 ALL = "all"  # training objective: one network conditioned on the objective, batches cycling through the three
 
 
@@ -26,6 +27,7 @@ class ModelConfig:
     dropout: float = 0.0
     local_hidden: int = 16  # the leg-distance term of the pointer
     objective_conditioned: bool = False  # one network for all objectives (objective embedding)
+    resource_context: bool = False  # the decoder reads the tank left and the day left (tanks, shifts)
 
     def __post_init__(self):
         if self.d_model % self.n_heads:
@@ -34,6 +36,11 @@ class ModelConfig:
             v = getattr(self, f.name)
             if f.type in ("int",) and (not isinstance(v, int) or v <= 0):
                 raise ValueError(f"model config: {f.name} must be a positive integer, got {v!r}")
+
+    @property
+    def n_context(self) -> int:
+        """The context features the decoder and the critic read (the environment gives all)."""
+        return N_CONTEXT + (RESOURCE_CONTEXT if self.resource_context else 0)
 
     def to_dict(self) -> dict:
         return asdict(self)

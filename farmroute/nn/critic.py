@@ -9,7 +9,7 @@ import math
 import torch
 from torch import nn
 
-from farmroute.nn.config import N_CONTEXT, ModelConfig
+from farmroute.nn.config import ModelConfig
 from farmroute.nn.decoder import Cache
 from farmroute.nn.encoder import mlp
 
@@ -22,7 +22,7 @@ class Critic(nn.Module):
         super().__init__()
         self.cfg = cfg
         d = cfg.d_model
-        self.critic_query = mlp(3 * d + N_CONTEXT, d, d)
+        self.critic_query = mlp(3 * d + cfg.n_context, d, d)
         self.critic_kv = nn.Linear(d, 2 * d, bias=False)
         self.critic_head = mlp(2 * d, d, 1)
 
@@ -39,7 +39,7 @@ class Critic(nn.Module):
                     cache.fixed.detach()[:, None].expand(b, t, d),
                     hidden.detach(),
                     cache.vehicle_of(veh).detach(),
-                    ctx,
+                    ctx[..., : self.cfg.n_context],
                 ],
                 -1,
             )

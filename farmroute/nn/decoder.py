@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from farmroute.nn.config import N_CONTEXT, ModelConfig
+from farmroute.nn.config import ModelConfig
 from farmroute.nn.encoder import Embeddings, mlp
 
 
@@ -67,7 +67,7 @@ class Decoder(nn.Module):
         self.h0 = nn.Linear(d, d)
         self.select_veh = nn.Parameter(torch.zeros(d))  # "no vehicle yet" in the query
         # actor
-        self.query = mlp(3 * d + N_CONTEXT, d, d)
+        self.query = mlp(3 * d + cfg.n_context, d, d)
         self.glimpse_q = nn.Linear(d, d, bias=False)
         self.glimpse_kv = nn.Linear(d, 2 * d, bias=False)
         self.glimpse_o = nn.Linear(d, d)
@@ -153,6 +153,7 @@ class Decoder(nn.Module):
         """The joint logits (B, T, N', 2), −inf where invalid (greedy decoding needs no softmax)."""
         b, t = hidden.shape[:2]
         d, nh = self.cfg.d_model, self.cfg.n_heads
+        ctx = ctx[..., : self.cfg.n_context]
         q = self.query(torch.cat([cache.fixed[:, None].expand(b, t, d), hidden, cache.vehicle_of(veh), ctx], -1))
         gq = self.glimpse_q(q).view(b, t, nh, d // nh).transpose(1, 2)  # (B, H, T, dh)
         s = (gq @ cache.glimpse_kt).masked_fill(~mask.any(-1)[:, None], float("-inf"))
@@ -192,12 +193,12 @@ class Decoder(nn.Module):
         """The joint logits (N', 2) for one query, −inf where invalid: the arithmetic of
         :meth:`actor_logits` at B = T = 1 in about a third of the operations. ``fixed`` (d,),
         ``hidden`` (d,), ``veh`` (d,) the acting vehicle's row of ``veh_table``, ``ctx``
-        (N_CONTEXT,), ``legs`` (N', 2); ``keys``: the instance's (glimpse_kt, glimpse_v,
-        pointer_kt, entrance_kt) from the cache, without the batch dimension
+        (the environment's context, read up to ``cfg.n_context``), ``legs`` (N', 2); ``keys``:
+        the instance's (glimpse_kt, glimpse_v, pointer_kt, entrance_kt) from the cache, without the batch dimension
         (:meth:`Cache.query_keys`)."""
         d, nh = self.cfg.d_model, self.cfg.n_heads
         gkt, gv, pkt, ekt = keys
-        q = self.query[2](torch.relu(self.query[0](torch.cat([fixed, hidden, veh, ctx]))))
+        q = self.query[2](torch.relu(self.query[0](torch.cat([fixed, hidden, veh, ctx[: self.cfg.n_context]]))))
         gq = self.glimpse_q(q).view(nh, 1, d // nh)
         s = (gq @ gkt).masked_fill(~mask.any(-1), float("-inf"))
         g = torch.softmax(s, -1) @ gv  # (H, 1, dh)

@@ -14,6 +14,17 @@ plot's rounds for its lines with ``headland: last``) is open only once no member
 free, so the decoding order is an order in which the plan can be driven (no circular waits); the
 vehicle that takes it stands until the group's last member has ended, and that wait counts in its
 time — the same clock as ``farmroute.plan.precedence.schedule``.
+
+Tanks and shifts (``InstanceBatch.capacity``/``shift_s``): each vehicle carries its tank (the
+material since its last service) and its time into the working day. A line that does not fit
+what is left of the tank is reached through the best service point (the stop's time and idling
+counted); a line whose work and the drive home after it would not end within the day comes
+after a day break (home, the rest of the day and the night, out again from the start; through
+a service point if the tank needs it); a collecting vehicle unloads on its way to its end. These
+greedy rules price the sequence the policy builds (the episode's costs); the plan's stops are
+then placed optimally by ``farmroute.plan.stops.place_stops``. The policy sees the tank left and
+the day left in its context (``RESOURCE_CONTEXT``); the options' legs stay the plain transfer
+legs (legs through a service point or a day break made the shipped network's plans worse).
 """
 
 from __future__ import annotations
@@ -23,7 +34,7 @@ from itertools import permutations
 
 import torch
 
-from farmroute.nn.config import OBJECTIVE_INDEX
+from farmroute.nn.config import N_CONTEXT, OBJECTIVE_INDEX, RESOURCE_CONTEXT
 from farmroute.nn.instance import InstanceBatch
 from farmroute.plan.plan import Plan
 
@@ -37,7 +48,7 @@ class Record:
     veh_before: torch.Tensor  # (B, T) long, -1 between routes
     mask: torch.Tensor  # (B, T, N', 2) bool, valid options
     legs: torch.Tensor  # (B, T, N', 2) float32, scaled leg distance of each option
-    context: torch.Tensor  # (B, T, N_CONTEXT)
+    context: torch.Tensor  # (B, T, N_CONTEXT + RESOURCE_CONTEXT)
     alive: torch.Tensor  # (B, T) bool, the instance was not finished before this step
     costs: torch.Tensor  # (B, T, 3) float64 [transfer m, makespan increase s, fuel L]
     forced: torch.Tensor | None = None  # (B, T) bool: the action was forced, not chosen by the policy
@@ -45,6 +56,76 @@ class Record:
     @property
     def steps(self) -> int:
         return self.node.shape[1]
+
+
+CONTEXT = N_CONTEXT + RESOURCE_CONTEXT  # the context: the tank left and the day left last (1 without)
+
+
+class _Resources:
+    """The environment's tanks and shifts: per vehicle the material since its last service and
+    the time into its working day; the legs through a service point or a day break."""
+
+    def __init__(self, inst: InstanceBatch, legs_table):
+        b, m = inst.batch_size, inst.n_vehicles
+        self.inst = inst
+        self.used = inst.used0.clone()
+        self.tau = inst.tau0.clone()
+        self.tanks = torch.isfinite(inst.capacity)
+        self.shifts = torch.isfinite(inst.shift_s)
+        self.via64 = legs_table(inst.via_m, inst.start_via_m)  # (B, N+M, 2, N, 2)
+        self.cap = torch.where(self.tanks, inst.capacity, 1.0)
+        self.shift = torch.where(self.shifts, inst.shift_s, 1.0)
+        self.home_after = inst.E_m.flip(-1)  # (B, M, N, 2): home from line j entered at e (left at 1 - e)
+        self.ar_m = torch.arange(m)[None]
+        self.end_via = torch.cat([inst.end_via_m, inst.end_via_m.new_zeros((b, m, m, 2))], 2)  # like ``back``
+
+    def options(self, ar, k, loc, exit_, direct, back, at_line, ivf, ivw):
+        """Each line option's leg (B, N, 2) in metres and what it needs: (leg, refill, break);
+        ``ivf``, ``ivw`` the vehicle's seconds per metre driving and working."""
+        inst = self.inst
+        need = self.tanks[ar, k, None] & (self.used[ar, k, None] + inst.demand > self.cap[ar, k, None] + 1e-6)
+        leg = torch.where(need[..., None], self.via64[ar, loc, exit_], direct)
+        serve = need[..., None] * inst.service_s[:, None, None]
+        t = self.tau[ar, k, None, None] + leg * ivf[:, None, None] + serve
+        t = t + inst.length_m[..., None] * ivw[:, None, None] + self.home_after[ar, k] * ivf[:, None, None]
+        brk = (self.shifts[ar, k] & at_line)[:, None, None] & (t > self.shift[ar, k, None, None] + 1e-6)
+        out = torch.where(need[..., None], inst.start_via_m[ar, k], inst.O_m[ar, k])
+        leg = torch.where(brk, back[:, None, None] + out, leg)
+        return leg, need[..., None].expand_as(brk), brk
+
+    def context(self, ar, k, route) -> torch.Tensor:
+        level = torch.where(self.tanks[ar, k] & route, 1 - self.used[ar, k] / self.cap[ar, k], 1.0)
+        day = torch.where(self.shifts[ar, k] & route, 1 - self.tau[ar, k] / self.shift[ar, k], 1.0)
+        return torch.stack([level, day], 1)
+
+    def line_step(self, ar, k, loc, exit_, j, e, is_line, direct, back_now, vp):
+        """A line taken: (leg metres, time before reaching it, idle fuel); the tank and day updated."""
+        inst = self.inst
+        at_line = loc < inst.n_lines
+        legs, need, brk = self.options(ar, k, loc, exit_, direct, back_now, at_line, vp[:, 0], vp[:, 1])
+        leg = legs[ar, j, e]
+        need, brk = need[ar, j, e] & is_line, brk[ar, j, e] & is_line
+        serve = need * inst.service_s
+        tau = self.tau[ar, k]
+        home_t = back_now * vp[:, 0]
+        night = torch.where(brk, (self.shift[ar, k] - tau - home_t).clamp(min=0), 0.0)
+        pre = leg * vp[:, 0] + serve + night
+        new_tau = torch.where(brk, (leg - back_now) * vp[:, 0] + serve, tau + leg * vp[:, 0] + serve)
+        new_tau = new_tau + inst.length_m[ar, j] * vp[:, 1]
+        sel = (self.ar_m == k[:, None]) & is_line[:, None]
+        self.tau = torch.where(sel, new_tau[:, None], self.tau)
+        used = torch.where(need, 0.0, self.used[ar, k]) + inst.demand[ar, j]
+        self.used = torch.where(sel, used[:, None], self.used)
+        return torch.where(is_line, leg, 0.0), pre, serve * inst.idle_fuel_lps[ar, k]
+
+    def wait(self, ar, k, is_line, wait):
+        sel = (self.ar_m == k[:, None]) & is_line[:, None]
+        self.tau = torch.where(sel, (self.tau[ar, k] + wait)[:, None], self.tau)
+
+    def end_leg(self, ar, k, loc, exit_, back):
+        """The drive to the end point: a collecting vehicle unloads on the way."""
+        unload = self.inst.collect & (self.used[ar, k] > 1e-6)
+        return torch.where(unload, self.end_via[ar, k, loc, exit_], back), unload * self.inst.service_s
 
 
 class EDVRPEnv:
@@ -73,6 +154,7 @@ class EDVRPEnv:
 
         self.legs32, self.legs64 = table(inst.D, inst.O), table(inst.D_m, inst.O_m)
         self.back32, self.back64 = back(inst.E), back(inst.E_m)
+        self.res = _Resources(inst, table) if inst.has_resources else None
         vf, vw = inst.transfer_speed_mps, inst.work_speed_mps
         self.vp = torch.stack([1 / vf, 1 / vw, inst.transfer_fuel_lps / vf, inst.work_fuel_lps / vw], -1)
         self.free = inst.line_mask.clone()
@@ -155,7 +237,8 @@ class EDVRPEnv:
             ],
             1,
         ).to(torch.float32)
-        return mask, legs, ctx
+        extra = self.res.context(ar, k, route) if self.res is not None else ctx.new_ones((self.b, RESOURCE_CONTEXT))
+        return mask, legs, torch.cat([ctx, extra.to(torch.float32)], 1)
 
     # ---- transition ----
     def step(self, node: torch.Tensor, entrance: torch.Tensor) -> torch.Tensor:
@@ -171,14 +254,25 @@ class EDVRPEnv:
         self.unused = self.unused & ~((self.ar_m == node[:, None]) & is_start[:, None])
         k = self.cur_veh.clamp(min=0)
         j = (node - 2 * m).clamp(0, n - 1)
-        leg = torch.where(
-            is_line, self.legs64[ar, self.loc, self.exit, j, entrance], self.back64[ar, k, self.loc, self.exit] * is_end
-        )
-        work = inst.length_m[ar, j] * is_line
         vp = self.vp[ar, k]
+        back_now = self.back64[ar, k, self.loc, self.exit]
+        extra_t, idle = back_now.new_zeros(self.b), back_now.new_zeros(self.b)
+        if self.res is None:
+            leg = torch.where(is_line, self.legs64[ar, self.loc, self.exit, j, entrance], back_now * is_end)
+            before = leg * vp[:, 0]
+        else:  # a refill or a day break on the way; unloading on the way to the end
+            leg_l, pre, idle = self.res.line_step(
+                ar, k, self.loc, self.exit, j, entrance, is_line, self.legs64[ar, self.loc, self.exit], back_now, vp
+            )
+            leg_e, serve_e = self.res.end_leg(ar, k, self.loc, self.exit, back_now)
+            leg = torch.where(is_line, leg_l, leg_e * is_end)
+            before = torch.where(is_line, pre, leg * vp[:, 0])
+            extra_t = serve_e * is_end
+            idle = idle + extra_t * inst.idle_fuel_lps[ar, k]
+        work = inst.length_m[ar, j] * is_line
         wait = leg.new_zeros(self.b)
         if self.has_prec:  # stand at the entrance until the task's group has ended
-            arrive = self.veh_time[ar, k] + leg * vp[:, 0]
+            arrive = self.veh_time[ar, k] + before
             waits = is_line & self.waiting[ar, j]
             wait = torch.where(waits, (self.group_end[ar, self.wait_group[ar, j]] - arrive).clamp(min=0), wait)
             g = inst.member[ar, j]
@@ -186,16 +280,27 @@ class EDVRPEnv:
             gi = g.clamp(min=0)
             t_end = arrive + wait + work * vp[:, 1]
             self.pending[ar, gi] -= ends.long()
-            before = self.group_end[ar, gi]
-            self.group_end[ar, gi] = torch.where(ends, torch.maximum(before, t_end), before)
+            ended = self.group_end[ar, gi]
+            self.group_end[ar, gi] = torch.where(ends, torch.maximum(ended, t_end), ended)
+            if self.res is not None:
+                self.res.wait(ar, k, is_line, wait)
         # a line: worked from entrance e, left at 1 - e; the last one closes the route
         self.free = self.free & ~((self.ar_n == j[:, None]) & is_line[:, None])
         self.loc = torch.where(is_line, j, self.loc)
         self.exit = torch.where(is_line, 1 - entrance, self.exit)
         closing = is_line & ~self.free.any(1)
-        leg = leg + self.back64[ar, k, self.loc, self.exit] * closing
-        dt = leg * vp[:, 0] + work * vp[:, 1] + wait
-        fuel = leg * vp[:, 2] + work * vp[:, 3]
+        close_m = self.back64[ar, k, self.loc, self.exit]
+        if self.res is None:  # (the same arithmetic as before tanks: the plans' figures bit for bit)
+            leg = leg + close_m * closing
+            dt = leg * vp[:, 0] + work * vp[:, 1] + wait
+            fuel = leg * vp[:, 2] + work * vp[:, 3]
+        else:
+            close_m, serve_c = self.res.end_leg(ar, k, self.loc, self.exit, close_m)
+            extra_t = extra_t + serve_c * closing
+            idle = idle + serve_c * closing * inst.idle_fuel_lps[ar, k]
+            leg = leg + close_m * closing
+            dt = before + close_m * closing * vp[:, 0] + work * vp[:, 1] + wait + extra_t
+            fuel = leg * vp[:, 2] + work * vp[:, 3] + idle
         self.veh_time = self.veh_time + (self.ar_m == k[:, None]) * dt[:, None]
         new_max = torch.maximum(self.max_time, self.veh_time[ar, k])
         dmax = new_max - self.max_time

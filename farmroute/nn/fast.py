@@ -17,6 +17,7 @@ precedence) opens once the group has no free member, and the vehicle waits for t
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from farmroute.nn.instance import InstanceBatch
@@ -58,6 +59,30 @@ class _Tables:
         self.member = inst.member[0].tolist()
         self.waits_on = inst.waits_on[0].tolist()
         self.has_prec = any(w >= 0 for w in self.waits_on)
+        self.res = _ResTables(inst) if inst.has_resources else None
+
+
+class _ResTables:
+    """Tanks and shifts as the environment prices them (:class:`farmroute.nn.env._Resources`):
+    numpy float64 tables and per-vehicle scalars."""
+
+    def __init__(self, inst: InstanceBatch):
+        cap, shift = inst.capacity[0].numpy(), inst.shift_s[0].numpy()
+        self.tanks, self.shifts = np.isfinite(cap).tolist(), np.isfinite(shift).tolist()
+        self.cap = np.where(np.isfinite(cap), cap, 1.0).tolist()
+        self.shift = np.where(np.isfinite(shift), shift, 1.0).tolist()
+        self.demand = inst.demand[0].numpy()
+        self.demand_l = self.demand.tolist()
+        self.length = inst.length_m[0].numpy()
+        self.service_s = float(inst.service_s[0])
+        self.idle = inst.idle_fuel_lps[0].tolist()
+        self.collect = bool(inst.collect[0])
+        self.via = inst.via_m[0].numpy()  # (N, N, 2, 2)
+        self.start_via = inst.start_via_m[0].numpy()  # (M, N, 2)
+        self.end_via = inst.end_via_m[0].numpy()
+        self.home_after = inst.E_m[0].numpy()[..., ::-1]  # home after line j entered at e
+        self.O = inst.O_m[0].numpy()
+        self.used0, self.tau0 = inst.used0[0].tolist(), inst.tau0[0].tolist()
 
 
 class _State:
@@ -97,6 +122,8 @@ class _State:
         self.legs = torch.zeros((t.nodes, 2))
         self.routes: list[list[tuple[int, int]]] = [[] for _ in range(t.m_real)]
         self.cur, self.loc, self.ex = -1, -1, 0  # loc: a line, or n + k at vehicle k's start
+        if t.res is not None:
+            self.used, self.tau = list(t.res.used0), list(t.res.tau0)
 
     def observe(self) -> tuple[torch.Tensor, tuple]:
         """This step's mask (N', 2) and context; ``self.legs`` set to this step's legs."""
@@ -111,6 +138,8 @@ class _State:
                 sum(self.unused) * t.inv_nveh,
                 0.0,
                 0.0,
+                1.0,
+                1.0,
             )
         if loc >= n:
             lines_leg, back_t = t.O32[cur], 0.0
@@ -137,7 +166,67 @@ class _State:
             sum(self.unused) * t.inv_nveh,
             1.0,
             back,
+            *self.resource_context(),
         )
+
+    # ---- tanks and shifts: the environment's rules (farmroute.nn.env._Resources), op for op ----
+    def resource_context(self) -> tuple[float, float]:
+        r, k = self.t.res, self.cur
+        if r is None:
+            return 1.0, 1.0
+        level = 1 - self.used[k] / r.cap[k] if r.tanks[k] else 1.0
+        day = 1 - self.tau[k] / r.shift[k] if r.shifts[k] else 1.0
+        return level, day
+
+    def back_m(self) -> float:
+        t, k, loc, ex = self.t, self.cur, self.loc, self.ex
+        return float(t.E64[k, loc, ex]) if loc < t.n else 0.0
+
+    def options(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every line option's leg (N, 2) in metres, whether it refills, whether it breaks the day."""
+        t, k, loc, ex = self.t, self.cur, self.loc, self.ex
+        r = t.res
+        assert r is not None
+        at_line = loc < t.n
+        direct = t.D64[loc, :, ex] if at_line else t.O64[k]
+        via = r.via[loc, :, ex] if at_line else r.start_via[k]
+        need = (self.used[k] + r.demand > r.cap[k] + 1e-6) if r.tanks[k] else np.zeros(t.n, bool)
+        leg = np.where(need[:, None], via, direct)
+        serve = need[:, None] * r.service_s
+        ivf, ivw = t.inv_vf[k], t.inv_vw[k]
+        tt = self.tau[k] + leg * ivf + serve
+        tt = tt + r.length[:, None] * ivw + r.home_after[k] * ivf
+        brk = (tt > r.shift[k] + 1e-6) & (r.shifts[k] and at_line)
+        out = np.where(need[:, None], r.start_via[k], r.O[k])
+        leg = np.where(brk, self.back_m() + out, leg)
+        return leg, np.broadcast_to(need[:, None], brk.shape), brk
+
+    def end_m(self) -> tuple[float, float]:
+        """The drive to the end point and the unloading time on the way (collect)."""
+        t, k, loc, ex = self.t, self.cur, self.loc, self.ex
+        r = t.res
+        assert r is not None
+        if r.collect and self.used[k] > 1e-6:
+            return (float(r.end_via[k, loc, ex]) if loc < t.n else 0.0), r.service_s
+        return self.back_m(), 0.0
+
+    def line_step(self, j: int, ent: int) -> tuple[float, float]:
+        """A line taken with tanks and shifts: (leg metres, time before reaching it); the tank and
+        the day updated."""
+        t, k = self.t, self.cur
+        r = t.res
+        assert r is not None
+        legs, need_a, brk_a = self.options()
+        leg, need, brk = float(legs[j, ent]), bool(need_a[j, ent]), bool(brk_a[j, ent])
+        serve = r.service_s if need else 0.0
+        tau, ivf = self.tau[k], t.inv_vf[k]
+        back_now = self.back_m()
+        night = max(r.shift[k] - tau - back_now * ivf, 0.0) if brk else 0.0
+        pre = leg * ivf + serve + night
+        new_tau = (leg - back_now) * ivf + serve if brk else tau + leg * ivf + serve
+        self.tau[k] = new_tau + r.length[j] * t.inv_vw[k]
+        self.used[k] = (0.0 if need else self.used[k]) + r.demand_l[j]
+        return leg, pre
 
     def act(self, node: int, ent: int) -> None:
         """Apply the action (node, entrance)."""
@@ -150,27 +239,12 @@ class _State:
             self.inside[m + node, 0] = any(self.unused)
         elif node >= 2 * m:  # a line
             j = node - 2 * m
+            if t.res is not None:
+                self.act_line_resources(j, ent)
+                return
             leg = float(t.O64[cur, j, ent] if loc >= n else t.D64[loc, j, ex, ent])
-            self.free[j] = False
-            self.n_free -= 1
-            self.inside[node] = False
-            if t.owner[j] >= 0:
-                self.reserved.remove(j)
-            self.routes[cur].append((j, ent ^ int(t.flipped[j])))
-            self.loc, self.ex = j, 1 - ent
-            wait = 0.0
-            if t.has_prec:
-                arrive = self.veh_time[cur] + leg * t.inv_vf[cur]
-                if t.waits_on[j] >= 0:
-                    wait = max(0.0, self.group_end[t.waits_on[j]] - arrive)
-                g = t.member[j]
-                if g >= 0:
-                    self.group_end[g] = max(self.group_end[g], arrive + wait + t.length[j] * t.inv_vw[cur])
-                    self.pending[g] -= 1
-                    if self.pending[g] == 0:  # its waiting tasks open
-                        for w in self.waiters[g]:
-                            if self.free[w]:
-                                self.inside[2 * m + w] = True
+            self.take(j, ent)
+            wait = self.precedence(j, cur, leg * t.inv_vf[cur]) if t.has_prec else 0.0
             if self.n_free == 0:  # the last line closes the route
                 leg = leg + float(t.E64[cur, j, self.ex])
             dt = leg * t.inv_vf[cur] + t.length[j] * t.inv_vw[cur] + wait
@@ -179,10 +253,60 @@ class _State:
             self.remaining = self.remaining - t.length[j]
         else:  # the vehicle's end node
             leg = float(t.E64[cur, loc, ex]) if loc < n else 0.0
-            self.veh_time[cur] = self.veh_time[cur] + leg * t.inv_vf[cur]
+            if t.res is not None:
+                leg, serve = self.end_m()
+                self.veh_time[cur] = self.veh_time[cur] + leg * t.inv_vf[cur] + serve
+            else:
+                self.veh_time[cur] = self.veh_time[cur] + leg * t.inv_vf[cur]
             self.max_time = max(self.max_time, self.veh_time[cur])
             self.inside[node, 0] = False
             self.cur = -1
+
+    def act_line_resources(self, j: int, ent: int) -> None:
+        """:meth:`act` for a line with tanks and shifts, in the environment's arithmetic."""
+        t, cur = self.t, self.cur
+        leg, pre = self.line_step(j, ent)
+        self.take(j, ent)
+        wait = self.precedence(j, cur, pre) if t.has_prec else 0.0
+        self.tau[cur] = self.tau[cur] + wait if t.has_prec else self.tau[cur]
+        dt = pre
+        if self.n_free == 0:  # the last line closes the route
+            close, serve = self.end_m()
+            dt = dt + close * t.inv_vf[cur]
+        else:
+            serve = 0.0
+        dt = dt + t.length[j] * t.inv_vw[cur] + wait + serve
+        self.veh_time[cur] = self.veh_time[cur] + dt
+        self.max_time = max(self.max_time, self.veh_time[cur])
+        self.remaining = self.remaining - t.length[j]
+
+    def take(self, j: int, ent: int) -> None:
+        """Line ``j`` taken at ``ent`` by the current vehicle: the masks and the route."""
+        t = self.t
+        self.free[j] = False
+        self.n_free -= 1
+        self.inside[2 * t.m + j] = False
+        if t.owner[j] >= 0:
+            self.reserved.remove(j)
+        self.routes[self.cur].append((j, ent ^ int(t.flipped[j])))
+        self.loc, self.ex = j, 1 - ent
+
+    def precedence(self, j: int, cur: int, before: float) -> float:
+        """The wait for line ``j``'s group and the groups' bookkeeping (as in :meth:`act`)."""
+        t, m = self.t, self.t.m
+        arrive = self.veh_time[cur] + before
+        wait = 0.0
+        if t.waits_on[j] >= 0:
+            wait = max(0.0, self.group_end[t.waits_on[j]] - arrive)
+        g = t.member[j]
+        if g >= 0:
+            self.group_end[g] = max(self.group_end[g], arrive + wait + t.length[j] * t.inv_vw[cur])
+            self.pending[g] -= 1
+            if self.pending[g] == 0:  # its waiting tasks open
+                for w in self.waiters[g]:
+                    if self.free[w]:
+                        self.inside[2 * m + w] = True
+        return wait
 
 
 def greedy_plan(model: JPDSNet, inst: InstanceBatch, cache: Cache, trace: list | None = None) -> Plan:

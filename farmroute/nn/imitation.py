@@ -48,6 +48,9 @@ class ImitationConfig:
     bucket: int = 4  # lines: the examples of a batch differ by at most this from a drawn anchor
     teacher: str = "ls 1 s"  # what made the plans, for the card
     seed: int = 0
+    model_name: str = ""  # the checkpoint's name (default: from the objectives)
+    trainable: tuple[str, ...] = ()  # parameter-name prefixes trained (empty: all); the rest frozen
+    validate_on: str = ""  # objectives validated (comma-separated; empty: the trained ones)
 
     @property
     def objectives(self) -> tuple[str, ...]:
@@ -55,7 +58,10 @@ class ImitationConfig:
 
     @property
     def name(self) -> str:
-        """The checkpoint's name: ``jpds-<objective>``, or ``jpds`` for several objectives."""
+        """The checkpoint's name: ``model_name``, else ``jpds-<objective>``, or ``jpds`` for
+        several objectives."""
+        if self.model_name:
+            return self.model_name
         return f"jpds-{self.objective}" if len(self.objectives) == 1 else "jpds"
 
     @property
@@ -138,13 +144,16 @@ def read_plans(paths: list[Path], data: TrainData, names: list[str], objective: 
 
 
 def greedy_value(model, graphs: list[TaskGraph], objective: str) -> float:
-    """The mean objective of the one-instance greedy decoding (the model left in train mode)."""
+    """The mean objective of the one-instance greedy decoding (the model left in train mode;
+    with tanks or shifts the plan with its stops placed)."""
     model.eval()
     vals = []
     with torch.inference_mode():
         for g in graphs:
             inst = from_graphs([g])
-            vals.append(evaluate(g.base, greedy_plan(model, inst, model.encode(inst, objective))).objective(objective))
+            plan = greedy_plan(model, inst, model.encode(inst, objective))
+            # with tanks and shifts: the plan with its stops placed for the objective
+            vals.append(evaluate(g, Precedence.of(g).repair(plan), objective).objective(objective))
     model.train()
     return float(np.mean(vals))
 
@@ -273,24 +282,25 @@ def imitate(
     n_plans = sum(len(by_objective[o]) for o in objectives)
     n_scenarios = len({k for o in objectives for k, _ in by_objective[o]})
     model.train()
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    opt = torch.optim.Adam(_trainable(model, cfg.trainable), lr=cfg.lr)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     n_lines = {o: np.array([data.graph(k).n_lines for k, _ in by_objective[o]]) for o in objectives}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    start = {o: greedy_value(model, val_graphs, o) for o in objectives}
+    checked = [o.strip() for o in cfg.validate_on.split(",") if o.strip()] or objectives
+    start = {o: greedy_value(model, val_graphs, o) for o in checked}
 
     def validation() -> tuple[float, dict]:
-        now = {o: greedy_value(model, val_graphs, o) for o in objectives}
-        if len(objectives) == 1:
-            return now[objectives[0]], now
-        return float(np.mean([now[o] / start[o] for o in objectives])), now
+        now = {o: greedy_value(model, val_graphs, o) for o in checked}
+        if len(checked) == 1:
+            return now[checked[0]], now
+        return float(np.mean([now[o] / start[o] for o in checked])), now
 
     with (out / "imitate_log.csv").open("a") as log:
         if log.tell() == 0:
             log.write(LOG_HEADER)
-        v0 = start[objectives[0]] if len(objectives) == 1 else 1.0
+        v0 = start[checked[0]] if len(checked) == 1 else 1.0
         report(f"{n_plans} plans; validation greedy {v0:.4g} at the start {_fmt(start)}")
         log.write(f"0,0,0,,{v0:.6g}\n")
         log.flush()
@@ -340,8 +350,8 @@ def imitate(
                         train_names,
                         val_names,
                         per_objective=(
-                            {o: {"greedy": per[o], "greedy_start": start[o]} for o in objectives}
-                            if len(objectives) > 1
+                            {o: {"greedy": per[o], "greedy_start": start[o]} for o in checked}
+                            if len(checked) > 1
                             else None
                         ),
                         scenarios=n_scenarios,
@@ -350,6 +360,20 @@ def imitate(
                 model.train()
             last = time.perf_counter()
     return {"steps": step, "examples": seen, "losses": losses, "val_start": v0, "val_best": best}
+
+
+def _trainable(model, prefixes: tuple[str, ...]) -> list:
+    """The parameters to train: those whose names start with one of ``prefixes`` (all if none);
+    the others are frozen (``requires_grad`` off)."""
+    out = []
+    for name, p in model.named_parameters():
+        keep = not prefixes or name.startswith(tuple(prefixes))
+        p.requires_grad_(keep)
+        if keep:
+            out.append(p)
+    if not out:
+        raise ValueError(f"no parameter starts with {', '.join(prefixes)}")
+    return out
 
 
 def _fmt(values: dict) -> str:

@@ -48,6 +48,26 @@ class InstanceBatch:
     task_kind: torch.Tensor  # (B, N) long: 0 a line (or padding), 1 a headland round
     member: torch.Tensor  # (B, N) long: the group the task belongs to (others wait for it), -1 none
     waits_on: torch.Tensor  # (B, N) long: the group the task waits for, -1 none
+    # tanks and shifts (farmroute.problem.task_graph.Resources; float64, SI; none: capacity and
+    # shift inf, demand 0): what the environment's refills and day breaks are priced with
+    demand: torch.Tensor  # (B, N) material of each task
+    capacity: torch.Tensor  # (B, M) tank (inf: none)
+    shift_s: torch.Tensor  # (B, M) longest day (inf: none)
+    service_s: torch.Tensor  # (B,) a stop's time
+    idle_fuel_lps: torch.Tensor  # (B, M)
+    collect: torch.Tensor  # (B,) bool: the tank fills (unload before the end)
+    via_m: torch.Tensor  # (B, N, N, 2, 2) D through the best service point
+    start_via_m: torch.Tensor  # (B, M, N, 2) O through the best service point
+    end_via_m: torch.Tensor  # (B, M, N, 2) E through the best service point
+    via: torch.Tensor  # (B, N, N, 2, 2) float32, via_m / scale
+    start_via: torch.Tensor  # (B, M, N, 2) float32
+    used0: torch.Tensor  # (B, M) material in the tank since its last service at the start (a replan)
+    tau0: torch.Tensor  # (B, M) time into the working day at the start (a replan)
+
+    @property
+    def has_resources(self) -> bool:
+        """Whether some instance has tanks or shifts (the environment prices refills and breaks)."""
+        return bool(torch.isfinite(self.capacity).any() or torch.isfinite(self.shift_s).any())
 
     @property
     def batch_size(self) -> int:
@@ -127,6 +147,7 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         kind[r, :gn] = g.is_headland
         prec = Precedence.of(g)
         member[r, :gn], waits_on[r, :gn] = prec.member, prec.waits_on
+    res = _resources(graphs, b, n, m, D, O, E)
     fl = np.full((b, m), -1, dtype=np.int64)
     fe = np.zeros((b, m), dtype=np.int64)
     for r, ff in enumerate(fixed_first or []):
@@ -161,7 +182,52 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         task_kind=torch.from_numpy(kind),
         member=torch.from_numpy(member),
         waits_on=torch.from_numpy(waits_on),
+        **{k: t64(v) for k, v in res.items() if k not in ("collect", "via", "start_via")},
+        collect=torch.from_numpy(res["collect"]),
+        via=torch.tensor(res["via_m"] / s[:, None, None, None, None], dtype=torch.float32),
+        start_via=torch.tensor(res["start_via_m"] / s[:, None, None, None], dtype=torch.float32),
     )
+
+
+def _resources(graphs: Sequence[TaskGraph], b: int, n: int, m: int, D, O, E) -> dict:
+    """The tanks and shifts of each graph, padded: demand, capacity, shift, service time, idle
+    rates, the legs through the best service point (without service points or tanks: the
+    direct legs), the state at the start (a replan's ``Resume``)."""
+    out = {
+        "demand": np.zeros((b, n)),
+        "capacity": np.full((b, m), np.inf),
+        "shift_s": np.full((b, m), np.inf),
+        "service_s": np.zeros(b),
+        "idle_fuel_lps": np.zeros((b, m)),
+        "collect": np.zeros(b, dtype=bool),
+        "via_m": D.copy(),
+        "start_via_m": O.copy(),
+        "end_via_m": E.copy(),
+        "used0": np.zeros((b, m)),
+        "tau0": np.zeros((b, m)),
+    }
+    for r, g in enumerate(graphs):
+        res = g.resources
+        if res is None:
+            continue
+        gn, gm = g.n_lines, g.n_vehicles
+        out["demand"][r, :gn] = res.demand
+        out["capacity"][r, :gm] = res.capacity
+        out["shift_s"][r, :gm] = res.shift_s
+        out["service_s"][r] = res.service_s
+        out["idle_fuel_lps"][r, :gm] = res.idle_fuel_lps
+        out["collect"][r] = res.material == "collect"
+        if res.has_tanks and res.n_points:
+            to, frm = res.to_point_m, res.from_point_m  # (N, 2, P), (P, N, 2)
+            out["via_m"][r, :gn, :gn] = (to[:, None, :, None, :] + frm.transpose(1, 2, 0)[None, :, None, :, :]).min(-1)
+            out["start_via_m"][r, :gm, :gn] = (
+                res.start_to_point_m[:, None, None, :] + frm.transpose(1, 2, 0)[None]
+            ).min(-1)
+            out["end_via_m"][r, :gm, :gn] = (to[None] + res.point_to_end_m[:, None, None, :]).min(-1)
+        if res.resume is not None:
+            out["used0"][r, :gm] = res.resume.used
+            out["tau0"][r, :gm] = np.where(np.isfinite(res.shift_s), res.resume.tau_s + res.resume.serving_s, 0.0)
+    return out
 
 
 # ---- exact symmetries (test-time augmentation) ----
@@ -212,6 +278,11 @@ def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
         O_m=oe(inst.O_m),
         E=oe(inst.E),
         E_m=oe(inst.E_m),
+        via=dd(inst.via),
+        via_m=dd(inst.via_m),
+        start_via=oe(inst.start_via),
+        start_via_m=oe(inst.start_via_m),
+        end_via_m=oe(inst.end_via_m),
         flipped=inst.flipped ^ flip,
         fixed_entrance=inst.fixed_entrance
         ^ (flip.gather(1, inst.fixed_line.clamp(min=0)) & (inst.fixed_line >= 0)).long(),

@@ -48,6 +48,15 @@ def stages(objective: str, starts: int) -> list[tuple[str, object, float]]:
     return out
 
 
+def decoded_graph(graph: TaskGraph, model) -> TaskGraph:
+    """The graph the network decodes: with tanks or shifts the whole graph for a checkpoint
+    fine-tuned with them (``resource_context``: it reads the tank and the day, its environment
+    runs refills and day breaks), else the graph without them, as that network was trained (on
+    the 48 validation farms with tanks, jpds-time.pt's greedy makespan is 12,375 s so against
+    12,810 s in the tank environment). The candidates are evaluated on ``graph`` either way."""
+    return graph if model.cfg.resource_context else graph.base
+
+
 def decode(
     graph: TaskGraph,
     objective: str,
@@ -60,7 +69,7 @@ def decode(
     test-time augmentation, each while there is time; the evaluator's best plan and what was
     run (``after``: the best objective after each stage). ``starts`` = 1: greedy only."""
     with torch.inference_mode():
-        inst = from_graphs([graph], [fixed_first])
+        inst = from_graphs([decoded_graph(graph, model)], [fixed_first])
         cache = model.encode(inst, objective)
         t0 = time.perf_counter()
         best = Precedence.of(graph).repair(greedy_plan(model, inst, cache), fixed_tasks(fixed_first))

@@ -1,6 +1,7 @@
 """``jpds``: the bundled JPDS-NN network (greedy + multi-start decoding), and ``auto``.
 
-``jpds`` loads ``jpds-<objective>.pt`` (else the objective-conditioned ``jpds.pt``) from the
+``jpds`` loads ``jpds-<objective>.pt`` (else the objective-conditioned ``jpds.pt``; with tanks or
+shifts ``jpds-tanks-<objective>.pt`` or ``jpds-tanks.pt``, fine-tuned on them, where there) from the
 checkpoints installed with farmroute (the repository's ``models/``, shipped in the package as
 ``farmroute/models``) or from the folder named by ``FARMROUTE_MODELS``, decodes greedily and
 then, while the time limit allows, with 8 forced starts, (for time) 7 split thresholds and 8
@@ -56,8 +57,14 @@ def models_dir() -> Path:
     return installed if installed.is_dir() else _PACKAGE.parent / "models"
 
 
-def checkpoint_path(objective: str) -> Path:
-    """``jpds-<objective>.pt``, else the objective-conditioned ``jpds.pt``."""
+def checkpoint_path(objective: str, resources: bool = False) -> Path:
+    """With tanks or shifts ``jpds-tanks-<objective>.pt``, else ``jpds-tanks.pt`` (networks
+    fine-tuned with them), if there; else ``jpds-<objective>.pt``, else the objective-conditioned
+    ``jpds.pt``."""
+    if resources:
+        for name in (f"jpds-tanks-{objective}.pt", "jpds-tanks.pt"):
+            if (models_dir() / name).is_file():
+                return models_dir() / name
     own = models_dir() / f"jpds-{objective}.pt"
     shared = models_dir() / "jpds.pt"
     return own if own.is_file() or not shared.is_file() else shared
@@ -71,13 +78,14 @@ def _load(path: str, mtime_ns: int, size: int):
     return model, card, hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def load_for(objective: str):
-    """(model, card) for ``objective``, or JpdsUnavailable with the reason."""
-    model, card, _ = _load_checked(objective)
+def load_for(objective: str, resources: bool = False):
+    """(model, card) for ``objective`` (``resources``: a graph with tanks or shifts), or
+    JpdsUnavailable with the reason."""
+    model, card, _ = _load_checked(objective, resources)
     return model, card
 
 
-def _load_checked(objective: str):
+def _load_checked(objective: str, resources: bool = False):
     """(model, card, record) for ``objective``; the record names the file that was loaded and its
     SHA-256 (``{"file", "sha256", "name"}``, for run records)."""
     try:
@@ -86,7 +94,7 @@ def _load_checked(objective: str):
         raise JpdsUnavailable("torch is not installed") from None
     from farmroute.nn.checkpoint import CheckpointError
 
-    path = checkpoint_path(objective)
+    path = checkpoint_path(objective, resources)
     if not path.is_file():
         folder = models_dir()
         where = (
@@ -151,6 +159,7 @@ def _prepare(objective: str) -> None:
     and reported, by the solver itself)."""
     try:
         load_for(objective)
+        load_for(objective, resources=True)
     except JpdsUnavailable:
         pass
 
@@ -159,7 +168,7 @@ def network_for(graph: TaskGraph, objective: str):
     """(model, card, checkpoint record) if the network can take this instance and objective,
     else JpdsUnavailable."""
     check_supported(graph)
-    return _load_checked(objective)
+    return _load_checked(objective, graph.has_resources)
 
 
 def _solve_network(
@@ -182,28 +191,35 @@ def _solve_network(
 def solve_jpds(
     graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
 ) -> SolveResult:
-    if graph.has_resources:
-        # tanks and shifts: the network decodes the sequences (its context has no tank level yet)
-        # and its candidates compete with their stops placed; a fallback plans on the base graph
-        try:
-            network_for(graph, objective)
-        except JpdsUnavailable:
-            graph = graph.base
-        if precedence is not None:
-            precedence = Precedence.of(graph.base)
+    graph, precedence = _with_resources(graph, objective, precedence)
     res = _solve_network("jpds", graph, objective, stop, seed, progress, fixed_first, MULTI_STARTS)
     return ordered(res, precedence, objective, fixed_first)
+
+
+def _with_resources(graph: TaskGraph, objective: str, precedence):
+    """Tanks and shifts: the network decodes the sequences (:func:`farmroute.nn.pipeline.decode`:
+    in the tank environment if its checkpoint was fine-tuned with tanks, else as it was trained)
+    and its candidates compete with their stops placed; a fallback plans on the base graph (its
+    stops placed by the solver's caller). The precedence is the base graph's."""
+    if not graph.has_resources:
+        return graph, precedence
+    try:
+        network_for(graph, objective)
+    except JpdsUnavailable:
+        graph = graph.base
+    return graph, (Precedence.of(graph.base) if precedence is not None else None)
 
 
 @register(
     "jpds-greedy",
     "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga",
     _prepare,
-    capabilities=("fixed_first", "progress", "precedence"),
+    capabilities=("fixed_first", "progress", "precedence", "resources"),
 )
 def solve_jpds_greedy(
     graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
 ) -> SolveResult:
+    graph, precedence = _with_resources(graph, objective, precedence)
     return ordered(
         _solve_network("jpds-greedy", graph, objective, stop, seed, progress, fixed_first, 1),
         precedence,

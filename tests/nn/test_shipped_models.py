@@ -49,6 +49,8 @@ def test_the_shipped_models_are_the_repositorys():
     assert checkpoint_path("distance").name == "jpds-distance.pt"
     assert checkpoint_path("time").name == "jpds-time.pt"
     assert checkpoint_path("fuel").name == "jpds.pt"
+    # no checkpoint fine-tuned with tanks is shipped (models/README.md, "Tanks and shifts")
+    assert all(checkpoint_path(o, resources=True) == checkpoint_path(o) for o in OBJECTIVES)
 
 
 def ratios(graph, objective: str) -> dict:

@@ -381,3 +381,57 @@ def test_imitation_on_several_objectives_with_headland_rounds(tmp_path):
     assert "mean over the objectives" in c["validation"]["measure"] and c["validation"]["per_objective"]
     with pytest.raises(ValueError, match="objective-conditioned"):
         imitation.imitate(JPDSNet(TINY), card, init, train, items, [], cfg, tmp_path / "no", names, ["v"])
+
+
+def test_imitation_with_tanks_trains_only_what_it_is_told_and_validates_every_objective(tmp_path):
+    """Farms with tanks and shifts: a checkpoint given the tank/day context
+    (``with_resource_context``) imitates distance plans with only the decoder's query and leg
+    term trained (the rest stays bit for bit), and validation covers the objectives asked for,
+    each plan evaluated with its stops placed."""
+    from farmroute.nn import imitation
+    from farmroute.nn.checkpoint import save_checkpoint, with_resource_context
+    from farmroute.nn.data import TrainData
+    from farmroute.nn.model import JPDSNet
+    from farmroute.plan.plan import Plan
+
+    spec = ScenarioSpec(plots=(1, 2), vehicles=(1, 2), capacity="apply")
+    generate_set(tmp_path / "train", 3, 31, spec, workers=1)
+    generate_set(tmp_path / "val", 2, 32, spec, workers=1)
+    train = TrainData([tmp_path / "train"])
+    names = [str(tmp_path / "train")]
+    assert all(train.graph(k).has_resources for k in range(len(train)))
+    plans = tmp_path / "plans.jsonl"
+    imitation.make_plans(train, names, "distance", lambda g, o: Plan.from_lists(greedy_routes(g, o)), plans)
+    items = {"distance": imitation.read_plans([plans], train, names, "distance")}
+    torch.manual_seed(0)
+    init = tmp_path / "parent.pt"
+    save_checkpoint(
+        init,
+        JPDSNet(dataclasses.replace(TINY, objective_conditioned=True)).eval(),
+        {"name": "jpds", "objective": "all"},
+    )
+    model, card = load_model(init)
+    model = with_resource_context(model)
+    before = {n: p.detach().clone() for n, p in model.named_parameters()}
+    val = TrainData([tmp_path / "val"])
+    cfg = imitation.ImitationConfig(
+        objective="distance",
+        steps=6,
+        lr=3e-3,
+        batch=2,
+        every_s=1e9,
+        teacher="greedy",
+        trainable=("query.", "local."),
+        validate_on="distance,fuel",
+        model_name="jpds-tanks",
+    )
+    res = imitation.imitate(
+        model, card, init, train, items, [val.graph(i) for i in range(len(val))], cfg, tmp_path / "out", names, ["v"]
+    )
+    assert res["steps"] == 6 and res["val_start"] == 1.0  # several objectives validated: ratios to the start
+    for n, p in model.named_parameters():
+        if not n.startswith(("query.", "local.")):
+            assert torch.equal(p.detach(), before[n]), n  # frozen
+    assert any(not torch.equal(p.detach(), before[n]) for n, p in model.named_parameters() if n.startswith("query."))
+    rows = list(csv.DictReader(open(tmp_path / "out" / "imitate_log.csv")))
+    assert len(rows) == 2 and float(rows[1]["val_greedy"]) > 0

@@ -525,7 +525,7 @@ def test_capabilities_are_declared_at_registration_and_checked_in_one_place():
     # every built-in solver but pyvrp keeps forced first tasks; only oga/ga take parameters;
     # auto, jpds (its candidates compete with their stops), ls and pyvrp see the tanks and days
     assert able("fixed_first") == sorted(set(available()) - {"pyvrp"})
-    assert able("resources") == ["auto", "jpds", "ls", "pyvrp"]
+    assert able("resources") == ["auto", "jpds", "jpds-greedy", "ls", "pyvrp"]
     assert able("params") == ["ga", "oga"]
     assert supports("ls", "progress") and not supports("greedy", "params")
     g = random_graph(4, 2)
