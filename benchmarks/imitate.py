@@ -82,6 +82,7 @@ def train(args) -> None:
         model_name=args.name,
         trainable=tuple(x for x in args.trainable.split(",") if x),
         validate_on=args.validate_on,
+        per_farm=args.per_farm,
     )
     imitation.imitate(
         model,
@@ -123,6 +124,7 @@ def main() -> None:
     t.add_argument("--resource-context", action="store_true", help="add the tank-left and day-left context inputs")
     t.add_argument("--name", default="", help="the checkpoint's name (default: from the objectives)")
     t.add_argument("--validate-on", default="", help="objectives validated (default: the trained ones)")
+    t.add_argument("--per-farm", action="store_true", help="validate by the mean of per-farm ratios to the start")
     t.add_argument("--trainable", default="", help="parameter-name prefixes to train, comma-separated (default: all)")
     t.add_argument("--out", required=True)
     args = ap.parse_args()

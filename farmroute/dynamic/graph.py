@@ -289,7 +289,7 @@ def _line_table(x: GraphInputs, A, opt_a, opt_x, ids) -> tuple[np.ndarray, dict]
     g2_index = {lid: i for i, lid in enumerate(ids)}
     rests = {}
     for s in x.states:  # a vehicle on its way to a line may finish that leg as it was drawn and priced
-        plain = s.leg == ""  # not a service leg, nor the drive home or out of a day break
+        plain = not s.leg  # not a service leg, nor the drive home or out of a day break
         if s.status == "transfer" and plain and s.line is not None and x.g1.line_ids[s.line] in g2_index:
             j, b = g2_index[x.g1.line_ids[s.line]], target_entrance(x.tl, s.vehicle, x.t_s)
             D[s.forced, j, :, b] = s.segment_length_m - s.along_m

@@ -31,13 +31,14 @@ def _r(x, d=3):
 
 
 def _completion_s(phase1: Phase1, t: float, k: int, route2, ev2: Evaluation) -> float:
-    """When vehicle ``k`` is back, on the operation's clock (0 for a vehicle never under way)."""
+    """When vehicle ``k`` is back, on the operation's clock (0 for a vehicle never under way): a
+    vehicle with nothing left after T came back when its last piece before T ended (its end, or
+    the drive home before a break)."""
     segs1 = phase1.timeline.segments[k]
     if route2:
         return t + float(ev2.time_s[k])
-    if segs1 and phase1.timeline.finish_s(k) <= t:
-        return phase1.timeline.finish_s(k)
-    return 0.0
+    ended = [s.end_s for s in segs1 if s.end_s <= t]
+    return max(ended) if ended else 0.0
 
 
 def _state_at_t(s, g1, g2, lonlat) -> dict:
@@ -68,8 +69,8 @@ def _phase2_use(ev2: Evaluation, k: int) -> dict:
 
 
 def _resources_at_t(s, g1) -> dict:
-    """Tanks and shifts: the vehicle's tank level, working day (1-based) and the time into it
-    at which it goes on (a service stop under way at T is finished first)."""
+    """Tanks and shifts: the vehicle's tank level (a service stop under way at T counted as
+    served), its working day (1-based) and the time into that day at T."""
     r = g1.resources
     if r is None:
         return {}

@@ -37,6 +37,7 @@ import torch
 from farmroute.nn.config import N_CONTEXT, OBJECTIVE_INDEX, RESOURCE_CONTEXT
 from farmroute.nn.instance import InstanceBatch
 from farmroute.plan.plan import Plan
+from farmroute.plan.stops import TANK_EPS
 
 
 @dataclass
@@ -78,18 +79,19 @@ class _Resources:
         self.home_after = inst.E_m.flip(-1)  # (B, M, N, 2): home from line j entered at e (left at 1 - e)
         self.ar_m = torch.arange(m)[None]
         self.end_via = torch.cat([inst.end_via_m, inst.end_via_m.new_zeros((b, m, m, 2))], 2)  # like ``back``
+        self.active = self.tanks.any(1) | self.shifts.any(1)  # (B,) rows with tanks or shifts
 
     def options(self, ar, k, loc, exit_, direct, back, at_line, ivf, ivw):
         """Each line option's leg (B, N, 2) in metres and what it needs: (leg, refill, break);
         ``ivf``, ``ivw`` the vehicle's seconds per metre driving and working."""
         inst = self.inst
-        need = self.tanks[ar, k, None] & (self.used[ar, k, None] + inst.demand > self.cap[ar, k, None] + 1e-6)
+        need = self.tanks[ar, k, None] & (self.used[ar, k, None] + inst.demand > self.cap[ar, k, None] + TANK_EPS)
         leg = torch.where(need[..., None], self.via64[ar, loc, exit_], direct)
         serve = need[..., None] * inst.service_s[:, None, None]
         t = self.tau[ar, k, None, None] + leg * ivf[:, None, None] + serve
         t = t + inst.length_m[..., None] * ivw[:, None, None] + self.home_after[ar, k] * ivf[:, None, None]
         brk = (self.shifts[ar, k] & at_line)[:, None, None] & (t > self.shift[ar, k, None, None] + 1e-6)
-        out = torch.where(need[..., None], inst.start_via_m[ar, k], inst.O_m[ar, k])
+        out = torch.where(need[..., None], inst.out_via_m[ar, k], inst.out_m[ar, k])  # from the yard
         leg = torch.where(brk, back[:, None, None] + out, leg)
         return leg, need[..., None].expand_as(brk), brk
 
@@ -124,7 +126,7 @@ class _Resources:
 
     def end_leg(self, ar, k, loc, exit_, back):
         """The drive to the end point: a collecting vehicle unloads on the way."""
-        unload = self.inst.collect & (self.used[ar, k] > 1e-6)
+        unload = self.inst.collect & (self.used[ar, k] > TANK_EPS)
         return torch.where(unload, self.end_via[ar, k, loc, exit_], back), unload * self.inst.service_s
 
 
@@ -301,6 +303,10 @@ class EDVRPEnv:
             leg = leg + close_m * closing
             dt = before + close_m * closing * vp[:, 0] + work * vp[:, 1] + wait + extra_t
             fuel = leg * vp[:, 2] + work * vp[:, 3] + idle
+            # rows without tanks or shifts in a mixed batch: the arithmetic as before, bit for bit
+            plain = ~self.res.active
+            dt = torch.where(plain, leg * vp[:, 0] + work * vp[:, 1] + wait, dt)
+            fuel = torch.where(plain, leg * vp[:, 2] + work * vp[:, 3], fuel)
         self.veh_time = self.veh_time + (self.ar_m == k[:, None]) * dt[:, None]
         new_max = torch.maximum(self.max_time, self.veh_time[ar, k])
         dmax = new_max - self.max_time

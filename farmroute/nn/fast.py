@@ -23,6 +23,7 @@ import torch
 from farmroute.nn.instance import InstanceBatch
 from farmroute.nn.model import Cache, JPDSNet
 from farmroute.plan.plan import Plan
+from farmroute.plan.stops import TANK_EPS
 
 
 class _Tables:
@@ -81,7 +82,7 @@ class _ResTables:
         self.start_via = inst.start_via_m[0].numpy()  # (M, N, 2)
         self.end_via = inst.end_via_m[0].numpy()
         self.home_after = inst.E_m[0].numpy()[..., ::-1]  # home after line j entered at e
-        self.O = inst.O_m[0].numpy()
+        self.out, self.out_via = inst.out_m[0].numpy(), inst.out_via_m[0].numpy()
         self.used0, self.tau0 = inst.used0[0].tolist(), inst.tau0[0].tolist()
 
 
@@ -190,14 +191,14 @@ class _State:
         at_line = loc < t.n
         direct = t.D64[loc, :, ex] if at_line else t.O64[k]
         via = r.via[loc, :, ex] if at_line else r.start_via[k]
-        need = (self.used[k] + r.demand > r.cap[k] + 1e-6) if r.tanks[k] else np.zeros(t.n, bool)
+        need = (self.used[k] + r.demand > r.cap[k] + TANK_EPS) if r.tanks[k] else np.zeros(t.n, bool)
         leg = np.where(need[:, None], via, direct)
         serve = need[:, None] * r.service_s
         ivf, ivw = t.inv_vf[k], t.inv_vw[k]
         tt = self.tau[k] + leg * ivf + serve
         tt = tt + r.length[:, None] * ivw + r.home_after[k] * ivf
         brk = (tt > r.shift[k] + 1e-6) & (r.shifts[k] and at_line)
-        out = np.where(need[:, None], r.start_via[k], r.O[k])
+        out = np.where(need[:, None], r.out_via[k], r.out[k])  # from the yard
         leg = np.where(brk, self.back_m() + out, leg)
         return leg, np.broadcast_to(need[:, None], brk.shape), brk
 
@@ -206,7 +207,7 @@ class _State:
         t, k, loc, ex = self.t, self.cur, self.loc, self.ex
         r = t.res
         assert r is not None
-        if r.collect and self.used[k] > 1e-6:
+        if r.collect and self.used[k] > TANK_EPS:
             return (float(r.end_via[k, loc, ex]) if loc < t.n else 0.0), r.service_s
         return self.back_m(), 0.0
 

@@ -51,6 +51,7 @@ class ImitationConfig:
     model_name: str = ""  # the checkpoint's name (default: from the objectives)
     trainable: tuple[str, ...] = ()  # parameter-name prefixes trained (empty: all); the rest frozen
     validate_on: str = ""  # objectives validated (comma-separated; empty: the trained ones)
+    per_farm: bool = False  # validation: the mean of each farm's value over its value at the start
 
     @property
     def objectives(self) -> tuple[str, ...]:
@@ -146,6 +147,11 @@ def read_plans(paths: list[Path], data: TrainData, names: list[str], objective: 
 def greedy_value(model, graphs: list[TaskGraph], objective: str) -> float:
     """The mean objective of the one-instance greedy decoding (the model left in train mode;
     with tanks or shifts the plan with its stops placed)."""
+    return float(np.mean(greedy_values(model, graphs, objective)))
+
+
+def greedy_values(model, graphs: list[TaskGraph], objective: str) -> np.ndarray:
+    """Each graph's objective under the one-instance greedy decoding (see :func:`greedy_value`)."""
     model.eval()
     vals = []
     with torch.inference_mode():
@@ -155,7 +161,7 @@ def greedy_value(model, graphs: list[TaskGraph], objective: str) -> float:
             # with tanks and shifts: the plan with its stops placed for the objective
             vals.append(evaluate(g, Precedence.of(g).repair(plan), objective).objective(objective))
     model.train()
-    return float(np.mean(vals))
+    return np.array(vals)
 
 
 def imitation_loss(
@@ -209,7 +215,13 @@ def imitation_card(
             "decoding": "greedy",
             "at_imitation_step": step,
             "sets": val,
-            **({"measure": "mean over the objectives of greedy / greedy at the start"} if several else {}),
+            **(
+                {"measure": "mean over the farms and objectives of greedy / greedy at the start"}
+                if cfg.per_farm
+                else {"measure": "mean over the objectives of greedy / greedy at the start"}
+                if several
+                else {}
+            ),
             **({"per_objective": per_objective} if per_objective else {}),
         },
         "init_from": {**lineage(init, card), **parent},
@@ -289,18 +301,12 @@ def imitate(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     checked = [o.strip() for o in cfg.validate_on.split(",") if o.strip()] or objectives
-    start = {o: greedy_value(model, val_graphs, o) for o in checked}
-
-    def validation() -> tuple[float, dict]:
-        now = {o: greedy_value(model, val_graphs, o) for o in checked}
-        if len(checked) == 1:
-            return now[checked[0]], now
-        return float(np.mean([now[o] / start[o] for o in checked])), now
+    start, validation = _validator(model, val_graphs, checked, cfg.per_farm)
 
     with (out / "imitate_log.csv").open("a") as log:
         if log.tell() == 0:
             log.write(LOG_HEADER)
-        v0 = start[checked[0]] if len(checked) == 1 else 1.0
+        v0 = start[checked[0]] if len(checked) == 1 and not cfg.per_farm else 1.0
         report(f"{n_plans} plans; validation greedy {v0:.4g} at the start {_fmt(start)}")
         log.write(f"0,0,0,,{v0:.6g}\n")
         log.flush()
@@ -360,6 +366,25 @@ def imitate(
                 model.train()
             last = time.perf_counter()
     return {"steps": step, "examples": seen, "losses": losses, "val_start": v0, "val_best": best}
+
+
+def _validator(model, val_graphs: list[TaskGraph], checked: list[str], per_farm: bool):
+    """The greedy values at the start (objective -> mean) and the validation: () -> (the figure,
+    objective -> mean now). The figure: one objective's mean value; several, the mean of their
+    ratios to the start; ``per_farm``, the mean of every farm's ratio to its start."""
+    start_each = {o: greedy_values(model, val_graphs, o) for o in checked}
+    start = {o: float(v.mean()) for o, v in start_each.items()}
+
+    def validation() -> tuple[float, dict]:
+        each = {o: greedy_values(model, val_graphs, o) for o in checked}
+        now = {o: float(v.mean()) for o, v in each.items()}
+        if per_farm:  # every farm weighs the same, whatever its size
+            return float(np.mean([np.mean(each[o] / start_each[o]) for o in checked])), now
+        if len(checked) == 1:
+            return now[checked[0]], now
+        return float(np.mean([now[o] / start[o] for o in checked])), now
+
+    return start, validation
 
 
 def _trainable(model, prefixes: tuple[str, ...]) -> list:

@@ -58,6 +58,8 @@ class InstanceBatch:
     collect: torch.Tensor  # (B,) bool: the tank fills (unload before the end)
     via_m: torch.Tensor  # (B, N, N, 2, 2) D through the best service point
     start_via_m: torch.Tensor  # (B, M, N, 2) O through the best service point
+    out_m: torch.Tensor  # (B, M, N, 2) from the yard, where a day after a break starts (O but in a replan)
+    out_via_m: torch.Tensor  # (B, M, N, 2) out_m through the best service point
     end_via_m: torch.Tensor  # (B, M, N, 2) E through the best service point
     via: torch.Tensor  # (B, N, N, 2, 2) float32, via_m / scale
     start_via: torch.Tensor  # (B, M, N, 2) float32
@@ -202,6 +204,8 @@ def _resources(graphs: Sequence[TaskGraph], b: int, n: int, m: int, D, O, E) -> 
         "collect": np.zeros(b, dtype=bool),
         "via_m": D.copy(),
         "start_via_m": O.copy(),
+        "out_m": O.copy(),
+        "out_via_m": O.copy(),
         "end_via_m": E.copy(),
         "used0": np.zeros((b, m)),
         "tau0": np.zeros((b, m)),
@@ -217,14 +221,20 @@ def _resources(graphs: Sequence[TaskGraph], b: int, n: int, m: int, D, O, E) -> 
         out["service_s"][r] = res.service_s
         out["idle_fuel_lps"][r, :gm] = res.idle_fuel_lps
         out["collect"][r] = res.material == "collect"
+        rs = res.resume
+        if rs is not None:
+            out["out_m"][r, :gm, :gn] = rs.out_m
         if res.has_tanks and res.n_points:
             to, frm = res.to_point_m, res.from_point_m  # (N, 2, P), (P, N, 2)
-            out["via_m"][r, :gn, :gn] = (to[:, None, :, None, :] + frm.transpose(1, 2, 0)[None, :, None, :, :]).min(-1)
-            out["start_via_m"][r, :gm, :gn] = (
-                res.start_to_point_m[:, None, None, :] + frm.transpose(1, 2, 0)[None]
-            ).min(-1)
+            frm_t = frm.transpose(1, 2, 0)[None]  # (1, N, 2, P)
+            out["via_m"][r, :gn, :gn] = (to[:, None, :, None, :] + frm_t[:, :, None]).min(-1)
+            out["out_via_m"][r, :gm, :gn] = (res.start_to_point_m[:, None, None, :] + frm_t).min(-1)  # the yard
+            here = res.start_to_point_m  # where the vehicle stands at the start (a replan: not the yard)
+            if rs is not None:
+                here = np.where(np.isfinite(rs.here_to_point_m), rs.here_to_point_m, here)
+            out["start_via_m"][r, :gm, :gn] = (here[:, None, None, :] + frm_t).min(-1)
             out["end_via_m"][r, :gm, :gn] = (to[None] + res.point_to_end_m[:, None, None, :]).min(-1)
-        if res.resume is not None:
+        if rs is not None:
             out["used0"][r, :gm] = res.resume.used
             out["tau0"][r, :gm] = np.where(np.isfinite(res.shift_s), res.resume.tau_s + res.resume.serving_s, 0.0)
     return out
@@ -282,6 +292,8 @@ def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
         via_m=dd(inst.via_m),
         start_via=oe(inst.start_via),
         start_via_m=oe(inst.start_via_m),
+        out_m=oe(inst.out_m),
+        out_via_m=oe(inst.out_via_m),
         end_via_m=oe(inst.end_via_m),
         flipped=inst.flipped ^ flip,
         fixed_entrance=inst.fixed_entrance

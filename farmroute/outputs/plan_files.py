@@ -248,7 +248,7 @@ def write_plan_csv(path: Path, graph: TaskGraph, timeline: Timeline) -> None:
                     legs = {x.leg for x in since}
                     stop = (
                         ("service+break" if "serve" in legs else "break")
-                        if "home" in legs
+                        if legs & {"home", "out"}  # (a replan's break before the first task has no drive home)
                         else ("service" if "serve" in legs else "")
                     )
                     day0 = _day_start(graph, b)

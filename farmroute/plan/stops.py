@@ -34,6 +34,7 @@ from farmroute.plan.precedence import Deadlock, Precedence
 from farmroute.problem.task_graph import Resources, TaskGraph
 
 EPS = 1e-6
+TANK_EPS = 2e-3  # material: tank levels are written (and a replan's levels read) at 1e-3
 LABEL_CAP = 24  # labels kept per gap and day (the lowest costs); exact below it
 DAY_SPREAD = 3  # makespan (or release times): labels of the 3 earliest days at a gap compete
 RELEASE_ROUNDS = 12  # placements with the group end times of the last one (headland precedence)
@@ -341,7 +342,7 @@ class _Driver:
             self.out.wait_s += w
         t = g.length_m[i] / self.vw
         self.level_used += float(r.demand[i])
-        if r.has_tanks and self.level_used > self.cap + EPS:
+        if r.has_tanks and self.level_used > self.cap + TANK_EPS:
             self.out.violations.append(
                 f"vehicle {g.vehicles[self.k].name}: the tank runs out in task {g.line_ids[i]} "
                 f"({self.level_used:,.0f} of {self.cap:,.0f} {r.unit} since the last service)"
@@ -369,7 +370,7 @@ class _Driver:
     def _finish(self):
         r = self.r
         self._end_day("at its end")
-        if r.has_tanks and r.material == "collect" and self.level_used > EPS:
+        if r.has_tanks and r.material == "collect" and self.level_used > TANK_EPS:
             self.out.violations.append(
                 f"vehicle {self.g.vehicles[self.k].name}: ends with {self.level_used:,.0f} {r.unit} "
                 "in its tank (a collecting route unloads before its end)"
@@ -504,7 +505,7 @@ class _Split:
                 fuel += self.cf * t + (self.idle if serve else 0.0)
                 used = 0.0 if serve else used
         if task is None:
-            if tau > self.shift + EPS or (self.r.material == "collect" and used > EPS):
+            if tau > self.shift + EPS or (self.r.material == "collect" and used > TANK_EPS):
                 return None
         else:
             i = task[0]
@@ -512,7 +513,7 @@ class _Split:
             if rel is not None and rel > now:
                 tau += rel - now
             used += float(self.r.demand[i])
-            if used > self.cap + EPS:
+            if used > self.cap + TANK_EPS:
                 return None
             t = self.g.length_m[i] / self.vw
             tau += t

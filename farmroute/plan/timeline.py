@@ -429,7 +429,7 @@ def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
                 day0 + float(p["end_s"]),
                 float(p["fuel_l"]),
                 p.get("turn"),
-                p.get("leg", ""),
+                p.get("leg") or "",  # written as null for a plain transfer
                 day,
                 p.get("level"),
             )

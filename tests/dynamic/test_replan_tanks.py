@@ -238,3 +238,40 @@ def test_replan_with_tanks_writes_levels_days_and_drivable_routes(sprayed, tmp_p
     assert done and worked and not done & worked and done | worked == planned
     r = runner.invoke(app, ["simulate", str(out), "--at", "90%"])  # read back: stops and routes agree
     assert r.exit_code == 0, r.output
+
+
+def test_a_plan_folder_read_back_has_the_legs_of_its_timeline(sprayed):
+    """routes.geojson writes a plain transfer's leg as null; read back it is "" again, as in the
+    timeline the plan was written from (replan tells a plain transfer by it)."""
+    from farmroute.outputs.plan_folder import PlanFolder
+
+    legs = {s.leg for segs in PlanFolder.read(sprayed).timeline.segments for s in segs}
+    assert "" in legs and legs <= {"", "service", "serve", "home", "out"}
+
+
+def test_a_vehicle_home_between_days_at_t_is_resting_and_back_when_it_came_home(tmp_path):
+    """Replanned in a night: the vehicle that worked is `resting` with its tank as it came home;
+    given nothing more, it is back when its drive home ended (not at 0)."""
+    doc = yaml.safe_load(SPRAYERS.read_text())
+    for v in doc["vehicles"]:
+        v["shift_h"] = 1.0
+    (tmp_path / "fleet.yaml").write_text(yaml.safe_dump(doc))
+    plan = tmp_path / "plan"
+    args = ["plan", str(FIELD), str(tmp_path / "fleet.yaml"), "--objective", "distance", "--time-limit", "1"]
+    assert runner.invoke(app, [*args, "--out", str(plan)]).exit_code == 0
+    feats = json.loads((plan / "routes.geojson").read_text())["features"]
+    home = [f["properties"] for f in feats if f["properties"].get("leg") == "home"]
+    assert home, "the plan has no day break"
+    h = home[0]
+    came_home = (h["day"] - 1) * 3600 + h["end_s"]
+    at = came_home + min(60.0, (h["day"] * 3600 - came_home) / 2)  # after it came home, in the same day
+    out = tmp_path / "r"
+    r = runner.invoke(app, ["replan", str(plan), "--at", f"{at:.0f}s", "--time-limit", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    rep = json.loads((out / "replan.json").read_text())
+    v = next(x for x in rep["vehicles"] if x["name"] == h["vehicle"])
+    assert v["state_at_t"]["status"] == "resting" and v["state_at_t"]["day"] == h["day"]
+    if not v["phase2"]["route"]:
+        assert v["total"]["completion_s"] == pytest.approx(came_home, abs=0.01)
+    else:
+        assert v["total"]["completion_s"] > at

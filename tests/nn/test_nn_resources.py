@@ -194,3 +194,17 @@ def test_jpds_uses_a_tank_checkpoint_for_graphs_with_tanks_and_decodes_in_their_
         assert base.stats.checkpoint["name"] == "plain"
     finally:
         jpds._load.cache_clear()
+
+
+def test_a_graph_without_tanks_costs_the_same_in_a_batch_with_tanks(graph, net):
+    """The environment's arithmetic for a row without tanks or shifts is the old one, bit for
+    bit, even beside rows with them."""
+    from tests.plan.test_plan import random_graph
+
+    plain = random_graph(len(graph.line_ids) // 2, graph.n_vehicles, seed=3)
+    with torch.inference_mode():
+        alone = Greedy(need_logp=False).run(net, from_graphs([plain]), "time").record
+        both = Greedy(need_logp=False).run(net, from_graphs([plain, graph]), "time").record
+    t = alone.steps
+    assert torch.equal(both.node[0, :t], alone.node[0]) and not both.alive[0, t:].any()
+    assert torch.equal(both.costs[0, :t], alone.costs[0])

@@ -429,6 +429,12 @@ def test_imitation_with_tanks_trains_only_what_it_is_told_and_validates_every_ob
         model, card, init, train, items, [val.graph(i) for i in range(len(val))], cfg, tmp_path / "out", names, ["v"]
     )
     assert res["steps"] == 6 and res["val_start"] == 1.0  # several objectives validated: ratios to the start
+    one = dataclasses.replace(cfg, validate_on="fuel", steps=1)
+    res = imitation.imitate(model, card, init, train, items, [val.graph(0)], one, tmp_path / "o1", names, ["v"])
+    assert res["val_start"] > 1.0  # one objective: its mean value (litres)
+    per_farm = dataclasses.replace(one, per_farm=True)
+    res = imitation.imitate(model, card, init, train, items, [val.graph(0)], per_farm, tmp_path / "o2", names, ["v"])
+    assert res["val_start"] == 1.0  # per farm: each farm's value over its value at the start
     for n, p in model.named_parameters():
         if not n.startswith(("query.", "local.")):
             assert torch.equal(p.detach(), before[n]), n  # frozen
