@@ -137,13 +137,22 @@ def replan(
     added = read_field_file(add_plots) if add_plots is not None else None
     phase1 = Phase1(field_in, fleet_in, pdir.graph, pdir.plan, pdir.timeline, rec.get("width_m"), rec.get("headland_m"))
     p2 = build_phase2(phase1, t_s, remove, added)
-    res2 = solve_phase2(
-        p2,
-        lambda g, ff: run_solver(
-            g, objective, solver, seed, time_limit_s, progress, fixed_first=ff, allow_fallback=allow_fallback
-        ),
-        objective,
-    )
+    from farmroute.plan.stops import Infeasible
+
+    try:
+        res2 = solve_phase2(
+            p2,
+            lambda g, ff: run_solver(
+                g, objective, solver, seed, time_limit_s, progress, fixed_first=ff, allow_fallback=allow_fallback
+            ),
+            objective,
+        )
+    except Infeasible as exc:  # tanks and shifts: what a vehicle under way at T must still do does not fit its day
+        raise InputError(
+            f"at {format_duration(t_s)} h the plan cannot go on: {exc}",
+            param="at",
+            fix="replan at another moment, or withdraw the vehicle later",
+        ) from None
     res2 = res2.replace(objective=objective, solver=res2.solver if res2.solver != "none" else solver)
     validate(p2.graph, res2.plan)
     ev2 = evaluate(p2.graph, res2.plan)

@@ -177,13 +177,12 @@ def _gap_legs(g: TaskGraph, k: int, route, gap: int, kind: str, point: int):
             ],
             [("out", out, yd, tb, False)],
         )
-    if kind == "break_service":
-        assert b is not None  # never in the last gap (check_stops)
+    if kind == "break_service":  # after the last task (collect): home full, unloaded the next day
         return (
             home_leg,
             [
                 ("out", float(r.start_to_point_m[k, point]), yd, pt, True),
-                ("service", float(r.from_point_m[point, b[0], b[1]]), pt, tb, False),
+                ("service", float(from_p(point)), pt, tb, False),
             ],
         )
     raise PlanError(f"unknown stop kind {kind!r}")  # pragma: no cover - validated
@@ -210,7 +209,10 @@ def check_stops(g: TaskGraph, plan: Plan) -> None:
             service = s.kind != "break"
             if service and (r is None or not r.has_tanks or not 0 <= s.point < r.n_points):
                 raise PlanError(f"vehicle {name}: service stop at unknown point {s.point}")
-            if "break" in s.kind and (r is None or not math.isfinite(r.shift_s[k]) or s.before == len(route)):
+            last_unload = s.kind == "break_service" and r is not None and r.material == "collect"
+            if "break" in s.kind and (
+                r is None or not math.isfinite(r.shift_s[k]) or (s.before == len(route) and not last_unload)
+            ):
                 raise PlanError(f"vehicle {name}: a day break without a shift or after the last task")
 
 
@@ -291,7 +293,11 @@ class _Driver:
             self._end_day("before its break")
             out_s = _legs_s(after, self.vf, self.r.service_s)
             self.day = resume_day(
-                self.day, _abs(release, self.c0), self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[gap])
+                self.day,
+                _abs(release, self.c0),
+                self.shift,
+                out_s,
+                _work_and_home_s(self.g, self.k, self.route[gap]) if gap < len(self.route) else 0.0,
             )
             self.tau = 0.0
             for leg in after:
@@ -433,8 +439,10 @@ def _options(g: TaskGraph, k: int, gap: int, n: int, material: str | None) -> li
             return [("none", -1)]
         out = [("none", -1)] + [("service", p) for p in pts]
         return out + ([("break", -1)] + [("break_service", p) for p in pts] if shifts else [])
-    if gap == n:
-        return [("none", -1)] + ([("service", p) for p in pts] if material == "collect" else [])
+    if gap == n:  # a collecting vehicle unloads before its end: that day, or the next morning
+        if material != "collect":
+            return [("none", -1)]
+        return [("none", -1)] + [("service", p) for p in pts] + ([("break_service", p) for p in pts] if shifts else [])
     out = [("none", -1)] + [("service", p) for p in pts]
     if shifts:
         out.append(("break", -1))

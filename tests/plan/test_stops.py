@@ -218,3 +218,29 @@ def test_a_round_released_late_in_the_day_waits_for_the_next_day():
     assert not d[0].violations and not d[1].violations
     assert d[0].days == 2 and d[1].days == 1
     assert [s.day for s in d[0].segments if s.kind == "work"] == [2]
+
+
+def test_a_collecting_vehicle_that_ends_its_day_full_unloads_the_next_morning():
+    """The last task ends so late that unloading and driving home no longer fit the day, but
+    driving home does: the vehicle goes home full and, the next day, drives out to a service
+    point, unloads and goes back to its end (a break_service after the last task). Before,
+    no placement existed (the split raised Infeasible)."""
+    from dataclasses import replace
+
+    g0 = tank_graph(1, 1, seed=5, material="collect")
+    route = [(0, 0)]
+    long = replace(g0, resources=replace(g0.resources, shift_s=np.array([1e9])))
+    d = simulate(long, Plan.from_lists([route]).with_stops([split_route(long, 0, route, "time")[0]]))[0]
+    work_end = next(s.end_s for s in d.segments if s.kind == "work")
+    r, vf = g0.resources, g0.transfer_speed_mps[0]
+    home_s = g0.E[0, 0, 1] / vf
+    unload_s = min(r.to_point_m[0, 1, p] + r.point_to_end_m[0, p] for p in range(r.n_points)) / vf + r.service_s
+    assert unload_s > home_s + 60
+    shift = work_end + home_s + 30  # home fits, the unloading on the way does not
+    g = replace(g0, resources=replace(g0.resources, shift_s=np.array([shift])))
+    stops, _ = split_route(g, 0, route, "time")
+    assert [s.kind for s in stops] == ["break_service"] and stops[0].before == 1
+    drive = simulate(g, Plan.from_lists([route]).with_stops([stops]))[0]
+    assert not drive.violations and drive.days == 2 and drive.stops == 1
+    assert [s.kind for s in drive.segments][-3:] == ["out", "serve", "service"] and drive.segments[-1].to == "end"
+    assert drive.segments[-1].level == 0.0
