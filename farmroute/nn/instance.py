@@ -61,8 +61,6 @@ class InstanceBatch:
     out_m: torch.Tensor  # (B, M, N, 2) from the yard, where a day after a break starts (O but in a replan)
     out_via_m: torch.Tensor  # (B, M, N, 2) out_m through the best service point
     end_via_m: torch.Tensor  # (B, M, N, 2) E through the best service point
-    via: torch.Tensor  # (B, N, N, 2, 2) float32, via_m / scale
-    start_via: torch.Tensor  # (B, M, N, 2) float32
     used0: torch.Tensor  # (B, M) material in the tank since its last service at the start (a replan)
     tau0: torch.Tensor  # (B, M) time into the working day at the start (a replan)
 
@@ -184,10 +182,8 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         task_kind=torch.from_numpy(kind),
         member=torch.from_numpy(member),
         waits_on=torch.from_numpy(waits_on),
-        **{k: t64(v) for k, v in res.items() if k not in ("collect", "via", "start_via")},
+        **{k: t64(v) for k, v in res.items() if k != "collect"},
         collect=torch.from_numpy(res["collect"]),
-        via=torch.tensor(res["via_m"] / s[:, None, None, None, None], dtype=torch.float32),
-        start_via=torch.tensor(res["start_via_m"] / s[:, None, None, None], dtype=torch.float32),
     )
 
 
@@ -263,6 +259,10 @@ def _flip_lines(a: torch.Tensor, flip: torch.Tensor, line_dim: int, ent_dim: int
     return torch.where(f, a.flip(ent_dim), a)
 
 
+LINE_PAIR_TABLES = ("D", "D_m", "via_m")  # (B, N, N, 2, 2): both lines' entrances swap
+VEHICLE_LINE_TABLES = ("O", "O_m", "E", "E_m", "start_via_m", "out_m", "out_via_m", "end_via_m")  # (B, M, N, 2)
+
+
 def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
     """Exchange the two entrances of the lines where ``flip`` (B, N bool) is set: θ → θ + π and
     the distance tables permuted accordingly. A plan maps back by flipping those entrances."""
@@ -282,19 +282,8 @@ def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
     return replace(
         inst,
         line_feat=feat,
-        D=dd(inst.D),
-        D_m=dd(inst.D_m),
-        O=oe(inst.O),
-        O_m=oe(inst.O_m),
-        E=oe(inst.E),
-        E_m=oe(inst.E_m),
-        via=dd(inst.via),
-        via_m=dd(inst.via_m),
-        start_via=oe(inst.start_via),
-        start_via_m=oe(inst.start_via_m),
-        out_m=oe(inst.out_m),
-        out_via_m=oe(inst.out_via_m),
-        end_via_m=oe(inst.end_via_m),
+        **{name: dd(getattr(inst, name)) for name in LINE_PAIR_TABLES},
+        **{name: oe(getattr(inst, name)) for name in VEHICLE_LINE_TABLES},
         flipped=inst.flipped ^ flip,
         fixed_entrance=inst.fixed_entrance
         ^ (flip.gather(1, inst.fixed_line.clamp(min=0)) & (inst.fixed_line >= 0)).long(),
