@@ -101,8 +101,8 @@ def _vehicle_entry(s, phase1: Phase1, tl1, p2: Phase2, plan2: Plan, ev2: Evaluat
         "removed": s.removed,
         "state_at_t": _state_at_t(s, g1, g2, lonlat),
         "phase1": {
-            "lines_done": sum(
-                1 for x in tl1.segments[k] if x.kind == "work" and x.end_s <= t and x.line in set(p2.done)
+            "lines_done": len(
+                {x.line for x in tl1.segments[k] if x.kind == "work" and x.end_s <= t and x.line in set(p2.done)}
             ),
             "transfer_distance_m": _r(v1["transfer_distance_m"]),
             "work_distance_m": _r(v1["work_distance_m"]),

@@ -7,11 +7,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from farmroute.errors import InputError
 from farmroute.geometry.field import FieldModel, obstacle_holes
 from farmroute.geometry.join import join_point
 from farmroute.geometry.network import Blocker
 from farmroute.geometry.paths import NetworkPaths
-from farmroute.plan.timeline import Timeline
+from farmroute.plan.timeline import Timeline, format_duration
 from farmroute.problem.task_graph import TaskGraph
 
 
@@ -40,7 +41,14 @@ def states_at(
 ) -> tuple[list[VehicleAtT], list[int], list[int], list[int]]:
     """Each vehicle's state at ``t_s``, and the phase-1 lines done, in progress and not started."""
     raw = tl.state_at(t_s)
-    done = sorted({s.line for segs in tl.segments for s in segs if s.kind == "work" and s.end_s <= t_s})
+    last_end: dict[int, float] = {}  # a task larger than the tank is done when its last piece is
+    for segs in tl.segments:
+        for s in segs:
+            if s.kind == "work" and s.line is not None:
+                last_end[s.line] = max(last_end.get(s.line, -np.inf), s.end_s)
+    done = sorted(i for i, end in last_end.items() if end <= t_s)
+    for k in range(len(tl.segments)):
+        _check_not_inside_stop(g1, tl, k, t_s)
     states = []
     for k, s in enumerate(raw):
         line = g1.line_index(s.line) if s.line is not None else None
@@ -64,6 +72,30 @@ def states_at(
     in_progress = [s.line for s in states if s.status == "working"]
     remaining = [i for i in range(g1.n_lines) if i not in set(done) | set(in_progress)]
     return states, done, in_progress, remaining
+
+
+def _check_not_inside_stop(g1: TaskGraph, tl: Timeline, k: int, t_s: float) -> None:
+    """Refuse a moment when vehicle ``k`` is on a stop inside a task larger than its tank (gone
+    from the point where its tank ran out, not yet back): name the moments around the stop."""
+    segs = tl.segments[k]
+    nxt = next((i for i, x in enumerate(segs) if x.kind == "work" and x.start_s > t_s), None)
+    if nxt is None or segs[nxt].offset_m <= 0:
+        return
+    prev = max((i for i in range(nxt) if segs[i].kind == "work"), default=None)
+    if prev is None or segs[prev].end_s > t_s:
+        return
+    raise InputError(
+        f"at {format_duration(t_s)} h vehicle {tl.vehicle_names[k]} is away from task "
+        f"{g1.line_ids[segs[nxt].line]} on a {'refill' if _apply(g1) else 'unload'} inside it (its tank ran out "
+        f"{segs[prev].offset_m + segs[prev].length_m:,.0f} m into it); farmroute replans from a vehicle "
+        "working, driving between tasks or standing, not from the middle of such a stop",
+        param="at",
+        fix=f"give a moment before {format_duration(segs[prev].end_s)} or after {format_duration(segs[nxt].start_s)}",
+    )
+
+
+def _apply(g1: TaskGraph) -> bool:
+    return g1.resources is None or g1.resources.material == "apply"
 
 
 def _resting(tl: Timeline, k: int, t_s: float) -> bool:

@@ -61,7 +61,8 @@ def vary_fleet(g: TaskGraph, rng: np.random.Generator, resample: float, subset: 
         vehicles = [Vehicle(v.name, *sample_vehicle(rng), v.start_lonlat, v.end_lonlat) for v in vehicles]
     if len(keep) == m and vehicles == list(g.vehicles):
         return g
-    return dataclasses.replace(g, vehicles=tuple(vehicles), O=g.O[keep], E=g.E[keep])
+    res = None if g.resources is None else g.resources.subset(np.arange(g.n_lines), keep)  # tanks, shifts kept
+    return dataclasses.replace(g, vehicles=tuple(vehicles), O=g.O[keep], E=g.E[keep], resources=res)
 
 
 def sample_batch(

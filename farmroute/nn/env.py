@@ -64,7 +64,9 @@ CONTEXT = N_CONTEXT + RESOURCE_CONTEXT  # the context: the tank left and the day
 
 class _Resources:
     """The environment's tanks and shifts: per vehicle the material since its last service and
-    the time into its working day; the legs through a service point or a day break."""
+    the time into its working day; the legs through a service point or a day break. A line
+    larger than the tank is entered as it is and leaves what its last refill inside it left;
+    the legs and time of those refills are the evaluator's, not counted here."""
 
     def __init__(self, inst: InstanceBatch, legs_table):
         b, m = inst.batch_size, inst.n_vehicles
@@ -85,7 +87,10 @@ class _Resources:
         """Each line option's leg (B, N, 2) in metres and what it needs: (leg, refill, break);
         ``ivf``, ``ivw`` the vehicle's seconds per metre driving and working."""
         inst = self.inst
-        need = self.tanks[ar, k, None] & (self.used[ar, k, None] + inst.demand > self.cap[ar, k, None] + TANK_EPS)
+        big = inst.demand > self.cap[ar, k, None] + TANK_EPS  # larger than the tank: its stops are inside it
+        need = (
+            self.tanks[ar, k, None] & ~big & (self.used[ar, k, None] + inst.demand > self.cap[ar, k, None] + TANK_EPS)
+        )
         leg = torch.where(need[..., None], self.via64[ar, loc, exit_], direct)
         serve = need[..., None] * inst.service_s[:, None, None]
         t = self.tau[ar, k, None, None] + leg * ivf[:, None, None] + serve
@@ -100,8 +105,24 @@ class _Resources:
         day = torch.where(self.shifts[ar, k] & route, 1 - self.tau[ar, k] / self.shift[ar, k], 1.0)
         return torch.stack([level, day], 1)
 
+    def inner(self, ar, k, j, used):
+        """The stops inside line ``j`` for vehicle ``k`` entering it with ``used`` (none when it
+        fits the tank; :func:`farmroute.problem.tanks.inner_cuts` in closed form): their number,
+        the sum of their distances from the entrance, and the material since the last one."""
+        inst = self.inst
+        cap, d, length = self.cap[ar, k], inst.demand[ar, j], inst.length_m[ar, j]
+        big = self.tanks[ar, k] & (d > cap + TANK_EPS) & (length > 0)
+        per_m = torch.where(big, d / length.clamp(min=1e-9), 1.0)
+        first, step = (cap - used).clamp(min=0) / per_m, cap / per_m
+        more = (torch.ceil((length - first - TANK_EPS / per_m) / step) - 1).clamp(min=0)
+        n = torch.where(big, 1 + more, 0.0)
+        sum_x = n * first + step * n * (n - 1) / 2
+        after = torch.where(big, (length - first - (n - 1) * step) * per_m, used + d)
+        return n, sum_x, after
+
     def line_step(self, ar, k, loc, exit_, j, e, is_line, direct, back_now, vp):
-        """A line taken: (leg metres, time before reaching it, idle fuel); the tank and day updated."""
+        """A line taken: (leg metres, time before reaching it, idle fuel, time of the stops inside
+        it); the tank and day updated. The leg includes the drives of the stops inside it."""
         inst = self.inst
         at_line = loc < inst.n_lines
         legs, need, brk = self.options(ar, k, loc, exit_, direct, back_now, at_line, vp[:, 0], vp[:, 1])
@@ -113,12 +134,16 @@ class _Resources:
         night = torch.where(brk, (self.shift[ar, k] - tau - home_t).clamp(min=0), 0.0)
         pre = leg * vp[:, 0] + serve + night
         new_tau = torch.where(brk, (leg - back_now) * vp[:, 0] + serve, tau + leg * vp[:, 0] + serve)
-        new_tau = new_tau + inst.length_m[ar, j] * vp[:, 1]
+        n_in, sum_x, used = self.inner(ar, k, j, torch.where(need, 0.0, self.used[ar, k]))
+        n_in = n_in * is_line
+        inner_m = torch.where(n_in > 0, 2 * sum_x + n_in * inst.trip_m[ar, j, e], 0.0)
+        inner_t = inner_m * vp[:, 0] + n_in * inst.service_s
+        new_tau = new_tau + inst.length_m[ar, j] * vp[:, 1] + inner_t
         sel = (self.ar_m == k[:, None]) & is_line[:, None]
         self.tau = torch.where(sel, new_tau[:, None], self.tau)
-        used = torch.where(need, 0.0, self.used[ar, k]) + inst.demand[ar, j]
         self.used = torch.where(sel, used[:, None], self.used)
-        return torch.where(is_line, leg, 0.0), pre, serve * inst.idle_fuel_lps[ar, k]
+        idle = (serve + n_in * inst.service_s) * inst.idle_fuel_lps[ar, k]
+        return torch.where(is_line, leg + inner_m, 0.0), pre, idle, inner_t
 
     def wait(self, ar, k, is_line, wait):
         sel = (self.ar_m == k[:, None]) & is_line[:, None]
@@ -263,7 +288,7 @@ class EDVRPEnv:
             leg = torch.where(is_line, self.legs64[ar, self.loc, self.exit, j, entrance], back_now * is_end)
             before = leg * vp[:, 0]
         else:  # a refill or a day break on the way; unloading on the way to the end
-            leg_l, pre, idle = self.res.line_step(
+            leg_l, pre, idle, inner_t = self.res.line_step(
                 ar, k, self.loc, self.exit, j, entrance, is_line, self.legs64[ar, self.loc, self.exit], back_now, vp
             )
             leg_e, serve_e = self.res.end_leg(ar, k, self.loc, self.exit, back_now)
@@ -271,6 +296,7 @@ class EDVRPEnv:
             before = torch.where(is_line, pre, leg * vp[:, 0])
             extra_t = serve_e * is_end
             idle = idle + extra_t * inst.idle_fuel_lps[ar, k]
+            extra_t = extra_t + inner_t
         work = inst.length_m[ar, j] * is_line
         wait = leg.new_zeros(self.b)
         if self.has_prec:  # stand at the entrance until the task's group has ended
@@ -280,7 +306,7 @@ class EDVRPEnv:
             g = inst.member[ar, j]
             ends = is_line & (g >= 0)
             gi = g.clamp(min=0)
-            t_end = arrive + wait + work * vp[:, 1]
+            t_end = arrive + wait + work * vp[:, 1] + extra_t * is_line  # (stops inside the task)
             self.pending[ar, gi] -= ends.long()
             ended = self.group_end[ar, gi]
             self.group_end[ar, gi] = torch.where(ends, torch.maximum(ended, t_end), ended)

@@ -17,6 +17,8 @@ precedence) opens once the group has no free member, and the vehicle waits for t
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -84,6 +86,7 @@ class _ResTables:
         self.home_after = inst.E_m[0].numpy()[..., ::-1]  # home after line j entered at e
         self.out, self.out_via = inst.out_m[0].numpy(), inst.out_via_m[0].numpy()
         self.used0, self.tau0 = inst.used0[0].tolist(), inst.tau0[0].tolist()
+        self.trip = inst.trip_m[0].numpy()  # (N, 2)
 
 
 class _State:
@@ -191,7 +194,8 @@ class _State:
         at_line = loc < t.n
         direct = t.D64[loc, :, ex] if at_line else t.O64[k]
         via = r.via[loc, :, ex] if at_line else r.start_via[k]
-        need = (self.used[k] + r.demand > r.cap[k] + TANK_EPS) if r.tanks[k] else np.zeros(t.n, bool)
+        big = r.demand > r.cap[k] + TANK_EPS  # larger than the tank: entered as it is, its stops inside
+        need = (~big & (self.used[k] + r.demand > r.cap[k] + TANK_EPS)) if r.tanks[k] else np.zeros(t.n, bool)
         leg = np.where(need[:, None], via, direct)
         serve = need[:, None] * r.service_s
         ivf, ivw = t.inv_vf[k], t.inv_vw[k]
@@ -211,9 +215,23 @@ class _State:
             return (float(r.end_via[k, loc, ex]) if loc < t.n else 0.0), r.service_s
         return self.back_m(), 0.0
 
-    def line_step(self, j: int, ent: int) -> tuple[float, float]:
-        """A line taken with tanks and shifts: (leg metres, time before reaching it); the tank and
-        the day updated."""
+    def inner(self, j: int, used: float) -> tuple[float, float, float]:
+        """The stops inside line ``j`` for the current vehicle entering it with ``used``: their
+        number, the sum of their distances from the entrance, the material since the last one
+        (the environment's closed form)."""
+        r, k = self.t.res, self.cur
+        assert r is not None
+        cap, d, length = float(r.cap[k]), r.demand_l[j], float(r.length[j])
+        if not (r.tanks[k] and d > cap + TANK_EPS and length > 0):
+            return 0.0, 0.0, used + d
+        per_m = d / length
+        first, step = max(cap - used, 0.0) / per_m, cap / per_m
+        n = 1.0 + max(math.ceil((length - first - TANK_EPS / per_m) / step) - 1.0, 0.0)
+        return n, n * first + step * n * (n - 1) / 2, (length - first - (n - 1) * step) * per_m
+
+    def line_step(self, j: int, ent: int) -> tuple[float, float, float]:
+        """A line taken with tanks and shifts: (leg metres, time before reaching it, time of the
+        stops inside it); the tank and the day updated."""
         t, k = self.t, self.cur
         r = t.res
         assert r is not None
@@ -225,9 +243,10 @@ class _State:
         night = max(r.shift[k] - tau - back_now * ivf, 0.0) if brk else 0.0
         pre = leg * ivf + serve + night
         new_tau = (leg - back_now) * ivf + serve if brk else tau + leg * ivf + serve
-        self.tau[k] = new_tau + r.length[j] * t.inv_vw[k]
-        self.used[k] = (0.0 if need else self.used[k]) + r.demand_l[j]
-        return leg, pre
+        n_in, sum_x, self.used[k] = self.inner(j, 0.0 if need else self.used[k])
+        inner_t = (2 * sum_x + n_in * float(r.trip[j, ent])) * ivf + n_in * r.service_s if n_in else 0.0
+        self.tau[k] = new_tau + r.length[j] * t.inv_vw[k] + inner_t
+        return leg, pre, inner_t
 
     def act(self, node: int, ent: int) -> None:
         """Apply the action (node, entrance)."""
@@ -266,9 +285,9 @@ class _State:
     def act_line_resources(self, j: int, ent: int) -> None:
         """:meth:`act` for a line with tanks and shifts, in the environment's arithmetic."""
         t, cur = self.t, self.cur
-        leg, pre = self.line_step(j, ent)
+        leg, pre, inner_t = self.line_step(j, ent)
         self.take(j, ent)
-        wait = self.precedence(j, cur, pre) if t.has_prec else 0.0
+        wait = self.precedence(j, cur, pre, inner_t) if t.has_prec else 0.0
         self.tau[cur] = self.tau[cur] + wait if t.has_prec else self.tau[cur]
         dt = pre
         if self.n_free == 0:  # the last line closes the route
@@ -276,7 +295,7 @@ class _State:
             dt = dt + close * t.inv_vf[cur]
         else:
             serve = 0.0
-        dt = dt + t.length[j] * t.inv_vw[cur] + wait + serve
+        dt = dt + t.length[j] * t.inv_vw[cur] + wait + serve + inner_t
         self.veh_time[cur] = self.veh_time[cur] + dt
         self.max_time = max(self.max_time, self.veh_time[cur])
         self.remaining = self.remaining - t.length[j]
@@ -292,7 +311,7 @@ class _State:
         self.routes[self.cur].append((j, ent ^ int(t.flipped[j])))
         self.loc, self.ex = j, 1 - ent
 
-    def precedence(self, j: int, cur: int, before: float) -> float:
+    def precedence(self, j: int, cur: int, before: float, inner_t: float = 0.0) -> float:
         """The wait for line ``j``'s group and the groups' bookkeeping (as in :meth:`act`)."""
         t, m = self.t, self.t.m
         arrive = self.veh_time[cur] + before
@@ -301,7 +320,7 @@ class _State:
             wait = max(0.0, self.group_end[t.waits_on[j]] - arrive)
         g = t.member[j]
         if g >= 0:
-            self.group_end[g] = max(self.group_end[g], arrive + wait + t.length[j] * t.inv_vw[cur])
+            self.group_end[g] = max(self.group_end[g], arrive + wait + t.length[j] * t.inv_vw[cur] + inner_t)
             self.pending[g] -= 1
             if self.pending[g] == 0:  # its waiting tasks open
                 for w in self.waiters[g]:

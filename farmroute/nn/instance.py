@@ -61,6 +61,7 @@ class InstanceBatch:
     out_m: torch.Tensor  # (B, M, N, 2) from the yard, where a day after a break starts (O but in a replan)
     out_via_m: torch.Tensor  # (B, M, N, 2) out_m through the best service point
     end_via_m: torch.Tensor  # (B, M, N, 2) E through the best service point
+    trip_m: torch.Tensor  # (B, N, 2) from an entrance to the best service point and back (a stop inside a task)
     used0: torch.Tensor  # (B, M) material in the tank since its last service at the start (a replan)
     tau0: torch.Tensor  # (B, M) time into the working day at the start (a replan)
 
@@ -203,6 +204,7 @@ def _resources(graphs: Sequence[TaskGraph], b: int, n: int, m: int, D, O, E) -> 
         "out_m": O.copy(),
         "out_via_m": O.copy(),
         "end_via_m": E.copy(),
+        "trip_m": np.zeros((b, n, 2)),
         "used0": np.zeros((b, m)),
         "tau0": np.zeros((b, m)),
     }
@@ -230,6 +232,7 @@ def _resources(graphs: Sequence[TaskGraph], b: int, n: int, m: int, D, O, E) -> 
                 here = np.where(np.isfinite(rs.here_to_point_m), rs.here_to_point_m, here)
             out["start_via_m"][r, :gm, :gn] = (here[:, None, None, :] + frm_t).min(-1)
             out["end_via_m"][r, :gm, :gn] = (to[None] + res.point_to_end_m[:, None, None, :]).min(-1)
+            out["trip_m"][r, :gn] = (to + frm.transpose(1, 2, 0)).min(-1)
         if rs is not None:
             out["used0"][r, :gm] = res.resume.used
             out["tau0"][r, :gm] = np.where(np.isfinite(res.shift_s), res.resume.tau_s + res.resume.serving_s, 0.0)
@@ -261,6 +264,7 @@ def _flip_lines(a: torch.Tensor, flip: torch.Tensor, line_dim: int, ent_dim: int
 
 LINE_PAIR_TABLES = ("D", "D_m", "via_m")  # (B, N, N, 2, 2): both lines' entrances swap
 VEHICLE_LINE_TABLES = ("O", "O_m", "E", "E_m", "start_via_m", "out_m", "out_via_m", "end_via_m")  # (B, M, N, 2)
+LINE_TABLES = ("trip_m",)  # (B, N, 2)
 
 
 def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
@@ -284,6 +288,7 @@ def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
         line_feat=feat,
         **{name: dd(getattr(inst, name)) for name in LINE_PAIR_TABLES},
         **{name: oe(getattr(inst, name)) for name in VEHICLE_LINE_TABLES},
+        **{name: _flip_lines(getattr(inst, name), flip, 1, 2) for name in LINE_TABLES},
         flipped=inst.flipped ^ flip,
         fixed_entrance=inst.fixed_entrance
         ^ (flip.gather(1, inst.fixed_line.clamp(min=0)) & (inst.fixed_line >= 0)).long(),

@@ -447,6 +447,9 @@ def trainer_from(
     if init is not None:
         base = read_checkpoint(init)
         mcfg = ModelConfig.from_dict(base["config"])
+        if config.get("model", {}).get("resource_context") and not mcfg.resource_context:
+            base = _with_context(base)  # tanks and shifts: the two context inputs, zero-weighted at first
+            mcfg = ModelConfig.from_dict(base["config"])
         tcfg = dataclasses.replace(tcfg, pretrain_steps=0)  # the encoder is trained already
     tr = Trainer(tcfg, mcfg, data, val, out, budget_steps=steps, budget_s=budget_s, baseline=baseline)
     if resume is not None:
@@ -455,6 +458,16 @@ def trainer_from(
         tr.model.load_state_dict(base["model"], strict=True)
         tr.init_from = lineage(init, base.get("card", {}))
     return tr
+
+
+def _with_context(doc: dict) -> dict:
+    """A checkpoint's document with the network given the tank-left and day-left inputs."""
+    from farmroute.nn.checkpoint import with_resource_context
+
+    net = JPDSNet(ModelConfig.from_dict(doc["config"]))
+    net.load_state_dict(doc["model"], strict=True)
+    net = with_resource_context(net)
+    return {**doc, "config": net.cfg.to_dict(), "model": net.state_dict()}
 
 
 def eta_s(tr: Trainer, rate_steps_per_s: float) -> float:

@@ -63,6 +63,8 @@ def _use(graph: TaskGraph, ev: Evaluation, k: int, plan: Plan) -> dict:
         "service_stops": int(use.stops[k]),
         "service_s": round(float(use.service_s[k]), 3),
     }
+    if use.inner_stops is not None and use.inner_stops[k]:  # tasks larger than the tank: stops inside them
+        out["stops_inside_tasks"] = int(use.inner_stops[k])
     if res.has_tanks:
         out["material"] = round(float(use.material[k]), 3)
         out["unit"] = res.unit
@@ -201,8 +203,12 @@ def routes_feature_collection(graph: TaskGraph, timeline: Timeline) -> dict:
                 props["plot"] = graph.line_plot[s.line]
                 props["task"] = graph.task_kind[s.line]
                 props["wait_s"] = round(max(s.start_s - prev_end, 0.0), 3)
+                full = float(graph.length_m[s.line])
+                if s.offset_m > 0 or s.length_m < full - 1e-6:  # a piece of a task larger than the tank
+                    props["from_m"], props["to_m"] = round(s.offset_m, 3), round(s.offset_m + s.length_m, 3)
                 if res is not None and res.has_tanks:
-                    props["material"] = round(float(res.demand[s.line]), 3)
+                    share = s.length_m / full if full > 0 else 1.0
+                    props["material"] = round(float(res.demand[s.line]) * share, 3)
             else:
                 props["to_line"] = graph.line_ids[s.line] if s.line is not None else None
                 props["turn"] = s.turn
@@ -226,7 +232,8 @@ CSV_COLUMNS = ["vehicle", "seq", "line", "plot", "entrance", "start_s", "end_s",
 
 
 def write_plan_csv(path: Path, graph: TaskGraph, timeline: Timeline) -> None:
-    """One row per working line in order; ``fuel_l`` = the transfer before it + its work.
+    """One row per working line in order (per piece of a task larger than the tank, the stop
+    inside it before the next piece); ``fuel_l`` = the transfer before it + its work.
 
     The drive back to the end point follows the last row (see routes.geojson).
     """
@@ -252,7 +259,10 @@ def write_plan_csv(path: Path, graph: TaskGraph, timeline: Timeline) -> None:
                         else ("service" if "serve" in legs else "")
                     )
                     day0 = _day_start(graph, b)
-                    more = [b.day, stop] + ([f"{res.demand[b.line]:.3f}", f"{b.level:.3f}"] if res.has_tanks else [])
+                    full = float(graph.length_m[b.line])
+                    share = b.length_m / full if full > 0 else 1.0  # a piece of a task larger than the tank
+                    mat = [f"{res.demand[b.line] * share:.3f}", f"{b.level:.3f}"] if res.has_tanks else []
+                    more = [b.day, stop, *mat]
                     b_start, b_end = b.start_s - day0, b.end_s - day0
                 else:
                     b_start, b_end = b.start_s, b.end_s

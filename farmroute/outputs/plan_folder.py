@@ -139,8 +139,10 @@ def _graph(doc: dict, path: Path) -> TaskGraph:
 def _check_routes_match(plan: Plan, timeline: Timeline, graph: TaskGraph, path: Path) -> None:
     """routes.geojson must work the summary's lines in the summary's order and directions."""
     for k, segs in enumerate(timeline.segments):
-        worked = [(s.line, s.entrance) for s in segs if s.kind == "work"]
+        pieces = [s for s in segs if s.kind == "work"]
+        worked = [(s.line, s.entrance) for s in pieces if s.offset_m <= 0]  # a task's first piece
         legs = 2 * len(worked) + 1  # a transfer before each task and the drive to the end
+        legs += 4 * (len(pieces) - len(worked))  # a stop inside a task: two legs, the stop, the next piece
         if plan.stops is not None:  # a service adds a leg and the stop; a break the drive home
             legs += sum(
                 {"service": 2, "break": 1, "service_break": 3, "break_service": 3}[s.kind] for s in plan.stops[k]

@@ -107,6 +107,7 @@ class ResourceUse:
     material: np.ndarray  # (M,)
     service_s: np.ndarray  # (M,)
     violations: tuple[str, ...] = ()
+    inner_stops: np.ndarray | None = None  # (M,) int: of ``stops``, inside tasks larger than the tank
 
 
 @dataclass(frozen=True)
@@ -186,5 +187,6 @@ def _driven(graph: TaskGraph, plan: Plan, objective: str | None) -> Evaluation:
         material=col("material"),
         service_s=col("service_s"),
         violations=tuple(v for d in drives for v in d.violations),
+        inner_stops=col("inner_stops").astype(int),
     )
     return Evaluation(col("transfer_m"), col("work_m"), col("time_s"), col("fuel_l"), col("wait_s"), use)

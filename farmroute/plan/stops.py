@@ -5,6 +5,10 @@ docs/PROBLEM.md (tanks and shifts). A vehicle leaves its start full (``apply``) 
 fit in what is left. A service stop in the gap between two tasks drives from the first task's
 exit to a service point, serves for ``service_s`` (engine idling) and drives on to the next
 task. A day break drives home to the vehicle's end point; the next day starts at its start point.
+A task larger than a vehicle's tank is the exception: it is worked until the tank runs out (is
+full, collecting), the vehicle drives back along the part it has worked to the entrance it came
+in by, on to the service point nearest for the round trip and back, and goes on where it
+stopped (:func:`inner_stops`); these stops inside a task follow from the level it is entered with.
 Every day, from leaving the start to reaching the end, lasts at most ``shift_s``.
 
 The clock is the vehicle's working clock: day ``d`` (0-based) begins at ``d · shift_s``, so a
@@ -31,10 +35,10 @@ import numpy as np
 from farmroute.plan.objective import Objective
 from farmroute.plan.plan import STOP_KINDS, Plan, PlanError, Stop
 from farmroute.plan.precedence import Deadlock, Precedence
+from farmroute.problem.tanks import TANK_EPS, inner_cuts
 from farmroute.problem.task_graph import Resources, TaskGraph
 
 EPS = 1e-6
-TANK_EPS = 2e-3  # material: tank levels are written (and a replan's levels read) at 1e-3
 LABEL_CAP = 24  # labels kept per gap and day (the lowest costs); exact below it
 DAY_SPREAD = 3  # makespan (or release times): labels of the 3 earliest days at a gap compete
 RELEASE_ROUNDS = 12  # placements with the group end times of the last one (headland precedence)
@@ -59,6 +63,7 @@ class Segment:
     fuel_l: float = 0.0
     level: float = 0.0
     task: tuple[int, int] | None = None  # (task, entrance) of a work piece
+    along: tuple[float, float] | None = None  # a piece of a task larger than the tank: metres from its entrance
     frm: str = ""  # "start" | "yard" (a replan's day start) | "task:i:side" | "point:p" | "end"
     to: str = ""
     point: int = -1
@@ -76,6 +81,7 @@ class Drive:
     wait_s: float = 0.0
     service_s: float = 0.0
     stops: int = 0
+    inner_stops: int = 0  # of ``stops``: inside tasks larger than the tank
     days: int = 0
     material: float = 0.0
     violations: list[str] = field(default_factory=list)
@@ -101,10 +107,56 @@ def resume_day(day: int, release: float | None, shift: float, out_s: float, work
     return d
 
 
+@dataclass(frozen=True)
+class Inner:
+    """The stops inside a task larger than the vehicle's tank: it runs out (fills up) at each of
+    ``cuts_m`` (metres from the entrance the task is entered at); each time the vehicle drives
+    back along the worked part to that entrance, to service point ``point`` (``to_m``) and back
+    (``from_m``), serves in between, and goes on from where it stopped. ``used_after``: the
+    material since the last of them when the task is done."""
+
+    cuts_m: tuple[float, ...]
+    point: int
+    to_m: float
+    from_m: float
+    used_after: float
+
+    @property
+    def distance_m(self) -> float:
+        return sum(2.0 * x + self.to_m + self.from_m for x in self.cuts_m)
+
+
+def inner_stops(g: TaskGraph, k: int, task, used: float) -> Inner | None:
+    """The stops inside ``task`` (line, entrance) for vehicle ``k`` entering it with ``used``
+    (material since its last service); None when the task fits the vehicle's tank."""
+    r = g.resources
+    if r is None or not r.has_tanks:
+        return None
+    i, e = int(task[0]), int(task[1])
+    length = float(g.length_m[i])
+    cuts = inner_cuts(float(r.capacity[k]), float(r.demand[i]), length, used)
+    if cuts is None:
+        return None
+    trip = r.to_point_m[i, e, :] + r.from_point_m[:, i, e]
+    p = int(np.argmin(trip))
+    after = (length - cuts[-1]) * float(r.demand[i]) / length
+    return Inner(cuts, p, float(r.to_point_m[i, e, p]), float(r.from_point_m[p, i, e]), after)
+
+
+def _inner_s(g: TaskGraph, k: int, task, used: float) -> float:
+    """The time of the stops inside ``task`` (0 when it fits the tank)."""
+    inn = inner_stops(g, k, task, used)
+    if inn is None:
+        return 0.0
+    return inn.distance_m / g.transfer_speed_mps[k] + len(inn.cuts_m) * _res(g).service_s
+
+
 def _work_and_home_s(g: TaskGraph, k: int, task) -> float:
-    """Working ``task`` (line, entrance) and driving home from its exit, for vehicle ``k``."""
+    """Working ``task`` (line, entrance) and driving home from its exit, for vehicle ``k`` (with
+    the stops inside a task larger than the tank, entered after a refill)."""
     i, e = task
-    return g.length_m[i] / g.work_speed_mps[k] + g.E[k, i, 1 - e] / g.transfer_speed_mps[k]
+    work = g.length_m[i] / g.work_speed_mps[k] + _inner_s(g, k, task, 0.0)
+    return work + g.E[k, i, 1 - e] / g.transfer_speed_mps[k]
 
 
 def _legs_s(legs, vf: float, service_s: float) -> float:
@@ -346,6 +398,10 @@ class _Driver:
             self.out.segments.append(Segment("wait", self.day + 1, self.tau, self.tau + w, level=self.level()))
             self.tau += w
             self.out.wait_s += w
+        inn = inner_stops(g, self.k, (i, e), self.level_used)
+        if inn is not None:
+            self._work_pieces(i, e, inn)
+            return
         t = g.length_m[i] / self.vw
         self.level_used += float(r.demand[i])
         if r.has_tanks and self.level_used > self.cap + TANK_EPS:
@@ -371,6 +427,31 @@ class _Driver:
         self.tau += t
         self.out.work_m += float(g.length_m[i])
         self.out.fuel_l += f
+        self.out.material += float(r.demand[i])
+
+    def _work_pieces(self, i: int, e: int, inn: Inner):
+        """A task larger than the tank: worked piece by piece, with the stops between them."""
+        g, r = self.g, self.r
+        length = float(g.length_m[i])
+        per_m = float(r.demand[i]) / length
+        bounds = [0.0, *inn.cuts_m, length]
+        for q, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+            t = (b - a) / self.vw
+            f = self.cw * t
+            self.level_used += (b - a) * per_m
+            seg = Segment("work", self.day + 1, self.tau, self.tau + t, 0.0, f, self.level(), task=(i, e))
+            seg.frm, seg.to, seg.along = f"task:{i}:{e}", f"task:{i}:{1 - e}", (a, b)
+            self.out.segments.append(seg)
+            self.tau += t
+            self.out.work_m += b - a
+            self.out.fuel_l += f
+            if q == len(inn.cuts_m):
+                break
+            self.level_used = min(self.level_used, self.cap)  # runs out here (rounding)
+            cut, pt = f"cut:{i}:{e}:{b!r}", f"point:{inn.point}"
+            self._drive("service", b + inn.to_m, cut, pt, True)
+            self._drive("service", inn.from_m + b, pt, cut, False)
+            self.out.inner_stops += 1
         self.out.material += float(r.demand[i])
 
     def _finish(self):
@@ -470,6 +551,8 @@ class _Split:
         self.idle = float(self.r.idle_fuel_lps[k]) * self.r.service_s
         self.c0 = 0.0 if self.r.resume is None else float(self.r.resume.clock0_s)
         self.legs: dict = {}  # (gap, kind, point) -> legs
+        big = [self.r.has_tanks and float(self.r.demand[i]) > self.cap + TANK_EPS for i, _ in route]
+        self.big_from = [any(big[q:]) for q in range(len(route) + 2)]  # a task larger than the tank at q or later
 
     def value(self, lab: _Label) -> float:
         if self.obj is Objective.DISTANCE:
@@ -520,9 +603,17 @@ class _Split:
             now = _clock(day, tau, self.shift, self.c0)
             if rel is not None and rel > now:
                 tau += rel - now
-            used += float(self.r.demand[i])
-            if used > self.cap + TANK_EPS:
-                return None
+            inn = inner_stops(self.g, self.k, task, used)
+            if inn is None:
+                used += float(self.r.demand[i])
+                if used > self.cap + TANK_EPS:
+                    return None
+            else:  # a task larger than the tank: its own stops, given the level it is entered with
+                dm, n_in = inn.distance_m, len(inn.cuts_m)
+                tau += dm / self.vf + n_in * ss
+                dist += dm
+                fuel += self.cf * dm / self.vf + n_in * self.idle
+                used = inn.used_after
             t = self.g.length_m[i] / self.vw
             tau += t
             fuel += self.cw * t
@@ -539,7 +630,7 @@ class _Split:
             self.legs[key] = _gap_legs(self.g, self.k, self.route, gap, kind, point)
         return self.legs[key]
 
-    def _prune(self, labels: list[_Label]) -> list[_Label]:
+    def _prune(self, labels: list[_Label], gap: int) -> list[_Label]:
         # distance and fuel without release times: the rest of the route does not depend on
         # the day, so labels of all days compete; else per day, the DAY_SPREAD earliest days
         by_day: dict[int, list[_Label]] = {}
@@ -549,6 +640,9 @@ class _Split:
         if not across and len(by_day) > self.day_spread:
             by_day = {d: by_day[d] for d in sorted(by_day)[: self.day_spread]}
         use_tau = math.isfinite(self.shift) and self.obj is not Objective.TIME
+        # before a task larger than the tank, more material used is not worse (it runs out sooner
+        # there, nearer its entrance): labels then dominate only at the same level
+        same_level = self.big_from[gap + 1]
         out = []
         for labs in by_day.values():
             labs.sort(key=self._key)  # by cost: a kept label costs no more than a later one
@@ -557,7 +651,7 @@ class _Split:
             kt: list[float] = []
             for lab in labs:
                 u, t = lab.used + 1e-9, (lab.tau + 1e-9 if use_tau else 0.0)
-                if any(a <= u and b <= t for a, b in zip(ku, kt)):
+                if any((abs(a - lab.used) <= 1e-9 if same_level else a <= u) and b <= t for a, b in zip(ku, kt)):
                     continue
                 kept.append(lab)
                 ku.append(lab.used)
@@ -585,7 +679,7 @@ class _Split:
                     q = self._through(lab, gap, kind, point)
                     if q is not None:
                         nxt.append(q)
-            labels = self._prune(nxt)
+            labels = self._prune(nxt, gap)
             if not labels:
                 raise Infeasible(self._why(gap))
         best = min(labels, key=self._key)

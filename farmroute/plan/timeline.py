@@ -8,7 +8,7 @@ the task graph's tables (D/O/E include the turning model), geometry from the net
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -33,6 +33,7 @@ class Segment:
     leg: str = ""  # tanks and shifts: "service" (to/from a service point), "serve" (standing there), "home", "out"
     day: int = 1  # the working day (1-based); times are on the working clock (day d starts at (d-1) x shift)
     level: float | None = None  # the tank after the segment
+    offset_m: float = 0.0  # a piece of a task larger than the tank: where it starts, metres from its entrance
 
     def point_at(self, t: float) -> tuple[np.ndarray, float]:
         """Position at time t within the segment and the distance driven along it (m)."""
@@ -60,8 +61,8 @@ class VehicleState:
     status: str  # "at start" | "transfer" | "waiting" | "working" | "finished" | "unused"
     xy: np.ndarray
     line: str | None  # line being worked, or the line the transfer (or wait) leads to
-    along_m: float  # distance driven along the current segment
-    segment_length_m: float
+    along_m: float  # distance driven along the current segment (working: along the task, from its entrance)
+    segment_length_m: float  # working a piece of a task larger than the tank: to the piece's end
     seq: int | None
     entrance: int | None = None
 
@@ -154,8 +155,19 @@ class Timeline:
             xy, along = seg.point_at(t)
             line = self.line_ids[seg.line] if seg.line is not None else None
             status = "working" if seg.kind == "work" else "transfer"
-            out.append(VehicleState(name, status, xy, line, along, seg.length_m, seg.seq, seg.entrance))
+            off = seg.offset_m if seg.kind == "work" else 0.0  # along the task, for a piece of one
+            out.append(VehicleState(name, status, xy, line, off + along, off + seg.length_m, seg.seq, seg.entrance))
         return out
+
+
+def along_xy(xy: np.ndarray, a_m: float, b_m: float) -> np.ndarray:
+    """Polyline ``xy`` from ``a_m`` to ``b_m`` metres along it."""
+    from shapely import LineString
+    from shapely.ops import substring
+
+    piece = substring(LineString(xy), a_m, b_m)
+    out = np.asarray(piece.coords, dtype=float)
+    return out if len(out) >= 2 else np.vstack([out, out])
 
 
 def _cut(xy: np.ndarray, frac: float) -> np.ndarray:
@@ -285,6 +297,7 @@ def _driven_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Time
             ent: int | None
             day0 = start_s + res.origin_s(k, s.day)
             t0, t1 = day0 + s.start_s, day0 + s.end_s
+            offset = 0.0
             if s.task is not None:
                 i, e = s.task
                 xy, length, kind, line, ent, turn, leg = (
@@ -296,12 +309,17 @@ def _driven_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Time
                     None,
                     "",
                 )
+                if s.along is not None:  # a piece of a task larger than the tank
+                    offset, length = s.along[0], s.along[1] - s.along[0]
+                    xy = along_xy(xy, *s.along)
                 nxt.pop(0)
             else:
                 xy, turn = geo.leg(k, s)
                 length, kind, line, ent = s.distance_m, "transfer", (nxt[0] if nxt else None), None
                 leg = "" if s.kind == "transfer" else s.kind
-            segs.append(Segment(k, len(segs), kind, line, ent, xy, length, t0, t1, s.fuel_l, turn, leg, s.day, s.level))
+            segs.append(
+                Segment(k, len(segs), kind, line, ent, xy, length, t0, t1, s.fuel_l, turn, leg, s.day, s.level, offset)
+            )
         out.append(tuple(segs))
     return Timeline(graph.vehicle_names, graph.line_ids, tuple(out), geo.start_xy, geo.end_xy)
 
@@ -344,7 +362,18 @@ class _Geometry:
         return _ent_node(g, i, e), self.ends_xy[i, e]
 
     def leg(self, k: int, s):
-        """(xy, turn name) of a driven leg or a stop (a point drawn as a zero-length line)."""
+        """(xy, turn name) of a driven leg or a stop (a point drawn as a zero-length line); a leg
+        from or to the point inside a task where the tank ran out runs along the worked part."""
+        if s.frm.startswith("cut:") or s.to.startswith("cut:"):
+            cut = s.frm if s.frm.startswith("cut:") else s.to
+            _, i, e, x = cut.split(":")
+            back = along_xy(self.work(int(i), int(e)), 0.0, float(x))[::-1]  # the cut back to the entrance
+            ent = f"task:{i}:{e}"
+            if s.frm == cut:
+                rest, _ = self.leg(k, replace(s, frm=ent))
+                return np.vstack([back, rest[1:]]), None
+            rest, _ = self.leg(k, replace(s, to=ent))
+            return np.vstack([rest, back[::-1][1:]]), None
         (an, axy), (bn, bxy) = self.place(k, s.frm), self.place(k, s.to)
         if s.kind == "transfer" and s.frm.startswith("task") and s.to.startswith("task"):
             fi, fa = s.frm.split(":")[1:]
@@ -432,6 +461,7 @@ def timeline_from_routes(graph: TaskGraph, routes: dict) -> Timeline:
                 p.get("leg") or "",  # written as null for a plain transfer
                 day,
                 p.get("level"),
+                float(p.get("from_m") or 0.0),
             )
         )
     start_xy, end_xy = _points_xy(graph)

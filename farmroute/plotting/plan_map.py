@@ -84,8 +84,9 @@ def draw_routes(
     handles = []
     for k, segs in enumerate(timeline.segments):
         c = colours[k] if colours is not None else vehicle_colour(k)
-        n_lines = sum(1 for s in segs if s.kind == "work")
-        n_rounds = sum(1 for s in segs if s.kind == "work" and kinds is not None and kinds[s.line] == "headland")
+        firsts = [s for s in segs if s.kind == "work" and s.offset_m <= 0]  # pieces of a task: once
+        n_lines = len(firsts)
+        n_rounds = sum(1 for s in firsts if kinds is not None and kinds[s.line] == "headland")
         what = f"{n_lines - n_rounds} lines" + (f" + {n_rounds} rounds" if n_rounds else "")
         for s in segs:
             if s.kind == "work":
@@ -135,7 +136,7 @@ def draw_order(ax, timeline: Timeline, colours=None) -> list:
     """Each vehicle's order: its lines' sequence numbers at their starts (every k-th on large plans,
     the first and last always), a circle at its first line's start and a square at its last line's
     end. Returns the legend entries."""
-    works = [[s for s in segs if s.kind == "work"] for segs in timeline.segments]
+    works = [[s for s in segs if s.kind == "work" and s.offset_m <= 0] for segs in timeline.segments]
     total = sum(len(w) for w in works)
     if not total:
         return []

@@ -165,7 +165,7 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
 
 def _layer_info(feats: list, v: dict) -> str:
     """A route layer's figures: its lines, time (days and working time with shifts), fuel, transfer."""
-    n_lines = sum(1 for f in feats if f["properties"]["kind"] == "work")
+    n_lines = sum(1 for f in feats if f["properties"]["kind"] == "work" and not f["properties"].get("from_m"))
     if not n_lines:
         return "unused"
     span_s = feats[-1]["properties"]["end_s"] - feats[0]["properties"]["start_s"]

@@ -359,6 +359,7 @@ def _check_shifts(res, fleet: Fleet, ids, lengths, O, E) -> None:
         if v.shift_s is None:
             continue
         trip = (O[k] + E[k][:, ::-1]) / v.transfer_speed_mps + (lengths / v.work_speed_mps)[:, None]
+        trip = trip + _inner_s(res, k, lengths, v.transfer_speed_mps)
         # per task, in either direction (a plan may work it either way), with a refill before it
         need = trip.max(axis=1) + (res.service_s if res.has_tanks else 0.0)
         i = int(np.argmax(need))
@@ -377,19 +378,42 @@ def _check_shifts(res, fleet: Fleet, ids, lengths, O, E) -> None:
             )
 
 
+def _inner_s(res, k: int, lengths, speed_mps: float) -> np.ndarray:
+    """(N, 2): the time of the stops inside each task larger than vehicle ``k``'s tank, entered
+    full at either entrance (0 for the others)."""
+    from farmroute.problem.tanks import inner_cuts
+
+    out = np.zeros((len(lengths), 2))
+    if not res.has_tanks:
+        return out
+    for i in np.flatnonzero(res.demand > res.capacity[k] + 1e-9):
+        cuts = inner_cuts(float(res.capacity[k]), float(res.demand[i]), float(lengths[i]), 0.0) or ()
+        for e in (0, 1):
+            trip = float(np.min(res.to_point_m[i, e] + res.from_point_m[:, i, e]))
+            out[i, e] = sum(2 * x + trip for x in cuts) / speed_mps + len(cuts) * res.service_s
+    return out
+
+
 def _check_fits(res, fleet: Fleet, ids) -> None:
-    """Every task fits in the smallest tank (one larger is refused: splitting a line where the
-    tank runs out is not built yet)."""
+    """Say which tasks are larger than a vehicle's tank: those are worked until the tank runs out,
+    with a refill (an unload, collecting) inside them (:func:`farmroute.plan.stops.inner_stops`)."""
     if not res.has_tanks:
         return
-    k = int(np.argmin(res.capacity))
-    i = int(np.argmax(res.demand))
-    if res.demand[i] > res.capacity[k] + 1e-9:
-        unit = res.unit
-        raise InputError(
-            f"task {ids[i]} needs {res.demand[i]:,.0f} {unit} but vehicle {fleet.vehicles[k].name}'s "
-            f"capacity is {res.capacity[k]:,.0f} {unit}: a task is worked without a refill stop inside it",
-            path=fleet.path,
-            item=f"vehicles[{k}].capacity",
-            fix="give a larger capacity or a lower rate_per_ha, or cut the plot into shorter pieces",
+    for k, v in enumerate(fleet.vehicles):
+        big = np.flatnonzero(res.demand > res.capacity[k] + 1e-9)
+        if not len(big):
+            continue
+        i = int(big[np.argmax(res.demand[big])])
+        what = "a refill" if res.material == "apply" else "an unload"
+        log.warning(
+            "%d task(s) need more than vehicle %s's capacity (%s %s; the largest, %s, %s %s): it works them "
+            "until the tank runs out, drives back along the worked part for %s and goes on where it stopped",
+            len(big),
+            v.name,
+            f"{res.capacity[k]:,.0f}",
+            res.unit,
+            ids[i],
+            f"{res.demand[i]:,.0f}",
+            res.unit,
+            what,
         )

@@ -17,7 +17,9 @@ in the shift, not in the cost) and the makespan is left to the stops placed afte
 extra route (day) of a vehicle leaves its start full, where farmroute carries the tank over
 the night: the stops farmroute places decide. The plan returned is the task sequences: farmroute places its own
 stops and day breaks on them (farmroute.plan.stops, optimal for the sequence, so never worse
-than PyVRP's own reloads under the same model). Integer data: decimetres, millilitres × 10,
+than PyVRP's own reloads under the same model). A task larger than the smallest tank is given
+to PyVRP as that tank's load: the stops inside it (farmroute.plan.stops.inner_stops) are placed
+by farmroute. Integer data: decimetres, millilitres × 10,
 deciseconds, demand in 1/100 of the unit (capacities rounded down, demands up).
 """
 
@@ -118,8 +120,11 @@ def _data(pyvrp, graph: TaskGraph, objective: str):
     ]
     tanks = r is not None and r.has_tanks
     clients = []
+    smallest = float(np.min(r.capacity)) if tanks else 0.0
     for i in range(n):
-        load = [int(math.ceil(r.demand[i] * SCALE["demand"] - 1e-9))] if tanks else []
+        # a task larger than a tank loads as the smallest tank: the stops inside it are farmroute's
+        cap = math.floor(smallest * SCALE["demand"])
+        load = [min(int(math.ceil(r.demand[i] * SCALE["demand"] - 1e-9)), cap)] if tanks else []
         kw = {"delivery": load} if tanks and r.material == "apply" else {"pickup": load} if tanks else {}
         for e in range(2):
             clients.append(pyvrp.Client(c0 + 2 * i + e, required=False, group=i, **kw))

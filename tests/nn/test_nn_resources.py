@@ -52,6 +52,7 @@ CASES = {
     "apply, rounds last": ("apply", 1200.0, 1.2, "last"),
     "collect": ("collect", 1500.0, 1.5, "skip"),
     "shifts only": (None, None, 0.8, "skip"),
+    "tanks smaller than some tasks": ("apply", 400.0, 2.0, "skip"),
 }
 
 

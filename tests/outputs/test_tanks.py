@@ -131,7 +131,6 @@ def _fleet(tmp_path: Path, change) -> Path:
             ["service point 1", "inside the working area"],
         ),
         (lambda f: f["vehicles"][0].update(shift_h=0.05), ["S1", "shift", "h"]),
-        (lambda f: f["vehicles"][0].update(capacity=100), ["needs", "capacity is 100 L"]),
     ],
 )
 def test_bad_tank_input_is_refused(tmp_path, change, needles):
