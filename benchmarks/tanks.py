@@ -96,6 +96,7 @@ def solver_figures(count: int, seed: int, seconds: float, references: float, sol
                 "worst": float(np.max(v)) if v else None,
                 "fell_back": fell_back[n],
                 "failed": failed[n],
+                "per_farm": [round(x, 4) for x in v],
             }
             for n, v in ratios.items()
         }

@@ -551,6 +551,7 @@ class _Split:
         self.idle = float(self.r.idle_fuel_lps[k]) * self.r.service_s
         self.c0 = 0.0 if self.r.resume is None else float(self.r.resume.clock0_s)
         self.legs: dict = {}  # (gap, kind, point) -> legs
+        self._wh: dict = {}  # task -> working it and driving home (s)
         big = [self.r.has_tanks and float(self.r.demand[i]) > self.cap + TANK_EPS for i, _ in route]
         self.big_from = [any(big[q:]) for q in range(len(route) + 2)]  # a task larger than the tank at q or later
 
@@ -578,7 +579,7 @@ class _Split:
             rel = float(self.release[task[0]])
         if gap == 0 and task is not None and self.r.resume is None:  # a first task that waits: set off on its day
             out_s = _legs_s(before, self.vf, ss)
-            day = resume_day(-1, rel, self.shift, out_s, _work_and_home_s(self.g, self.k, task))
+            day = resume_day(-1, rel, self.shift, out_s, self._work_home(task))
         for part, legs in enumerate((before, after)):
             if legs is None:
                 continue
@@ -586,7 +587,7 @@ class _Split:
                 if tau > self.shift + EPS:
                     return None
                 out_s = _legs_s(legs, self.vf, ss)
-                work_s = 0.0 if task is None else _work_and_home_s(self.g, self.k, task)
+                work_s = 0.0 if task is None else self._work_home(task)
                 day = resume_day(day, _abs(rel, self.c0), self.shift, out_s, work_s)
                 tau = 0.0
             for _, d, _, _, serve in legs:
@@ -623,6 +624,12 @@ class _Split:
         out = _Label(used, day, tau, dist, fuel, lab, stop)
         out.cost = self.value(out)
         return out
+
+    def _work_home(self, task) -> float:
+        w = self._wh.get(task)
+        if w is None:
+            w = self._wh[task] = float(_work_and_home_s(self.g, self.k, task))
+        return w
 
     def _legs(self, gap: int, kind: str, point: int):
         key = (gap, kind, point)
@@ -758,3 +765,76 @@ def _plan_value(drives: list[Drive], objective: str) -> float:
     if obj is Objective.FUEL:
         return sum(d.fuel_l for d in drives)
     return max((d.time_s for d in drives), default=0.0)
+
+
+ASSIGN_LABELS = 2  # labels per gap and day in the splits that score a route on each vehicle
+
+
+def assign_routes(
+    g: TaskGraph, plan: Plan, objective: str, keep: frozenset[int] = frozenset(), labels: int = ASSIGN_LABELS
+) -> Plan:
+    """The plan's routes given to the vehicles that suit them best, with their stops placed
+    (another vehicle's tank, shift, speeds or start may serve a route better): each route is
+    split on each vehicle and the routes assigned to distinct vehicles — a linear assignment
+    (exact for the given routes) for distance and fuel, the bottleneck assignment for time.
+    Vehicles in ``keep`` (a replan's forced first tasks) keep their routes. The better of this
+    and the plan, both with their stops placed and driven, is returned. ``labels``: kept per gap
+    and day in the splits that score the routes (few: fast, and the ranking of the vehicles
+    rarely changes; :data:`LABEL_CAP`: exact without headland waits)."""
+    from scipy.optimize import linear_sum_assignment
+
+    if g.resources is None:
+        return plan
+    m = g.n_vehicles
+    free = [k for k in range(m) if k not in keep]
+    rows = [k for k in free if plan.routes[k]]
+    if not rows or len(free) < 2:
+        return place_stops(g, plan, objective) if plan.stops is None else plan
+    value = np.full((len(rows), len(free)), np.inf)
+    for a, r in enumerate(rows):
+        for b, k in enumerate(free):
+            try:
+                value[a, b] = split_route(g, k, plan.routes[r], objective, labels=labels)[1]
+            except Infeasible:
+                pass
+    cols = _assignment(value, Objective.of(objective) is Objective.TIME, linear_sum_assignment)
+    routes = [list(r) for r in plan.routes]
+    for k in free:
+        routes[k] = []
+    for a, b in zip(range(len(rows)), cols):
+        routes[free[b]] = list(plan.routes[rows[a]])
+    candidates = [plan if plan.stops is not None else place_stops(g, plan, objective)]
+    if routes != [list(r) for r in plan.routes]:
+        try:
+            candidates.append(place_stops(g, Plan.from_lists(routes), objective))
+        except Infeasible:
+            pass
+    best, best_val = candidates[0], math.inf
+    for p in candidates:
+        drives = simulate(g, p)
+        if any(d.violations for d in drives):
+            continue
+        v = _plan_value(drives, objective)
+        if v < best_val - 1e-9:
+            best, best_val = p, v
+    return best
+
+
+def _assignment(value: np.ndarray, bottleneck: bool, lsa) -> list[int]:
+    """The column of each row: the cheapest assignment (sum), or for ``bottleneck`` the one
+    whose largest value is smallest (ties: the cheapest sum among them)."""
+    big = 1e18
+    finite = np.where(np.isfinite(value), value, big)
+    if not bottleneck:
+        return list(lsa(finite)[1])
+    levels = np.unique(finite)
+    lo, hi = 0, len(levels) - 1
+    while lo < hi:  # the smallest level at which every row still gets a column
+        mid = (lo + hi) // 2
+        r, c = lsa((finite > levels[mid]).astype(float))
+        if (finite[r, c] > levels[mid]).any():
+            lo = mid + 1
+        else:
+            hi = mid
+    capped = np.where(finite <= levels[lo], finite, big)
+    return list(lsa(capped)[1])

@@ -215,7 +215,7 @@ def solve(
     plan = result.plan
     validate(graph, plan)
     if graph.has_resources:
-        plan = _with_stops(graph, plan, objective, solver)
+        plan = _with_stops(graph, plan, objective, solver, frozenset(fixed_first or ()))
         result = result.replace(plan=plan)
     runtime = time.perf_counter() - t0
     if precedence.any and not graph.has_resources:
@@ -229,14 +229,16 @@ def solve(
     return result.replace(solver=solver, objective=objective, seed=seed, runtime_s=runtime)
 
 
-def _with_stops(graph: TaskGraph, plan, objective: str, solver: str):
-    """The plan with its service stops and day breaks (placed unless the solver placed them),
-    driven once: an empty tank or an overlong day is a solver's error."""
+def _with_stops(graph: TaskGraph, plan, objective: str, solver: str, keep: frozenset[int]):
+    """The plan with its service stops and day breaks, driven once: an empty tank or an
+    overlong day is a solver's error. Unless the solver placed them, the routes go to the
+    vehicles that suit them best (``assign_routes``; the vehicles in ``keep`` keep theirs) and
+    the stops are placed."""
     from farmroute.plan.evaluate import evaluate
-    from farmroute.plan.stops import place_stops
+    from farmroute.plan.stops import assign_routes
 
     if plan.stops is None:
-        plan = place_stops(graph, plan, objective)
+        plan = assign_routes(graph, plan, objective, keep)
     use = evaluate(graph, plan).use
     assert use is not None
     if use.violations:

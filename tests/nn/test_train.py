@@ -257,6 +257,30 @@ def test_fine_tune_from_a_model(data, tmp_path):
     assert_refused(r, tmp_path / "z", "both --resume and --init given")
 
 
+def test_a_fine_tune_on_tanks_adds_the_tank_context_to_a_model_without_it(data, tmp_path):
+    """``model: {resource_context: true}`` with --init: the network gets the two inputs (zero
+    weights), so its step-0 validation is the given model's, and it trains from there."""
+    from farmroute.nn.train import trainer_from
+
+    base = Trainer(cfg(objective="distance"), TINY, [data / "train"], [data / "val"], tmp_path / "b", budget_steps=2)
+    base.run()
+    assert not base.model_cfg.resource_context
+    config = {"model": {"resource_context": True}, "train": {"instances_per_batch": 2, "group": 2}}
+    tr = trainer_from(
+        "distance",
+        [data / "train"],
+        [data / "val"],
+        tmp_path / "ft",
+        config=config,
+        steps=1,
+        init=tmp_path / "b" / "model.pt",
+    )
+    assert tr.model.cfg.resource_context and tr.model.cfg.n_context == base.model.cfg.n_context + 2
+    assert tr.validate()["val_distance_m"] == pytest.approx(base.state.last_val["val_distance_m"], rel=1e-6)
+    tr.run()
+    assert load_model(tmp_path / "ft" / "model.pt")[0].cfg.resource_context
+
+
 def test_imitation_lowers_the_loss_and_writes_its_card(data, tmp_path):
     """A few imitation steps on greedy-heuristic plans of a tiny set: the teacher-forced loss goes
     down, the best model on validation is written, its card holds its own figures at the top

@@ -244,3 +244,36 @@ def test_a_collecting_vehicle_that_ends_its_day_full_unloads_the_next_morning():
     assert not drive.violations and drive.days == 2 and drive.stops == 1
     assert [s.kind for s in drive.segments][-3:] == ["out", "serve", "service"] and drive.segments[-1].to == "end"
     assert drive.segments[-1].level == 0.0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_routes_go_to_the_vehicles_that_suit_them_as_brute_force_says(seed):
+    """assign_routes with exact splits = the best of every way to give the routes to vehicles
+    (tanks of 120, 250 and 600 L, different shifts), for each objective; never worse than the
+    plan as it came."""
+    from farmroute.plan.stops import LABEL_CAP, assign_routes
+
+    g = tank_graph(6, 3, 40 + seed, cap=0.0, shift=None)
+    r = g.resources
+    g = replace(g, resources=replace(r, capacity=np.array([120.0, 250.0, 600.0]), shift_s=np.array([9e3, 4e3, 6e3])))
+    rng = np.random.default_rng(seed)
+    order = [(int(i), int(rng.integers(2))) for i in rng.permutation(6)]
+    plan = Plan.from_lists([order[:1], order[1:3], order[3:]])
+    for objective in ("distance", "fuel", "time"):
+        best = np.inf
+        for perm in itertools.permutations(range(3)):
+            routes = [plan.routes[perm[k]] for k in range(3)]
+            try:
+                p = place_stops(g, Plan.from_lists(routes), objective)
+            except Infeasible:
+                continue
+            ev = evaluate(g, p)
+            if not ev.use.violations:
+                best = min(best, ev.objective(objective))
+        got = assign_routes(g, plan, objective, labels=LABEL_CAP)
+        assert evaluate(g, got).objective(objective) == pytest.approx(best, rel=1e-9)
+        fast = assign_routes(g, plan, objective)
+        asis = evaluate(g, place_stops(g, plan, objective)).objective(objective)
+        assert evaluate(g, fast).objective(objective) <= asis + 1e-9
+    kept = assign_routes(g, plan, "distance", keep=frozenset({0, 1}))  # only vehicle 2 is free: nothing moves
+    assert kept.routes == plan.routes
