@@ -2,11 +2,11 @@
 
 Usage: python benchmarks/tanks_checkpoints.py --models before=DIR --models after=DIR
        [--objective distance] [--solvers jpds,jpds-greedy] [--count 10] [--seed 7] [--val SET …]
-       [--seconds 2] [--out runs/bench-tank-checkpoints]
+       [--seconds 2] [--capacity apply|collect] [--out runs/bench-tank-checkpoints]
 
 Each folder is used as ``FARMROUTE_MODELS`` in turn (``jpds`` picks ``jpds-tanks-<objective>.pt``
 there if present). The farms: ``--count`` generated with ``farmroute generate --capacity apply``'s
-distribution and headland rounds ``last`` (seed ``--seed``, as ``benchmarks/tanks.py``), plus the
+distribution (``--capacity``) and headland rounds ``last`` (seed ``--seed``, as ``benchmarks/tanks.py``), plus the
 first 8 farms of each ``--val`` set. Prints, per solver and folder, the mean objective, the ratio
 of means and the mean of per-farm ratios to the first folder; writes ``results.json``.
 """
@@ -38,11 +38,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--val", action="append", default=[])
     ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--capacity", default="apply", choices=["apply", "collect"], help="the generated farms' tanks")
     ap.add_argument("--out", default="runs/bench-tank-checkpoints")
     a = ap.parse_args()
     logging.getLogger("farmroute").setLevel(logging.ERROR)
     torch.set_num_threads(1)
-    spec = ScenarioSpec(headland="last", capacity="apply")
+    spec = ScenarioSpec(headland="last", capacity=a.capacity)
     folders = [m.split("=", 1) for m in a.models]
     graphs = [scenario_texts(a.seed, i, spec)[2].graph for i in range(a.count)]
     for v in a.val:
@@ -53,6 +54,7 @@ def main() -> None:
         "provenance": "python benchmarks/tanks_checkpoints.py " + " ".join(f"--models {n}=DIR" for n, _ in folders)
     }
     res["provenance"] += f" --objective {a.objective} --solvers {a.solvers} --count {a.count} --seed {a.seed}"
+    res["provenance"] += f" --capacity {a.capacity}"
     res["provenance"] += "".join(f" --val {v}" for v in a.val) + f" --seconds {a.seconds}"
     res["farms"] = [g.n_lines for g in graphs]
     for solver in a.solvers.split(","):

@@ -190,8 +190,9 @@ def model_card(
     import farmroute
 
     objective = training_config["objective"]
+    tanks = "-tanks" if model_cfg.resource_context else ""  # the name jpds looks for with tanks and shifts
     return {
-        "name": "jpds" if objective == ALL else f"jpds-{objective}",
+        "name": f"jpds{tanks}" if objective == ALL else f"jpds{tanks}-{objective}",
         "objective": objective,
         "model_config": model_cfg.to_dict(),
         "training_config": training_config,
