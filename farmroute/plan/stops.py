@@ -399,7 +399,7 @@ class _Driver:
             self.tau += w
             self.out.wait_s += w
         inn = inner_stops(g, self.k, (i, e), self.level_used)
-        if inn is not None:
+        if inn is not None and math.isfinite(inn.distance_m):
             self._work_pieces(i, e, inn)
             return
         t = g.length_m[i] / self.vw
@@ -611,6 +611,8 @@ class _Split:
                     return None
             else:  # a task larger than the tank: its own stops, given the level it is entered with
                 dm, n_in = inn.distance_m, len(inn.cuts_m)
+                if not math.isfinite(dm):  # no service point reachable from its entrance
+                    return None
                 tau += dm / self.vf + n_in * ss
                 dist += dm
                 fuel += self.cf * dm / self.vf + n_in * self.idle
