@@ -17,8 +17,6 @@ precedence) opens once the group has no free member, and the vehicle waits for t
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 
@@ -26,6 +24,7 @@ from farmroute.nn.instance import InstanceBatch
 from farmroute.nn.model import Cache, JPDSNet
 from farmroute.plan.plan import Plan
 from farmroute.plan.stops import TANK_EPS
+from farmroute.problem.tanks import inner_sums
 
 
 class _Tables:
@@ -216,18 +215,14 @@ class _State:
         return self.back_m(), 0.0
 
     def inner(self, j: int, used: float) -> tuple[float, float, float]:
-        """The stops inside line ``j`` for the current vehicle entering it with ``used``: their
-        number, the sum of their distances from the entrance, the material since the last one
-        (the environment's closed form)."""
+        """The stops inside line ``j`` for the current vehicle entering it with ``used``
+        (:func:`farmroute.problem.tanks.inner_sums`)."""
         r, k = self.t.res, self.cur
         assert r is not None
-        cap, d, length = float(r.cap[k]), r.demand_l[j], float(r.length[j])
-        if not (r.tanks[k] and d > cap + TANK_EPS and length > 0):
-            return 0.0, 0.0, used + d
-        per_m = d / length
-        first, step = max(cap - used, 0.0) / per_m, cap / per_m
-        n = 1.0 + max(math.ceil((length - first - TANK_EPS / per_m) / step) - 1.0, 0.0)
-        return n, n * first + step * n * (n - 1) / 2, (length - first - (n - 1) * step) * per_m
+        if not r.tanks[k]:
+            return 0.0, 0.0, used + r.demand_l[j]
+        n, sum_x, after = inner_sums(float(r.cap[k]), r.demand_l[j], float(r.length[j]), used)
+        return float(n), sum_x, after
 
     def line_step(self, j: int, ent: int) -> tuple[float, float, float]:
         """A line taken with tanks and shifts: (leg metres, time before reaching it, time of the

@@ -439,8 +439,19 @@ class _Driver:
             t = (b - a) / self.vw
             f = self.cw * t
             self.level_used += (b - a) * per_m
-            seg = Segment("work", self.day + 1, self.tau, self.tau + t, 0.0, f, self.level(), task=(i, e))
-            seg.frm, seg.to, seg.along = f"task:{i}:{e}", f"task:{i}:{1 - e}", (a, b)
+            seg = Segment(
+                "work",
+                self.day + 1,
+                self.tau,
+                self.tau + t,
+                0.0,
+                f,
+                self.level(),
+                task=(i, e),
+                along=(a, b),
+                frm=f"task:{i}:{e}",
+                to=f"task:{i}:{1 - e}",
+            )
             self.out.segments.append(seg)
             self.tau += t
             self.out.work_m += b - a
@@ -553,7 +564,8 @@ class _Split:
         self.legs: dict = {}  # (gap, kind, point) -> legs
         self._wh: dict = {}  # task -> working it and driving home (s)
         big = [self.r.has_tanks and float(self.r.demand[i]) > self.cap + TANK_EPS for i, _ in route]
-        self.big_from = [any(big[q:]) for q in range(len(route) + 2)]  # a task larger than the tank at q or later
+        last = max((q for q, b in enumerate(big) if b), default=-1)
+        self.big_from = [q <= last for q in range(len(route) + 2)]  # a task larger than the tank at q or later
 
     def value(self, lab: _Label) -> float:
         if self.obj is Objective.DISTANCE:

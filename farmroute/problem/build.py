@@ -381,16 +381,16 @@ def _check_shifts(res, fleet: Fleet, ids, lengths, O, E) -> None:
 def _inner_s(res, k: int, lengths, speed_mps: float) -> np.ndarray:
     """(N, 2): the time of the stops inside each task larger than vehicle ``k``'s tank, entered
     full at either entrance (0 for the others)."""
-    from farmroute.problem.tanks import inner_cuts
+    from farmroute.problem.tanks import inner_sums
 
     out = np.zeros((len(lengths), 2))
     if not res.has_tanks:
         return out
     for i in np.flatnonzero(res.demand > res.capacity[k] + 1e-9):
-        cuts = inner_cuts(float(res.capacity[k]), float(res.demand[i]), float(lengths[i]), 0.0) or ()
+        n, sum_x, _ = inner_sums(float(res.capacity[k]), float(res.demand[i]), float(lengths[i]), 0.0)
         for e in (0, 1):
             trip = float(np.min(res.to_point_m[i, e] + res.from_point_m[:, i, e]))
-            out[i, e] = sum(2 * x + trip for x in cuts) / speed_mps + len(cuts) * res.service_s
+            out[i, e] = (2 * sum_x + n * trip) / speed_mps + n * res.service_s
     return out
 
 
