@@ -242,22 +242,27 @@ def solve_auto(
 
         def sequences(base, first):
             prec = Precedence.of(base) if precedence is not None else None
-            return _auto(base, objective, first, seed, progress, fixed_first, prec)
+            return _auto(base, objective, first, seed, progress, fixed_first, prec, decode_on=graph)
 
         return with_resources(graph, objective, stop, seed, fixed_first, sequences)
     return _auto(graph, objective, stop, seed, progress, fixed_first, precedence)
 
 
-def _auto(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first, precedence) -> SolveResult:
+def _auto(
+    graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_first, precedence, decode_on=None
+) -> SolveResult:
     """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
     time (the one that has used less goes next) and the best plan wins. The greedy chain is
-    ls's own (same seed), so auto loses to ls only by what ls gains in the other half of the time."""
+    ls's own (same seed), so auto loses to ls only by what ls gains in the other half of the time.
+    ``decode_on``: the graph the network decodes (with tanks and shifts: the graph with them, so
+    that a network fine-tuned on them sees them; its sequences then seed the chains on ``graph``)."""
     from dataclasses import replace
 
     from farmroute.solvers.ls import portfolio_search, search_stats, solve_ls
 
+    net_graph = graph if decode_on is None else decode_on
     try:
-        model, _, ckpt = network_for(graph, objective)
+        model, _, ckpt = network_for(net_graph, objective)
     except JpdsUnavailable as exc:
         record = fall_back("auto", "ls", str(exc))
         res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first, precedence=precedence)
@@ -265,7 +270,9 @@ def _auto(graph: TaskGraph, objective: str, stop, seed: int, progress, fixed_fir
         return res.replace(stats=stats, fallback=record)
     from farmroute.solvers.greedy import greedy_routes
 
-    first, stats = _decode(graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
+    first, stats = _decode(net_graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
+    if net_graph is not graph:  # decoded with tanks: its sequences, on the graph the chains search
+        first = Plan.from_lists([list(r) for r in first.routes])
     jpds_val = stats["objective"]
     greedy = [list(r) for r in greedy_routes(graph, objective, fixed_first)]
     greedy_val = evaluate(graph, Precedence.of(graph).repair(Plan.from_lists(greedy)), objective).objective(objective)

@@ -49,8 +49,10 @@ def test_the_shipped_models_are_the_repositorys():
     assert checkpoint_path("distance").name == "jpds-distance.pt"
     assert checkpoint_path("time").name == "jpds-time.pt"
     assert checkpoint_path("fuel").name == "jpds.pt"
-    # no checkpoint fine-tuned with tanks is shipped (models/README.md, "Tanks and shifts")
-    assert all(checkpoint_path(o, resources=True) == checkpoint_path(o) for o in OBJECTIVES)
+    # with tanks or shifts, distance plans with the network fine-tuned on them; time and fuel with
+    # the networks above (models/README.md, "Tanks and shifts")
+    assert checkpoint_path("distance", resources=True).name == "jpds-tanks-distance.pt"
+    assert all(checkpoint_path(o, resources=True) == checkpoint_path(o) for o in ("time", "fuel"))
 
 
 def ratios(graph, objective: str) -> dict:
