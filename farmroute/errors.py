@@ -8,6 +8,7 @@ with the flag (``--width``) on the command line, which passes its own names."""
 
 from __future__ import annotations
 
+import logging
 import re
 from collections.abc import Mapping
 from pathlib import Path
@@ -22,6 +23,7 @@ KEYWORDS = {
     "no_fallback": "allow_fallback=False",
     "format": "formats",
     "set": "set_",
+    "no_free_travel": "free_travel=False",
     "fractions": "at",
 }
 _OPT = re.compile(r"\{opt:(\w+)\}")
@@ -35,6 +37,29 @@ def render_settings(text: str, names: Mapping[str, str] | None = None) -> str:
         return (names or {}).get(key) or KEYWORDS.get(key, key)
 
     return _OPT.sub(name, text)
+
+
+_names: dict[str, str] = {}  # how warnings name settings: the command line sets its flags
+
+
+def use_setting_names(names: Mapping[str, str]) -> None:
+    """Warnings logged by farmroute name settings by ``names`` from now on (the command line
+    passes its flags); by default by the library keyword."""
+    _names.clear()
+    _names.update(names)
+
+
+class _SettingNames(logging.Filter):
+    """Fills in ``{opt:NAME}`` in farmroute's log messages (a warning names a setting like an error)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        if "{opt:" in text:
+            record.msg, record.args = render_settings(text, _names), ()
+        return True
+
+
+logging.getLogger("farmroute").addFilter(_SettingNames())
 
 
 class InputError(Exception):

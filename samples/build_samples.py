@@ -60,9 +60,50 @@ def synthetic() -> None:
     (HERE / "synthetic" / "fields.geojson").write_text(json.dumps(doc, indent=1) + "\n")
 
 
+# Roads for the dk_farm sample, drawn for farmroute (NOT OpenStreetMap data; not surveyed): a
+# tertiary road between the fields past the yard, two tracks to the fields, and two ways a
+# tractor may not use (a motorway, a private track) so that `farmroute roads` has something to
+# leave out. UTM 32N metres; written as OSM XML like an extract from an OSM server.
+DK_WAYS = [
+    ({"highway": "tertiary", "name": "Markvej", "maxspeed": "60"}, [(555700, 6317362), (556743, 6317362),
+                                                                     (557350, 6317420), (558100, 6317470)]),
+    ({"highway": "track", "tracktype": "grade2"}, [(557350, 6317420), (557360, 6317700), (557380, 6317960)]),
+    ({"highway": "track"}, [(556250, 6317362), (556240, 6317560), (556250, 6317720)]),
+    ({"highway": "service"}, [(556743, 6317351), (556743, 6317362)]),
+    ({"highway": "motorway", "ref": "E45"}, [(555700, 6316950), (558100, 6316990)]),
+    ({"highway": "track", "access": "private"}, [(557800, 6317470), (557900, 6317560)]),
+]
+
+
+def dk_roads() -> None:
+    to_ll = Transformer.from_crs(32632, 4326, always_xy=True)
+    nodes: dict = {}
+    ways = []
+    for k, (tags, pts) in enumerate(DK_WAYS):
+        refs = []
+        for x, y in pts:
+            if (x, y) not in nodes:
+                nodes[(x, y)] = len(nodes) + 1
+            refs.append(nodes[(x, y)])
+        ways.append((100 + k, tags, refs))
+    out = ['<?xml version="1.0" encoding="UTF-8"?>',
+           '<osm version="0.6" generator="farmroute samples/build_samples.py (drawn, not OpenStreetMap data)">']
+    for (x, y), nid in nodes.items():
+        lon, lat = to_ll.transform(x, y)
+        out.append(f' <node id="{nid}" version="1" lat="{lat:.7f}" lon="{lon:.7f}"/>')
+    for wid, tags, refs in ways:
+        out.append(f' <way id="{wid}" version="1">')
+        out += [f'  <nd ref="{r}"/>' for r in refs]
+        out += [f'  <tag k="{k}" v="{v}"/>' for k, v in tags.items()]
+        out.append(" </way>")
+    out.append("</osm>")
+    (HERE / "dk_farm" / "roads.osm").write_text("\n".join(out) + "\n")
+
+
 if __name__ == "__main__":
     data = Path(sys.argv[1]) if len(sys.argv) > 1 else HERE.parent.parent / "shared" / "data"
     if not (data / "dk_farm_b_20_fields.geojson").exists():
         sys.exit(f"usage: python samples/build_samples.py DATA_DIR (no dk_farm_b_20_fields.geojson in {data})")
     dk_farm(data)
+    dk_roads()
     synthetic()

@@ -157,7 +157,7 @@ def test_library_messages_name_settings_not_flags():
     import re
 
     flag = re.compile(
-        r"""["'][^"'\n]*(?<![\w-])--(?:width|headland|crs|at|out|force|solver|objective|remove-vehicle|add-plots|field|fleet|time-limit|no-fallback|hours|steps|resume|init|plots|vehicles)\b"""
+        r"""["'][^"'\n]*(?<![\w-])--(?:width|headland|crs|at|out|force|solver|objective|remove-vehicle|add-plots|field|fleet|time-limit|no-fallback|hours|steps|resume|init|plots|vehicles|roads|no-free-travel|margin-m|private)\b"""
     )
     hits = []
     for f in ROOT.rglob("*.py"):

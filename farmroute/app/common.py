@@ -97,11 +97,36 @@ def relative_to(path: str | Path, out: str | Path) -> str:
 
 def input_files(out: str | Path, field: str | Path, fleet: str | Path, settings: dict | None) -> dict:
     """summary.json's ``inputs``: the field and fleet files (relative to the output folder) with
-    their SHA-256, and the overrides the field model ran with."""
-    return {
+    their SHA-256, and the overrides the field model ran with (a roads file, relative to the
+    output folder, with its SHA-256)."""
+    doc = {
         "field": relative_to(field, out),
         "fleet": relative_to(fleet, out),
         "field_sha256": sha256(field),
         "fleet_sha256": sha256(fleet),
         **{k: v for k, v in (settings or {}).items()},
     }
+    if doc.get("roads"):
+        doc["roads_sha256"] = sha256(doc["roads"])
+        doc["roads"] = relative_to(doc["roads"], out)
+    return doc
+
+
+def offroad(problem, timeline):
+    """The plan's cross-country share (:mod:`farmroute.plan.offroad`), warned about when it
+    drives cross-country farther than the fleet's ``free_travel_max_m`` at a stretch."""
+    import logging
+
+    from farmroute.plan.offroad import cross_country
+
+    model = problem.model
+    cc = cross_country(
+        timeline,
+        [(p.id, p.polygon) for p in model.active_plots],
+        [r.line for r in model.roads],
+        problem.fleet.free_travel_max_m,
+    )
+    msg = cc.warning()
+    if msg:
+        logging.getLogger("farmroute").warning("%s: %s", problem.field.path, msg)
+    return cc

@@ -17,6 +17,8 @@ def write_lines(
     headland_m: float | None = None,
     source_crs: str | None = None,
     status=None,
+    roads: str | Path | None = None,
+    free_travel: bool = True,
 ) -> tuple[Problem, list[dict]]:
     """Build the field model and write its folder atomically; the per-plot rows for a table.
     ``status(text)`` (a context manager) wraps the field model's construction."""
@@ -28,7 +30,15 @@ def write_lines(
 
     check_output_dir(out, force, (field, fleet))
     with status("building the field model…") if status else contextlib.nullcontext():
-        problem = build_problem(field, fleet, width_m=width_m, headland_m=headland_m, source_crs=source_crs)
+        problem = build_problem(
+            field,
+            fleet,
+            width_m=width_m,
+            headland_m=headland_m,
+            source_crs=source_crs,
+            roads=roads,
+            free_travel=free_travel,
+        )
     with atomic_output_dir(out, force, (field, fleet)) as tmp:
         write_json(tmp / "lines.geojson", lines_feature_collection(problem.model, problem.graph))
         write_json(tmp / "task_graph.json", problem.graph.to_json_dict(), compact=True)

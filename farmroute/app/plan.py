@@ -7,11 +7,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from farmroute.app.common import check_plan_options, farm_name, input_files, run_solver
+from farmroute.app.common import check_plan_options, farm_name, input_files, offroad, run_solver
 from farmroute.outputs.atomic import atomic_output_dir
 from farmroute.outputs.plan_files import routes_feature_collection, summary_dict
 from farmroute.outputs.plan_folder import PlanFolder
 from farmroute.plan.evaluate import Evaluation, evaluate
+from farmroute.plan.offroad import CrossCountry
 from farmroute.plan.result import SolveResult
 from farmroute.plan.timeline import Timeline, build_timeline
 from farmroute.problem.build import Problem, build_problem
@@ -27,7 +28,8 @@ class PlanResult:
     result: SolveResult  # the plan and who planned it, how
     evaluation: Evaluation
     timeline: Timeline
-    settings: dict | None = None  # width/headland/crs overrides the field model ran with
+    settings: dict | None = None  # width/headland/crs/roads overrides the field model ran with
+    offroad: CrossCountry | None = None  # how much of the transfer drives cross-country
 
     @property
     def plan(self):
@@ -47,19 +49,38 @@ def plan_field(
     polish: bool = False,
     progress=None,
     allow_fallback: bool = True,
+    roads: str | Path | None = None,
+    free_travel: bool = True,
 ) -> PlanResult:
-    """Read both files, build the task graph and plan it (``polish``: then improve with ls)."""
+    """Read both files, build the task graph and plan it (``polish``: then improve with ls);
+    ``roads`` a roads file added to the field file's, ``free_travel`` False refuses driving
+    cross-country farther than the fleet's ``free_travel_max_m``."""
     check_plan_options(objective, solver, time_limit_s)
-    problem = build_problem(field, fleet, width_m=width_m, headland_m=headland_m, source_crs=source_crs)
+    problem = build_problem(
+        field,
+        fleet,
+        width_m=width_m,
+        headland_m=headland_m,
+        source_crs=source_crs,
+        roads=roads,
+        free_travel=free_travel,
+    )
     result = run_solver(problem.graph, objective, solver, seed, time_limit_s, progress, allow_fallback=allow_fallback)
     if polish:
         result = _polish(problem, objective, result, seed, time_limit_s)
+    timeline = build_timeline(problem.graph, result.plan)
+    settings = {"width_m": width_m, "headland_m": headland_m, "crs": source_crs}
+    if roads is not None:
+        settings["roads"] = str(roads)
+    if not free_travel:
+        settings["free_travel"] = False
     return PlanResult(
         problem,
         result,
         evaluate(problem.graph, result.plan),
-        build_timeline(problem.graph, result.plan),
-        {"width_m": width_m, "headland_m": headland_m, "crs": source_crs},
+        timeline,
+        settings,
+        offroad(problem, timeline),
     )
 
 
@@ -115,6 +136,8 @@ def write_plan_dir(
     graph, ev = result.problem.graph, result.evaluation
     summary = summary_dict(graph, result.result, ev)
     summary["inputs"] = input_files(out, result.problem.field.path, result.problem.fleet.path, result.settings)
+    if result.offroad is not None:
+        summary["cross_country"] = result.offroad.to_json()
     farm = farm_name(result.problem.field.path)
     plots_fc = {"type": "FeatureCollection", "name": farm, **plots_feature_collection(result.problem.model)}
     routes_fc = routes_feature_collection(graph, result.timeline)
@@ -126,7 +149,10 @@ def write_plan_dir(
     )
     with atomic_output_dir(out, force, inputs) as tmp:
         PlanFolder.write_documents(tmp, graph, summary, routes_fc, plots_fc, result.timeline)
-        save_plan_map(tmp / "map.png", result.problem.model.plots, result.timeline, ev, title, graph.task_kind)
+        model = result.problem.model
+        save_plan_map(
+            tmp / "map.png", model.plots, result.timeline, ev, title, graph.task_kind, model.roads, model.gates.xy
+        )
         save_timeline_chart(tmp / "timeline.png", result.timeline, title)
         extra = ["html"] + [f for f in formats if f in ("isoxml", "kml")]
         write_exports(tmp, extra, graph, summary, plots_fc, routes_fc, farm, basemap=basemap)

@@ -61,6 +61,24 @@ def _recorded_inputs(pdir: PlanFolder, field: str | Path | None, fleet: str | Pa
     return paths[0], paths[1], rec
 
 
+def _recorded_roads(pdir: PlanFolder, rec: dict, given: str | Path | None) -> Path | None:
+    """The roads file: the one given, else the one the plan was made with (relative to its folder)."""
+    if given is not None:
+        return Path(given)
+    if not rec.get("roads"):
+        return None
+    f = (pdir.path / rec["roads"]).resolve()
+    if not f.exists():
+        raise InputError(
+            f"the plan's roads file {rec['roads']} (relative to the plan folder) is not there",
+            path=pdir.path,
+            fix="give it with {opt:roads} FILE",
+        )
+    if rec.get("roads_sha256") and sha256(f) != rec["roads_sha256"]:
+        log.warning("%s changed since the plan was made", f)
+    return f
+
+
 def _moment(pdir: PlanFolder, at: str) -> float:
     """The moment ``at`` in seconds; a folder written by replan is refused."""
     from farmroute.plan.timeline import parse_time
@@ -118,13 +136,17 @@ def replan(
     fleet: str | Path | None = None,
     progress=None,
     allow_fallback: bool = True,
+    roads: str | Path | None = None,
+    free_travel: bool | None = None,
 ) -> ReplanResult:
     """Replan a written plan at moment ``at`` (``50%``, ``2h15m``, …): vehicles withdrawn, plots
-    added; the phase-2 plan with the chosen solver and the figures over both phases."""
+    added; the phase-2 plan with the chosen solver and the figures over both phases. ``roads``
+    and ``free_travel`` default to what the plan was made with."""
     from farmroute.dynamic import build_phase2, check_changes, replan_report, solve_phase2
     from farmroute.io.fields import read_field_file
     from farmroute.io.fleet import load_fleet
     from farmroute.plan.plan import validate
+    from farmroute.problem.build import with_roads
 
     pdir = PlanFolder.read(plan_dir)
     t_s = _moment(pdir, at)
@@ -133,9 +155,13 @@ def replan(
     solver, objective = _solver_and_objective(pdir, solver, objective, time_limit_s)
     field_path, fleet_path, rec = _recorded_inputs(pdir, field, fleet)
     fleet_in = load_fleet(fleet_path)
-    field_in = read_field_file(field_path, source_crs=rec.get("crs"))
+    roads_path = _recorded_roads(pdir, rec, roads)
+    free = rec.get("free_travel", True) if free_travel is None else free_travel
+    field_in = with_roads(read_field_file(field_path, source_crs=rec.get("crs")), roads_path, rec.get("crs"))
     added = read_field_file(add_plots) if add_plots is not None else None
-    phase1 = Phase1(field_in, fleet_in, pdir.graph, pdir.plan, pdir.timeline, rec.get("width_m"), rec.get("headland_m"))
+    phase1 = Phase1(
+        field_in, fleet_in, pdir.graph, pdir.plan, pdir.timeline, rec.get("width_m"), rec.get("headland_m"), free
+    )
     p2 = build_phase2(phase1, t_s, remove, added)
     from farmroute.plan.stops import Infeasible
 
@@ -166,6 +192,8 @@ def replan(
         "width_m": rec.get("width_m"),
         "headland_m": rec.get("headland_m"),
         "crs": rec.get("crs"),
+        "roads": None if roads_path is None else str(roads_path),
+        "free_travel": free,
     }
     report = replan_report(phase1, p2, res2, ev2, planned_totals=pdir.summary.get("totals"))
     return ReplanResult(pdir.path, phase1, p2, res2, ev2, tl2, report, used)
@@ -202,9 +230,12 @@ def write_replan_dir(result: ReplanResult, out: str | Path, force: bool) -> dict
         "routes.geojson and plan.csv are on the operation's clock; replan.json has "
         "both phases",
     }
-    summary["inputs"] = input_files(
-        out, used["field"], used["fleet"], {k: used[k] for k in ("width_m", "headland_m", "crs")}
-    )
+    settings = {k: used[k] for k in ("width_m", "headland_m", "crs")}
+    if used.get("roads"):
+        settings["roads"] = used["roads"]
+    if used.get("free_travel") is False:
+        settings["free_travel"] = False
+    summary["inputs"] = input_files(out, used["field"], used["fleet"], settings)
     report = dict(result.report)
     report["inputs"] = {
         "plan_dir": relative_to(result.plan_dir, out),

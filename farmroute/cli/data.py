@@ -1,4 +1,4 @@
-"""``farmroute generate`` and ``farmroute benchmark``."""
+"""``farmroute generate``, ``farmroute benchmark`` and ``farmroute roads``."""
 
 from __future__ import annotations
 
@@ -11,8 +11,10 @@ import typer
 from farmroute.cli.main import app, err, log, out
 from farmroute.cli.options import (
     Capacity,
+    CrsOpt,
     Depot,
     Dynamic,
+    FieldArg,
     ForceOpt,
     Headland,
     SeedOpt,
@@ -161,3 +163,45 @@ def benchmark(
         )
     out.print(report.md)
     log.info("wrote %s: benchmark.md, benchmark.csv, benchmark.json, benchmark.png (%.0f s)", out_dir, report.wall_s)
+
+
+@app.command()
+@handles_input_errors
+def roads(
+    field: FieldArg,
+    out_file: Annotated[Path, out_option("Output GeoJSON file (new, or --force).")],
+    roads_from: Annotated[
+        str,
+        typer.Option(
+            "--from",
+            help="'overpass' (the Overpass API; needs internet and the osm extra; answers cached) or an "
+            "OpenStreetMap file (.osm XML or .osm.pbf).",
+        ),
+    ] = "overpass",
+    margin_m: Annotated[
+        float, typer.Option("--margin-m", help="Take the ways within this many metres of the plots.")
+    ] = 1500.0,
+    keep_private: Annotated[
+        bool, typer.Option("--private", help="Keep ways tagged access=private (your own farm tracks).")
+    ] = False,
+    crs: CrsOpt = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace the output file.")] = False,
+):
+    """The OpenStreetMap roads a tractor may use around a farm, as farmroute road features.
+
+    Classes track, service, unclassified, residential, tertiary, secondary, primary (and their
+    links); no motorways or trunk roads; access tags respected. Each road keeps its class, name
+    and maxspeed. Give the file to plan, lines, compare and replan with --roads.
+
+    \b
+    Example:
+      farmroute roads samples/dk_farm/fields.geojson --from samples/dk_farm/roads.osm --out runs/roads.geojson
+      farmroute roads fields.geojson --out roads.geojson   (fetches from Overpass)
+    """
+    from farmroute.app.roads import write_roads
+    from farmroute.cli.tables import road_table
+    from farmroute.io.osm import ATTRIBUTION
+
+    found, dropped = write_roads(field, out_file, roads_from, margin_m, keep_private, force, crs)
+    road_table(found, dropped)
+    log.info("wrote %s: %d road pieces; map data %s, licence ODbL", out_file, len(found), ATTRIBUTION)

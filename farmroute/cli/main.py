@@ -84,6 +84,10 @@ def _setup_logging(verbose: bool) -> None:
     log.addHandler(handler)
     log.setLevel(logging.DEBUG if verbose else logging.INFO)
     log.propagate = False
+    from farmroute.cli.options import FLAGS
+    from farmroute.errors import use_setting_names
+
+    use_setting_names(FLAGS)
 
 
 def _version(value: bool):

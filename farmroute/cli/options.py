@@ -50,6 +50,10 @@ FLAGS = {
     "size": "--size",
     "dynamic": "--dynamic",
     "set": "--set",
+    "margin_m": "--margin-m",
+    "roads_from": "--from",
+    "roads": "--roads",
+    "no_free_travel": "--no-free-travel",
 }
 
 
@@ -186,6 +190,22 @@ BasemapOpt = Annotated[
     typer.Option("--basemap", help="Tiles under map.html, fetched when it is viewed. Default none."),
 ]
 WorkersOpt = Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")]
+RoadsOpt = Annotated[
+    Optional[Path],
+    typer.Option(
+        "--roads",
+        help="Roads file added to the field file's roads: GeoJSON from 'farmroute roads', or an OpenStreetMap "
+        "file (.osm, .osm.pbf).",
+    ),
+]
+NoFreeTravelOpt = Annotated[
+    bool,
+    typer.Option(
+        "--no-free-travel",
+        help="Refuse to drive cross-country (outside plots, off roads) farther than the fleet's "
+        "free_travel_max_m (default 300 m) at a stretch.",
+    ),
+]
 PlanDirArg = Annotated[Path, typer.Argument(help="A plan folder written by 'farmroute plan'.")]
 FieldArg = Annotated[
     Path,

@@ -19,8 +19,10 @@ from farmroute.cli.options import (
     HeadlandOpt,
     JsonOpt,
     NoFallbackOpt,
+    NoFreeTravelOpt,
     ObjectiveOpt,
     PlanDirArg,
+    RoadsOpt,
     SeedOpt,
     TimeLimitOpt,
     WidthOpt,
@@ -42,6 +44,8 @@ def lines(
     width: WidthOpt = None,
     headland: HeadlandOpt = None,
     crs: CrsOpt = None,
+    roads: RoadsOpt = None,
+    no_free_travel: NoFreeTravelOpt = False,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ):
@@ -56,7 +60,16 @@ def lines(
     from farmroute.app.lines import write_lines
 
     problem, rows = write_lines(
-        field, fleet, out_dir, force, width, headland, crs, status=err.status if err.is_terminal else None
+        field,
+        fleet,
+        out_dir,
+        force,
+        width,
+        headland,
+        crs,
+        status=err.status if err.is_terminal else None,
+        roads=roads,
+        free_travel=not no_free_travel,
     )
     model, graph = problem.model, problem.graph
     log.debug("timings: %s", {k: round(v, 3) for k, v in model.timings_s.items()})
@@ -93,6 +106,8 @@ def plan(
     width: WidthOpt = None,
     headland: HeadlandOpt = None,
     crs: CrsOpt = None,
+    roads: RoadsOpt = None,
+    no_free_travel: NoFreeTravelOpt = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print summary.json to stdout instead of the table.")] = False,
     polish: Annotated[
         bool, typer.Option("--polish", help="Improve the solver's plan with the local search (ls) afterwards.")
@@ -145,6 +160,8 @@ def plan(
             polish=polish,
             progress=progress,
             allow_fallback=not no_fallback,
+            roads=roads,
+            free_travel=not no_free_travel,
         )
     summary = write_plan_dir(
         result, out_dir, force, (field, fleet), plot_convergence=plot_convergence, formats=fmts, basemap=value(basemap)

@@ -18,8 +18,10 @@ from farmroute.cli.options import (
     ForceOpt,
     HeadlandOpt,
     NoFallbackOpt,
+    NoFreeTravelOpt,
     ObjectiveOpt,
     PlanDirArg,
+    RoadsOpt,
     SeedOpt,
     WidthOpt,
     check_out,
@@ -68,6 +70,14 @@ def replan(
         Optional[Path],
         typer.Option("--fleet", help="The fleet file the plan was made from (default: the one summary.json names)."),
     ] = None,
+    roads: Annotated[
+        Optional[Path],
+        typer.Option(
+            "--roads",
+            help="Roads file (GeoJSON from 'farmroute roads', .osm, .osm.pbf); default: the one the plan was made with.",
+        ),
+    ] = None,
+    no_free_travel: NoFreeTravelOpt = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print replan.json instead of the table.")] = False,
     no_fallback: NoFallbackOpt = False,
     force: ForceOpt = False,
@@ -90,7 +100,7 @@ def replan(
 
     check_out(out_dir)
     out_dir = out_dir or default_replan_dir(plan_dir)
-    check_output_dir(out_dir, force, (plan_dir / "summary.json", field, fleet, add_plots))
+    check_output_dir(out_dir, force, (plan_dir / "summary.json", field, fleet, add_plots, roads))
     with solver_progress(solver or "phase 2") as progress:
         result = replan_fn(
             plan_dir,
@@ -105,6 +115,8 @@ def replan(
             fleet=fleet,
             progress=progress,
             allow_fallback=not no_fallback,
+            roads=roads,
+            free_travel=False if no_free_travel else None,
         )
     report = write_replan_dir(result, out_dir, force)
     if as_json:
@@ -132,6 +144,8 @@ def compare(
     ] = None,
     width: WidthOpt = None,
     headland: HeadlandOpt = None,
+    roads: RoadsOpt = None,
+    no_free_travel: NoFreeTravelOpt = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print compare.json instead of the table.")] = False,
     no_fallback: Annotated[
         bool, typer.Option("--no-fallback", help="A solver that would fall back to another counts as failed.")
@@ -162,7 +176,9 @@ def compare(
     check_plan_options(obj, chosen[0], time_limit)
     out_dir = out_dir or default_compare_dir(field, obj)
     check_output_dir(out_dir, force, (field, fleet))
-    problem = build_problem(field, fleet, width_m=width, headland_m=headland)
+    problem = build_problem(
+        field, fleet, width_m=width, headland_m=headland, roads=roads, free_travel=not no_free_travel
+    )
     with err.status("comparing solvers…") if err.is_terminal else contextlib.nullcontext():
         rows = compare_solvers(
             problem,

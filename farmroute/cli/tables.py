@@ -256,3 +256,24 @@ def compare_table(rows, objective: str) -> None:
         if r.evaluation is None:
             t.add_row(r.solver, Text(f"failed: {r.error}", style="red"), "", "", "")
     out.print(t)
+
+
+def road_table(roads, dropped: dict) -> None:
+    """Per road class: the pieces, their length and how many carry a maxspeed; then the ways left out."""
+    from pyproj import Geod
+
+    from farmroute.io.osm import TRACTOR_CLASSES
+
+    geod = Geod(ellps="WGS84")
+    t = Table(title="Roads a tractor may use")
+    for col in ("class", "pieces", "length (km)", "with maxspeed"):
+        t.add_column(col, justify="left" if col == "class" else "right")
+    for cls in TRACTOR_CLASSES:
+        mine = [r for r in roads if r.highway == cls]
+        if mine:
+            km = sum(geod.geometry_length(r.line) for r in mine) / 1000
+            t.add_row(cls, str(len(mine)), f"{km:,.1f}", str(sum(r.maxspeed_kmh is not None for r in mine)))
+    out.print(t)
+    if dropped:
+        parts = ", ".join(f"{n} {why}" for why, n in sorted(dropped.items(), key=lambda kv: -kv[1]))
+        err.print(Text(f"left out: {parts}", style="dim"))

@@ -61,6 +61,7 @@ class Phase1:
     timeline: Timeline
     width_m: float | None = None
     headland_m: float | None = None
+    free_travel: bool = True  # False: no cross-country drive longer than the fleet's limit
 
 
 @dataclass
@@ -112,11 +113,14 @@ def _merge_fields(field: FieldInput, added: FieldInput | None, frame: FarmFrame)
         plots.append(PlotInput(p.id, p.polygon, f"{added.path}: {p.feature}", p.swath_angle_deg, p.headland_width_m))
     if added.depot_lonlat is not None:
         log.warning("%s: the depot point is ignored (the plan's depot stays)", added.path)
-    return FieldInput(
-        path=field.path,
+    # the plan's depot and service points stay; the added file's roads, service points and
+    # gates join them
+    return replace(
+        field,
         plots=field.plots + tuple(plots),
         roads=field.roads + added.roads,
-        depot_lonlat=field.depot_lonlat,
+        service_lonlat=field.service_lonlat + added.service_lonlat,
+        gates_lonlat=field.gates_lonlat + added.gates_lonlat,
     )
 
 
@@ -235,7 +239,7 @@ def _rebuild(phase1: Phase1, added: FieldInput | None, frame: FarmFrame) -> tupl
     field = _merge_fields(phase1.field, added, frame)
     # the plan's headland setting (a plan written before the rounds: skip), not the fleet file's now
     fleet = replace(phase1.fleet, headland=g1.headland)
-    problem = problem_from(field, fleet, phase1.width_m, phase1.headland_m, frame=frame)
+    problem = problem_from(field, fleet, phase1.width_m, phase1.headland_m, frame=frame, free_travel=phase1.free_travel)
     model, gf = problem.model, problem.graph
     added_ids = tuple(p.id for p in added.plots) if added is not None else ()
     to_full = _check_same_lines(g1, gf, phase1.field.path, added_ids)

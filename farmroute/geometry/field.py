@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -13,9 +14,9 @@ from shapely.geometry import LinearRing, MultiPolygon, Polygon
 from farmroute.errors import InputError
 from farmroute.geometry.headland import Rounds, headland_rounds
 from farmroute.geometry.lines import SweepLines, best_direction, extend_to_swaths, polygon_pieces, sweep
-from farmroute.geometry.network import Network, build_network
+from farmroute.geometry.network import Gates, Network, build_network
 from farmroute.geometry.paths import NetworkPaths
-from farmroute.io.fields import FieldInput, PlotInput
+from farmroute.io.fields import FieldInput, PlotInput, Road
 from farmroute.io.projection import FarmFrame
 
 log = logging.getLogger("farmroute")
@@ -59,7 +60,8 @@ class FieldModel:
     working_width_m: float
     turning_radius_m: float
     plots: list[PlotGeometry]
-    roads: list  # UTM LineStrings
+    roads: list[Road]  # in metres (UTM), outside the working areas
+    gates: Gates  # where vehicles enter and leave plots (none: anywhere a road meets them)
     points_xy: np.ndarray  # (P, 2) depot / start / end points
     points_lonlat: list[tuple[float, float]]
     depot_index: int | None  # index into points of the depot
@@ -118,11 +120,15 @@ def build_field_model(
     tolerance_m: float = 0.5,
     frame: FarmFrame | None = None,
     headland_mode: str = "last",
+    free_travel_max_m: float = float("inf"),
+    free_travel: bool = True,
 ) -> FieldModel:
     """Run the geometry: working areas, lines per plot, the network and its shortest paths.
 
     ``points_lonlat`` are the depot and every vehicle start/end point (deduplicated). ``frame``
-    forces the metric frame (default: the UTM zone of the plots' centre).
+    forces the metric frame (default: the UTM zone of the plots' centre). Straight drives
+    cross-country longer than ``free_travel_max_m`` are warned about, or with ``free_travel``
+    False not used (:func:`farmroute.geometry.network.build_network`).
     """
     if working_width_m <= 0:
         raise InputError(
@@ -159,7 +165,8 @@ def build_field_model(
             fix="check the working width (metres), or plan the farm in parts",
         )
     _check_points(points_xy, points_lonlat, active, labels, tolerance_m)
-    roads = _clip_roads([frame.project(r) for r in field.roads], active, field.path)
+    roads = _clip_roads([dataclasses.replace(r, line=frame.project(r.line)) for r in field.roads], active, field.path)
+    gates = _gates(field, frame, active)
     holes = obstacle_holes(active)
     net = build_network(
         pieces,
@@ -173,6 +180,9 @@ def build_field_model(
         tolerance_m=tolerance_m,
         holes=holes,
         task_points_xy=headland_points(active),
+        free_travel_max_m=free_travel_max_m,
+        free_travel=free_travel,
+        gates=gates,
     )
     net.entrance_node = _task_entrances(active, net.entrance_node, net.task_point_node)
     t2 = time.perf_counter()
@@ -185,6 +195,7 @@ def build_field_model(
         turning_radius_m=turning_radius_m,
         plots=plots,
         roads=roads,
+        gates=gates,
         points_xy=points_xy,
         points_lonlat=list(points_lonlat),
         depot_index=depot_index,
@@ -321,26 +332,61 @@ def _working_pieces(active: list[PlotGeometry]) -> tuple[list, list, np.ndarray,
     return pieces, piece_plot, np.concatenate(ends), np.concatenate(line_piece)
 
 
-def _clip_roads(roads, plots, path) -> list:
+def _clip_roads(roads: list[Road], plots, path) -> list[Road]:
     """Roads are used only outside the working areas (a road drawn across a field is not a
-    licence to drive through the crop)."""
+    licence to drive through the crop); each piece keeps its road's class and speed limit."""
     if not roads:
         return roads
-    out = []
+    out: list[Road] = []
+    crossed: dict[int, set] = {}
+    work = [piece for p in plots for piece in p.pieces]
+    tree = shapely.STRtree(work)
+    owner = [p.id for p in plots for _ in p.pieces]
     for k, r in enumerate(roads):
-        crossing = [p.id for p in plots for piece in p.pieces if r.crosses(piece) or r.within(piece)]
+        near = tree.query(r.line, predicate="intersects")
+        crossing = {owner[i] for i in near if r.line.crosses(work[i]) or r.line.within(work[i])}
         if crossing:
-            log.warning(
-                "%s: road %d crosses the working area of plot %s; only its parts outside working areas are used",
-                path,
-                k + 1,
-                ", ".join(sorted(set(crossing))),
+            crossed[k] = crossing
+            outside = r.line.difference(shapely.union_all([work[i] for i in near]))
+            out.extend(
+                dataclasses.replace(r, line=g) for g in shapely.get_parts(shapely.line_merge(outside)) if g.length > 0.5
             )
-            outside = r.difference(shapely.union_all([piece for p in plots for piece in p.pieces]))
-            out.extend(g for g in shapely.get_parts(shapely.line_merge(outside)) if g.length > 0.5)
         else:
             out.append(r)
+    if crossed:
+        first = sorted(crossed)[:3]
+        log.warning(
+            "%s: %d road(s) cross working areas (road %s: plot %s%s); only their parts outside working areas are used",
+            path,
+            len(crossed),
+            first[0] + 1,
+            ", ".join(sorted(crossed[first[0]])),
+            ", …" if len(crossed) > 1 else "",
+        )
     return out
+
+
+GATE_SNAP_M = 25.0  # a gate this far from a plot's boundary belongs to it (snapped onto it)
+
+
+def _gates(field: FieldInput, frame: FarmFrame, plots: list[PlotGeometry]) -> Gates:
+    """The field file's gates on the boundaries of their plots (the nearest within GATE_SNAP_M)."""
+    if not field.gates_lonlat:
+        return Gates(np.zeros((0, 2)), np.zeros(0, dtype=np.int64))
+    xy = frame.xy(field.gates_lonlat)
+    rings = [shapely.boundary(p.polygon) for p in plots]
+    d = np.array([[r.distance(shapely.Point(q)) for r in rings] for q in xy])
+    which = d.argmin(axis=1)
+    for q, (lon, lat) in enumerate(field.gates_lonlat):
+        if d[q, which[q]] > GATE_SNAP_M:
+            raise InputError(
+                f"gate at [{lon:.6f}, {lat:.6f}] is {d[q, which[q]]:,.0f} m from the nearest plot's boundary",
+                path=field.path,
+                fix=f"put each gate (a Point with role 'gate') on its plot's boundary, within {GATE_SNAP_M:.0f} m",
+            )
+    feet = [rings[w].interpolate(rings[w].project(shapely.Point(q))) for q, w in zip(xy, which)]
+    snapped = shapely.get_coordinates(feet).reshape(-1, 2)
+    return Gates(snapped, which.astype(np.int64))
 
 
 MAX_POINT_DISTANCE_M = 50_000.0

@@ -27,7 +27,10 @@ import shapely
 from shapely.geometry import LineString, MultiLineString, Polygon
 from shapely.ops import substring
 
-EDGE_CHAIN, EDGE_STRAIGHT, EDGE_CORRIDOR, EDGE_VISIBILITY = 0, 1, 2, 3
+from farmroute.io.fields import Road
+
+EDGE_CHAIN, EDGE_STRAIGHT, EDGE_CORRIDOR, EDGE_VISIBILITY, EDGE_FREE = 0, 1, 2, 3, 4
+STRAIGHT_KINDS = (EDGE_STRAIGHT, EDGE_VISIBILITY, EDGE_FREE)  # drawn as one straight segment
 
 
 @dataclass
@@ -48,6 +51,18 @@ class Network:
     point_node: np.ndarray  # (P,)
     mode: str  # "roads" | "free"
     task_point_node: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # headland tasks
+    # per chain: the road's class ("" for a farm road without one) and speed limit; None for the
+    # headland rings and working-area edges
+    chain_highway: list = field(default_factory=list)
+    chain_maxspeed_kmh: list = field(default_factory=list)
+    # per edge: the metres of it outside every plot and road (cross-country; straight edges only)
+    edge_free_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    free_travel_max_m: float = float("inf")  # longer cross-country edges are warned about
+    free_travel_allowed: bool = True  # False: edges longer cross-country than the limit were dropped
+
+    def long_free_edges(self) -> np.ndarray:
+        """The edges that drive further cross-country than ``free_travel_max_m``."""
+        return np.flatnonzero(self.edge_free_m > self.free_travel_max_m + 1e-6)
 
     @property
     def n_nodes(self) -> int:
@@ -79,6 +94,8 @@ class _Builder:
     edges: list = field(default_factory=list)  # (u, v, length, kind, chain, s0, s1)
     chains: list = field(default_factory=list)
     chain_closed: list = field(default_factory=list)
+    chain_highway: list = field(default_factory=list)
+    chain_maxspeed: list = field(default_factory=list)
 
     def add_nodes(self, xy: np.ndarray) -> np.ndarray:
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
@@ -92,13 +109,18 @@ class _Builder:
         a, b = np.asarray(self.node_xy[u]), np.asarray(self.node_xy[v])
         self.edges.append((u, v, float(np.hypot(*(b - a))), kind, -1, 0.0, 0.0))
 
-    def add_chain(self, geom: LineString, closed: bool, pos: np.ndarray, nodes: np.ndarray) -> None:
-        """Edges between consecutive nodes at positions ``pos`` along ``geom``."""
+    def add_chain(
+        self, geom: LineString, closed: bool, pos: np.ndarray, nodes: np.ndarray, road: Road | None = None
+    ) -> None:
+        """Edges between consecutive nodes at positions ``pos`` along ``geom`` (a road's, with
+        its class and speed limit, or a ring's)."""
         if len(nodes) == 0:
             return
         c = len(self.chains)
         self.chains.append(geom)
         self.chain_closed.append(closed)
+        self.chain_highway.append(None if road is None else (road.highway or ""))
+        self.chain_maxspeed.append(None if road is None else road.maxspeed_kmh)
         order = np.argsort(pos, kind="stable")
         pos, nodes = np.asarray(pos)[order], np.asarray(nodes)[order]
         for k in range(len(nodes) - 1):
@@ -118,8 +140,12 @@ class _Builder:
             gap = geom.length - pos[-1] + pos[0]
             self.edges.append((int(nodes[-1]), int(nodes[0]), float(gap), EDGE_CHAIN, c, float(pos[-1]), float(pos[0])))
 
-    def build(self, entrance_node, point_node, mode) -> Network:
+    def build(self, entrance_node, point_node, mode, free: FreeTravel) -> Network:
         e = np.array(self.edges, dtype=float).reshape(-1, 7)
+        free_m = free.outside_m(np.asarray(self.node_xy, dtype=float).reshape(-1, 2), e)
+        if not free.allowed:  # --no-free-travel: no edge drives further cross-country than the limit
+            keep = free_m <= free.max_m + 1e-6
+            e, free_m = e[keep], free_m[keep]
         return Network(
             node_xy=np.asarray(self.node_xy, dtype=float).reshape(-1, 2),
             edge_u=e[:, 0].astype(np.int64),
@@ -134,7 +160,57 @@ class _Builder:
             entrance_node=np.asarray(entrance_node, dtype=np.int64).reshape(-1, 2),
             point_node=np.asarray(point_node, dtype=np.int64),
             mode=mode,
+            chain_highway=self.chain_highway,
+            chain_maxspeed_kmh=self.chain_maxspeed,
+            edge_free_m=free_m,
+            free_travel_max_m=free.max_m,
+            free_travel_allowed=free.allowed,
         )
+
+
+@dataclass
+class Gates:
+    """Field gates in metres on the boundaries of their plots (``plot``: the index of the plot
+    among the active ones). A plot with gates is entered and left only through them."""
+
+    xy: np.ndarray  # (G, 2)
+    plot: np.ndarray  # (G,)
+
+    def of(self, p: int) -> np.ndarray:
+        return self.xy[self.plot == p]
+
+    @property
+    def plots(self) -> set[int]:
+        return {int(p) for p in self.plot}
+
+
+@dataclass
+class FreeTravel:
+    """Driving cross-country: outside every plot and road. ``max_m`` is the longest such
+    straight drive used silently; with ``allowed`` False no edge drives further than that."""
+
+    plots: list[Polygon]
+    max_m: float = float("inf")
+    allowed: bool = True
+
+    def outside_m(self, node_xy: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """Per edge row of ``e`` (the builder's), its metres outside every plot: straight edges
+        only (roads and rings are not cross-country; a corridor is a working line)."""
+        out = np.zeros(len(e))
+        straight = np.isin(e[:, 3].astype(int), STRAIGHT_KINDS) if len(e) else np.zeros(0, bool)
+        # a straight edge no longer than the limit cannot exceed it: measured only when longer
+        todo = np.flatnonzero(straight & (e[:, 2] > min(self.max_m, 1e12))) if len(e) else np.zeros(0, int)
+        if len(todo) == 0:
+            return out
+        if not self.plots:
+            out[todo] = e[todo, 2]
+            return out
+        u, v = e[todo, 0].astype(int), e[todo, 1].astype(int)
+        segs = shapely.linestrings(np.stack([node_xy[u], node_xy[v]], axis=1))
+        cover = shapely.union_all(self.plots)
+        shapely.prepare(cover)
+        out[todo] = shapely.length(shapely.difference(segs, cover))
+        return out
 
 
 def oriented_rings(piece: Polygon) -> list[LineString]:
@@ -198,11 +274,14 @@ def build_network(
     ends_xy: np.ndarray,
     line_piece: np.ndarray,
     points_xy: np.ndarray,
-    roads: list[LineString],
+    roads: list[Road],
     tolerance_m: float = 0.5,
     road_snap_m: float = 25.0,
     holes: list[Polygon] = (),
     task_points_xy: np.ndarray | None = None,
+    free_travel_max_m: float = float("inf"),
+    free_travel: bool = True,
+    gates: Gates | None = None,
 ) -> Network:
     """Build the drivable network.
 
@@ -211,6 +290,13 @@ def build_network(
     obstacles (ponds, trees): no transfer crosses a working area or a hole. ``task_points_xy``
     (K, 2) are the headland tasks' points (round entries, core line ends), joined like the
     depot: their nodes follow the entrances' in ``Network.task_point_node``.
+
+    Cross-country (outside every plot and road; :class:`FreeTravel`): with roads, travel is on
+    the roads and inside the plots; a part of the network the roads leave cut off from the depot
+    (a plot no road reaches) gets the shortest straight link that joins it, the nearest part
+    first; one longer than ``free_travel_max_m`` makes the plan warn. Without roads, travel is
+    free around the working areas. ``free_travel`` False drops every edge longer cross-country
+    than the limit (and makes no such link).
     """
     b = _Builder()
     n_lines = len(ends_xy)
@@ -261,25 +347,20 @@ def build_network(
             blocker,
             road_snap_m,
             tolerance_m,
+            free_travel_max_m if free_travel_max_m < float("inf") else 0.0,
+            free_travel,
+            gates,
         )
         mode = "roads"
     else:
-        for hole in holes:  # drive round an obstacle by its corners
-            ring = oriented_rings(hole)[0]
-            cpos = _convex_positions(ring, tolerance_m)
-            if len(cpos):
-                # corners lie on the obstacle's edge, outside the blocker (shrunk by the tolerance)
-                corner_nodes = b.add_nodes(shapely.get_coordinates(shapely.line_interpolate_point(ring, cpos)))
-                free_nodes.append(corner_nodes)
-                free_normals.append(np.full((len(corner_nodes), 2), np.nan))
         free_nodes += [point_node, task_node]
         free_normals.append(np.full((len(point_node) + len(task_node), 2), np.nan))
-        _add_visibility(b, np.concatenate(free_nodes), np.concatenate(free_normals), blocker)
+        _add_free_travel(b, holes, free_nodes, free_normals, blocker, tolerance_m, plot_polygons, gates)
         mode = "free"
 
     for i in range(n_lines):
         b.add_straight(int(entrance_node[i, 0]), int(entrance_node[i, 1]), kind=EDGE_CORRIDOR)
-    net = b.build(entrance_node, point_node, mode)
+    net = b.build(entrance_node, point_node, mode, FreeTravel(list(plot_polygons), free_travel_max_m, free_travel))
     net.task_point_node = np.asarray(task_node, dtype=np.int64)
     return net
 
@@ -309,8 +390,45 @@ def _outward_normals(ring: LineString, pos: np.ndarray) -> np.ndarray:
     return np.column_stack([t[:, 1], -t[:, 0]])
 
 
-def _add_visibility(b: _Builder, nodes: np.ndarray, normals: np.ndarray, blocker: Blocker) -> None:
-    """Straight edges between every pair of nodes that see each other."""
+def _add_free_travel(b, holes, free_nodes, free_normals, blocker, tolerance_m, plot_polygons, gates) -> None:
+    """Free travel: the visibility graph over the working areas' corners and entrances, the
+    obstacles' corners, the points and the gates; a plot with gates is left only through them."""
+    for hole in holes:  # drive round an obstacle by its corners
+        ring = oriented_rings(hole)[0]
+        cpos = _convex_positions(ring, tolerance_m)
+        if len(cpos):
+            # corners lie on the obstacle's edge, outside the blocker (shrunk by the tolerance)
+            corner_nodes = b.add_nodes(shapely.get_coordinates(shapely.line_interpolate_point(ring, cpos)))
+            free_nodes.append(corner_nodes)
+            free_normals.append(np.full((len(corner_nodes), 2), np.nan))
+    gated = []
+    if gates is not None and len(gates.xy):
+        free_nodes.append(b.add_nodes(gates.xy))
+        free_normals.append(np.full((len(gates.xy), 2), np.nan))
+        gated = [(shapely.boundary(plot_polygons[p]), gates.of(p)) for p in sorted(gates.plots)]
+    _add_visibility(b, np.concatenate(free_nodes), np.concatenate(free_normals), blocker, gated)
+
+
+def through_gates(a: np.ndarray, c: np.ndarray, gated: list, tol_m: float = 0.5) -> np.ndarray:
+    """Boolean mask: segment a[k]→c[k] crosses the boundary of no gated plot except at one of its
+    gates (``gated``: (boundary, gates (G, 2)) per plot with gates)."""
+    ok = np.ones(len(a), dtype=bool)
+    if not gated or len(a) == 0:
+        return ok
+    segs = shapely.linestrings(np.stack([a, c], axis=1))
+    tree = shapely.STRtree(segs)
+    for boundary, gxy in gated:
+        gate_pts = shapely.multipoints(gxy)
+        for k in tree.query(boundary, predicate="intersects"):
+            where = shapely.get_coordinates(segs[k].intersection(boundary))
+            if len(where) and shapely.distance(shapely.points(where), gate_pts).max() > tol_m:
+                ok[k] = False
+    return ok
+
+
+def _add_visibility(b: _Builder, nodes: np.ndarray, normals: np.ndarray, blocker: Blocker, gated=()) -> None:
+    """Straight edges between every pair of nodes that see each other (and, into and out of a
+    plot with gates, only through them)."""
     xy = np.asarray(b.node_xy, dtype=float)[nodes]
     n = len(nodes)
     iu, ju = np.triu_indices(n, k=1)
@@ -322,7 +440,7 @@ def _add_visibility(b: _Builder, nodes: np.ndarray, normals: np.ndarray, blocker
         has = ~np.isnan(nrm[:, 0])
         keep[has] &= sign * np.einsum("ij,ij->i", d[has], nrm[has]) > 1e-9
     iu, ju = iu[keep], ju[keep]
-    blocked = blocker.blocked(xy[iu], xy[ju])
+    blocked = blocker.blocked(xy[iu], xy[ju]) | ~through_gates(xy[iu], xy[ju], list(gated))
     for a, c in zip(nodes[iu[~blocked]], nodes[ju[~blocked]]):
         b.add_straight(int(a), int(c), kind=EDGE_VISIBILITY)
 
@@ -338,10 +456,11 @@ class _Rings:
 
 @dataclass
 class _Roads:
-    """Road chains (noded, merged), the (position, node) pairs on each, and their end nodes by
-    rounded coordinates."""
+    """Road chains (noded, merged by class), the road each comes from, the (position, node) pairs
+    on each, and their end nodes by rounded coordinates."""
 
     chains: list
+    road: list
     nodes: list[list]
     key_node: dict[tuple, int]
 
@@ -361,21 +480,101 @@ def _add_roads(
     blocker,
     road_snap_m,
     tolerance_m,
+    free_max_m,
+    free_travel,
+    gates,
 ):
+    """The roads model (module docstring): rings, roads, their connectors and the links that
+    join what the roads leave cut off; a plot with gates is joined only at its gates."""
+    gated = gates.plots if gates is not None else set()
     rings = _headland_rings(plot_polygons, plot_headland_m)
     _connect_entrances(b, rings, piece_plot, line_piece, ends_xy, entrance_node, blocker)
     rd = _road_chains(b, roads)
-    _connect_rings_to_roads(b, rings, rd, plot_headland_m, blocker, road_snap_m, tolerance_m)
-    _connect_road_ends(b, rings, rd, plot_headland_m, blocker, road_snap_m)
-    _connect_points(b, rings, rd, points_xy, point_node)
+    _connect_rings_to_roads(b, rings, rd, plot_headland_m, blocker, road_snap_m, tolerance_m, gated)
+    _connect_road_ends(b, rings, rd, plot_headland_m, blocker, road_snap_m, gated)
+    gate_nodes = _connect_gates(b, rings, rd, gates, blocker, road_snap_m) if gated else np.zeros(0, np.int64)
+    _connect_points(b, rings, rd, points_xy, point_node, gated)
+    anchors = _anchor_nodes(b, rings, rd, tolerance_m, gated, gate_nodes)
     for c, g in enumerate(rd.chains):
         if rd.nodes[c]:
             s, nds = zip(*rd.nodes[c])
-            b.add_chain(g, False, np.asarray(s), np.asarray(nds))
+            b.add_chain(g, False, np.asarray(s), np.asarray(nds), road=rd.road[c])
     for r, ring in enumerate(rings.rings):
         if rings.nodes[r]:
             s, nds = zip(*rings.nodes[r])
             b.add_chain(ring, True, np.asarray(s), np.asarray(nds))
+    _bridge_components(b, anchors, np.asarray(point_node), blocker, free_max_m if not free_travel else np.inf)
+
+
+@dataclass
+class _Anchors:
+    """Nodes where a cross-country link may leave the network: every headland-ring corner and
+    every road vertex (a road simplified to 5 m)."""
+
+    node: np.ndarray
+
+
+def _anchor_nodes(b: _Builder, rings: _Rings, rd: _Roads, tolerance_m: float, gated: set, gate_nodes) -> _Anchors:
+    """The anchors; a plot with gates anchors at its gates only."""
+    nodes = [np.asarray(gate_nodes, dtype=np.int64)]
+    for r, ring in enumerate(rings.rings):
+        if rings.plot[r] in gated:
+            continue
+        corners = np.asarray(shapely.simplify(ring, tolerance_m).coords)[:-1]
+        pos = shapely.line_locate_point(ring, shapely.points(corners))
+        new = b.add_nodes(shapely.get_coordinates(shapely.line_interpolate_point(ring, pos)))
+        rings.nodes[r].extend(zip(pos, new))
+        nodes.append(new)
+    for c, g in enumerate(rd.chains):
+        verts = np.asarray(shapely.simplify(g, 5.0).coords)
+        pos = shapely.line_locate_point(g, shapely.points(verts))
+        inner = (pos > 1e-6) & (pos < g.length - 1e-6)  # the chain's ends are nodes already
+        new = b.add_nodes(verts[inner])
+        rd.nodes[c].extend(zip(pos[inner], new))
+        ends = [n for s, n in rd.nodes[c] if s <= 1e-6 or s >= g.length - 1e-6]
+        nodes.append(np.concatenate([new, np.asarray(ends, dtype=np.int64)]))
+    return _Anchors(np.unique(np.concatenate(nodes)).astype(np.int64))
+
+
+def _bridge_components(
+    b: _Builder, anchors: _Anchors, point_node: np.ndarray, blocker: Blocker, max_m: float, k: int = 8
+) -> None:
+    """Join every part of the network cut off from the depot/start/end points by the shortest
+    straight link (not across a working area, at most ``max_m`` long) from one of its anchors to
+    one of the joined part's, nearest part first. A part that no such link reaches (an island
+    inside a plot, reached along its working lines) stays cut off."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(b.node_xy)
+    if len(anchors.node) < 2 or len(point_node) == 0:
+        return
+    xy = np.asarray(b.node_xy, dtype=float)
+    hopeless = np.zeros(n, bool)  # anchors of parts nothing joins
+    while True:
+        e = np.array([(u, v) for u, v, *_ in b.edges], dtype=np.int64).reshape(-1, 2)
+        g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+        _, comp = connected_components(g, directed=False)
+        main = np.bincount(comp[point_node]).argmax()
+        joined = comp[anchors.node] == main
+        cut = ~joined & ~hopeless[anchors.node]
+        if not cut.any() or not joined.any():
+            return
+        inside, outside = anchors.node[joined], anchors.node[cut]
+        d, j = cKDTree(xy[inside]).query(xy[outside], k=min(k, len(inside)))
+        d, j = d.reshape(len(outside), -1), j.reshape(len(outside), -1)
+        order = np.argsort(d, axis=None)
+        order = order[d.reshape(-1)[order] <= max_m]
+        q, c = outside[order // d.shape[1]], inside[j.reshape(-1)[order]]
+        if len(q) == 0:
+            return
+        ok = ~blocker.blocked(xy[q], xy[c])
+        if ok.any():
+            first = int(np.argmax(ok))
+            b.add_straight(int(q[first]), int(c[first]), kind=EDGE_FREE)
+        else:  # the nearest cut-off part cannot be joined: leave it, try the others
+            hopeless[anchors.node[comp[anchors.node] == comp[q[0]]]] = True
 
 
 def _headland_rings(plot_polygons, plot_headland_m) -> _Rings:
@@ -414,10 +613,24 @@ def _connect_entrances(b, rings: _Rings, piece_plot, line_piece, ends_xy, entran
             b.add_straight(int(entrance_node[lines_p[line], ent]), int(feet[q]))
 
 
-def _road_chains(b, roads) -> _Roads:
-    """Roads: noded where they cross, merged between junctions; a node at each chain end."""
-    noded = shapely.line_merge(shapely.node(MultiLineString([r for r in roads])))
-    road_chains = [g for g in shapely.get_parts(noded) if g.length > 0]
+def _road_chains(b, roads: list[Road]) -> _Roads:
+    """Roads: noded where they cross, merged between junctions (and where the class or speed
+    limit changes); a node at each chain end."""
+    lines = [r.line for r in roads]
+    pieces = [g for g in shapely.get_parts(shapely.node(MultiLineString(lines))) if g.length > 0]
+    # each noded piece lies on the road it came from: the one nearest its middle
+    mids = shapely.line_interpolate_point(pieces, 0.5, normalized=True)
+    src = shapely.STRtree(lines).query_nearest(mids, all_matches=False)[1]
+    groups: dict[tuple, list] = {}
+    for piece, q in zip(pieces, src):
+        groups.setdefault((roads[q].highway or "", roads[q].maxspeed_kmh or 0.0), []).append((piece, roads[q]))
+    road_chains, road_of = [], []
+    for members in groups.values():
+        merged = shapely.line_merge(MultiLineString([m for m, _ in members]))
+        for g in shapely.get_parts(merged):
+            if g.length > 0:
+                road_chains.append(g)
+                road_of.append(members[0][1])
     key_node: dict[tuple, int] = {}
     road_nodes: list[list] = [[] for _ in road_chains]
     for c, g in enumerate(road_chains):
@@ -426,14 +639,19 @@ def _road_chains(b, roads) -> _Roads:
             if key not in key_node:
                 key_node[key] = int(b.add_nodes(xy)[0])
             road_nodes[c].append((s, key_node[key]))
-    return _Roads(road_chains, road_nodes, key_node)
+    return _Roads(road_chains, road_of, road_nodes, key_node)
 
 
-def _connect_rings_to_roads(b, rings: _Rings, rd: _Roads, plot_headland_m, blocker, road_snap_m, tolerance_m) -> None:
-    """Ring <-> road connectors: from ring corners and entrance feet to the nearest road."""
+def _connect_rings_to_roads(
+    b, rings: _Rings, rd: _Roads, plot_headland_m, blocker, road_snap_m, tolerance_m, gated: set
+) -> None:
+    """Ring <-> road connectors: from ring corners and entrance feet to the nearest road (not for
+    the plots with gates)."""
     road_chains = rd.chains
     road_tree = shapely.STRtree(road_chains)
     for r, ring in enumerate(rings.rings):
+        if rings.plot[r] in gated:
+            continue
         h = plot_headland_m[rings.plot[r]]
         corners = np.asarray(shapely.simplify(ring, tolerance_m).coords)[:-1]
         cand_pos = np.concatenate(
@@ -459,20 +677,22 @@ def _connect_rings_to_roads(b, rings: _Rings, rd: _Roads, plot_headland_m, block
             b.add_straight(int(ring_side[q]), int(road_side[q]))
 
 
-def _connect_road_ends(b, rings: _Rings, rd: _Roads, plot_headland_m, blocker, road_snap_m) -> None:
-    """Road ends near a headland ring (a track leading to a field gate)."""
-    head_rings = rings.rings
+def _connect_road_ends(b, rings: _Rings, rd: _Roads, plot_headland_m, blocker, road_snap_m, gated: set) -> None:
+    """Road ends near a headland ring (a track leading to a field gate; not for the plots with
+    gates, which are joined at them)."""
+    idx = [r for r in range(len(rings.rings)) if rings.plot[r] not in gated]
+    head_rings = [rings.rings[r] for r in idx]
     if not head_rings:
         return
     ring_tree = shapely.STRtree(head_rings)
     for _c, g in enumerate(rd.chains):
         for _s, xy in ((0.0, g.coords[0]), (g.length, g.coords[-1])):
-            r, dist = ring_tree.query_nearest(shapely.Point(xy), return_distance=True, all_matches=False)
-            r, dist = int(r[0]), float(dist[0])
+            k, dist = ring_tree.query_nearest(shapely.Point(xy), return_distance=True, all_matches=False)
+            r, dist = idx[int(k[0])], float(dist[0])
             if dist > plot_headland_m[rings.plot[r]] / 2.0 + road_snap_m:
                 continue
-            rp = shapely.line_locate_point(head_rings[r], shapely.Point(xy))
-            foot = shapely.get_coordinates(shapely.line_interpolate_point(head_rings[r], rp))
+            rp = shapely.line_locate_point(rings.rings[r], shapely.Point(xy))
+            foot = shapely.get_coordinates(shapely.line_interpolate_point(rings.rings[r], rp))
             if blocker.blocked(np.asarray([xy]), foot)[0]:
                 continue
             fn = int(b.add_nodes(foot)[0])
@@ -481,14 +701,45 @@ def _connect_road_ends(b, rings: _Rings, rd: _Roads, plot_headland_m, blocker, r
             b.add_straight(end_node, fn)
 
 
-def _connect_points(b, rings: _Rings, rd: _Roads, points_xy, point_node) -> None:
-    """Depot / start / end points onto the nearest road or headland ring."""
-    targets = rd.chains + rings.rings
+def _connect_points(b, rings: _Rings, rd: _Roads, points_xy, point_node, gated: set) -> None:
+    """Depot / start / end points onto the nearest road or headland ring (of a plot without gates)."""
+    ring_ids = [r for r in range(len(rings.rings)) if rings.plot[r] not in gated]
+    targets = rd.chains + [rings.rings[r] for r in ring_ids]
+    if not targets:
+        return
     t_tree = shapely.STRtree(targets)
     for q, xy in enumerate(points_xy):
         t = int(t_tree.query_nearest(shapely.Point(xy), all_matches=False)[0])
         s = shapely.line_locate_point(targets[t], shapely.Point(xy))
         foot = shapely.get_coordinates(shapely.line_interpolate_point(targets[t], s))
         fn = int(b.add_nodes(foot)[0])
-        (rd.nodes[t] if t < len(rd.chains) else rings.nodes[t - len(rd.chains)]).append((s, fn))
+        (rd.nodes[t] if t < len(rd.chains) else rings.nodes[ring_ids[t - len(rd.chains)]]).append((s, fn))
         b.add_straight(int(point_node[q]), fn)
+
+
+def _connect_gates(b, rings: _Rings, rd: _Roads, gates: Gates, blocker, road_snap_m) -> np.ndarray:
+    """Each gate: a node on its plot's boundary, joined straight to the nearest point of the
+    plot's headland ring and to the nearest road within ``road_snap_m``. Returns the gates' nodes."""
+    nodes = b.add_nodes(gates.xy)
+    road_tree = shapely.STRtree(rd.chains) if rd.chains else None
+    for g, (xy, p) in enumerate(zip(gates.xy, gates.plot)):
+        pt = shapely.Point(xy)
+        mine = [r for r in range(len(rings.rings)) if rings.plot[r] == p]
+        if mine:
+            r = min(mine, key=lambda r: rings.rings[r].distance(pt))
+            s = rings.rings[r].project(pt)
+            foot = shapely.get_coordinates(rings.rings[r].interpolate(s))
+            if not blocker.blocked(np.asarray([xy]), foot)[0]:
+                fn = int(b.add_nodes(foot)[0])
+                rings.nodes[r].append((s, fn))
+                b.add_straight(int(nodes[g]), fn)
+        if road_tree is not None:
+            c, dist = road_tree.query_nearest(pt, return_distance=True, all_matches=False)
+            c, dist = int(c[0]), float(dist[0])
+            if dist <= road_snap_m:
+                s = rd.chains[c].project(pt)
+                foot = shapely.get_coordinates(rd.chains[c].interpolate(s))
+                fn = int(b.add_nodes(foot)[0])
+                rd.nodes[c].append((s, fn))
+                b.add_straight(int(nodes[g]), fn)
+    return nodes

@@ -39,12 +39,24 @@ class PlotInput:
 
 
 @dataclass(frozen=True)
+class Road:
+    """One road as read, in lon/lat (or, in the field model, in metres): its line and, where the
+    file gives them, its class (an OpenStreetMap ``highway`` value) and speed limit."""
+
+    line: LineString
+    highway: str | None = None
+    maxspeed_kmh: float | None = None
+    name: str | None = None
+
+
+@dataclass(frozen=True)
 class FieldInput:
     path: str
     plots: tuple[PlotInput, ...]
-    roads: tuple[LineString, ...]
+    roads: tuple[Road, ...]
     depot_lonlat: tuple[float, float] | None
     service_lonlat: tuple[tuple[float, float], ...] = ()  # Points with role "service" (refill/unload)
+    gates_lonlat: tuple[tuple[float, float], ...] = ()  # Points with role "gate": where vehicles enter plots
 
 
 def _looks_projected(geom) -> bool:
@@ -78,7 +90,7 @@ def _number(props: dict, key: str, where: str, path: Path, positive: bool) -> fl
             f"property {key}={props[key]!r} is not a number",
             path=path,
             item=where,
-            fix=f"give {key} in {'metres' if key.endswith('_m') else 'degrees'}",
+            fix=f"give {key} in {'metres' if key.endswith('_m') else 'km/h' if key.endswith('_kmh') else 'degrees'}",
         ) from None
     if not math.isfinite(val):
         raise InputError(
@@ -185,6 +197,29 @@ def _read_ogr(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
     return records, (CRS.from_user_input(crs) if crs is not None else None)
 
 
+def _road(line: LineString, props: dict, where: str, path: Path) -> Road:
+    """A road feature's line with its ``highway`` class and ``maxspeed_kmh`` (or ``maxspeed``,
+    an OpenStreetMap value such as ``50`` or ``30 mph``)."""
+    from farmroute.io.osm import parse_maxspeed_kmh, road_class
+
+    raw = props.get("highway")
+    highway = None if raw is None or _isna(raw) else str(raw).strip().lower()
+    if highway is not None and road_class(highway) is None and highway not in ("", "road"):
+        raise InputError(
+            f"road class highway={highway!r} is not one a tractor may use",
+            path=path,
+            item=where,
+            fix="give one of track, service, unclassified, residential, tertiary, secondary, primary, "
+            "or remove the feature (farmroute roads leaves motorways and trunk roads out)",
+        )
+    highway = road_class(highway) if highway else None
+    speed = _number(props, "maxspeed_kmh", where, path, positive=True)
+    if speed is None and props.get("maxspeed") not in (None, "") and not _isna(props.get("maxspeed")):
+        speed = parse_maxspeed_kmh(props.get("maxspeed"))
+    name = props.get("name")
+    return Road(line, highway, speed, None if name is None or _isna(name) else str(name))
+
+
 def _isna(v) -> bool:
     try:
         return bool(v != v)  # NaN
@@ -200,13 +235,7 @@ def read_field_file(path: str | Path, source_crs: str | None = None) -> FieldInp
     path = Path(path)
     if not path.exists():
         raise InputError("no such file", path=path, fix="check the path")
-    records, crs = _read_records(path)
-    if source_crs:
-        crs = _given_crs(records, crs, source_crs, path)
-    to_wgs84 = None
-    if crs is not None and not crs.equals(CRS.from_epsg(4326)) and not crs.equals(CRS("OGC:CRS84")):
-        to_wgs84 = Transformer.from_crs(crs, 4326, always_xy=True)
-
+    records, to_wgs84 = _records_to_wgs84(path, source_crs)
     found = _Found()
     for i, (geom, props) in enumerate(records):
         if geom is None or geom.is_empty:
@@ -240,7 +269,52 @@ def read_field_file(path: str | Path, source_crs: str | None = None) -> FieldInp
         roads=tuple(found.roads),
         depot_lonlat=found.depots[0] if found.depots else None,
         service_lonlat=tuple(found.services),
+        gates_lonlat=tuple(found.gates),
     )
+
+
+ROADS_MARGIN_M = 1500.0  # an OSM file given with --roads: its ways within this of the plots
+
+
+def read_roads_file(path: str | Path, plots: tuple[PlotInput, ...], source_crs: str | None = None) -> tuple[Road, ...]:
+    """The roads of a roads file (``--roads``): farmroute road features in GeoJSON (what
+    ``farmroute roads`` writes; other formats as for field files) or an OpenStreetMap file
+    (``.osm``, ``.osm.pbf``: its drivable ways within :data:`ROADS_MARGIN_M` of ``plots``)."""
+    from farmroute.io.osm import farm_area, is_osm_file, read_osm_file, select_roads
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file", path=path, item="roads file", fix="check the path given to {opt:roads}")
+    if is_osm_file(path):
+        area = farm_area([p.polygon for p in plots], ROADS_MARGIN_M)
+        found, _ = select_roads(read_osm_file(path, area), area, keep_private=False)
+        roads = tuple(Road(r.line, r.highway, r.maxspeed_kmh, r.name) for r in found)
+    else:
+        records, to_wgs84 = _records_to_wgs84(path, source_crs)
+        got = _Found()
+        for i, (geom, props) in enumerate(records):
+            if geom is not None and not geom.is_empty and geom.geom_type in ("LineString", "MultiLineString"):
+                got.add(_in_wgs84(geom, to_wgs84, path, i), props, i, path)
+        roads = tuple(got.roads)
+    if not roads:
+        raise InputError(
+            "no roads in the file",
+            path=path,
+            item="roads file",
+            fix="give LineString features with role 'road' (farmroute roads writes them) or an OSM file that "
+            "covers the farm",
+        )
+    return roads
+
+
+def _records_to_wgs84(path: Path, source_crs: str | None) -> tuple[list[tuple[Any, dict]], Transformer | None]:
+    """The file's records and the transform of their coordinates to WGS84 (None: already)."""
+    records, crs = _read_records(path)
+    if source_crs:
+        crs = _given_crs(records, crs, source_crs, path)
+    if crs is not None and not crs.equals(CRS.from_epsg(4326)) and not crs.equals(CRS("OGC:CRS84")):
+        return records, Transformer.from_crs(crs, 4326, always_xy=True)
+    return records, None
 
 
 def _read_records(path: Path) -> tuple[list[tuple[Any, dict]], CRS | None]:
@@ -300,9 +374,10 @@ class _Found:
     """Plots, roads and depots found so far, and the features ignored (by reason)."""
 
     plots: list[PlotInput] = field(default_factory=list)
-    roads: list[LineString] = field(default_factory=list)
+    roads: list[Road] = field(default_factory=list)
     depots: list[tuple[float, float]] = field(default_factory=list)
     services: list[tuple[float, float]] = field(default_factory=list)
+    gates: list[tuple[float, float]] = field(default_factory=list)
     used_ids: set[str] = field(default_factory=set)
     ignored: dict[str, list[str]] = field(default_factory=dict)  # why -> features (one warning per reason)
 
@@ -324,15 +399,17 @@ class _Found:
             if role != "road":
                 self.ignore("lines without role 'road'", where)
                 return
-            self.roads.extend(shapely.get_parts(geom).tolist())
+            self.roads.extend(_road(line, props, where, path) for line in shapely.get_parts(geom).tolist())
         elif isinstance(geom, Point):
             # a Point named 'depot' (e.g. a Google Earth placemark) needs no role
             if role == "depot" or (not role and (fid or "").strip().lower() == "depot"):
                 self.depots.append((geom.x, geom.y))
             elif role == "service":  # a water point, a fertiliser store, a trailer for the grain
                 self.services.append((geom.x, geom.y))
+            elif role == "gate":  # a field entrance: with gates a plot is entered only there
+                self.gates.append((geom.x, geom.y))
             else:
-                self.ignore("points without role 'depot' or 'service'", where)
+                self.ignore("points without role 'depot', 'service' or 'gate'", where)
         else:
             self.ignore(f"{geom.geom_type} geometries", where)
 

@@ -23,6 +23,9 @@ HEADLAND_MODES = ("last", "first", "any", "skip")
 # A refill or unload stop when the fleet file gives none: filling a 3,000 L sprayer from a
 # 1,000 L/min yard pump takes a few minutes, coupling and checks add as many (docs/PROBLEM.md).
 DEFAULT_SERVICE_MIN = 10.0
+# cross-country straight drives up to this long (a gap between neighbouring plots, a yard beside
+# a field) are used silently; longer ones make the plan warn, and --no-free-travel refuses them
+DEFAULT_FREE_TRAVEL_MAX_M = 300.0
 # A 100-200 kW tractor idling burns about 2-4 L/h (tractor test reports); 3 L/h unless stated.
 DEFAULT_IDLE_FUEL_LPH = 3.0
 HA_M2 = 10_000.0
@@ -45,6 +48,8 @@ class OperationSpec(BaseModel):
     # the headland rounds: after a plot's lines (last), before them (first), in any order, or not
     # planned at all (skip: the inner lines only, the papers' problem)
     headland: Literal["last", "first", "any", "skip"] = "last"
+    # the longest straight drive outside plots and roads (cross-country) a plan may use silently
+    free_travel_max_m: float = Field(default=DEFAULT_FREE_TRAVEL_MAX_M, ge=0)
     # tanks and hoppers (all optional): what the work does with material and at what rate
     material: Literal["apply", "collect"] | None = None
     rate_per_ha: float | None = Field(default=None, gt=0)
@@ -216,6 +221,7 @@ class Fleet:
     path: str
     headland: str = "last"  # last | first | any | skip (HEADLAND_MODES)
     operation: Operation = Operation()
+    free_travel_max_m: float = DEFAULT_FREE_TRAVEL_MAX_M
 
     @property
     def has_resources(self) -> bool:
@@ -334,6 +340,7 @@ def load_fleet(path: str | Path) -> Fleet:
         vehicles=vehicles,
         path=str(path),
         headland=op.headland,
+        free_travel_max_m=op.free_travel_max_m,
         operation=Operation(
             material=op.material,
             rate_per_m2=0.0 if op.rate_per_ha is None else op.rate_per_ha / HA_M2,

@@ -16,6 +16,7 @@ from matplotlib.patches import Patch  # noqa: E402
 
 from farmroute.geometry.field import FieldModel  # noqa: E402
 from farmroute.geometry.network import EDGE_CORRIDOR, EDGE_VISIBILITY  # noqa: E402
+from farmroute.plotting.colours import GATE_STYLE, ROAD_STYLE, gate_handle  # noqa: E402
 from farmroute.plotting.common import map_frame  # noqa: E402
 
 
@@ -53,8 +54,9 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
                 bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7),
             )
     for r in model.roads:
-        xy = np.asarray(r.coords)
-        ax.plot(xy[:, 0], xy[:, 1], color="#555555", lw=2.2, zorder=4, solid_capstyle="round")
+        xy = np.asarray(r.line.coords)
+        colour, lw = ROAD_STYLE.get(r.highway or "", ROAD_STYLE[""])
+        ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=lw, zorder=4, solid_capstyle="round")
     net = model.network
     if network:
         # the straight free-travel legs are left out: with many entrances they hide the field
@@ -80,6 +82,9 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
     others = [q for q in range(len(pts)) if q != model.depot_index]
     if others:
         ax.scatter(pts[others, 0], pts[others, 1], marker="^", s=60, color="black", zorder=10)
+    gxy = model.gates.xy
+    if len(gxy):
+        ax.scatter(gxy[:, 0], gxy[:, 1], **GATE_STYLE)
 
     handles = [
         Patch(fc="#e8dcc0", ec="#8a7a55", label="headland"),
@@ -91,8 +96,9 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
     ]
     if any(p.skipped for p in model.plots):
         handles.append(Patch(fc="#dddddd", ec="#8a7a55", label="plot skipped (too small)"))
-    if model.roads:
-        handles.append(Line2D([], [], color="#555555", lw=2.2, label="farm road"))
+    for cls in dict.fromkeys(r.highway or "" for r in model.roads):
+        colour, lw = ROAD_STYLE.get(cls, ROAD_STYLE[""])
+        handles.append(Line2D([], [], color=colour, lw=lw, label=f"road: {cls}" if cls else "farm road"))
     if network:
         what = "headland rings and connectors" if net.mode == "roads" else "along the working-area edges"
         handles.append(Line2D([], [], color="#7f7f7f", lw=0.8, label=f"drivable: {what}"))
@@ -100,6 +106,8 @@ def draw_field(model: FieldModel, ax=None, network: bool = True, labels: bool = 
         handles.append(Line2D([], [], marker="*", ls="", color="black", markersize=13, label="depot"))
     if others:
         handles.append(Line2D([], [], marker="^", ls="", color="black", markersize=7, label="vehicle start/end"))
+    if len(gxy):
+        handles.append(gate_handle())
     return handles
 
 

@@ -19,7 +19,7 @@ from matplotlib.patches import Patch  # noqa: E402
 from farmroute.plan.evaluate import Evaluation  # noqa: E402
 from farmroute.plan.objective import Objective
 from farmroute.plan.timeline import Timeline, format_duration  # noqa: E402
-from farmroute.plotting.colours import vehicle_rgb  # noqa: E402
+from farmroute.plotting.colours import GATE_STYLE, ROAD_STYLE, gate_handle, vehicle_rgb  # noqa: E402
 from farmroute.plotting.common import map_frame  # noqa: E402
 
 
@@ -29,6 +29,32 @@ def vehicle_colour(k: int):
 
 
 LEFT_OUT = "#b0413e"
+
+
+def draw_roads(ax, roads, xy: np.ndarray) -> list:
+    """The roads (``Road``s in metres) near the routes ``xy``, by class, under the routes; their
+    legend entries."""
+    if not roads or len(xy) == 0:
+        return []
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = 0.05 * max(hi[0] - lo[0], hi[1] - lo[1], 100.0)
+    view = shapely.box(lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
+    shown: dict = {}
+    for r in roads:
+        part = r.line.intersection(view)
+        if part.is_empty:
+            continue
+        cls = r.highway or ""
+        colour, lw = ROAD_STYLE.get(cls, ROAD_STYLE[""])
+        for g in shapely.get_parts(part):
+            if g.geom_type == "LineString":
+                c = np.asarray(g.coords)
+                ax.plot(c[:, 0], c[:, 1], color=colour, lw=lw, alpha=0.55, zorder=1.5, solid_capstyle="round")
+                shown[cls] = (colour, lw)
+    return [
+        Line2D([], [], color=c, lw=w, alpha=0.55, label=f"road: {cls}" if cls else "farm road")
+        for cls, (c, w) in shown.items()
+    ]
 
 
 def draw_background(ax, plots) -> None:
@@ -204,12 +230,19 @@ def map_figure(xy: np.ndarray, plots):
     return plt.subplots(figsize=(12, 12 * aspect), dpi=110)
 
 
-def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: str, kinds=None) -> None:
-    """``map.png``; ``kinds``: the task graph's task kinds (the legend counts lines and rounds)."""
+def save_plan_map(
+    path: Path, plots, timeline: Timeline, ev: Evaluation, title: str, kinds=None, roads=(), gates_xy=None
+) -> None:
+    """``map.png``; ``kinds``: the task graph's task kinds (the legend counts lines and rounds);
+    ``roads`` the field model's roads, drawn by class, ``gates_xy`` its field gates."""
     xy = np.vstack([s.xy for segs in timeline.segments for s in segs] + [timeline.start_xy])
     fig, ax = map_figure(xy, plots)
     if plots:
         draw_background(ax, plots)
+    road_handles = draw_roads(ax, roads, xy)
+    if gates_xy is not None and len(gates_xy):
+        ax.scatter(gates_xy[:, 0], gates_xy[:, 1], **GATE_STYLE)
+        road_handles.append(gate_handle())
     handles = draw_routes(ax, timeline, ev, kinds=kinds)
     handles += draw_points(ax, timeline)
     handles += draw_stops(ax, timeline)
@@ -218,7 +251,7 @@ def save_plan_map(path: Path, plots, timeline: Timeline, ev: Evaluation, title: 
         Line2D([], [], color="grey", lw=0.9, ls=(0, (3, 2)), label="transfer (turns as driven)"),
     ]
     handles += draw_order(ax, timeline)
-    handles += left_out_handles(plots)
+    handles += left_out_handles(plots) + road_handles
     map_frame(ax)
     ax.set_title(title, fontsize=10)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=2, fontsize=8, frameon=False)

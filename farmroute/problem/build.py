@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -13,7 +14,7 @@ from farmroute.errors import InputError
 from farmroute.geometry.field import FieldModel, build_field_model
 from farmroute.geometry.paths import distance_tables
 from farmroute.geometry.turns import headland_region, plan_turns
-from farmroute.io.fields import FieldInput, read_field_file
+from farmroute.io.fields import FieldInput, read_field_file, read_roads_file
 from farmroute.io.fleet import Fleet, load_fleet
 from farmroute.problem.task_graph import TaskGraph, Vehicle
 
@@ -101,8 +102,12 @@ def build_problem(
     width_m: float | None = None,
     headland_m: float | None = None,
     source_crs: str | None = None,
+    roads: str | Path | None = None,
+    free_travel: bool = True,
 ) -> Problem:
-    """Read both files and run the field model; ``width_m``/``headland_m`` override the fleet file."""
+    """Read both files and run the field model; ``width_m``/``headland_m`` override the fleet file;
+    ``roads`` names a roads file (GeoJSON or OSM) whose roads join the field file's;
+    ``free_travel`` False refuses cross-country drives longer than the fleet's ``free_travel_max_m``."""
     for param, v in (("width_m", width_m), ("headland_m", headland_m)):
         if v is not None and not math.isfinite(v):
             raise InputError(f"must be a finite number (got {v})", param=param, fix="give metres, e.g. 12")
@@ -119,12 +124,25 @@ def build_problem(
             fix="give the headland width in metres, e.g. {opt:headland_m} 24",
         )
     fleet = load_fleet(fleet_path)
-    field = read_field_file(field_path, source_crs=source_crs)
-    return problem_from(field, fleet, width_m, headland_m)
+    field = with_roads(read_field_file(field_path, source_crs=source_crs), roads, source_crs)
+    return problem_from(field, fleet, width_m, headland_m, free_travel=free_travel)
+
+
+def with_roads(field: FieldInput, roads: str | Path | None, source_crs: str | None = None) -> FieldInput:
+    """``field`` with the roads of the roads file ``roads`` added (none: as it is)."""
+    if roads is None:
+        return field
+    extra = read_roads_file(roads, field.plots, source_crs)
+    return dataclasses.replace(field, roads=field.roads + extra)
 
 
 def problem_from(
-    field: FieldInput, fleet: Fleet, width_m: float | None = None, headland_m: float | None = None, frame=None
+    field: FieldInput,
+    fleet: Fleet,
+    width_m: float | None = None,
+    headland_m: float | None = None,
+    frame=None,
+    free_travel: bool = True,
 ) -> Problem:
     """The field model and task graph of read inputs; ``frame`` forces the metric frame."""
     width = width_m if width_m is not None else fleet.working_width_m
@@ -141,6 +159,8 @@ def problem_from(
         point_labels=labels,
         frame=frame,
         headland_mode=fleet.headland,
+        free_travel_max_m=fleet.free_travel_max_m,
+        free_travel=free_travel,
     )
     _check_service_points(model, services, labels)
     return Problem(field, fleet, model, task_graph_from_model(model, fleet, starts, ends, services))
@@ -274,11 +294,17 @@ def _check_reachable(D, O, E, ids, model: FieldModel) -> None:
     bad = ~np.isfinite(O).all(axis=(0, 2)) | ~np.isfinite(E).all(axis=(0, 2)) | ~np.isfinite(D).all(axis=(1, 2, 3))
     if bad.any():
         plots = sorted({ids[i].rsplit("-", 1)[0] for i in np.flatnonzero(bad)})
-        hint = (
-            "add a road that reaches them, or leave the roads out for free travel"
-            if model.network.mode == "roads"
-            else "check the depot and the vehicle start/end points"
-        )
+        net = model.network
+        if not net.free_travel_allowed:
+            hint = (
+                "add roads that reach them (the 'farmroute roads' command takes them from OpenStreetMap; give "
+                f"the file with {{opt:roads}}), raise free_travel_max_m ({net.free_travel_max_m:,.0f} m) in "
+                "the fleet file, or allow cross-country travel (leave {opt:no_free_travel} out)"
+            )
+        elif net.mode == "roads":
+            hint = "add a road that reaches them, or leave the roads out for free travel"
+        else:
+            hint = "check the depot and the vehicle start/end points"
         raise InputError(
             f"plot(s) {', '.join(plots)} cannot be reached on the drivable network", path=model.source, fix=hint
         )
@@ -294,7 +320,7 @@ def _check_service_points(model: FieldModel, services: list[int], labels) -> Non
         return
     import shapely
 
-    reach = shapely.union_all([*model.roads, *[p.polygon.exterior for p in model.active_plots]])
+    reach = shapely.union_all([*(r.line for r in model.roads), *[p.polygon.exterior for p in model.active_plots]])
     for q in services:
         xy = model.points_xy[q]
         d = reach.distance(shapely.Point(xy))

@@ -14,7 +14,7 @@ from farmroute.io.fields import read_field_file
 from farmroute.io.fleet import load_fleet
 from farmroute.io.projection import FarmFrame
 from farmroute.problem.build import build_problem
-from tests.conftest import SAMPLES, to_local, write_field, write_fleet
+from tests.conftest import ORIGIN, SAMPLES, to_local, write_field, write_fleet
 
 
 def test_fleet_units_are_converted_to_si(tmp_path):
@@ -108,7 +108,7 @@ def _reference_counts(path, fleet):
 def gdf_field():
     src = read_field_file(SAMPLES / "synthetic" / "fields.geojson")
     rows = [{"field_id": p.id, "role": "plot", "geometry": p.polygon} for p in src.plots]
-    rows += [{"field_id": f"R{i}", "role": "road", "geometry": r} for i, r in enumerate(src.roads)]
+    rows += [{"field_id": f"R{i}", "role": "road", "geometry": r.line} for i, r in enumerate(src.roads)]
     rows += [{"field_id": "yard", "role": "depot", "geometry": __import__("shapely").Point(src.depot_lonlat)}]
     return gpd.GeoDataFrame(rows, crs=4326)
 
@@ -160,8 +160,9 @@ def test_task_graph_is_immutable(synthetic_problem):
         g.crs = "EPSG:4326"  # frozen dataclass
 
 
-def test_mode_roads_requires_reachability(tmp_path):
-    # a plot far from the only road cannot be reached: clear error
+def test_a_plot_off_the_roads_is_reached_cross_country_only_if_allowed(tmp_path):
+    # a plot far from the only road: joined by the shortest straight link (the plan warns), and
+    # with free travel refused, a clear error naming it and the fix
     field = write_field(
         tmp_path / "f.geojson",
         {"A": box(0, 0, 400, 300), "FAR": box(2000, 2000, 2400, 2300)},
@@ -170,8 +171,21 @@ def test_mode_roads_requires_reachability(tmp_path):
     )
     from farmroute.errors import InputError
 
-    with pytest.raises(InputError, match="FAR"):
-        build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12))
+    fleet = write_fleet(tmp_path / "fl.yaml", width=12)
+    p = build_problem(field, fleet)
+    assert np.isfinite(p.graph.D).all() and np.isfinite(p.graph.O).all()
+    net = p.model.network
+    long = net.long_free_edges()
+    # the bridge: from A's headland ring corner (388, 288; the 24 m headland's centre line) to
+    # FAR's (2012, 2012), 2.37 km, all of it outside both plots but the diagonals to the corners
+    assert len(long) == 1
+    e = int(long[0])
+    a, b = net.node_xy[net.edge_u[e]], net.node_xy[net.edge_v[e]]
+    ends = sorted([tuple(a - ORIGIN), tuple(b - ORIGIN)])
+    assert np.allclose(ends, [(388, 288), (2012, 2012)], atol=0.5)
+    assert net.edge_free_m[e] == pytest.approx(np.hypot(*(b - a)) - 2 * np.hypot(12, 12), abs=2.0)
+    with pytest.raises(InputError, match=r"FAR.*farmroute roads.*free_travel_max_m"):
+        build_problem(field, fleet, free_travel=False)
 
 
 def test_concave_real_field_lines_stay_inside(dk_problem):
