@@ -59,7 +59,7 @@ def run(field: Path, fleet: Path, roads: Path | None, seconds: float) -> dict:
     for objective in OBJECTIVES:
         res = solve(problem.graph, objective, MaxRuntime(seconds), seed=0, solver="auto")
         ev = evaluate(problem.graph, res.plan)
-        cc = offroad(problem, build_timeline(problem.graph, res.plan))
+        cc = offroad(problem.model, problem.fleet.free_travel_max_m, field, build_timeline(problem.graph, res.plan))
         out[objective] = {
             "transfer_km": round(ev.distance_m / 1000, 2),
             "cross_country_share": round(cc.share, 4),

@@ -112,21 +112,21 @@ def input_files(out: str | Path, field: str | Path, fleet: str | Path, settings:
     return doc
 
 
-def offroad(problem, timeline):
-    """The plan's cross-country share (:mod:`farmroute.plan.offroad`), warned about when it
-    drives cross-country farther than the fleet's ``free_travel_max_m`` at a stretch."""
+def offroad(model, free_travel_max_m: float, source: str | Path, timeline):
+    """The cross-country share of ``timeline``'s transfer on the field model ``model``
+    (:mod:`farmroute.plan.offroad`), warned about (naming ``source``) when it drives
+    cross-country farther than ``free_travel_max_m`` at a stretch."""
     import logging
 
     from farmroute.plan.offroad import cross_country
 
-    model = problem.model
     cc = cross_country(
         timeline,
         [(p.id, p.polygon) for p in model.active_plots],
         [r.line for r in model.roads],
-        problem.fleet.free_travel_max_m,
+        free_travel_max_m,
     )
-    msg = cc.warning()
+    msg = cc.warning(has_roads=bool(model.roads))
     if msg:
-        logging.getLogger("farmroute").warning("%s: %s", problem.field.path, msg)
+        logging.getLogger("farmroute").warning("%s: %s", source, msg)
     return cc

@@ -80,7 +80,7 @@ def plan_field(
         evaluate(problem.graph, result.plan),
         timeline,
         settings,
-        offroad(problem, timeline),
+        offroad(problem.model, problem.fleet.free_travel_max_m, problem.field.path, timeline),
     )
 
 
@@ -131,6 +131,7 @@ def write_plan_dir(
     adds taskdata.zip (``isoxml``) and routes.kml (``kml``). Returns summary.json's content."""
     from farmroute.outputs.exports import write_exports
     from farmroute.outputs.lines_geojson import plots_feature_collection
+    from farmroute.plotting.common import file_label
     from farmroute.plotting.plan_map import save_plan_map, save_timeline_chart
 
     graph, ev = result.problem.graph, result.evaluation
@@ -143,7 +144,7 @@ def write_plan_dir(
     routes_fc = routes_feature_collection(graph, result.timeline)
     src = Path(result.problem.field.path)
     title = (
-        f"{src.parent.name}/{src.name}: {result.result.label}, objective {result.result.objective} — "
+        f"{file_label(src)}: {result.result.label}, objective {result.result.objective} — "
         f"transfer {ev.distance_m / 1000:.2f} km, makespan {ev.makespan_s / 3600:.2f} h, "
         f"fuel {ev.total_fuel_l:.1f} L"
     )

@@ -8,13 +8,22 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-from farmroute.app.common import check_plan_options, farm_name, input_files, relative_to, run_solver, sha256
+from farmroute.app.common import (
+    check_plan_options,
+    farm_name,
+    input_files,
+    offroad,
+    relative_to,
+    run_solver,
+    sha256,
+)
 from farmroute.dynamic import Phase1, Phase2
 from farmroute.errors import InputError
 from farmroute.outputs.atomic import atomic_output_dir, write_json
 from farmroute.outputs.plan_files import routes_feature_collection, summary_dict
 from farmroute.outputs.plan_folder import PlanFolder
 from farmroute.plan.evaluate import Evaluation, evaluate
+from farmroute.plan.offroad import CrossCountry
 from farmroute.plan.plan import OBJECTIVES
 from farmroute.plan.result import SolveResult
 from farmroute.plan.timeline import Timeline, build_timeline, format_duration
@@ -33,6 +42,7 @@ class ReplanResult:
     timeline: Timeline  # phase 2, on the operation's clock (from T)
     report: dict  # replan.json
     inputs: dict  # the field/fleet/added files used
+    offroad: CrossCountry | None = None  # phase 2's cross-country transfer
 
 
 def _recorded_inputs(pdir: PlanFolder, field: str | Path | None, fleet: str | Path | None) -> tuple[Path, Path, dict]:
@@ -196,7 +206,8 @@ def replan(
         "free_travel": free,
     }
     report = replan_report(phase1, p2, res2, ev2, planned_totals=pdir.summary.get("totals"))
-    return ReplanResult(pdir.path, phase1, p2, res2, ev2, tl2, report, used)
+    cc = offroad(p2.model, fleet_in.free_travel_max_m, field_path, tl2)
+    return ReplanResult(pdir.path, phase1, p2, res2, ev2, tl2, report, used, cc)
 
 
 def default_replan_dir(plan_dir: str | Path) -> Path:
@@ -236,6 +247,8 @@ def write_replan_dir(result: ReplanResult, out: str | Path, force: bool) -> dict
     if used.get("free_travel") is False:
         settings["free_travel"] = False
     summary["inputs"] = input_files(out, used["field"], used["fleet"], settings)
+    if result.offroad is not None:
+        summary["cross_country"] = result.offroad.to_json()
     report = dict(result.report)
     report["inputs"] = {
         "plan_dir": relative_to(result.plan_dir, out),
@@ -243,6 +256,7 @@ def write_replan_dir(result: ReplanResult, out: str | Path, force: bool) -> dict
         "fleet": relative_to(used["fleet"], out),
         "added_plots": relative_to(used["added_plots"], out) if used["added_plots"] else None,
         "at": used["at"],
+        "roads": relative_to(used["roads"], out) if used.get("roads") else None,
     }
     inputs = tuple(x for x in (used["field"], used["fleet"], used["added_plots"]) if x) + (
         result.plan_dir / "summary.json",

@@ -272,7 +272,7 @@ def road_table(roads, dropped: dict) -> None:
         mine = [r for r in roads if r.highway == cls]
         if mine:
             km = sum(geod.geometry_length(r.line) for r in mine) / 1000
-            t.add_row(cls, str(len(mine)), f"{km:,.1f}", str(sum(r.maxspeed_kmh is not None for r in mine)))
+            t.add_row(cls, str(len(mine)), f"{km:,.2f}", str(sum(r.maxspeed_kmh is not None for r in mine)))
     out.print(t)
     if dropped:
         parts = ", ".join(f"{n} {why}" for why, n in sorted(dropped.items(), key=lambda kv: -kv[1]))

@@ -308,16 +308,24 @@ def build_network(
     flat_piece = np.repeat(line_piece, 2)
     flat_nodes = entrance_node.reshape(-1)
     flat_xy = ends_xy.reshape(-1, 2)
+    task_piece = _gated_task_pieces(task_xy, pieces, piece_plot, gates)
 
-    # Working-area edges: chains through the entrances (and, for free travel, convex corners).
+    # Working-area edges: chains through the entrances (and, for free travel, convex corners);
+    # the headland tasks' points of a plot with gates join them at their feet (inside the plot)
     free_nodes, free_normals = [], []
     for k, piece in enumerate(pieces):
         rings = oriented_rings(piece)
         m = flat_piece == k
         which, pos = _ring_of(flat_xy[m], rings) if m.any() else (np.zeros(0, int), np.zeros(0))
+        tm = task_piece == k
+        t_which, t_pos = _ring_of(task_xy[tm], rings) if tm.any() else (np.zeros(0, int), np.zeros(0))
         for r, ring in enumerate(rings):
             sel = which == r
             nodes, at = _feet(b, ring, flat_nodes[m][sel], flat_xy[m][sel], pos[sel]), pos[sel]
+            ts = t_which == r
+            if ts.any():
+                t_feet = _feet(b, ring, task_node[tm][ts], task_xy[tm][ts], t_pos[ts])
+                nodes, at = np.concatenate([nodes, t_feet]), np.concatenate([at, t_pos[ts]])
             if not roads:
                 cpos = _convex_positions(ring, tolerance_m)
                 corner_nodes = b.add_nodes(
@@ -341,8 +349,8 @@ def build_network(
             ends_xy,
             line_piece,
             entrance_node,
-            np.concatenate([point_node, task_node]),
-            np.vstack([points_xy, task_xy]),
+            np.concatenate([point_node, task_node[task_piece < 0]]),
+            np.vstack([points_xy, task_xy[task_piece < 0]]),
             roads,
             blocker,
             road_snap_m,
@@ -353,8 +361,8 @@ def build_network(
         )
         mode = "roads"
     else:
-        free_nodes += [point_node, task_node]
-        free_normals.append(np.full((len(point_node) + len(task_node), 2), np.nan))
+        free_nodes += [point_node, task_node[task_piece < 0]]
+        free_normals.append(np.full((len(point_node) + int((task_piece < 0).sum()), 2), np.nan))
         _add_free_travel(b, holes, free_nodes, free_normals, blocker, tolerance_m, plot_polygons, gates)
         mode = "free"
 
@@ -363,6 +371,20 @@ def build_network(
     net = b.build(entrance_node, point_node, mode, FreeTravel(list(plot_polygons), free_travel_max_m, free_travel))
     net.task_point_node = np.asarray(task_node, dtype=np.int64)
     return net
+
+
+def _gated_task_pieces(task_xy: np.ndarray, pieces, piece_plot, gates: Gates | None) -> np.ndarray:
+    """Per headland-task point, the working-area piece it joins when its plot has gates (the
+    nearest piece of that plot), else -1 (joined like the depot)."""
+    out = np.full(len(task_xy), -1, dtype=np.int64)
+    if gates is None or not len(gates.xy) or not len(task_xy) or not len(pieces):
+        return out
+    plot_of = np.asarray(piece_plot)
+    d = np.stack([shapely.distance(shapely.points(task_xy), p) for p in pieces], axis=1)
+    near = d.argmin(axis=1)
+    gated = np.isin(plot_of[near], sorted(gates.plots))
+    out[gated] = near[gated]
+    return out
 
 
 def _feet(b: _Builder, ring: LineString, nodes: np.ndarray, xy: np.ndarray, pos: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -214,8 +215,16 @@ def _road(line: LineString, props: dict, where: str, path: Path) -> Road:
         )
     highway = road_class(highway) if highway else None
     speed = _number(props, "maxspeed_kmh", where, path, positive=True)
-    if speed is None and props.get("maxspeed") not in (None, "") and not _isna(props.get("maxspeed")):
-        speed = parse_maxspeed_kmh(props.get("maxspeed"))
+    raw_speed = props.get("maxspeed")
+    if speed is None and raw_speed not in (None, "") and not _isna(raw_speed):
+        speed = parse_maxspeed_kmh(raw_speed)
+        if speed is None and not re.fullmatch(r"[A-Za-z]{2}:\w+|none|walk|signals|variable", str(raw_speed).strip()):
+            log.warning(
+                "%s: %s: maxspeed %r is not a speed (such as 50 or 30 mph); the road class's limit applies",
+                path,
+                where,
+                raw_speed,
+            )
     name = props.get("name")
     return Road(line, highway, speed, None if name is None or _isna(name) else str(name))
 
@@ -290,12 +299,23 @@ def read_roads_file(path: str | Path, plots: tuple[PlotInput, ...], source_crs: 
         found, _ = select_roads(read_osm_file(path, area), area, keep_private=False)
         roads = tuple(Road(r.line, r.highway, r.maxspeed_kmh, r.name) for r in found)
     else:
-        records, to_wgs84 = _records_to_wgs84(path, source_crs)
+        try:
+            records, to_wgs84 = _records_to_wgs84(path, source_crs)
+        except InputError as exc:
+            raise InputError(
+                f"the roads file: {exc.reason}",
+                path=path,
+                fix="give the GeoJSON that 'farmroute roads' writes (LineStrings with role 'road'), or an "
+                "OpenStreetMap file (.osm, .osm.pbf)",
+            ) from None
         got = _Found()
         for i, (geom, props) in enumerate(records):
             if geom is not None and not geom.is_empty and geom.geom_type in ("LineString", "MultiLineString"):
                 got.add(_in_wgs84(geom, to_wgs84, path, i), props, i, path)
         roads = tuple(got.roads)
+    if roads:
+        classes = sorted({r.highway or "farm road" for r in roads})
+        log.info("%s: %d road piece(s) (%s)", path, len(roads), ", ".join(classes))
     if not roads:
         raise InputError(
             "no roads in the file",

@@ -21,7 +21,7 @@ from pathlib import Path
 import shapely
 from shapely.geometry import LineString, Polygon
 
-from farmroute.errors import InputError
+from farmroute.errors import InputError, summarise_error
 
 log = logging.getLogger("farmroute")
 
@@ -192,6 +192,7 @@ def fetch_overpass(area: Polygon) -> list[tuple[object, dict]]:
             fix="install the extra (pip install 'farmroute[osm]'), or give an OSM file with {opt:roads_from} FILE.osm",
         ) from None
     ox.settings.overpass_url = os.environ.get("FARMROUTE_OVERPASS_URL", OVERPASS_URL).rstrip("/")
+    _check_resolves(ox.settings.overpass_url)
     ox.settings.cache_folder = str(cache_dir())
     ox.settings.use_cache = True
     ox.settings.log_console = False
@@ -204,8 +205,7 @@ def fetch_overpass(area: Polygon) -> list[tuple[object, dict]]:
         return []
     except Exception as exc:  # network errors, an answer that is not Overpass's
         raise InputError(
-            f"the Overpass API at {ox.settings.overpass_url} did not answer ({type(exc).__name__}: "
-            f"{str(exc).splitlines()[0][:160] if str(exc) else ''})",
+            f"the Overpass API at {ox.settings.overpass_url} did not answer ({summarise_error(exc)})",
             param="roads_from",
             fix="check the internet connection, try again later, or download an extract (.osm.pbf) and "
             "give it with {opt:roads_from} FILE",
@@ -214,6 +214,23 @@ def fetch_overpass(area: Polygon) -> list[tuple[object, dict]]:
     gdf = gdf.reset_index()
     gdf["osm_id"] = gdf["id"].astype(str) if "id" in gdf.columns else ""
     return _records(gdf)
+
+
+def _check_resolves(url: str) -> None:
+    """Fail at once, with one clear message, when the server's name does not resolve (offline)."""
+    import socket
+    from urllib.parse import urlparse
+
+    host = urlparse(url).hostname or ""
+    try:
+        socket.getaddrinfo(host, None)
+    except OSError:
+        raise InputError(
+            f"cannot reach the Overpass API: the name {host!r} does not resolve (no internet connection?)",
+            param="roads_from",
+            fix="connect to the internet, or download an extract (.osm.pbf, e.g. from download.geofabrik.de) "
+            "and give it with {opt:roads_from} FILE",
+        ) from None
 
 
 def farm_area(plots_lonlat: list, margin_m: float) -> Polygon:

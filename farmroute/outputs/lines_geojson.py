@@ -69,19 +69,39 @@ def lines_feature_collection(model: FieldModel, graph: TaskGraph) -> dict:
         if net.edge_kind[e] == EDGE_CORRIDOR:
             continue
         xy = net.edge_geometry(int(e))
+        extra = {}
+        c = int(net.edge_chain[e])
+        if c >= 0 and c < len(net.chain_highway) and net.chain_highway[c] is not None:
+            extra = {"highway": net.chain_highway[c] or None, "maxspeed_kmh": net.chain_maxspeed_kmh[c]}
+        elif net.edge_free_m[e] > 0:
+            extra = {"cross_country_m": round(float(net.edge_free_m[e]), 1)}
         feats.append(
-            _feature(shapely.LineString(fr.lonlat(xy)), kind="network", length_m=round(float(net.edge_length_m[e]), 3))
+            _feature(
+                shapely.LineString(fr.lonlat(xy)),
+                kind="network",
+                length_m=round(float(net.edge_length_m[e]), 3),
+                **extra,
+            )
         )
     for q, (lon, lat) in enumerate(model.points_lonlat):
         kind = "depot" if q == model.depot_index else "vehicle_point"
         feats.append(_feature(shapely.Point(lon, lat), kind=kind))
+    feats += _gate_features(model)
     return {"type": "FeatureCollection", "features": feats}
+
+
+def _gate_features(model: FieldModel) -> list[dict]:
+    plots = model.active_plots
+    return [
+        _feature(shapely.Point(*model.frame.lonlat(xy)[0]), kind="gate", plot=plots[int(p)].id)
+        for xy, p in zip(model.gates.xy, model.gates.plot)
+    ]
 
 
 def plots_feature_collection(model: FieldModel) -> dict:
     """``plots.geojson`` of a plan folder: the plot boundaries (holes included) and working areas,
-    the depot and the vehicle start/end points, so that exports (ISOXML, KML, map.html) can be made
-    from the folder alone."""
+    the depot and the vehicle start/end points, the roads (class, speed limit, name) and the
+    gates, so that exports (ISOXML, KML, map.html) can be made from the folder alone."""
     fr = model.frame
     feats = []
     for p in model.plots:
@@ -105,6 +125,10 @@ def plots_feature_collection(model: FieldModel) -> dict:
     for q, (lon, lat) in enumerate(model.points_lonlat):
         kind = "depot" if q == model.depot_index else "vehicle_point"
         feats.append(_feature(shapely.Point(lon, lat), kind=kind))
+    for r in model.roads:
+        props = {"highway": r.highway, "maxspeed_kmh": r.maxspeed_kmh, "name": r.name}
+        feats.append(_feature(fr.unproject(r.line), kind="road", **props))
+    feats += _gate_features(model)
     return {"type": "FeatureCollection", "features": feats}
 
 

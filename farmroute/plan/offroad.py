@@ -58,8 +58,9 @@ class CrossCountry:
             ],
         }
 
-    def warning(self) -> str | None:
-        """The plan's warning when it drives cross-country beyond the limit, else None."""
+    def warning(self, has_roads: bool = False) -> str | None:
+        """The plan's warning when it drives cross-country beyond the limit, else None
+        (``has_roads``: the plan had roads, which do not reach the plots concerned)."""
         if not self.stretches:
             return None
         longest = max(self.stretches, key=lambda s: s.length_m)
@@ -68,8 +69,9 @@ class CrossCountry:
             f"{self.share:.0%} of the transfer ({km:,.1f} of {total_km:,.1f} km) "
             f"drives cross-country, {self.beyond_limit_m / 1000:,.1f} km of it in {len(self.stretches)} stretch(es) "
             f"longer than {self.limit_m:,.0f} m (the longest {longest.length_m:,.0f} m, {longest.between[0]} – "
-            f"{longest.between[1]}); plots concerned: {', '.join(self.plots) or 'none'}. Add roads "
-            "(the 'farmroute roads' command takes them from OpenStreetMap; give the file with {opt:roads}) "
+            f"{longest.between[1]}); plots concerned: {', '.join(self.plots) or 'none'}. "
+            + ("Add roads that reach them" if has_roads else "Add roads")
+            + " (the 'farmroute roads' command takes them from OpenStreetMap; give the file with {opt:roads}) "
             "or refuse such plans with {opt:no_free_travel}"
         )
 

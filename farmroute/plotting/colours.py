@@ -35,7 +35,7 @@ ROAD_STYLE = {
     "tertiary": ("#b7950b", 2.7),
     "unclassified": ("#6e6e6e", 2.4),
     "residential": ("#8e8e8e", 2.2),
-    "service": ("#9c9c9c", 1.8),
+    "service": ("#7a7a7a", 1.8),
     "track": ("#8a6d3b", 1.8),
     "": ("#555555", 2.2),
 }

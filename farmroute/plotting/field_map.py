@@ -17,7 +17,7 @@ from matplotlib.patches import Patch  # noqa: E402
 from farmroute.geometry.field import FieldModel  # noqa: E402
 from farmroute.geometry.network import EDGE_CORRIDOR, EDGE_VISIBILITY  # noqa: E402
 from farmroute.plotting.colours import GATE_STYLE, ROAD_STYLE, gate_handle  # noqa: E402
-from farmroute.plotting.common import map_frame  # noqa: E402
+from farmroute.plotting.common import file_label, map_frame  # noqa: E402
 
 
 def _rings(geom):
@@ -124,7 +124,7 @@ def save_field_map(model: FieldModel, path: Path, title: str = "") -> None:
     travel = "roads" if model.network.mode == "roads" else "free travel (straight, around the working areas)"
     ax.set_title(
         title
-        or f"{src.parent.name}/{src.name}: {n} working lines, {n_rounds} headland rounds, "
+        or f"{file_label(src)}: {n} working lines, {n_rounds} headland rounds, "
         f"w = {model.working_width_m:g} m; travel: {travel}",
         fontsize=10,
     )

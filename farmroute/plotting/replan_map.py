@@ -11,9 +11,11 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from farmroute.plan.timeline import format_duration
+from farmroute.plotting.colours import GATE_STYLE, gate_handle
 from farmroute.plotting.common import map_frame
 from farmroute.plotting.plan_map import (  # sets the Agg backend
     draw_background,
+    draw_roads,
     draw_routes,
     draw_stops,
     map_figure,
@@ -132,6 +134,11 @@ def save_replan_map(path: Path, result, report: dict) -> None:
     )
     fig, ax = map_figure(xy, plots)
     draw_background(ax, plots)
+    road_handles = draw_roads(ax, p2.model.roads, xy)
+    gxy = p2.model.gates.xy
+    if len(gxy):
+        ax.scatter(gxy[:, 0], gxy[:, 1], **GATE_STYLE)
+        road_handles.append(gate_handle())
     added = _draw_added(ax, plots, p2.added_plots)
     m = len(p1.graph.vehicles)
     draw_routes(ax, before, colours=[GREY] * m, alpha=0.9, arrows=False, label=False)
@@ -140,7 +147,7 @@ def save_replan_map(path: Path, result, report: dict) -> None:
     ax.scatter(pts[:, 0], pts[:, 1], marker="s", s=70, color="black", zorder=10)
     handles = _draw_positions(ax, p1, p2, report)
     handles += draw_stops(ax, after)  # phase 2's service stops, numbered from T
-    handles += _key_handles(t, added)
+    handles += _key_handles(t, added) + road_handles
     map_frame(ax)
     ax.set_title(_map_title(result, report, t), fontsize=10)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=1, fontsize=8, frameon=False)

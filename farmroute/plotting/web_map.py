@@ -30,7 +30,7 @@ from jinja2 import Template
 from shapely.geometry import shape
 
 from farmroute.plan.timeline import format_duration, format_hms
-from farmroute.plotting.colours import vehicle_hex
+from farmroute.plotting.colours import ROAD_STYLE, vehicle_hex
 
 LEFT_OUT = "#b0413e"  # plots left out (as on map.png)
 
@@ -294,6 +294,34 @@ def _add_point(points, p: dict, g: dict) -> None:
     ).add_child(_tooltip("depot" if depot else "vehicle start/end point")).add_to(points)
 
 
+def _add_road(roads, p: dict, g: dict) -> None:
+    """A road on the roads layer, coloured and sized by its class (as on map.png)."""
+    colour, lw = ROAD_STYLE.get(p.get("highway") or "", ROAD_STYLE[""])
+    what = p.get("highway") or "farm road"
+    if p.get("name"):
+        what += f" {p['name']}"
+    if p.get("maxspeed_kmh"):
+        what += f", {p['maxspeed_kmh']:g} km/h"
+    folium.PolyLine(
+        [[lat, lon] for lon, lat in g["coordinates"]], color=colour, weight=lw * 1.6, opacity=0.6, class_name="fr-road"
+    ).add_child(_tooltip(what)).add_to(roads)
+
+
+def _add_gate(points, p: dict, g: dict) -> None:
+    lon, lat = g["coordinates"]
+    folium.RegularPolygonMarker(
+        [lat, lon],
+        number_of_sides=4,
+        radius=6,
+        color="black",
+        weight=1.5,
+        fill=True,
+        fill_color="#f1c40f",
+        fill_opacity=1.0,
+        class_name="fr-gate",
+    ).add_child(_tooltip(f"gate of {p.get('plot')}")).add_to(points)
+
+
 def _entrance_layer(entrances: list[tuple], lats: list, lons: list) -> folium.FeatureGroup:
     """The entrances layer (a small circle per line end); the entrances extend the bounds."""
     ent = folium.FeatureGroup(name="Entrances", show=True)
@@ -337,7 +365,8 @@ def build_web_map(
     m = _base_map(basemap)
     lats, lons = [], []
     fields = folium.FeatureGroup(name="Fields", show=True)
-    points = folium.FeatureGroup(name="Depot and start/end points", show=True)
+    points = folium.FeatureGroup(name="Depot, start/end points and gates", show=True)
+    roads = None
     for f in plots_fc["features"]:
         p, g = f["properties"], f["geometry"]
         if p.get("kind") == "plot":
@@ -346,6 +375,13 @@ def build_web_map(
             _add_working_area(fields, g)
         elif p.get("kind") in ("depot", "vehicle_point"):
             _add_point(points, p, g)
+        elif p.get("kind") == "road":
+            roads = roads or folium.FeatureGroup(name="Roads", show=True)
+            _add_road(roads, p, g)
+        elif p.get("kind") == "gate":
+            _add_gate(points, p, g)
+    if roads is not None:
+        roads.add_to(m)
     fields.add_to(m)
     if phase1_routes_fc is not None:
         _route_layers(m, phase1_routes_fc, vehicles, "phase 1: ", phase1=True)

@@ -291,7 +291,12 @@ def task_graph_from_model(
 
 
 def _check_reachable(D, O, E, ids, model: FieldModel) -> None:
-    bad = ~np.isfinite(O).all(axis=(0, 2)) | ~np.isfinite(E).all(axis=(0, 2)) | ~np.isfinite(D).all(axis=(1, 2, 3))
+    """Every task reachable from every vehicle's start and back to its end; the message names the
+    plots that are not (the network is undirected: those reachable from the starts reach each
+    other, so the plots cut off from the others are named only when the starts reach them all)."""
+    bad = ~np.isfinite(O).all(axis=(0, 2)) | ~np.isfinite(E).all(axis=(0, 2))
+    if not bad.any():
+        bad = ~np.isfinite(D).all(axis=(1, 2, 3))
     if bad.any():
         plots = sorted({ids[i].rsplit("-", 1)[0] for i in np.flatnonzero(bad)})
         net = model.network

@@ -267,9 +267,12 @@ def crossings(legs: list[LineString], plot) -> np.ndarray:
     return np.vstack([p for p in pts if len(p)] or [np.zeros((0, 2))])
 
 
+@pytest.mark.parametrize("rounds", ["skip", "last"])
 @pytest.mark.parametrize("roads", [True, False])
-def test_a_plot_with_a_gate_is_entered_and_left_only_there(farm, tmp_path, roads):
-    field, fleet = farm
+def test_a_plot_with_a_gate_is_entered_and_left_only_there(farm, tmp_path, roads, rounds):
+    # with headland rounds too: their entry points join the plot inside it, never a road
+    field, _ = farm
+    fleet = write_fleet(tmp_path / "fleet-rounds.yaml", width=12, mode=rounds)
     gate = (400.0, 850.0)  # on C's east edge, beside the track
     with_gates(field, [gate])
     out = tmp_path / "plan"
@@ -287,6 +290,14 @@ def test_a_plot_with_a_gate_is_entered_and_left_only_there(farm, tmp_path, roads
         assert sum(g.intersection(cover).length for g in legs) / total >= 0.99
     # the other plots have no gate: crossed where the network meets them
     assert len(crossings(legs, PLOTS["A"])) >= 2
+    # plots.geojson (and so map.html) carries the gate, and with roads the roads by class
+    kinds = [f["properties"] for f in json.loads((out / "plots.geojson").read_text())["features"]]
+    assert [k["plot"] for k in kinds if k["kind"] == "gate"] == ["C"]
+    html = (out / "map.html").read_text()
+    assert "fr-gate" in html
+    if roads:
+        assert {k["highway"] for k in kinds if k["kind"] == "road"} == {"tertiary", "track", "residential"}
+        assert "fr-road" in html
 
 
 def test_a_gate_far_from_every_plot_is_refused(farm, tmp_path):
@@ -310,8 +321,11 @@ def test_replan_keeps_the_plans_roads(farm, tmp_path):
     out = tmp_path / "replan"
     r = CliRunner().invoke(app, ["replan", str(plan), "--at", "50%", "--remove-vehicle", "T1", "-o", str(out)])
     assert r.exit_code == 0, r.stderr
-    inputs = json.loads((out / "summary.json").read_text())["inputs"]
-    assert (out / inputs["roads"]).resolve() == roads.resolve()
+    summary = json.loads((out / "summary.json").read_text())
+    assert (out / summary["inputs"]["roads"]).resolve() == roads.resolve()
+    assert summary["cross_country"]["beyond_limit_m"] == 0
+    report = json.loads((out / "replan.json").read_text())
+    assert (out / report["inputs"]["roads"]).resolve() == roads.resolve()
     truth = osm_ways(DATA / "farm.osm")
     cover = shapely.union_all(list(PLOTS.values()) + [truth[w][1].buffer(2.0) for w in KEPT])
     legs = transfer_legs(json.loads((out / "routes.geojson").read_text()))
@@ -320,3 +334,28 @@ def test_replan_keeps_the_plans_roads(farm, tmp_path):
     roads.unlink()
     r = CliRunner().invoke(app, ["replan", str(plan), "--at", "50%", "-o", str(tmp_path / "r2")])
     assert r.exit_code == 2 and "roads file" in " ".join(r.stderr.split()) and not (tmp_path / "r2").exists()
+
+
+def test_overpass_offline_is_one_clear_message(farm, tmp_path, monkeypatch):
+    field, _ = farm
+    monkeypatch.setenv("FARMROUTE_OVERPASS_URL", "http://overpass.invalid/api")  # .invalid never resolves
+    out = tmp_path / "roads.geojson"
+    r = CliRunner().invoke(app, ["roads", str(field), "--out", str(out)])
+    text = " ".join(r.stderr.split())
+    assert r.exit_code == 2 and "does not resolve" in text and "--from FILE" in text and not out.exists()
+    assert "Traceback" not in r.output + r.stderr
+
+
+def test_no_free_travel_names_only_the_plots_out_of_reach(farm, tmp_path):
+    # A and B are 300 m apart (a 324 m drive between their rings), C 400 m from A: with a 350 m
+    # limit only C is out of reach
+    field, _ = farm
+    import yaml
+
+    fleet = write_fleet(tmp_path / "fleet350.yaml", width=12)
+    doc = yaml.safe_load(fleet.read_text())
+    doc["operation"]["free_travel_max_m"] = 350
+    fleet.write_text(yaml.safe_dump(doc))
+    r = CliRunner().invoke(app, ["lines", str(field), str(fleet), "-o", str(tmp_path / "l"), "--no-free-travel"])
+    text = " ".join(r.stderr.split())
+    assert r.exit_code == 2 and "plot(s) C cannot be reached" in text and "350 m" in text
