@@ -97,11 +97,18 @@ def compare_doc(problem: Problem, objective: str, rows: list[CompareRow]) -> dic
         "vehicles": graph.n_vehicles,
         "solvers": [],
     }
+    from farmroute.plan.offroad import cross_country
+
+    model = problem.model
+    plots = [(p.id, p.polygon) for p in model.active_plots]
+    roads = [r.line for r in model.roads]
     for r in rows:
         entry: dict = {"solver": r.solver, "error": r.error}
         if r.result is not None and r.evaluation is not None:
             entry.update(summary_dict(graph, r.result, r.evaluation))
             entry["runtime_s"] = round(r.runtime_s, 4)
+            tl = build_timeline(graph, r.result.plan)
+            entry["cross_country"] = cross_country(tl, plots, roads, problem.fleet.free_travel_max_m).to_json()
         doc["solvers"].append(entry)
     return doc
 
@@ -140,5 +147,6 @@ def write_compare_dir(
                 problem.model.active_plots,
                 [(r.solver, build_timeline(problem.graph, r.plan), r.evaluation) for r in ok if r.plan is not None],
                 objective,
+                roads=problem.model.roads,
             )
     return doc

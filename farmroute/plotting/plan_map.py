@@ -259,8 +259,9 @@ def save_plan_map(
     plt.close(fig)
 
 
-def save_compare_map(path: Path, plots, runs: list, objective: str) -> None:
-    """One map per solver, side by side; ``runs`` = [(solver, timeline, evaluation)]."""
+def save_compare_map(path: Path, plots, runs: list, objective: str, roads=()) -> None:
+    """One map per solver, side by side; ``runs`` = [(solver, timeline, evaluation)]; ``roads``
+    drawn by class under the routes."""
     n = len(runs)
     cols = min(n, 3)
     rows = (n + cols - 1) // cols
@@ -274,6 +275,7 @@ def save_compare_map(path: Path, plots, runs: list, objective: str) -> None:
     for ax, (name, tl, ev) in zip(axes.ravel(), runs):
         if plots:
             draw_background(ax, plots)
+        draw_roads(ax, roads, np.vstack([s.xy for segs in tl.segments for s in segs] + [tl.start_xy]))
         draw_routes(ax, tl, ev, arrows=False, label=False)
         draw_points(ax, tl)
         map_frame(ax)

@@ -359,3 +359,16 @@ def test_no_free_travel_names_only_the_plots_out_of_reach(farm, tmp_path):
     r = CliRunner().invoke(app, ["lines", str(field), str(fleet), "-o", str(tmp_path / "l"), "--no-free-travel"])
     text = " ".join(r.stderr.split())
     assert r.exit_code == 2 and "plot(s) C cannot be reached" in text and "350 m" in text
+
+
+def test_compare_reports_each_solvers_cross_country(farm, tmp_path):
+    field, fleet = farm
+    out = tmp_path / "cmp"
+    args = ["compare", str(field), str(fleet), "--solvers", "greedy,ls", "--time-limit", "1", "-o", str(out)]
+    r = CliRunner().invoke(app, args + ["--roads", str(DATA / "farm.osm")])
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads((out / "compare.json").read_text())
+    assert [s["cross_country"]["beyond_limit_m"] for s in doc["solvers"]] == [0, 0]
+    r = CliRunner().invoke(app, args + ["--force"])
+    doc = json.loads((out / "compare.json").read_text())
+    assert all(s["cross_country"]["beyond_limit_m"] >= 800 for s in doc["solvers"])  # C is 400 m away
