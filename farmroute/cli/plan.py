@@ -79,6 +79,18 @@ def lines(
     else:
         plot_table(rows, model)
     mode = "roads" if model.network.mode == "roads" else "free travel around the fields (no roads given)"
+    net = model.network
+    if net.mode == "roads":
+        from farmroute.geometry.network import EDGE_FREE
+
+        links = (net.edge_kind == EDGE_FREE).nonzero()[0]
+        if len(links):
+            longest = float(net.edge_length_m[links].max())
+            log.info(
+                f"{len(links)} straight cross-country link(s) join what the roads do not reach (the longest "
+                f"{longest:,.0f} m; {len(net.long_free_edges())} longer than free_travel_max_m, "
+                f"{net.free_travel_max_m:,.0f} m)"
+            )
     log.info(
         "wrote %s: lines.geojson, task_graph.json, lines.png (%d lines; network: %s)", out_dir, graph.n_lines, mode
     )

@@ -69,11 +69,19 @@ class CrossCountry:
             f"{self.share:.0%} of the transfer ({km:,.1f} of {total_km:,.1f} km) "
             f"drives cross-country, {self.beyond_limit_m / 1000:,.1f} km of it in {len(self.stretches)} stretch(es) "
             f"longer than {self.limit_m:,.0f} m (the longest {longest.length_m:,.0f} m, {longest.between[0]} – "
-            f"{longest.between[1]}); plots concerned: {', '.join(self.plots) or 'none'}. "
+            f"{longest.between[1]}); plots concerned: {_listed(self.plots)}. "
             + ("Add roads that reach them" if has_roads else "Add roads")
             + " (the 'farmroute roads' command takes them from OpenStreetMap; give the file with {opt:roads}) "
             "or refuse such plans with {opt:no_free_travel}"
         )
+
+
+def _listed(names: list[str], most: int = 8) -> str:
+    """``A, B, C`` (the first ``most``, then how many more), or ``none``."""
+    if not names:
+        return "none"
+    more = len(names) - most
+    return ", ".join(names[:most]) + (f" and {more} more" if more > 0 else "")
 
 
 def cross_country(timeline, plots: list, roads: list[LineString], limit_m: float) -> CrossCountry:
