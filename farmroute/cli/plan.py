@@ -88,7 +88,7 @@ def lines(
             longest = float(net.edge_length_m[links].max())
             log.info(
                 f"{len(links)} straight cross-country link(s) join what the roads do not reach (the longest "
-                f"{longest:,.0f} m; {len(net.long_free_edges())} longer than free_travel_max_m, "
+                f"{longest:,.0f} m; {len(set(links) & set(net.long_free_edges()))} longer than free_travel_max_m, "
                 f"{net.free_travel_max_m:,.0f} m)"
             )
     log.info(

@@ -14,7 +14,7 @@ from shapely.geometry import LinearRing, MultiPolygon, Polygon
 from farmroute.errors import InputError
 from farmroute.geometry.headland import Rounds, headland_rounds
 from farmroute.geometry.lines import SweepLines, best_direction, extend_to_swaths, polygon_pieces, sweep
-from farmroute.geometry.network import Gates, Network, build_network
+from farmroute.geometry.network import Gates, Network, build_network, outline
 from farmroute.geometry.paths import NetworkPaths
 from farmroute.io.fields import FieldInput, PlotInput, Road
 from farmroute.io.projection import FarmFrame
@@ -166,7 +166,7 @@ def build_field_model(
         )
     _check_points(points_xy, points_lonlat, active, labels, tolerance_m)
     roads = _clip_roads([dataclasses.replace(r, line=frame.project(r.line)) for r in field.roads], active, field.path)
-    gates = _gates(field, frame, active)
+    gates = _gates(field, frame, plots, active)
     holes = obstacle_holes(active)
     net = build_network(
         pieces,
@@ -180,6 +180,7 @@ def build_field_model(
         tolerance_m=tolerance_m,
         holes=holes,
         task_points_xy=headland_points(active),
+        task_points_plot=headland_point_plots(active),
         free_travel_max_m=free_travel_max_m,
         free_travel=free_travel,
         gates=gates,
@@ -218,6 +219,12 @@ def obstacle_holes(plots: list[PlotGeometry]) -> list[Polygon]:
                 if not any(q is not p and hole.intersects(q.polygon) for q in plots):
                     out.append(hole)
     return out
+
+
+def headland_point_plots(plots: list[PlotGeometry]) -> np.ndarray:
+    """The index in ``plots`` of each of :func:`headland_points`' points."""
+    out = [k for k, p in enumerate(plots) if p.rounds is not None for *_, points in p.rounds.tasks() for _ in points]
+    return np.asarray(out, dtype=np.int64)
 
 
 def headland_points(plots: list[PlotGeometry]) -> np.ndarray:
@@ -369,12 +376,13 @@ def _clip_roads(roads: list[Road], plots, path) -> list[Road]:
 GATE_SNAP_M = 25.0  # a gate this far from a plot's boundary belongs to it (snapped onto it)
 
 
-def _gates(field: FieldInput, frame: FarmFrame, plots: list[PlotGeometry]) -> Gates:
-    """The field file's gates on the boundaries of their plots (the nearest within GATE_SNAP_M)."""
+def _gates(field: FieldInput, frame: FarmFrame, plots: list[PlotGeometry], active: list[PlotGeometry]) -> Gates:
+    """The field file's gates on the outer boundaries of their plots (the nearest within
+    GATE_SNAP_M); ``Gates.plot`` indexes ``active``, a skipped plot's gates are dropped."""
     if not field.gates_lonlat:
         return Gates(np.zeros((0, 2)), np.zeros(0, dtype=np.int64))
     xy = frame.xy(field.gates_lonlat)
-    rings = [shapely.boundary(p.polygon) for p in plots]
+    rings = [outline(p.polygon) for p in plots]
     d = np.array([[r.distance(shapely.Point(q)) for r in rings] for q in xy])
     which = d.argmin(axis=1)
     for q, (lon, lat) in enumerate(field.gates_lonlat):
@@ -386,7 +394,11 @@ def _gates(field: FieldInput, frame: FarmFrame, plots: list[PlotGeometry]) -> Ga
             )
     feet = [rings[w].interpolate(rings[w].project(shapely.Point(q))) for q, w in zip(xy, which)]
     snapped = shapely.get_coordinates(feet).reshape(-1, 2)
-    return Gates(snapped, which.astype(np.int64))
+    index = {id(p): k for k, p in enumerate(active)}
+    keep = [q for q, w in enumerate(which) if id(plots[w]) in index]
+    if len(keep) < len(which):
+        log.info("%s: %d gate(s) of skipped plots are not used", field.path, len(which) - len(keep))
+    return Gates(snapped[keep].reshape(-1, 2), np.array([index[id(plots[which[q]])] for q in keep], dtype=np.int64))
 
 
 MAX_POINT_DISTANCE_M = 50_000.0

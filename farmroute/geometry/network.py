@@ -279,6 +279,7 @@ def build_network(
     road_snap_m: float = 25.0,
     holes: list[Polygon] = (),
     task_points_xy: np.ndarray | None = None,
+    task_points_plot: np.ndarray | None = None,
     free_travel_max_m: float = float("inf"),
     free_travel: bool = True,
     gates: Gates | None = None,
@@ -308,7 +309,7 @@ def build_network(
     flat_piece = np.repeat(line_piece, 2)
     flat_nodes = entrance_node.reshape(-1)
     flat_xy = ends_xy.reshape(-1, 2)
-    task_piece = _gated_task_pieces(task_xy, pieces, piece_plot, gates)
+    task_piece = _gated_task_pieces(task_xy, task_points_plot, pieces, piece_plot, gates)
 
     # Working-area edges: chains through the entrances (and, for free travel, convex corners);
     # the headland tasks' points of a plot with gates join them at their feet (inside the plot)
@@ -349,8 +350,8 @@ def build_network(
             ends_xy,
             line_piece,
             entrance_node,
-            np.concatenate([point_node, task_node[task_piece < 0]]),
-            np.vstack([points_xy, task_xy[task_piece < 0]]),
+            np.concatenate([point_node, task_node[task_piece == -1]]),
+            np.vstack([points_xy, task_xy[task_piece == -1]]),
             roads,
             blocker,
             road_snap_m,
@@ -358,6 +359,14 @@ def build_network(
             free_travel_max_m if free_travel_max_m < float("inf") else 0.0,
             free_travel,
             gates,
+            (
+                task_node[task_piece == NO_PIECE],
+                task_xy[task_piece == NO_PIECE],
+                task_points_plot[task_piece == NO_PIECE],
+            )
+            if (task_piece == NO_PIECE).any()
+            else None,
+            task_node,
         )
         mode = "roads"
     else:
@@ -373,18 +382,41 @@ def build_network(
     return net
 
 
-def _gated_task_pieces(task_xy: np.ndarray, pieces, piece_plot, gates: Gates | None) -> np.ndarray:
+def _join_own_rings(b: _Builder, rings: _Rings, own) -> None:
+    """Task points of gated plots worked in rounds only (``own``: nodes, points, plots): each
+    joined straight to the nearest point of its own plot's headland ring, never to a road."""
+    for node, q, p in zip(*own):
+        mine = [r for r in range(len(rings.rings)) if rings.plot[r] == int(p)]
+        if not mine:
+            continue
+        pt = shapely.Point(q)
+        r = min(mine, key=lambda r: rings.rings[r].distance(pt))
+        s = rings.rings[r].project(pt)
+        fn = int(b.add_nodes(shapely.get_coordinates(rings.rings[r].interpolate(s)))[0])
+        rings.nodes[r].append((s, fn))
+        b.add_straight(int(node), fn)
+
+
+def _gated_task_pieces(task_xy: np.ndarray, task_plot, pieces, piece_plot, gates: Gates | None) -> np.ndarray:
     """Per headland-task point, the working-area piece it joins when its plot has gates (the
-    nearest piece of that plot), else -1 (joined like the depot)."""
+    nearest piece of its own plot; NO_PIECE for a plot worked in rounds only), else -1 (joined
+    like the depot)."""
     out = np.full(len(task_xy), -1, dtype=np.int64)
-    if gates is None or not len(gates.xy) or not len(task_xy) or not len(pieces):
+    if gates is None or not len(gates.xy) or not len(task_xy) or task_plot is None:
         return out
-    plot_of = np.asarray(piece_plot)
-    d = np.stack([shapely.distance(shapely.points(task_xy), p) for p in pieces], axis=1)
-    near = d.argmin(axis=1)
-    gated = np.isin(plot_of[near], sorted(gates.plots))
-    out[gated] = near[gated]
+    plot_of = np.asarray(piece_plot, dtype=np.int64)
+    for q, (xy, p) in enumerate(zip(task_xy, task_plot)):
+        if int(p) not in gates.plots:
+            continue
+        mine = np.flatnonzero(plot_of == p)
+        if not len(mine):
+            out[q] = NO_PIECE
+            continue
+        out[q] = mine[int(np.argmin([pieces[k].distance(shapely.Point(xy)) for k in mine]))]
     return out
+
+
+NO_PIECE = -2  # a gated plot's task point where the plot has no working area (rounds only)
 
 
 def _feet(b: _Builder, ring: LineString, nodes: np.ndarray, xy: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -427,24 +459,34 @@ def _add_free_travel(b, holes, free_nodes, free_normals, blocker, tolerance_m, p
     if gates is not None and len(gates.xy):
         free_nodes.append(b.add_nodes(gates.xy))
         free_normals.append(np.full((len(gates.xy), 2), np.nan))
-        gated = [(shapely.boundary(plot_polygons[p]), gates.of(p)) for p in sorted(gates.plots)]
+        gated = gated_outlines(plot_polygons, gates)
     _add_visibility(b, np.concatenate(free_nodes), np.concatenate(free_normals), blocker, gated)
 
 
-def through_gates(a: np.ndarray, c: np.ndarray, gated: list, tol_m: float = 0.5) -> np.ndarray:
-    """Boolean mask: segment a[k]→c[k] crosses the boundary of no gated plot except at one of its
-    gates (``gated``: (boundary, gates (G, 2)) per plot with gates)."""
+def outline(poly):
+    """A plot's outer boundary (its holes' rings left out: a gate is on the fence, not a pond)."""
+    return shapely.union_all([shapely.LinearRing(p.exterior.coords) for p in shapely.get_parts(poly)])
+
+
+def gated_outlines(plot_polygons, gates: Gates | None) -> list:
+    """(outer boundary, gates (G, 2)) of each plot with gates, for :func:`through_gates`."""
+    if gates is None or not len(gates.xy):
+        return []
+    return [(outline(plot_polygons[p]), gates.of(p)) for p in sorted(gates.plots)]
+
+
+def through_gates(a: np.ndarray, c: np.ndarray, gated: list, tol_m: float = 0.05, gate_r_m: float = 1.0) -> np.ndarray:
+    """Boolean mask: segment a[k]→c[k] comes within ``tol_m`` of the fence of no gated plot
+    except within ``gate_r_m`` of one of its gates (``gated``: (fence, gates (G, 2)) per plot
+    with gates). Driving along a fence counts as crossing it: only the gates let a vehicle by."""
     ok = np.ones(len(a), dtype=bool)
     if not gated or len(a) == 0:
         return ok
     segs = shapely.linestrings(np.stack([a, c], axis=1))
     tree = shapely.STRtree(segs)
-    for boundary, gxy in gated:
-        gate_pts = shapely.multipoints(gxy)
-        for k in tree.query(boundary, predicate="intersects"):
-            where = shapely.get_coordinates(segs[k].intersection(boundary))
-            if len(where) and shapely.distance(shapely.points(where), gate_pts).max() > tol_m:
-                ok[k] = False
+    for fence, gxy in gated:
+        closed = fence.buffer(tol_m).difference(shapely.multipoints(gxy).buffer(gate_r_m))
+        ok[tree.query(closed, predicate="intersects")] = False
     return ok
 
 
@@ -462,7 +504,10 @@ def _add_visibility(b: _Builder, nodes: np.ndarray, normals: np.ndarray, blocker
         has = ~np.isnan(nrm[:, 0])
         keep[has] &= sign * np.einsum("ij,ij->i", d[has], nrm[has]) > 1e-9
     iu, ju = iu[keep], ju[keep]
-    blocked = blocker.blocked(xy[iu], xy[ju]) | ~through_gates(xy[iu], xy[ju], list(gated))
+    blocked = blocker.blocked(xy[iu], xy[ju])
+    if gated:  # only the pairs that see each other are checked against the gated fences
+        free = np.flatnonzero(~blocked)
+        blocked[free[~through_gates(xy[iu[free]], xy[ju[free]], list(gated))]] = True
     for a, c in zip(nodes[iu[~blocked]], nodes[ju[~blocked]]):
         b.add_straight(int(a), int(c), kind=EDGE_VISIBILITY)
 
@@ -505,6 +550,8 @@ def _add_roads(
     free_max_m,
     free_travel,
     gates,
+    own_ring_points=None,
+    task_node=(),
 ):
     """The roads model (module docstring): rings, roads, their connectors and the links that
     join what the roads leave cut off; a plot with gates is joined only at its gates."""
@@ -516,6 +563,8 @@ def _add_roads(
     _connect_road_ends(b, rings, rd, plot_headland_m, blocker, road_snap_m, gated)
     gate_nodes = _connect_gates(b, rings, rd, gates, blocker, road_snap_m) if gated else np.zeros(0, np.int64)
     _connect_points(b, rings, rd, points_xy, point_node, gated)
+    if own_ring_points is not None:
+        _join_own_rings(b, rings, own_ring_points)
     anchors = _anchor_nodes(b, rings, rd, tolerance_m, gated, gate_nodes)
     for c, g in enumerate(rd.chains):
         if rd.nodes[c]:
@@ -525,7 +574,11 @@ def _add_roads(
         if rings.nodes[r]:
             s, nds = zip(*rings.nodes[r])
             b.add_chain(ring, True, np.asarray(s), np.asarray(nds))
-    _bridge_components(b, anchors, np.asarray(point_node), blocker, free_max_m if not free_travel else np.inf)
+    needed = np.concatenate(
+        [np.asarray(entrance_node).reshape(-1), np.asarray(point_node), np.asarray(task_node, dtype=np.int64)]
+    )
+    limit = free_max_m if not free_travel else np.inf
+    _bridge_components(b, anchors, np.asarray(point_node), needed, blocker, limit, gated_outlines(plot_polygons, gates))
 
 
 @dataclass
@@ -536,35 +589,52 @@ class _Anchors:
     node: np.ndarray
 
 
+ANCHOR_SPACING_M = 25.0  # anchors at least this close along rings and roads
+
+
+def _along(line: LineString, corners: np.ndarray) -> np.ndarray:
+    """Positions along ``line`` of ``corners`` and of points every ANCHOR_SPACING_M between."""
+    pos = shapely.line_locate_point(line, shapely.points(corners)) if len(corners) else np.zeros(0)
+    step = np.arange(0.0, line.length, ANCHOR_SPACING_M)
+    return np.unique(np.round(np.concatenate([pos, step]), 6))
+
+
 def _anchor_nodes(b: _Builder, rings: _Rings, rd: _Roads, tolerance_m: float, gated: set, gate_nodes) -> _Anchors:
     """The anchors; a plot with gates anchors at its gates only."""
     nodes = [np.asarray(gate_nodes, dtype=np.int64)]
     for r, ring in enumerate(rings.rings):
         if rings.plot[r] in gated:
             continue
-        corners = np.asarray(shapely.simplify(ring, tolerance_m).coords)[:-1]
-        pos = shapely.line_locate_point(ring, shapely.points(corners))
+        pos = _along(ring, np.asarray(shapely.simplify(ring, tolerance_m).coords)[:-1])
         new = b.add_nodes(shapely.get_coordinates(shapely.line_interpolate_point(ring, pos)))
         rings.nodes[r].extend(zip(pos, new))
         nodes.append(new)
     for c, g in enumerate(rd.chains):
-        verts = np.asarray(shapely.simplify(g, 5.0).coords)
-        pos = shapely.line_locate_point(g, shapely.points(verts))
-        inner = (pos > 1e-6) & (pos < g.length - 1e-6)  # the chain's ends are nodes already
-        new = b.add_nodes(verts[inner])
-        rd.nodes[c].extend(zip(pos[inner], new))
+        pos = _along(g, np.asarray(shapely.simplify(g, 5.0).coords))
+        pos = pos[(pos > 1e-6) & (pos < g.length - 1e-6)]  # the chain's ends are nodes already
+        new = b.add_nodes(shapely.get_coordinates(shapely.line_interpolate_point(g, pos)))
+        rd.nodes[c].extend(zip(pos, new))
         ends = [n for s, n in rd.nodes[c] if s <= 1e-6 or s >= g.length - 1e-6]
         nodes.append(np.concatenate([new, np.asarray(ends, dtype=np.int64)]))
     return _Anchors(np.unique(np.concatenate(nodes)).astype(np.int64))
 
 
 def _bridge_components(
-    b: _Builder, anchors: _Anchors, point_node: np.ndarray, blocker: Blocker, max_m: float, k: int = 8
+    b: _Builder,
+    anchors: _Anchors,
+    point_node: np.ndarray,
+    needed: np.ndarray,
+    blocker: Blocker,
+    max_m: float,
+    gated: list,
+    k: int = 8,
 ) -> None:
-    """Join every part of the network cut off from the depot/start/end points by the shortest
-    straight link (not across a working area, at most ``max_m`` long) from one of its anchors to
-    one of the joined part's, nearest part first. A part that no such link reaches (an island
-    inside a plot, reached along its working lines) stays cut off."""
+    """Join every part of the network that holds a ``needed`` node (an entrance, a task's or the
+    depot's point) and is cut off from the depot/start/end points, by the shortest straight link
+    (not across a working area, at most ``max_m`` long) from one of its anchors to one of the
+    joined part's, nearest part first. A road piece that leads nowhere needed is left alone; a
+    part that no such link reaches (an island inside a plot, reached along its working lines)
+    stays cut off."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -580,7 +650,8 @@ def _bridge_components(
         _, comp = connected_components(g, directed=False)
         main = np.bincount(comp[point_node]).argmax()
         joined = comp[anchors.node] == main
-        cut = ~joined & ~hopeless[anchors.node]
+        wanted = np.isin(comp[anchors.node], np.unique(comp[needed]))
+        cut = ~joined & wanted & ~hopeless[anchors.node]
         if not cut.any() or not joined.any():
             return
         inside, outside = anchors.node[joined], anchors.node[cut]
@@ -591,7 +662,7 @@ def _bridge_components(
         q, c = outside[order // d.shape[1]], inside[j.reshape(-1)[order]]
         if len(q) == 0:
             return
-        ok = ~blocker.blocked(xy[q], xy[c])
+        ok = ~blocker.blocked(xy[q], xy[c]) & through_gates(xy[q], xy[c], gated)
         if ok.any():
             first = int(np.argmax(ok))
             b.add_straight(int(q[first]), int(c[first]), kind=EDGE_FREE)
@@ -645,7 +716,7 @@ def _road_chains(b, roads: list[Road]) -> _Roads:
     src = shapely.STRtree(lines).query_nearest(mids, all_matches=False)[1]
     groups: dict[tuple, list] = {}
     for piece, q in zip(pieces, src):
-        groups.setdefault((roads[q].highway or "", roads[q].maxspeed_kmh or 0.0), []).append((piece, roads[q]))
+        groups.setdefault(groups_key(roads[q]), []).append((piece, roads[q]))
     road_chains, road_of = [], []
     for members in groups.values():
         merged = shapely.line_merge(MultiLineString([m for m, _ in members]))
@@ -655,13 +726,48 @@ def _road_chains(b, roads: list[Road]) -> _Roads:
                 road_of.append(members[0][1])
     key_node: dict[tuple, int] = {}
     road_nodes: list[list] = [[] for _ in road_chains]
+
+    def node_at(xy) -> int:
+        key = (round(xy[0], 2), round(xy[1], 2))
+        if key not in key_node:
+            key_node[key] = int(b.add_nodes(xy)[0])
+        return key_node[key]
+
     for c, g in enumerate(road_chains):
         for s, xy in ((0.0, g.coords[0]), (g.length, g.coords[-1])):
-            key = (round(xy[0], 2), round(xy[1], 2))
-            if key not in key_node:
-                key_node[key] = int(b.add_nodes(xy)[0])
-            road_nodes[c].append((s, key_node[key]))
+            road_nodes[c].append((s, node_at(xy)))
+    # a junction inside a chain (a track leaving a tertiary road: merged per class, the road runs
+    # through it) is a node of every chain through it
+    junctions = _junctions(pieces, [groups_key(roads[q]) for q in src])
+    if len(junctions):
+        tree = shapely.STRtree(shapely.points(junctions))
+        for c, g in enumerate(road_chains):
+            for q in tree.query(g, predicate="dwithin", distance=0.01):
+                pos = float(g.project(shapely.Point(junctions[q])))
+                if 1e-6 < pos < g.length - 1e-6:
+                    road_nodes[c].append((pos, node_at(junctions[q])))
     return _Roads(road_chains, road_of, road_nodes, key_node)
+
+
+def groups_key(road: Road) -> tuple:
+    """What keeps roads apart in the network's chains: their class and speed limit."""
+    return (road.highway or "", road.maxspeed_kmh or 0.0)
+
+
+def _junctions(pieces: list, keys: list) -> np.ndarray:
+    """The noded pieces' end points where not exactly two pieces of one kind meet (a junction,
+    a dead end, a change of class): (J, 2)."""
+    count: dict[tuple, int] = {}
+    kinds: dict[tuple, set] = {}
+    where: dict[tuple, tuple] = {}
+    for piece, k in zip(pieces, keys):
+        for xy in (piece.coords[0], piece.coords[-1]):
+            key = (round(xy[0], 2), round(xy[1], 2))
+            count[key] = count.get(key, 0) + 1
+            kinds.setdefault(key, set()).add(k)
+            where[key] = xy
+    out = [where[key] for key in count if count[key] != 2 or len(kinds[key]) > 1]
+    return np.asarray(out, dtype=float).reshape(-1, 2)
 
 
 def _connect_rings_to_roads(

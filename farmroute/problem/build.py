@@ -310,9 +310,15 @@ def _check_reachable(D, O, E, ids, model: FieldModel) -> None:
             hint = "add a road that reaches them, or leave the roads out for free travel"
         else:
             hint = "check the depot and the vehicle start/end points"
-        raise InputError(
-            f"plot(s) {', '.join(plots)} cannot be reached on the drivable network", path=model.source, fix=hint
-        )
+        if len(model.gates.xy):
+            hint += "; a plot with gates is entered only through them: give each of its parts a gate"
+        what = f"plot(s) {', '.join(plots)} cannot be reached on the drivable network"
+        if bad.all() and len(model.active_plots) > 1:
+            what = (
+                "no plot can be reached from the depot or the vehicles' start points on the drivable network "
+                "(they are cut off from the plots)"
+            )
+        raise InputError(what, path=model.source, fix=hint)
 
 
 SERVICE_OFF_NETWORK_M = 250.0  # a service point this far from every road and headland cannot be reached
@@ -325,7 +331,7 @@ def _check_service_points(model: FieldModel, services: list[int], labels) -> Non
         return
     import shapely
 
-    reach = shapely.union_all([*(r.line for r in model.roads), *[p.polygon.exterior for p in model.active_plots]])
+    reach = shapely.union_all([*(r.line for r in model.roads), *[p.polygon.boundary for p in model.active_plots]])
     for q in services:
         xy = model.points_xy[q]
         d = reach.distance(shapely.Point(xy))

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 
 from farmroute.cli import app
 from farmroute.io.osm import access_verdict, farm_area, parse_maxspeed_kmh, read_osm_file, road_class, select_roads
-from tests.conftest import to_local, to_lonlat, write_field, write_fleet
+from tests.conftest import ORIGIN, to_local, to_lonlat, write_field, write_fleet
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "osm"
 PLOTS = {"A": box(0, 0, 400, 300), "B": box(700, 0, 1100, 300), "C": box(0, 700, 400, 1000)}
@@ -372,3 +372,102 @@ def test_compare_reports_each_solvers_cross_country(farm, tmp_path):
     r = CliRunner().invoke(app, args + ["--force"])
     doc = json.loads((out / "compare.json").read_text())
     assert all(s["cross_country"]["beyond_limit_m"] >= 800 for s in doc["solvers"])  # C is 400 m away
+
+
+def test_a_road_piece_that_leads_nowhere_needed_is_not_joined(tmp_path):
+    from farmroute.geometry.network import EDGE_FREE
+    from farmroute.problem.build import build_problem
+
+    stray = LineString([(2000, 2000), (2300, 2000)])  # 1.6 km from every plot, no plot on it
+    field = write_field(tmp_path / "f.geojson", PLOTS, roads=[stray], depot=DEPOT)
+    net = build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12), roads=DATA / "farm.osm").model.network
+    assert not (net.edge_kind == EDGE_FREE).any()
+
+
+def _net(tmp_path, plots, roads, depot, gates=(), mode="skip"):
+    from farmroute.problem.build import build_problem
+
+    field = write_field(tmp_path / "f.geojson", plots, roads=roads, depot=depot)
+    if gates:
+        with_gates(field, list(gates))
+    p = build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12, mode=mode))
+    return p, p.model.network
+
+
+def test_a_junction_of_two_road_classes_is_a_node_of_both(tmp_path):
+    # a tertiary road with a track leaving it at x = 500: the plot by the track's far end is
+    # reached along the road and the track, no cross-country link
+    from farmroute.geometry.network import EDGE_FREE
+
+    field = write_field(tmp_path / "f.geojson", {"P": box(520, 600, 900, 900)}, depot=(0, -5))
+    doc = json.loads(field.read_text())
+    for line, cls in (([(0, -5), (1000, -5)], "tertiary"), ([(500, -5), (500, 800)], "track")):
+        geom = {"type": "LineString", "coordinates": to_lonlat(line)}
+        doc["features"].append({"type": "Feature", "properties": {"role": "road", "highway": cls}, "geometry": geom})
+    field.write_text(json.dumps(doc))
+    from farmroute.problem.build import build_problem
+
+    p = build_problem(field, write_fleet(tmp_path / "fl.yaml", width=12))
+    net = p.model.network
+    assert not (net.edge_kind == EDGE_FREE).any()
+    # depot -> junction -> up the track: no transfer is longer than the road to the plot's far corner
+    assert float(np.asarray(p.graph.O).max()) < 500 + 805 + 400 + 300 + 50
+
+
+def test_a_plot_off_a_long_straight_road_is_joined_by_a_short_link(tmp_path):
+    from farmroute.geometry.network import EDGE_FREE
+
+    p, net = _net(tmp_path, {"P": box(900, 60, 1100, 260)}, [LineString([(0, -5), (2000, -5)])], (0, -5))
+    links = np.flatnonzero(net.edge_kind == EDGE_FREE)
+    assert len(links) == 1 and net.edge_length_m[links[0]] < 60 + 25  # the ring is 6 m in, anchors 25 m apart
+    assert (
+        float(np.asarray(p.graph.O).min()) < 1300
+    )  # along the road to x = 900 and up (a link to the road's end: > 2,000)
+
+
+def test_a_gated_plot_worked_in_rounds_only_is_entered_at_its_gate(tmp_path):
+    small = box(100, 10, 140, 50)  # smaller than its headland: rounds and a core line only
+    plots = {"S": small, "A": box(300, 10, 700, 310)}
+    gate = (100.0, 35.0)  # on S's west side, away from the road along its south side
+    p, net = _net(tmp_path, plots, [LineString([(0, 5), (800, 5)])], (0, 5), gates=[gate], mode="last")
+    assert not p.model.active_plots[0].has_lines
+    from farmroute.plan.timeline import build_timeline
+    from farmroute.solvers import solve
+    from farmroute.solvers.stop import MaxRuntime
+
+    tl = build_timeline(p.graph, solve(p.graph, "distance", MaxRuntime(0.5), seed=0, solver="greedy").plan)
+    legs = [
+        LineString(s.xy - np.asarray(ORIGIN))
+        for segs in tl.segments
+        for s in segs
+        if s.kind != "work" and s.length_m > 0
+    ]
+    at = crossings(legs, small)
+    assert len(at) >= 2 and np.abs(at - np.array(gate)).max() < 1.0, at
+
+
+def test_a_cross_country_link_does_not_cut_through_a_gated_plot(tmp_path):
+    # F (no road) lies north of gated G (on the road), half beyond G's west fence: the shortest
+    # straight link (from F's south-east corner straight down through G) is refused, the one
+    # west of G is made
+    plots = {"G": box(0, 10, 400, 300), "F": box(-100, 340, 100, 500)}
+    p, net = _net(tmp_path, plots, [LineString([(-300, 5), (450, 5)])], (-300, 5), gates=[(0.0, 150.0)])
+    from farmroute.geometry.network import EDGE_FREE
+
+    assert np.isfinite(np.asarray(p.graph.O)).all()
+    assert (net.edge_kind == EDGE_FREE).any()
+
+    fence = shapely.LinearRing(np.asarray(plots["G"].exterior.coords) + np.asarray(ORIGIN))
+    gate = shapely.Point(np.asarray((0.0, 150.0)) + np.asarray(ORIGIN))
+    for e in np.flatnonzero(net.edge_kind == EDGE_FREE):
+        seg = LineString(net.node_xy[[net.edge_u[e], net.edge_v[e]]])
+        hits = shapely.get_coordinates(seg.intersection(fence))
+        assert all(shapely.Point(h).distance(gate) < 1.0 for h in hits), hits
+
+
+def test_a_plot_that_only_a_link_over_a_gated_plot_would_join_is_refused_by_name(tmp_path):
+    from farmroute.errors import InputError
+
+    plots = {"G": box(0, 10, 400, 300), "F": box(100, 340, 300, 500)}  # F right behind G
+    with pytest.raises(InputError, match=r"plot\(s\) F cannot be reached.*gates"):
+        _net(tmp_path, plots, [LineString([(-50, 5), (450, 5)])], (-50, 5), gates=[(0.0, 150.0)])
