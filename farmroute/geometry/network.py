@@ -644,10 +644,9 @@ def _bridge_components(
         return
     xy = np.asarray(b.node_xy, dtype=float)
     hopeless = np.zeros(n, bool)  # anchors of parts nothing joins
-    while True:
-        e = np.array([(u, v) for u, v, *_ in b.edges], dtype=np.int64).reshape(-1, 2)
-        g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-        _, comp = connected_components(g, directed=False)
+    e = np.array([(u, v) for u, v, *_ in b.edges], dtype=np.int64).reshape(-1, 2)
+    _, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)), directed=False)
+    while True:  # each link merges two parts: their labels are merged, not recomputed
         main = np.bincount(comp[point_node]).argmax()
         joined = comp[anchors.node] == main
         wanted = np.isin(comp[anchors.node], np.unique(comp[needed]))
@@ -666,6 +665,7 @@ def _bridge_components(
         if ok.any():
             first = int(np.argmax(ok))
             b.add_straight(int(q[first]), int(c[first]), kind=EDGE_FREE)
+            comp[comp == comp[q[first]]] = comp[c[first]]
         else:  # the nearest cut-off part cannot be joined: leave it, try the others
             hopeless[anchors.node[comp[anchors.node] == comp[q[0]]]] = True
 
