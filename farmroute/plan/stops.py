@@ -409,25 +409,30 @@ class _Driver:
                 f"vehicle {g.vehicles[self.k].name}: the tank runs out in task {g.line_ids[i]} "
                 f"({self.level_used:,.0f} of {self.cap:,.0f} {r.unit} since the last service)"
             )
-        f = self.cw * t
-        self.out.segments.append(
-            Segment(
-                "work",
-                self.day + 1,
-                self.tau,
-                self.tau + t,
-                0.0,
-                f,
-                self.level(),
-                task=(i, e),
-                frm=f"task:{i}:{e}",
-                to=f"task:{i}:{1 - e}",
-            )
-        )
-        self.tau += t
-        self.out.work_m += float(g.length_m[i])
-        self.out.fuel_l += f
+        self._worked(i, e, 0.0, float(g.length_m[i]), t, None)
         self.out.material += float(r.demand[i])
+
+    def _worked(self, i: int, e: int, a: float, b: float, t: float, along) -> None:
+        """The work segment of task ``i`` from ``a`` to ``b`` metres (``along``: a piece of it),
+        ``t`` seconds; the clock, the work and the fuel counted."""
+        f = self.cw * t
+        seg = Segment(
+            "work",
+            self.day + 1,
+            self.tau,
+            self.tau + t,
+            0.0,
+            f,
+            self.level(),
+            task=(i, e),
+            along=along,
+            frm=f"task:{i}:{e}",
+            to=f"task:{i}:{1 - e}",
+        )
+        self.out.segments.append(seg)
+        self.tau += t
+        self.out.work_m += b - a
+        self.out.fuel_l += f
 
     def _work_pieces(self, i: int, e: int, inn: Inner):
         """A task larger than the tank: worked piece by piece, with the stops between them."""
@@ -436,26 +441,8 @@ class _Driver:
         per_m = float(r.demand[i]) / length
         bounds = [0.0, *inn.cuts_m, length]
         for q, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
-            t = (b - a) / self.vw
-            f = self.cw * t
             self.level_used += (b - a) * per_m
-            seg = Segment(
-                "work",
-                self.day + 1,
-                self.tau,
-                self.tau + t,
-                0.0,
-                f,
-                self.level(),
-                task=(i, e),
-                along=(a, b),
-                frm=f"task:{i}:{e}",
-                to=f"task:{i}:{1 - e}",
-            )
-            self.out.segments.append(seg)
-            self.tau += t
-            self.out.work_m += b - a
-            self.out.fuel_l += f
+            self._worked(i, e, a, b, (b - a) / self.vw, (a, b))
             if q == len(inn.cuts_m):
                 break
             self.level_used = min(self.level_used, self.cap)  # runs out here (rounding)
