@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -174,3 +175,31 @@ def dk_plan_dir(tmp_path_factory) -> Path:
     )
     assert r.exit_code == 0, r.stderr
     return out
+
+
+TIMED_FIELD_KMH = (10.0, 8.0, None)  # field_speed_kmh of the synthetic fleet's T1, T2, T3 (None: its transfer speed)
+TIMED_FARM_ROAD_KMH = 15.0  # the cap on the synthetic farm's roads (they have no class)
+
+
+@functools.lru_cache(maxsize=1)
+def timed_problem_once():
+    """The synthetic farm with road and field speeds: T1 and T2 drive inside plots at 10 and 8
+    km/h, T3 at its transfer speed, and every farm road is capped at 15 km/h (below T1's and
+    T2's transfer speeds): three speed profiles, every table timed edge by edge."""
+    import tempfile
+
+    from farmroute.problem.build import build_problem
+
+    fleet = yaml.safe_load((SAMPLES / "synthetic" / "fleet.yaml").read_text())
+    fleet["operation"]["road_speeds_kmh"] = {"farm": TIMED_FARM_ROAD_KMH}
+    for v, kmh in zip(fleet["vehicles"], TIMED_FIELD_KMH):
+        if kmh is not None:
+            v["field_speed_kmh"] = kmh
+    d = Path(tempfile.mkdtemp(prefix="farmroute-timed-"))
+    (d / "fleet.yaml").write_text(yaml.safe_dump(fleet, sort_keys=False))
+    return build_problem(SAMPLES / "synthetic" / "fields.geojson", d / "fleet.yaml")
+
+
+@pytest.fixture(scope="session")
+def timed_problem():
+    return timed_problem_once()

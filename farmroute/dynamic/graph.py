@@ -59,6 +59,14 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
     """The phase-2 task graph, the forced first tasks (vehicle -> (phase-2 line, entrance 0)) and
     the kind of each phase-2 line; ``x.states`` gets each moving vehicle's forced task."""
     g1, gf = x.g1, x.gf
+    if g1.times is not None or gf.times is not None:
+        raise InputError(
+            "replanning does not re-time the legs with road and field speeds yet (the plan's fleet gives "
+            "field_speed_kmh, or a road's cap or maxspeed is below a vehicle's transfer speed)",
+            item="the plan's fleet (field_speed_kmh, road_speeds_kmh)",
+            fix="plan again from the start with the changed fleet or plots ('farmroute plan'), or replan a plan "
+            "made without field_speed_kmh and road_speeds_kmh",
+        )
     an = _anchors(x)
     ids, plots, length, heading, ent_ll, kind, opt_a, opt_x, fixed_first, task_kind, work_path = _lines(x, an)
     n2 = len(ids)

@@ -21,6 +21,7 @@ are used only to reach what is otherwise unreachable, e.g. the island around a h
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -57,6 +58,9 @@ class Network:
     chain_maxspeed_kmh: list = field(default_factory=list)
     # per edge: the metres of it outside every plot and road (cross-country; straight edges only)
     edge_free_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # per edge: the metres of it inside a plot (driven at the field speed; straight edges only:
+    # rings and corridors lie in their plot, roads outside, docs/PROBLEM.md "Speeds")
+    edge_inside_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     free_travel_max_m: float = float("inf")  # longer cross-country edges are warned about
     free_travel_allowed: bool = True  # False: edges longer cross-country than the limit were dropped
 
@@ -142,10 +146,12 @@ class _Builder:
 
     def build(self, entrance_node, point_node, mode, free: FreeTravel) -> Network:
         e = np.array(self.edges, dtype=float).reshape(-1, 7)
-        free_m = free.outside_m(np.asarray(self.node_xy, dtype=float).reshape(-1, 2), e)
+        node_xy = np.asarray(self.node_xy, dtype=float).reshape(-1, 2)
+        free_m = free.outside_m(node_xy, e)
         if not free.allowed:  # --no-free-travel: no edge drives further cross-country than the limit
             keep = free_m <= free.max_m + 1e-6
             e, free_m = e[keep], free_m[keep]
+        inside_m = free.inside_m(node_xy, e)
         return Network(
             node_xy=np.asarray(self.node_xy, dtype=float).reshape(-1, 2),
             edge_u=e[:, 0].astype(np.int64),
@@ -163,6 +169,7 @@ class _Builder:
             chain_highway=self.chain_highway,
             chain_maxspeed_kmh=self.chain_maxspeed,
             edge_free_m=free_m,
+            edge_inside_m=inside_m,
             free_travel_max_m=free.max_m,
             free_travel_allowed=free.allowed,
         )
@@ -207,10 +214,31 @@ class FreeTravel:
             return out
         u, v = e[todo, 0].astype(int), e[todo, 1].astype(int)
         segs = shapely.linestrings(np.stack([node_xy[u], node_xy[v]], axis=1))
+        out[todo] = shapely.length(shapely.difference(segs, self.cover))
+        return out
+
+    def inside_m(self, node_xy: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """Per edge row of ``e``, its metres inside a plot: straight edges only (0 for the others)."""
+        out = np.zeros(len(e))
+        if not len(e) or not self.plots:
+            return out
+        todo = np.flatnonzero(np.isin(e[:, 3].astype(int), STRAIGHT_KINDS) & (e[:, 2] > 0))
+        if not len(todo):
+            return out
+        u, v = e[todo, 0].astype(int), e[todo, 1].astype(int)
+        segs = shapely.linestrings(np.stack([node_xy[u], node_xy[v]], axis=1))
+        cover = self.cover
+        inside = shapely.contains(cover, segs)  # most lie wholly in or out: measured only when crossing
+        out[todo[inside]] = e[todo[inside], 2]
+        cross = ~inside & shapely.intersects(cover, segs)
+        out[todo[cross]] = np.minimum(shapely.length(shapely.intersection(segs[cross], cover)), e[todo[cross], 2])
+        return out
+
+    @cached_property
+    def cover(self):
         cover = shapely.union_all(self.plots)
         shapely.prepare(cover)
-        out[todo] = shapely.length(shapely.difference(segs, cover))
-        return out
+        return cover
 
 
 def oriented_rings(piece: Polygon) -> list[LineString]:

@@ -94,6 +94,33 @@ class NetworkPaths:
                 out[i, j] = self._dist1(int(a_nodes[i]), int(b_nodes[j]))
         return out
 
+    def times(self, a_nodes: np.ndarray, b_nodes: np.ndarray, edge_t: np.ndarray, key) -> np.ndarray:
+        """Matrix (len(a), len(b)) of the seconds along the *shortest* paths of :meth:`distances`,
+        each edge taking ``edge_t[e]`` (a speed profile's, cached under ``key``)."""
+        a_nodes, b_nodes = np.asarray(a_nodes).reshape(-1), np.asarray(b_nodes).reshape(-1)
+        t0, t1 = self._tree_times(edge_t, key)
+        rows = np.array([self.row_of[int(x)] for x in a_nodes], dtype=np.int64)
+        out = t0[rows][:, b_nodes] if len(rows) else np.zeros((0, len(b_nodes)))
+        cross = self.comp[a_nodes][:, None] != self.comp[b_nodes][None, :]
+        for i, j in zip(*np.nonzero(cross)):
+            a, b = int(a_nodes[i]), int(b_nodes[j])
+            if a in self.row1_of:
+                out[i, j] = t1[self.row1_of[a], b]
+            elif b in self.row1_of:
+                out[i, j] = t1[self.row1_of[b], a]
+            else:
+                out[i, j] = np.inf
+        return out
+
+    def _tree_times(self, edge_t: np.ndarray, key):
+        cache = self.__dict__.setdefault("_times_cache", {})
+        if key not in cache:
+            cache[key] = (
+                _along_tree(self.pred0, self.dist0, self.edge_of0, edge_t),
+                _along_tree(self.pred1, self.dist1, self.edge_of1, edge_t),
+            )
+        return cache[key]
+
     def _dist1(self, a: int, b: int) -> float:
         if a in self.row1_of:
             return float(self.dist1[self.row1_of[a], b])
@@ -154,6 +181,38 @@ class NetworkPaths:
             pairs = np.unique(np.stack([np.minimum(p, v), np.maximum(p, v)], axis=1), axis=0)
             used.update(edge_of[(int(x), int(y))] for x, y in pairs)
         return np.array(sorted(used), dtype=np.int64)
+
+
+def _along_tree(pred: np.ndarray, dist: np.ndarray, edge_of: dict, edge_t: np.ndarray) -> np.ndarray:
+    """(S, V): per shortest-path tree (a row of ``pred``), the sum of ``edge_t`` over the tree
+    edges from its source to each node (inf where unreachable), by pointer doubling: every
+    node adds the sum of its ancestor's stretch and jumps to that ancestor's ancestor, until each
+    points at the source (log2 of the tree's depth rounds, all rows at once)."""
+    s, v = pred.shape
+    if s == 0:
+        return np.zeros((0, v))
+    pairs = np.array(list(edge_of.keys()), dtype=np.int64).reshape(-1, 2)
+    ids = np.fromiter(edge_of.values(), dtype=np.int64, count=len(edge_of))
+    keys = pairs[:, 0] * v + pairs[:, 1]
+    order = np.argsort(keys)
+    keys, ids = keys[order], ids[order]
+    has = pred >= 0
+    p = np.where(has, pred, np.arange(v)[None, :]).astype(np.int64)
+    node = np.broadcast_to(np.arange(v)[None, :], (s, v))
+    k = np.minimum(p, node) * v + np.maximum(p, node)
+    acc = np.zeros((s, v))
+    if len(keys):
+        pos = np.clip(np.searchsorted(keys, k[has]), 0, len(keys) - 1)
+        acc[has] = edge_t[ids[pos]]
+    rows = np.arange(s)[:, None]
+    while True:
+        nxt = p[rows, p]
+        if np.array_equal(nxt, p):
+            break
+        acc = acc + acc[rows, p]
+        p = nxt
+    acc[~np.isfinite(dist)] = np.inf
+    return acc
 
 
 def distance_tables(paths: NetworkPaths, start_node: np.ndarray, end_node: np.ndarray):

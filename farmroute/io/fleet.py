@@ -28,6 +28,12 @@ DEFAULT_SERVICE_MIN = 10.0
 DEFAULT_FREE_TRAVEL_MAX_M = 300.0
 # A 100-200 kW tractor idling burns about 2-4 L/h (tractor test reports); 3 L/h unless stated.
 DEFAULT_IDLE_FUEL_LPH = 3.0
+# Caps on the transfer speed per OpenStreetMap road class (km/h) unless the fleet file gives its
+# own (operation.road_speeds_kmh): on unpaved farm tracks and service ways a tractor with a
+# trailer or a sprayer keeps to about 25 km/h; on the public classes the way's maxspeed tag and
+# the vehicle's own transfer speed are the limits. "farm" is a field file's road without a class.
+ROAD_CLASSES = ("primary", "secondary", "tertiary", "unclassified", "residential", "service", "track", "farm")
+DEFAULT_ROAD_SPEEDS_KMH = {"track": 25.0, "service": 25.0}
 HA_M2 = 10_000.0
 
 
@@ -50,12 +56,26 @@ class OperationSpec(BaseModel):
     headland: Literal["last", "first", "any", "skip"] = "last"
     # the longest straight drive outside plots and roads (cross-country) a plan may use silently
     free_travel_max_m: float = Field(default=DEFAULT_FREE_TRAVEL_MAX_M, ge=0)
+    # caps on the transfer speed per road class, km/h (over DEFAULT_ROAD_SPEEDS_KMH)
+    road_speeds_kmh: dict[str, float] | None = None
     # tanks and hoppers (all optional): what the work does with material and at what rate
     material: Literal["apply", "collect"] | None = None
     rate_per_ha: float | None = Field(default=None, gt=0)
     unit: Literal["L", "kg", "t"] = "L"
     service_time_min: float = Field(default=DEFAULT_SERVICE_MIN, ge=0)
     service_points: Literal["depot"] | list[LonLat] = "depot"
+
+    @field_validator("road_speeds_kmh")
+    @classmethod
+    def _road_speeds(cls, v):
+        if v is None:
+            return v
+        for name, kmh in v.items():
+            if name not in ROAD_CLASSES:
+                raise ValueError(f"unknown road class {name!r}; the classes are {', '.join(ROAD_CLASSES)}")
+            if not kmh > 0:
+                raise ValueError(f"the speed of road class {name!r} must be > 0 km/h (got {kmh})")
+        return v
 
     @field_validator("service_points")
     @classmethod
@@ -75,6 +95,9 @@ class VehicleSpec(BaseModel):
     work_speed_mps: float | None = Field(default=None, gt=0)
     transfer_speed_kmh: float | None = Field(default=None, gt=0)
     transfer_speed_mps: float | None = Field(default=None, gt=0)
+    # driving inside a plot (headland turns, along the headland); default the transfer speed
+    field_speed_kmh: float | None = Field(default=None, gt=0)
+    field_speed_mps: float | None = Field(default=None, gt=0)
     work_fuel_lph: float | None = Field(default=None, ge=0)
     work_fuel_lps: float | None = Field(default=None, ge=0)
     transfer_fuel_lph: float | None = Field(default=None, ge=0)
@@ -103,6 +126,8 @@ class VehicleSpec(BaseModel):
                 raise ValueError(f"{base}_{farmer} is missing (or give {base}_{si})")
             if a is not None and b is not None:
                 raise ValueError(f"give either {base}_{farmer} or {base}_{si}, not both")
+        if self.field_speed_kmh is not None and self.field_speed_mps is not None:
+            raise ValueError("give either field_speed_kmh or field_speed_mps, not both")
         if self.transfer_speed_mps_si < self.work_speed_mps_si:
             raise ValueError(
                 f"transfer speed ({self.transfer_speed_mps_si / KMH_TO_MPS:.1f} km/h) is below the "
@@ -118,6 +143,12 @@ class VehicleSpec(BaseModel):
     @property
     def transfer_speed_mps_si(self) -> float:
         return self.transfer_speed_mps if self.transfer_speed_mps is not None else self.transfer_speed_kmh * KMH_TO_MPS
+
+    @property
+    def field_speed_mps_si(self) -> float | None:
+        if self.field_speed_mps is not None:
+            return self.field_speed_mps
+        return None if self.field_speed_kmh is None else self.field_speed_kmh * KMH_TO_MPS
 
     @property
     def work_fuel_lps_si(self) -> float:
@@ -191,6 +222,7 @@ class VehicleParams:
     capacity: float | None = None  # in the operation's unit; None: no tank
     shift_s: float | None = None  # longest working day; None: no limit
     idle_fuel_lps: float = DEFAULT_IDLE_FUEL_LPH * LPH_TO_LPS
+    field_speed_mps: float | None = None  # inside plots; None: the transfer speed
 
 
 @dataclass(frozen=True)
@@ -222,6 +254,10 @@ class Fleet:
     headland: str = "last"  # last | first | any | skip (HEADLAND_MODES)
     operation: Operation = Operation()
     free_travel_max_m: float = DEFAULT_FREE_TRAVEL_MAX_M
+    # caps on the transfer speed per road class (m/s; ROAD_CLASSES)
+    road_speeds_mps: tuple[tuple[str, float], ...] = tuple(
+        (k, v * KMH_TO_MPS) for k, v in DEFAULT_ROAD_SPEEDS_KMH.items()
+    )
 
     @property
     def has_resources(self) -> bool:
@@ -328,6 +364,7 @@ def load_fleet(path: str | Path) -> Fleet:
             capacity=v.capacity,
             shift_s=None if v.shift_h is None else v.shift_h * 3600.0,
             idle_fuel_lps=v.idle_fuel_lph * LPH_TO_LPS,
+            field_speed_mps=v.field_speed_mps_si,
         )
         for v in spec.vehicles
     )
@@ -341,6 +378,9 @@ def load_fleet(path: str | Path) -> Fleet:
         path=str(path),
         headland=op.headland,
         free_travel_max_m=op.free_travel_max_m,
+        road_speeds_mps=tuple(
+            (k, float(v) * KMH_TO_MPS) for k, v in {**DEFAULT_ROAD_SPEEDS_KMH, **(op.road_speeds_kmh or {})}.items()
+        ),
         operation=Operation(
             material=op.material,
             rate_per_m2=0.0 if op.rate_per_ha is None else op.rate_per_ha / HA_M2,

@@ -62,7 +62,8 @@ def vary_fleet(g: TaskGraph, rng: np.random.Generator, resample: float, subset: 
     if len(keep) == m and vehicles == list(g.vehicles):
         return g
     res = None if g.resources is None else g.resources.subset(np.arange(g.n_lines), keep)  # tanks, shifts kept
-    return dataclasses.replace(g, vehicles=tuple(vehicles), O=g.O[keep], E=g.E[keep], resources=res)
+    # the training farms' legs are at the transfer speeds (the network has no speed tables yet)
+    return dataclasses.replace(g, vehicles=tuple(vehicles), O=g.O[keep], E=g.E[keep], resources=res, times=None)
 
 
 def sample_batch(

@@ -68,9 +68,15 @@ class _Resources:
     larger than the tank is entered as it is and leaves what its last refill inside it left;
     the legs and time of those refills are the evaluator's, not counted here."""
 
-    def __init__(self, inst: InstanceBatch, legs_table):
+    def __init__(self, inst: InstanceBatch, legs_table, legs_table_s=None, back_table=None):
         b, m = inst.batch_size, inst.n_vehicles
         self.inst = inst
+        self.timed = legs_table_s is not None
+        if self.timed:  # the same legs in seconds (InstanceBatch.via_s ...)
+            assert back_table is not None
+            self.via_s = legs_table_s(inst.via_s, inst.start_via_s)  # (B, P, N+M, 2, N, 2)
+            self.home_after_s = inst.E_s.flip(-1)
+            self.end_via_s = back_table(inst.end_via_s)
         self.used = inst.used0.clone()
         self.tau = inst.tau0.clone()
         self.tanks = torch.isfinite(inst.capacity)
@@ -83,9 +89,11 @@ class _Resources:
         self.end_via = torch.cat([inst.end_via_m, inst.end_via_m.new_zeros((b, m, m, 2))], 2)  # like ``back``
         self.active = self.tanks.any(1) | self.shifts.any(1)  # (B,) rows with tanks or shifts
 
-    def options(self, ar, k, loc, exit_, direct, back, at_line, ivf, ivw):
-        """Each line option's leg (B, N, 2) in metres and what it needs: (leg, refill, break);
-        ``ivf``, ``ivw`` the vehicle's seconds per metre driving and working."""
+    def options(self, ar, k, loc, exit_, direct, back, at_line, ivf, ivw, direct_s=None, back_s=None):
+        """Each line option's leg (B, N, 2) in metres and what it needs: (leg, refill, break, the
+        leg's seconds); ``ivf``, ``ivw`` the vehicle's seconds per metre driving and working; with
+        travel-time tables ``direct_s`` and ``back_s`` are the direct legs' and the drive home's
+        seconds (else the leg's seconds are None: metres × ``ivf``)."""
         inst = self.inst
         big = inst.demand > self.cap[ar, k, None] + TANK_EPS  # larger than the tank: its stops are inside it
         need = (
@@ -93,12 +101,21 @@ class _Resources:
         )
         leg = torch.where(need[..., None], self.via64[ar, loc, exit_], direct)
         serve = need[..., None] * inst.service_s[:, None, None]
-        t = self.tau[ar, k, None, None] + leg * ivf[:, None, None] + serve
-        t = t + inst.length_m[..., None] * ivw[:, None, None] + self.home_after[ar, k] * ivf[:, None, None]
+        leg_s = None
+        if direct_s is None:
+            t = self.tau[ar, k, None, None] + leg * ivf[:, None, None] + serve
+            t = t + inst.length_m[..., None] * ivw[:, None, None] + self.home_after[ar, k] * ivf[:, None, None]
+        else:
+            leg_s = torch.where(need[..., None], self.via_s[ar, inst.profile[ar, k], loc, exit_], direct_s)
+            t = self.tau[ar, k, None, None] + leg_s + serve
+            t = t + inst.length_m[..., None] * ivw[:, None, None] + self.home_after_s[ar, k]
         brk = (self.shifts[ar, k] & at_line)[:, None, None] & (t > self.shift[ar, k, None, None] + 1e-6)
         out = torch.where(need[..., None], inst.out_via_m[ar, k], inst.out_m[ar, k])  # from the yard
         leg = torch.where(brk, back[:, None, None] + out, leg)
-        return leg, need[..., None].expand_as(brk), brk
+        if leg_s is not None:
+            out_s = torch.where(need[..., None], inst.out_via_s[ar, k], inst.out_s[ar, k])
+            leg_s = torch.where(brk, back_s[:, None, None] + out_s, leg_s)
+        return leg, need[..., None].expand_as(brk), brk, leg_s
 
     def context(self, ar, k, route) -> torch.Tensor:
         level = torch.where(self.tanks[ar, k] & route, 1 - self.used[ar, k] / self.cap[ar, k], 1.0)
@@ -120,39 +137,55 @@ class _Resources:
         after = torch.where(big, (length - first - (n - 1) * step) * per_m, used + d)
         return n, sum_x, after
 
-    def line_step(self, ar, k, loc, exit_, j, e, is_line, direct, back_now, vp):
+    def line_step(self, ar, k, loc, exit_, j, e, is_line, direct, back_now, vp, direct_s=None, back_now_s=None):
         """A line taken: (leg metres, time before reaching it, idle fuel, time of the stops inside
-        it); the tank and day updated. The leg includes the drives of the stops inside it."""
+        it, seconds driving: None without travel-time tables); the tank and day updated. The leg
+        includes the drives of the stops inside it."""
         inst = self.inst
         at_line = loc < inst.n_lines
-        legs, need, brk = self.options(ar, k, loc, exit_, direct, back_now, at_line, vp[:, 0], vp[:, 1])
+        legs, need, brk, legs_s = self.options(
+            ar, k, loc, exit_, direct, back_now, at_line, vp[:, 0], vp[:, 1], direct_s, back_now_s
+        )
         leg = legs[ar, j, e]
         need, brk = need[ar, j, e] & is_line, brk[ar, j, e] & is_line
         serve = need * inst.service_s
         tau = self.tau[ar, k]
-        home_t = back_now * vp[:, 0]
-        night = torch.where(brk, (self.shift[ar, k] - tau - home_t).clamp(min=0), 0.0)
-        pre = leg * vp[:, 0] + serve + night
-        new_tau = torch.where(brk, (leg - back_now) * vp[:, 0] + serve, tau + leg * vp[:, 0] + serve)
         n_in, sum_x, used = self.inner(ar, k, j, torch.where(need, 0.0, self.used[ar, k]))
         n_in = n_in * is_line
         inner_m = torch.where(n_in > 0, 2 * sum_x + n_in * inst.trip_m[ar, j, e], 0.0)
-        inner_t = inner_m * vp[:, 0] + n_in * inst.service_s
+        drive_s = None
+        if legs_s is None:
+            home_t = back_now * vp[:, 0]
+            night = torch.where(brk, (self.shift[ar, k] - tau - home_t).clamp(min=0), 0.0)
+            pre = leg * vp[:, 0] + serve + night
+            new_tau = torch.where(brk, (leg - back_now) * vp[:, 0] + serve, tau + leg * vp[:, 0] + serve)
+            inner_t = inner_m * vp[:, 0] + n_in * inst.service_s
+        else:
+            leg_s = legs_s[ar, j, e]
+            night = torch.where(brk, (self.shift[ar, k] - tau - back_now_s).clamp(min=0), 0.0)
+            pre = leg_s + serve + night
+            new_tau = torch.where(brk, (leg_s - back_now_s) + serve, tau + leg_s + serve)
+            trip_s = inst.trip_s[ar, inst.profile[ar, k], j, e]
+            inner_drive = torch.where(n_in > 0, 2 * sum_x / inst.field_mps[ar, k] + n_in * trip_s, 0.0)
+            inner_t = inner_drive + n_in * inst.service_s
+            drive_s = torch.where(is_line, leg_s + inner_drive, 0.0)
         new_tau = new_tau + inst.length_m[ar, j] * vp[:, 1] + inner_t
         sel = (self.ar_m == k[:, None]) & is_line[:, None]
         self.tau = torch.where(sel, new_tau[:, None], self.tau)
         self.used = torch.where(sel, used[:, None], self.used)
         idle = (serve + n_in * inst.service_s) * inst.idle_fuel_lps[ar, k]
-        return torch.where(is_line, leg + inner_m, 0.0), pre, idle, inner_t
+        return torch.where(is_line, leg + inner_m, 0.0), pre, idle, inner_t, drive_s
 
     def wait(self, ar, k, is_line, wait):
         sel = (self.ar_m == k[:, None]) & is_line[:, None]
         self.tau = torch.where(sel, (self.tau[ar, k] + wait)[:, None], self.tau)
 
-    def end_leg(self, ar, k, loc, exit_, back):
-        """The drive to the end point: a collecting vehicle unloads on the way."""
+    def end_leg(self, ar, k, loc, exit_, back, back_s=None):
+        """The drive to the end point (metres, the unloading time, seconds: None without
+        travel-time tables): a collecting vehicle unloads on the way."""
         unload = self.inst.collect & (self.used[ar, k] > TANK_EPS)
-        return torch.where(unload, self.end_via[ar, k, loc, exit_], back), unload * self.inst.service_s
+        leg_s = None if back_s is None else torch.where(unload, self.end_via_s[ar, k, loc, exit_], back_s)
+        return torch.where(unload, self.end_via[ar, k, loc, exit_], back), unload * self.inst.service_s, leg_s
 
 
 class EDVRPEnv:
@@ -179,9 +212,20 @@ class EDVRPEnv:
         def back(E):
             return torch.cat([E, E.new_zeros((b, m, m, 2))], 2)  # (B, M, N + M, 2)
 
+        def table_s(D, O):  # per speed profile; a start point's row is its own vehicle's
+            p = D.shape[1]
+            return torch.cat([D.permute(0, 1, 2, 4, 3, 5), O[:, None, :, None].expand(b, p, m, 2, n, 2)], 2)
+
         self.legs32, self.legs64 = table(inst.D, inst.O), table(inst.D_m, inst.O_m)
         self.back32, self.back64 = back(inst.E), back(inst.E_m)
-        self.res = _Resources(inst, table) if inst.has_resources else None
+        self.timed = inst.timed  # legs timed on the travel-time tables (else metres / the transfer speed)
+        if self.timed:
+            self.legs_s, self.back_s = table_s(inst.D_s, inst.O_s), back(inst.E_s)
+        self.res = (
+            _Resources(inst, table, table_s if self.timed else None, back if self.timed else None)
+            if inst.has_resources
+            else None
+        )
         vf, vw = inst.transfer_speed_mps, inst.work_speed_mps
         self.vp = torch.stack([1 / vf, 1 / vw, inst.transfer_fuel_lps / vf, inst.work_fuel_lps / vw], -1)
         self.free = inst.line_mask.clone()
@@ -268,6 +312,48 @@ class EDVRPEnv:
         return mask, legs, torch.cat([ctx, extra.to(torch.float32)], 1)
 
     # ---- transition ----
+    def _approach(self, k, j, entrance, is_line, is_end, vp):
+        """The drive to the action (a line, or the end point): (metres, time before the line's
+        work, time of stops, idle fuel, seconds driving: None without travel-time tables)."""
+        inst, ar = self.inst, self.ar
+        back_now = self.back64[ar, k, self.loc, self.exit]
+        extra_t, idle = back_now.new_zeros(self.b), back_now.new_zeros(self.b)
+        row_s = back_now_s = drive_s = None
+        if self.timed:
+            row_s = self.legs_s[ar, inst.profile[ar, k], self.loc, self.exit]  # (B, N, 2) seconds
+            back_now_s = self.back_s[ar, k, self.loc, self.exit]
+        if self.res is None:
+            leg = torch.where(is_line, self.legs64[ar, self.loc, self.exit, j, entrance], back_now * is_end)
+            before = leg * vp[:, 0]
+            if row_s is not None:
+                drive_s = torch.where(is_line, row_s[ar, j, entrance], back_now_s * is_end)
+                before = drive_s
+        else:  # a refill or a day break on the way; unloading on the way to the end
+            leg_l, pre, idle, inner_t, drive_l = self.res.line_step(
+                ar,
+                k,
+                self.loc,
+                self.exit,
+                j,
+                entrance,
+                is_line,
+                self.legs64[ar, self.loc, self.exit],
+                back_now,
+                vp,
+                row_s,
+                back_now_s,
+            )
+            leg_e, serve_e, leg_e_s = self.res.end_leg(ar, k, self.loc, self.exit, back_now, back_now_s)
+            leg = torch.where(is_line, leg_l, leg_e * is_end)
+            before = torch.where(is_line, pre, leg * vp[:, 0])
+            if drive_l is not None:
+                drive_s = torch.where(is_line, drive_l, leg_e_s * is_end)
+                before = torch.where(is_line, pre, leg_e_s * is_end)
+            extra_t = serve_e * is_end
+            idle = idle + extra_t * inst.idle_fuel_lps[ar, k]
+            extra_t = extra_t + inner_t
+        return leg, before, extra_t, idle, drive_s
+
     def step(self, node: torch.Tensor, entrance: torch.Tensor) -> torch.Tensor:
         """Apply one action per instance; returns its costs (B, 3) float64."""
         inst, ar, m, n = self.inst, self.ar, self.m, self.n
@@ -282,21 +368,7 @@ class EDVRPEnv:
         k = self.cur_veh.clamp(min=0)
         j = (node - 2 * m).clamp(0, n - 1)
         vp = self.vp[ar, k]
-        back_now = self.back64[ar, k, self.loc, self.exit]
-        extra_t, idle = back_now.new_zeros(self.b), back_now.new_zeros(self.b)
-        if self.res is None:
-            leg = torch.where(is_line, self.legs64[ar, self.loc, self.exit, j, entrance], back_now * is_end)
-            before = leg * vp[:, 0]
-        else:  # a refill or a day break on the way; unloading on the way to the end
-            leg_l, pre, idle, inner_t = self.res.line_step(
-                ar, k, self.loc, self.exit, j, entrance, is_line, self.legs64[ar, self.loc, self.exit], back_now, vp
-            )
-            leg_e, serve_e = self.res.end_leg(ar, k, self.loc, self.exit, back_now)
-            leg = torch.where(is_line, leg_l, leg_e * is_end)
-            before = torch.where(is_line, pre, leg * vp[:, 0])
-            extra_t = serve_e * is_end
-            idle = idle + extra_t * inst.idle_fuel_lps[ar, k]
-            extra_t = extra_t + inner_t
+        leg, before, extra_t, idle, drive_s = self._approach(k, j, entrance, is_line, is_end, vp)
         work = inst.length_m[ar, j] * is_line
         wait = leg.new_zeros(self.b)
         if self.has_prec:  # stand at the entrance until the task's group has ended
@@ -318,21 +390,32 @@ class EDVRPEnv:
         self.exit = torch.where(is_line, 1 - entrance, self.exit)
         closing = is_line & ~self.free.any(1)
         close_m = self.back64[ar, k, self.loc, self.exit]
+        close_s = self.back_s[ar, k, self.loc, self.exit] if self.timed else None
         if self.res is None:  # (the same arithmetic as before tanks: the plans' figures bit for bit)
             leg = leg + close_m * closing
-            dt = leg * vp[:, 0] + work * vp[:, 1] + wait
-            fuel = leg * vp[:, 2] + work * vp[:, 3]
+            if drive_s is None:
+                dt = leg * vp[:, 0] + work * vp[:, 1] + wait
+                fuel = leg * vp[:, 2] + work * vp[:, 3]
+            else:  # timed: the legs' seconds, fuel at the transfer rate per second
+                drive_s = drive_s + close_s * closing
+                dt = drive_s + work * vp[:, 1] + wait
+                fuel = drive_s * inst.transfer_fuel_lps[ar, k] + work * vp[:, 3]
         else:
-            close_m, serve_c = self.res.end_leg(ar, k, self.loc, self.exit, close_m)
+            close_m, serve_c, close_s = self.res.end_leg(ar, k, self.loc, self.exit, close_m, close_s)
             extra_t = extra_t + serve_c * closing
             idle = idle + serve_c * closing * inst.idle_fuel_lps[ar, k]
             leg = leg + close_m * closing
-            dt = before + close_m * closing * vp[:, 0] + work * vp[:, 1] + wait + extra_t
-            fuel = leg * vp[:, 2] + work * vp[:, 3] + idle
-            # rows without tanks or shifts in a mixed batch: the arithmetic as before, bit for bit
-            plain = ~self.res.active
-            dt = torch.where(plain, leg * vp[:, 0] + work * vp[:, 1] + wait, dt)
-            fuel = torch.where(plain, leg * vp[:, 2] + work * vp[:, 3], fuel)
+            if drive_s is None:
+                dt = before + close_m * closing * vp[:, 0] + work * vp[:, 1] + wait + extra_t
+                fuel = leg * vp[:, 2] + work * vp[:, 3] + idle
+                # rows without tanks or shifts in a mixed batch: the arithmetic as before, bit for bit
+                plain = ~self.res.active
+                dt = torch.where(plain, leg * vp[:, 0] + work * vp[:, 1] + wait, dt)
+                fuel = torch.where(plain, leg * vp[:, 2] + work * vp[:, 3], fuel)
+            else:
+                drive_s = drive_s + close_s * closing
+                dt = before + close_s * closing + work * vp[:, 1] + wait + extra_t
+                fuel = drive_s * inst.transfer_fuel_lps[ar, k] + work * vp[:, 3] + idle
         self.veh_time = self.veh_time + (self.ar_m == k[:, None]) * dt[:, None]
         new_max = torch.maximum(self.max_time, self.veh_time[ar, k])
         dmax = new_max - self.max_time

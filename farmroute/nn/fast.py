@@ -45,6 +45,11 @@ class _Tables:
         self.length = inst.length_m[0].tolist()
         vf, vw = inst.transfer_speed_mps[0], inst.work_speed_mps[0]
         self.inv_vf, self.inv_vw = (1 / vf).tolist(), (1 / vw).tolist()
+        self.timed = inst.timed  # legs timed on the travel-time tables (else metres / the transfer speed)
+        if self.timed:
+            self.D_s, self.O_s, self.E_s = inst.D_s[0].numpy(), inst.O_s[0].numpy(), inst.E_s[0].numpy()
+            self.prof = inst.profile[0].tolist()
+            self.cf = inst.transfer_fuel_lps[0].tolist()
         self.work_total = work_total = float((inst.length_m[0] * lm).sum())
         self.inv_work = 1 / max(work_total, 1e-9)
         mean_vw = float((vw * inst.veh_mask[0]).sum()) / m_real
@@ -86,6 +91,13 @@ class _ResTables:
         self.out, self.out_via = inst.out_m[0].numpy(), inst.out_via_m[0].numpy()
         self.used0, self.tau0 = inst.used0[0].tolist(), inst.tau0[0].tolist()
         self.trip = inst.trip_m[0].numpy()  # (N, 2)
+        if inst.timed:  # the same legs in seconds
+            self.via_s, self.start_via_s = inst.via_s[0].numpy(), inst.start_via_s[0].numpy()
+            self.end_via_s = inst.end_via_s[0].numpy()
+            self.home_after_s = inst.E_s[0].numpy()[..., ::-1]
+            self.out_s, self.out_via_s = inst.out_s[0].numpy(), inst.out_via_s[0].numpy()
+            self.trip_s = inst.trip_s[0].numpy()  # (P, N, 2)
+            self.field = inst.field_mps[0].tolist()
 
 
 class _State:
@@ -185,8 +197,13 @@ class _State:
         t, k, loc, ex = self.t, self.cur, self.loc, self.ex
         return float(t.E64[k, loc, ex]) if loc < t.n else 0.0
 
-    def options(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every line option's leg (N, 2) in metres, whether it refills, whether it breaks the day."""
+    def back_s(self) -> float:
+        t, k, loc, ex = self.t, self.cur, self.loc, self.ex
+        return float(t.E_s[k, loc, ex]) if loc < t.n else 0.0
+
+    def options(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """Every line option's leg (N, 2) in metres, whether it refills, whether it breaks the
+        day, and its seconds (None without travel-time tables)."""
         t, k, loc, ex = self.t, self.cur, self.loc, self.ex
         r = t.res
         assert r is not None
@@ -198,21 +215,35 @@ class _State:
         leg = np.where(need[:, None], via, direct)
         serve = need[:, None] * r.service_s
         ivf, ivw = t.inv_vf[k], t.inv_vw[k]
-        tt = self.tau[k] + leg * ivf + serve
-        tt = tt + r.length[:, None] * ivw + r.home_after[k] * ivf
+        leg_s = None
+        if not t.timed:
+            tt = self.tau[k] + leg * ivf + serve
+            tt = tt + r.length[:, None] * ivw + r.home_after[k] * ivf
+        else:
+            p = t.prof[k]
+            direct_s = t.D_s[p, loc, :, ex] if at_line else t.O_s[k]
+            via_s = r.via_s[p, loc, :, ex] if at_line else r.start_via_s[k]
+            leg_s = np.where(need[:, None], via_s, direct_s)
+            tt = self.tau[k] + leg_s + serve
+            tt = tt + r.length[:, None] * ivw + r.home_after_s[k]
         brk = (tt > r.shift[k] + 1e-6) & (r.shifts[k] and at_line)
         out = np.where(need[:, None], r.out_via[k], r.out[k])  # from the yard
         leg = np.where(brk, self.back_m() + out, leg)
-        return leg, np.broadcast_to(need[:, None], brk.shape), brk
+        if leg_s is not None:
+            out_s = np.where(need[:, None], r.out_via_s[k], r.out_s[k])
+            leg_s = np.where(brk, self.back_s() + out_s, leg_s)
+        return leg, np.broadcast_to(need[:, None], brk.shape), brk, leg_s
 
-    def end_m(self) -> tuple[float, float]:
-        """The drive to the end point and the unloading time on the way (collect)."""
+    def end_m(self) -> tuple[float, float, float]:
+        """The drive to the end point, the unloading time on the way (collect) and the drive's
+        seconds (0 without travel-time tables)."""
         t, k, loc, ex = self.t, self.cur, self.loc, self.ex
         r = t.res
         assert r is not None
         if r.collect and self.used[k] > TANK_EPS:
-            return (float(r.end_via[k, loc, ex]) if loc < t.n else 0.0), r.service_s
-        return self.back_m(), 0.0
+            secs = (float(r.end_via_s[k, loc, ex]) if loc < t.n else 0.0) if t.timed else 0.0
+            return (float(r.end_via[k, loc, ex]) if loc < t.n else 0.0), r.service_s, secs
+        return self.back_m(), 0.0, self.back_s() if t.timed else 0.0
 
     def inner(self, j: int, used: float) -> tuple[float, float, float]:
         """The stops inside line ``j`` for the current vehicle entering it with ``used``
@@ -224,24 +255,35 @@ class _State:
         n, sum_x, after = inner_sums(float(r.cap[k]), r.demand_l[j], float(r.length[j]), used)
         return float(n), sum_x, after
 
-    def line_step(self, j: int, ent: int) -> tuple[float, float, float]:
+    def line_step(self, j: int, ent: int) -> tuple[float, float, float, float]:
         """A line taken with tanks and shifts: (leg metres, time before reaching it, time of the
-        stops inside it); the tank and the day updated."""
+        stops inside it, seconds driving: 0 without travel-time tables); the tank and the day
+        updated."""
         t, k = self.t, self.cur
         r = t.res
         assert r is not None
-        legs, need_a, brk_a = self.options()
+        legs, need_a, brk_a, legs_s = self.options()
         leg, need, brk = float(legs[j, ent]), bool(need_a[j, ent]), bool(brk_a[j, ent])
         serve = r.service_s if need else 0.0
         tau, ivf = self.tau[k], t.inv_vf[k]
         back_now = self.back_m()
-        night = max(r.shift[k] - tau - back_now * ivf, 0.0) if brk else 0.0
-        pre = leg * ivf + serve + night
-        new_tau = (leg - back_now) * ivf + serve if brk else tau + leg * ivf + serve
         n_in, sum_x, self.used[k] = self.inner(j, 0.0 if need else self.used[k])
-        inner_t = (2 * sum_x + n_in * float(r.trip[j, ent])) * ivf + n_in * r.service_s if n_in else 0.0
+        drive = 0.0
+        if legs_s is None:
+            night = max(r.shift[k] - tau - back_now * ivf, 0.0) if brk else 0.0
+            pre = leg * ivf + serve + night
+            new_tau = (leg - back_now) * ivf + serve if brk else tau + leg * ivf + serve
+            inner_t = (2 * sum_x + n_in * float(r.trip[j, ent])) * ivf + n_in * r.service_s if n_in else 0.0
+        else:
+            leg_s, back_s = float(legs_s[j, ent]), self.back_s()
+            night = max(r.shift[k] - tau - back_s, 0.0) if brk else 0.0
+            pre = leg_s + serve + night
+            new_tau = (leg_s - back_s) + serve if brk else tau + leg_s + serve
+            inner_drive = 2 * sum_x / r.field[k] + n_in * float(r.trip_s[t.prof[k], j, ent]) if n_in else 0.0
+            inner_t = inner_drive + n_in * r.service_s if n_in else 0.0
+            drive = leg_s + inner_drive
         self.tau[k] = new_tau + r.length[j] * t.inv_vw[k] + inner_t
-        return leg, pre, inner_t
+        return leg, pre, inner_t, drive
 
     def act(self, node: int, ent: int) -> None:
         """Apply the action (node, entrance)."""
@@ -257,6 +299,9 @@ class _State:
             if t.res is not None:
                 self.act_line_resources(j, ent)
                 return
+            if t.timed:
+                self.act_line_timed(j, ent)
+                return
             leg = float(t.O64[cur, j, ent] if loc >= n else t.D64[loc, j, ex, ent])
             self.take(j, ent)
             wait = self.precedence(j, cur, leg * t.inv_vf[cur]) if t.has_prec else 0.0
@@ -269,25 +314,39 @@ class _State:
         else:  # the vehicle's end node
             leg = float(t.E64[cur, loc, ex]) if loc < n else 0.0
             if t.res is not None:
-                leg, serve = self.end_m()
-                self.veh_time[cur] = self.veh_time[cur] + leg * t.inv_vf[cur] + serve
+                leg, serve, secs = self.end_m()
+                self.veh_time[cur] = self.veh_time[cur] + (secs if t.timed else leg * t.inv_vf[cur]) + serve
+            elif t.timed:
+                self.veh_time[cur] = self.veh_time[cur] + self.back_s()
             else:
                 self.veh_time[cur] = self.veh_time[cur] + leg * t.inv_vf[cur]
             self.max_time = max(self.max_time, self.veh_time[cur])
             self.inside[node, 0] = False
             self.cur = -1
 
+    def act_line_timed(self, j: int, ent: int) -> None:
+        """:meth:`act` for a line without tanks, its legs on the travel-time tables."""
+        t, cur, loc, ex = self.t, self.cur, self.loc, self.ex
+        leg_s = float(t.O_s[cur, j, ent] if loc >= t.n else t.D_s[t.prof[cur], loc, j, ex, ent])
+        self.take(j, ent)
+        wait = self.precedence(j, cur, leg_s) if t.has_prec else 0.0
+        if self.n_free == 0:  # the last line closes the route
+            leg_s = leg_s + float(t.E_s[cur, j, self.ex])
+        self.veh_time[cur] = self.veh_time[cur] + (leg_s + t.length[j] * t.inv_vw[cur] + wait)
+        self.max_time = max(self.max_time, self.veh_time[cur])
+        self.remaining = self.remaining - t.length[j]
+
     def act_line_resources(self, j: int, ent: int) -> None:
         """:meth:`act` for a line with tanks and shifts, in the environment's arithmetic."""
         t, cur = self.t, self.cur
-        leg, pre, inner_t = self.line_step(j, ent)
+        leg, pre, inner_t, _ = self.line_step(j, ent)
         self.take(j, ent)
         wait = self.precedence(j, cur, pre, inner_t) if t.has_prec else 0.0
         self.tau[cur] = self.tau[cur] + wait if t.has_prec else self.tau[cur]
         dt = pre
         if self.n_free == 0:  # the last line closes the route
-            close, serve = self.end_m()
-            dt = dt + close * t.inv_vf[cur]
+            close, serve, close_s = self.end_m()
+            dt = dt + (close_s if t.timed else close * t.inv_vf[cur])
         else:
             serve = 0.0
         dt = dt + t.length[j] * t.inv_vw[cur] + wait + serve + inner_t

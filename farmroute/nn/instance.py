@@ -64,6 +64,25 @@ class InstanceBatch:
     trip_m: torch.Tensor  # (B, N, 2) from an entrance to the best service point and back (a stop inside a task)
     used0: torch.Tensor  # (B, M) material in the tank since its last service at the start (a replan)
     tau0: torch.Tensor  # (B, M) time into the working day at the start (a replan)
+    # travel times (float64 seconds, TaskGraph.travel) when some graph has its own (road and field
+    # speeds): per speed profile like D_m / via_m / trip_m, per vehicle like O_m ... end_via_m; a
+    # batch without them has P = 0 and its legs take metres / the transfer speed
+    profile: torch.Tensor  # (B, M) long: each vehicle's profile
+    D_s: torch.Tensor  # (B, P, N, N, 2, 2)
+    O_s: torch.Tensor  # (B, M, N, 2)
+    E_s: torch.Tensor  # (B, M, N, 2)
+    via_s: torch.Tensor  # (B, P, N, N, 2, 2) through the service point via_m goes through
+    start_via_s: torch.Tensor  # (B, M, N, 2)
+    out_s: torch.Tensor  # (B, M, N, 2)
+    out_via_s: torch.Tensor  # (B, M, N, 2)
+    end_via_s: torch.Tensor  # (B, M, N, 2)
+    trip_s: torch.Tensor  # (B, P, N, 2)
+    field_mps: torch.Tensor  # (B, M): back along a task's worked part (a stop inside it)
+
+    @property
+    def timed(self) -> bool:
+        """Whether the legs take the travel-time tables (else metres / the transfer speed)."""
+        return self.D_s.shape[1] > 0
 
     @property
     def has_resources(self) -> bool:
@@ -149,6 +168,7 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         prec = Precedence.of(g)
         member[r, :gn], waits_on[r, :gn] = prec.member, prec.waits_on
     res = _resources(graphs, b, n, m, D, O, E)
+    res.update(_times(graphs, b, n, m, res))
     fl = np.full((b, m), -1, dtype=np.int64)
     fe = np.zeros((b, m), dtype=np.int64)
     for r, ff in enumerate(fixed_first or []):
@@ -183,9 +203,79 @@ def from_graphs(graphs: Sequence[TaskGraph], fixed_first: Sequence[dict | None] 
         task_kind=torch.from_numpy(kind),
         member=torch.from_numpy(member),
         waits_on=torch.from_numpy(waits_on),
-        **{k: t64(v) for k, v in res.items() if k != "collect"},
+        **{k: t64(v) for k, v in res.items() if k not in ("collect", "profile")},
         collect=torch.from_numpy(res["collect"]),
+        profile=torch.from_numpy(res["profile"]),
     )
+
+
+def _times(graphs: Sequence[TaskGraph], b: int, n: int, m: int, res: dict) -> dict:
+    """The travel-time tables of the batch (InstanceBatch.D_s ...): empty (P = 0) unless some
+    graph has its own; then every row's (TaskGraph.travel; derived at the transfer speeds for a
+    graph without), the legs through a service point through the point its metres chose."""
+    p = 0 if all(g.times is None for g in graphs) else max(g.travel.n_profiles for g in graphs)
+    out = {
+        "profile": np.zeros((b, m), dtype=np.int64),
+        "D_s": np.zeros((b, p, n, n, 2, 2)),
+        "via_s": np.zeros((b, p, n, n, 2, 2)),
+        "trip_s": np.zeros((b, p, n, 2)),
+        "field_mps": np.ones((b, m)),
+        **{k: np.zeros((b, m, n, 2)) for k in ("O_s", "E_s", "start_via_s", "out_s", "out_via_s", "end_via_s")},
+    }
+    if p == 0:
+        return out
+    for r, g in enumerate(graphs):
+        gn, gm, tt = g.n_lines, g.n_vehicles, g.travel
+        gp = tt.n_profiles
+        out["profile"][r, :gm] = tt.profile
+        out["D_s"][r, :gp, :gn, :gn] = tt.D_s
+        out["O_s"][r, :gm, :gn] = tt.O_s
+        out["E_s"][r, :gm, :gn] = tt.E_s
+        out["field_mps"][r, :gm] = [v.field_mps for v in g.vehicles]
+        out["via_s"][r, :gp, :gn, :gn] = tt.D_s
+        out["start_via_s"][r, :gm, :gn] = tt.O_s
+        rg = g.resources
+        rs = None if rg is None else rg.resume
+        out["out_s"][r, :gm, :gn] = tt.O_s if rs is None else tt.out_s
+        out["out_via_s"][r, :gm, :gn] = out["out_s"][r, :gm, :gn]
+        out["end_via_s"][r, :gm, :gn] = tt.E_s
+        if rg is not None and rg.has_tanks and rg.n_points:
+            _via_times(out, r, g, tt, rg, rs)
+    return out
+
+
+def _via_times(out: dict, r: int, g: TaskGraph, tt, rg, rs) -> None:
+    """Row ``r``'s legs through a service point in seconds, through the point that the metres
+    (:func:`_resources`) chose."""
+    gn, gm = g.n_lines, g.n_vehicles
+    to, frm = rg.to_point_m, rg.from_point_m  # (N, 2, Q), (Q, N, 2)
+    frm_t = frm.transpose(1, 2, 0)[None]  # (1, N, 2, Q)
+
+    def through(metres, seconds):
+        q = np.argmin(metres, axis=-1)[..., None]
+        return np.take_along_axis(seconds, q, axis=-1)[..., 0]
+
+    here = rg.start_to_point_m
+    here_s = tt.start_to_point_s
+    if rs is not None:
+        fin = np.isfinite(rs.here_to_point_m)
+        here, here_s = np.where(fin, rs.here_to_point_m, here), np.where(fin, tt.here_to_point_s, here_s)
+    for p in range(tt.n_profiles):
+        to_s, frm_s_t = tt.to_point_s[p], tt.from_point_s[p].transpose(1, 2, 0)[None]
+        out["via_s"][r, p, :gn, :gn] = through(
+            to[:, None, :, None, :] + frm_t[:, :, None], to_s[:, None, :, None, :] + frm_s_t[:, :, None]
+        )
+        out["trip_s"][r, p, :gn] = through(to + frm.transpose(1, 2, 0), to_s + tt.from_point_s[p].transpose(1, 2, 0))
+    for k in range(gm):
+        p = int(tt.profile[k])
+        frm_s_t = tt.from_point_s[p].transpose(1, 2, 0)
+        out["out_via_s"][r, k, :gn] = through(
+            rg.start_to_point_m[k][None, None, :] + frm_t[0], tt.start_to_point_s[k][None, None, :] + frm_s_t
+        )
+        out["start_via_s"][r, k, :gn] = through(here[k][None, None, :] + frm_t[0], here_s[k][None, None, :] + frm_s_t)
+        out["end_via_s"][r, k, :gn] = through(
+            to + rg.point_to_end_m[k][None, None, :], tt.to_point_s[p] + tt.point_to_end_s[k][None, None, :]
+        )
 
 
 def _resources(graphs: Sequence[TaskGraph], b: int, n: int, m: int, D, O, E) -> dict:
@@ -263,8 +353,20 @@ def _flip_lines(a: torch.Tensor, flip: torch.Tensor, line_dim: int, ent_dim: int
 
 
 LINE_PAIR_TABLES = ("D", "D_m", "via_m")  # (B, N, N, 2, 2): both lines' entrances swap
-VEHICLE_LINE_TABLES = ("O", "O_m", "E", "E_m", "start_via_m", "out_m", "out_via_m", "end_via_m")  # (B, M, N, 2)
+VEHICLE_LINE_TABLES = (
+    *("O", "O_m", "E", "E_m", "start_via_m", "out_m", "out_via_m", "end_via_m"),
+    *("O_s", "E_s", "start_via_s", "out_s", "out_via_s", "end_via_s"),
+)  # (B, M, N, 2)
 LINE_TABLES = ("trip_m",)  # (B, N, 2)
+PROFILE_LINE_PAIR_TABLES = ("D_s", "via_s")  # (B, P, N, N, 2, 2)
+PROFILE_LINE_TABLES = ("trip_s",)  # (B, P, N, 2)
+
+
+def _flip_profiles(a: torch.Tensor, flip: torch.Tensor, fn) -> torch.Tensor:
+    """``fn`` (a relabelling of a per-line table) applied to every profile of (B, P, ...)."""
+    if a.shape[1] == 0:
+        return a
+    return torch.stack([fn(a[:, p]) for p in range(a.shape[1])], 1)
 
 
 def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
@@ -289,6 +391,11 @@ def relabel_entrances(inst: InstanceBatch, flip: torch.Tensor) -> InstanceBatch:
         **{name: dd(getattr(inst, name)) for name in LINE_PAIR_TABLES},
         **{name: oe(getattr(inst, name)) for name in VEHICLE_LINE_TABLES},
         **{name: _flip_lines(getattr(inst, name), flip, 1, 2) for name in LINE_TABLES},
+        **{name: _flip_profiles(getattr(inst, name), flip, dd) for name in PROFILE_LINE_PAIR_TABLES},
+        **{
+            name: _flip_profiles(getattr(inst, name), flip, lambda a: _flip_lines(a, flip, 1, 2))
+            for name in PROFILE_LINE_TABLES
+        },
         flipped=inst.flipped ^ flip,
         fixed_entrance=inst.fixed_entrance
         ^ (flip.gather(1, inst.fixed_line.clamp(min=0)) & (inst.fixed_line >= 0)).long(),

@@ -3,10 +3,12 @@
 docs/PROBLEM.md (objectives): a vehicle entering line ``i`` at entrance ``e`` leaves it at
 ``1 - e``; its transfer is the leg from its start ``O[k, i_1, e_1]``, the legs between lines
 ``D[i_j, i_{j+1}, 1 - e_j, e_{j+1}]`` (turning costs included in D) and the leg to its end
-``E[k, i_n, 1 - e_n]``; its time is ``s / vf + W / vw`` and its fuel ``cf · s / vf + cw · W / vw``
-(rate × time). The evaluator (:mod:`farmroute.plan.evaluate`) and the solvers that update costs
-move by move (greedy, ls) take these pieces from here; the figures the solvers sum up differently
-are tested against the evaluator (tests/test_cost_model.py).
+``E[k, i_n, 1 - e_n]``; its time is ``S + W / vw`` and its fuel ``cf · S + cw · W / vw`` (rate ×
+time), where ``S`` is the same sum over the travel-time tables of the vehicle's speed profile
+(``graph.travel``: ``D_s[p]``, ``O_s``, ``E_s``; each edge at its speed, docs/PROBLEM.md
+"Speeds"). The evaluator (:mod:`farmroute.plan.evaluate`) and the solvers that update costs
+move by move (greedy, ls) take these pieces from here; the figures the solvers sum up
+differently are tested against the evaluator (tests/plan/test_cost_model.py).
 
 Every function works on numpy arrays of any matching shape (or scalars) and is a plain gather
 or a fixed sequence of operations, so that callers get bit-identical results.
@@ -29,12 +31,18 @@ def end_legs(E: np.ndarray, vehicle, lines, ents):
     return E[vehicle, lines, 1 - ents]
 
 
-def vehicle_time_s(transfer_m, work_m, vf, vw):
-    """Time of transfer ``transfer_m`` at speed ``vf`` and work ``work_m`` at speed ``vw``:
-    ``s / vf + W / vw`` (also for changes of s and W)."""
-    return transfer_m / vf + work_m / vw
+def timed_between_legs(D_s: np.ndarray, profile: np.ndarray, lines: np.ndarray, ents: np.ndarray) -> np.ndarray:
+    """:func:`between_legs` in seconds: ``D_s[p, i_j, i_{j+1}, 1 - e_j, e_{j+1}]`` with ``p`` the
+    profile of each leg's vehicle (``profile`` shaped like the legs)."""
+    return D_s[profile, lines[..., :-1], lines[..., 1:], 1 - ents[..., :-1], ents[..., 1:]]
 
 
-def vehicle_fuel_l(transfer_m, work_m, vf, vw, cf, cw):
-    """Fuel of transfer ``transfer_m`` and work ``work_m``: rate × time, ``cf · (s / vf) + cw · (W / vw)``."""
-    return cf * (transfer_m / vf) + cw * (work_m / vw)
+def vehicle_time_s(transfer_s, work_m, vw):
+    """Time of transfer taking ``transfer_s`` and work ``work_m`` at speed ``vw``: ``S + W / vw``
+    (also for changes of S and W)."""
+    return transfer_s + work_m / vw
+
+
+def vehicle_fuel_l(transfer_s, work_m, vw, cf, cw):
+    """Fuel of transfer taking ``transfer_s`` and work ``work_m``: rate × time, ``cf · S + cw · (W / vw)``."""
+    return cf * transfer_s + cw * (work_m / vw)

@@ -3,8 +3,10 @@
 For vehicle k with route (i_1, e_1) … (i_n, e_n) (docs/PROBLEM.md, objectives):
 
 - transfer ``s_k = O[k,i_1,e_1] + Σ D[i_j, i_{j+1}, 1-e_j, e_{j+1}] + E[k,i_n,1-e_n]``
-- time ``t_k = s_k / vf_k + Σ l_i / vw_k``
-- fuel ``c_k = cf_k · s_k / vf_k + cw_k · Σ l_i / vw_k`` (rate × time)
+- transfer time ``S_k``: the same sum over the travel-time tables of k's speed profile
+  (``graph.travel``; each edge at its speed, docs/PROBLEM.md "Speeds")
+- time ``t_k = S_k + Σ l_i / vw_k``
+- fuel ``c_k = cf_k · S_k + cw_k · Σ l_i / vw_k`` (rate × time)
 
 Totals: distance = Σ s_k, time = max t_k (makespan), fuel = Σ c_k. An unused vehicle costs
 nothing. With the headland precedence (``headland: last | first``) a vehicle may have to wait
@@ -25,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from farmroute.plan.costs import between_legs, end_legs, vehicle_fuel_l, vehicle_time_s
+from farmroute.plan.costs import between_legs, end_legs, timed_between_legs, vehicle_fuel_l, vehicle_time_s
 from farmroute.plan.objective import Objective
 from farmroute.plan.plan import Plan
 from farmroute.plan.precedence import Deadlock, schedule
@@ -38,6 +40,7 @@ class PopulationEvaluation:
     work_m: np.ndarray  # (P, M)
     time_s: np.ndarray  # (P, M)
     fuel_l: np.ndarray  # (P, M)
+    transfer_s: np.ndarray | None = None  # (P, M): the transfer's seconds
 
     @property
     def distance(self) -> np.ndarray:
@@ -84,16 +87,21 @@ def evaluate_population(
     last[:, :-1] = ~same
     per_pos = graph.O[v, o, e] * first + end_legs(graph.E, v, o, e) * last
     per_pos[:, :-1] += legs
+    tt = graph.travel
+    per_pos_s = tt.O_s[v, o, e] * first + end_legs(tt.E_s, v, o, e) * last
+    per_pos_s[:, :-1] += timed_between_legs(tt.D_s, tt.profile[v[:, :-1]], o, e) * same
     idx = (np.arange(p)[:, None] * m + v).ravel()
     transfer = np.bincount(idx, weights=per_pos.ravel(), minlength=p * m).reshape(p, m)
+    transfer_s = np.bincount(idx, weights=per_pos_s.ravel(), minlength=p * m).reshape(p, m)
     work = np.bincount(idx, weights=graph.length_m[o].ravel(), minlength=p * m).reshape(p, m)
-    vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
+    vw = graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
     return PopulationEvaluation(
         transfer_m=transfer,
         work_m=work,
-        time_s=vehicle_time_s(transfer, work, vf, vw),
-        fuel_l=vehicle_fuel_l(transfer, work, vf, vw, cf, cw),
+        time_s=vehicle_time_s(transfer_s, work, vw),
+        fuel_l=vehicle_fuel_l(transfer_s, work, vw, cf, cw),
+        transfer_s=transfer_s,
     )
 
 
@@ -120,6 +128,7 @@ class Evaluation:
     fuel_l: np.ndarray
     wait_s: np.ndarray | None = None  # standing before a task that may not start yet (headland precedence)
     use: ResourceUse | None = None  # tanks and shifts
+    transfer_s: np.ndarray | None = None  # driving between tasks (service trips included), seconds
 
     @property
     def distance_m(self) -> float:
@@ -158,15 +167,16 @@ def evaluate(graph: TaskGraph, plan: Plan, objective: str | None = None) -> Eval
     order, ent, veh = plan.to_arrays()
     if len(order) == 0:
         z = np.zeros(graph.n_vehicles)
-        return Evaluation(z, z, z, z)
+        return Evaluation(z, z, z, z, transfer_s=z)
     pe = evaluate_population(graph, order[None], ent[None], veh[None])
+    assert pe.transfer_s is not None
     if not graph.has_precedence:
-        return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0], pe.fuel_l[0])
+        return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0], pe.fuel_l[0], transfer_s=pe.transfer_s[0])
     try:
         wait = schedule(graph, plan).total_wait_s
     except Deadlock:  # routes waiting on each other in a circle never finish
         wait = np.where([len(r) > 0 for r in plan.routes], np.inf, 0.0)
-    return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0] + wait, pe.fuel_l[0], wait)
+    return Evaluation(pe.transfer_m[0], pe.work_m[0], pe.time_s[0] + wait, pe.fuel_l[0], wait, None, pe.transfer_s[0])
 
 
 def _driven(graph: TaskGraph, plan: Plan, objective: str | None) -> Evaluation:
@@ -189,4 +199,6 @@ def _driven(graph: TaskGraph, plan: Plan, objective: str | None) -> Evaluation:
         violations=tuple(v for d in drives for v in d.violations),
         inner_stops=col("inner_stops").astype(int),
     )
-    return Evaluation(col("transfer_m"), col("work_m"), col("time_s"), col("fuel_l"), col("wait_s"), use)
+    return Evaluation(
+        col("transfer_m"), col("work_m"), col("time_s"), col("fuel_l"), col("wait_s"), use, col("transfer_s")
+    )

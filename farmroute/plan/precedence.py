@@ -268,7 +268,8 @@ def schedule(graph: TaskGraph, plan: Plan, start_s: float = 0.0, precedence: Pre
     """Every task's start with the waits its precedence causes (all vehicles set off at
     ``start_s``); :class:`Deadlock` when the routes wait on each other in a circle."""
     prec = precedence if precedence is not None else Precedence.of(graph)
-    vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
+    vw = graph.work_speed_mps
+    tt = graph.travel
     m = graph.n_vehicles
     routes = plan.routes
     starts = [np.zeros(len(r)) for r in routes]
@@ -287,8 +288,8 @@ def schedule(graph: TaskGraph, plan: Plan, start_s: float = 0.0, precedence: Pre
                 g = prec.waits_on[i]
                 if g >= 0 and left[g] > 0:
                     break
-                leg = graph.O[k, i, e] if p == 0 else graph.D[r[p - 1][0], i, 1 - r[p - 1][1], e]
-                arrive = clock[k] + leg / vf[k]
+                leg_s = tt.O_s[k, i, e] if p == 0 else tt.D_s[tt.profile[k], r[p - 1][0], i, 1 - r[p - 1][1], e]
+                arrive = clock[k] + leg_s
                 begin = max(arrive, done_s[g]) if g >= 0 else arrive
                 starts[k][p], waits[k][p] = begin, begin - arrive
                 clock[k] = begin + graph.length_m[i] / vw[k]

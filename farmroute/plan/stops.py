@@ -75,6 +75,7 @@ class Drive:
 
     segments: list[Segment] = field(default_factory=list)
     transfer_m: float = 0.0
+    transfer_s: float = 0.0  # driving between tasks, seconds
     work_m: float = 0.0
     time_s: float = 0.0  # end of the last day on the working clock
     fuel_l: float = 0.0
@@ -120,10 +121,17 @@ class Inner:
     to_m: float
     from_m: float
     used_after: float
+    to_s: float = 0.0  # the same legs in seconds (the vehicle's speed profile)
+    from_s: float = 0.0
+    field_mps: float = 1.0  # back along the worked part: the field speed
 
     @property
     def distance_m(self) -> float:
         return sum(2.0 * x + self.to_m + self.from_m for x in self.cuts_m)
+
+    @property
+    def drive_s(self) -> float:
+        return sum(2.0 * x / self.field_mps + self.to_s + self.from_s for x in self.cuts_m)
 
 
 def inner_stops(g: TaskGraph, k: int, task, used: float) -> Inner | None:
@@ -140,7 +148,18 @@ def inner_stops(g: TaskGraph, k: int, task, used: float) -> Inner | None:
     trip = r.to_point_m[i, e, :] + r.from_point_m[:, i, e]
     p = int(np.argmin(trip))
     after = (length - cuts[-1]) * float(r.demand[i]) / length
-    return Inner(cuts, p, float(r.to_point_m[i, e, p]), float(r.from_point_m[p, i, e]), after)
+    rt = g.timed(k).resources
+    assert rt is not None
+    return Inner(
+        cuts,
+        p,
+        float(r.to_point_m[i, e, p]),
+        float(r.from_point_m[p, i, e]),
+        after,
+        float(rt.to_point_m[i, e, p]),
+        float(rt.from_point_m[p, i, e]),
+        g.vehicles[k].field_mps,
+    )
 
 
 def _inner_s(g: TaskGraph, k: int, task, used: float) -> float:
@@ -148,7 +167,7 @@ def _inner_s(g: TaskGraph, k: int, task, used: float) -> float:
     inn = inner_stops(g, k, task, used)
     if inn is None:
         return 0.0
-    return inn.distance_m / g.transfer_speed_mps[k] + len(inn.cuts_m) * _res(g).service_s
+    return inn.drive_s + len(inn.cuts_m) * _res(g).service_s
 
 
 def _work_and_home_s(g: TaskGraph, k: int, task) -> float:
@@ -156,12 +175,24 @@ def _work_and_home_s(g: TaskGraph, k: int, task) -> float:
     the stops inside a task larger than the tank, entered after a refill)."""
     i, e = task
     work = g.length_m[i] / g.work_speed_mps[k] + _inner_s(g, k, task, 0.0)
-    return work + g.E[k, i, 1 - e] / g.transfer_speed_mps[k]
+    return work + g.travel.E_s[k, i, 1 - e]
 
 
-def _legs_s(legs, vf: float, service_s: float) -> float:
-    """How long driving ``legs`` (as _gap_legs gives them) and serving at their stops takes."""
-    return sum(d / vf + (service_s if serve else 0.0) for _, d, _, _, serve in legs)
+def _legs_s(legs, service_s: float) -> float:
+    """How long driving ``legs`` (as _timed_legs gives them) and serving at their stops takes."""
+    return sum(t + (service_s if serve else 0.0) for _, _, t, _, _, serve in legs)
+
+
+def _timed_legs(g: TaskGraph, k: int, route, gap: int, kind: str, point: int):
+    """:func:`_gap_legs` with each leg's seconds: (kind, distance, seconds, frm, to, serve_here),
+    the seconds from the same legs on vehicle ``k``'s travel-time tables (TaskGraph.timed)."""
+    before, after = _gap_legs(g, k, route, gap, kind, point)
+    tb, ta = _gap_legs(g.timed(k), k, route, gap, kind, point)
+
+    def join(legs, secs):
+        return None if legs is None else [(a[0], a[1], float(b[1]), *a[2:]) for a, b in zip(legs, secs)]
+
+    return join(before, tb), join(after, ta)
 
 
 def _clock(day: int, tau: float, shift: float, c0: float = 0.0) -> float:
@@ -292,7 +323,7 @@ class _Driver:
         self.serving_s = 0.0 if rs is None else float(rs.serving_s[k])
         self.shift = float(self.r.shift_s[k])
         self.cap = float(self.r.capacity[k])
-        self.vf, self.vw = g.transfer_speed_mps[k], g.work_speed_mps[k]
+        self.vw = g.work_speed_mps[k]
         self.cf, self.cw = g.transfer_fuel_lps[k], g.work_fuel_lps[k]
         self.finished = False
 
@@ -301,12 +332,12 @@ class _Driver:
             return 0.0
         return self.cap - self.level_used if self.r.material == "apply" else self.level_used
 
-    def _drive(self, kind, dist, frm, to, serve):
-        t = dist / self.vf
+    def _drive(self, kind, dist, t, frm, to, serve):
         f = self.cf * t
         seg = Segment(kind, self.day + 1, self.tau, self.tau + t, dist, f, self.level(), frm=frm, to=to)
         self.out.segments.append(seg)
         self.out.transfer_m += dist
+        self.out.transfer_s += t
         self.out.fuel_l += f
         self.tau += t
         if serve:
@@ -331,19 +362,19 @@ class _Driver:
 
     def _gap(self, gap: int, release: float | None):
         s = self.by_gap.get(gap)
-        before, after = _gap_legs(
+        before, after = _timed_legs(
             self.g, self.k, self.route, gap, "none" if s is None else s.kind, -1 if s is None else s.point
         )
         if gap == 0 and self.serving_s > 0:  # the rest of a service stop under way at the origin
             self._serve_rest()
         if gap == 0 and self.r.resume is None:  # a first task that waits days: set off on the day it can work
-            out_s = _legs_s(before, self.vf, self.r.service_s)
+            out_s = _legs_s(before, self.r.service_s)
             self.day = resume_day(-1, release, self.shift, out_s, _work_and_home_s(self.g, self.k, self.route[0]))
         for leg in before:
             self._drive(*leg)
         if after is not None:
             self._end_day("before its break")
-            out_s = _legs_s(after, self.vf, self.r.service_s)
+            out_s = _legs_s(after, self.r.service_s)
             self.day = resume_day(
                 self.day,
                 _abs(release, self.c0),
@@ -447,8 +478,9 @@ class _Driver:
                 break
             self.level_used = min(self.level_used, self.cap)  # runs out here (rounding)
             cut, pt = f"cut:{i}:{e}:{b!r}", f"point:{inn.point}"
-            self._drive("service", b + inn.to_m, cut, pt, True)
-            self._drive("service", inn.from_m + b, pt, cut, False)
+            back_s = b / inn.field_mps  # along the worked part, at the field speed
+            self._drive("service", b + inn.to_m, back_s + inn.to_s, cut, pt, True)
+            self._drive("service", inn.from_m + b, inn.from_s + back_s, pt, cut, False)
             self.out.inner_stops += 1
         self.out.material += float(r.demand[i])
 
@@ -544,7 +576,7 @@ class _Split:
         self.release = release
         self.shift = float(self.r.shift_s[k])
         self.cap = float(self.r.capacity[k]) if self.r.has_tanks else math.inf
-        self.vf, self.vw = g.transfer_speed_mps[k], g.work_speed_mps[k]
+        self.vw = g.work_speed_mps[k]
         self.cf, self.cw = g.transfer_fuel_lps[k], g.work_fuel_lps[k]
         self.idle = float(self.r.idle_fuel_lps[k]) * self.r.service_s
         self.c0 = 0.0 if self.r.resume is None else float(self.r.resume.clock0_s)
@@ -577,7 +609,7 @@ class _Split:
         if task is not None and self.release is not None and np.isfinite(self.release[task[0]]):
             rel = float(self.release[task[0]])
         if gap == 0 and task is not None and self.r.resume is None:  # a first task that waits: set off on its day
-            out_s = _legs_s(before, self.vf, ss)
+            out_s = _legs_s(before, ss)
             day = resume_day(-1, rel, self.shift, out_s, self._work_home(task))
         for part, legs in enumerate((before, after)):
             if legs is None:
@@ -585,12 +617,11 @@ class _Split:
             if part == 1:
                 if tau > self.shift + EPS:
                     return None
-                out_s = _legs_s(legs, self.vf, ss)
+                out_s = _legs_s(legs, ss)
                 work_s = 0.0 if task is None else self._work_home(task)
                 day = resume_day(day, _abs(rel, self.c0), self.shift, out_s, work_s)
                 tau = 0.0
-            for _, d, _, _, serve in legs:
-                t = d / self.vf
+            for _, d, t, _, _, serve in legs:
                 tau += t + (ss if serve else 0.0)
                 dist += d
                 fuel += self.cf * t + (self.idle if serve else 0.0)
@@ -612,9 +643,9 @@ class _Split:
                 dm, n_in = inn.distance_m, len(inn.cuts_m)
                 if not math.isfinite(dm):  # no service point reachable from its entrance
                     return None
-                tau += dm / self.vf + n_in * ss
+                tau += inn.drive_s + n_in * ss
                 dist += dm
-                fuel += self.cf * dm / self.vf + n_in * self.idle
+                fuel += self.cf * inn.drive_s + n_in * self.idle
                 used = inn.used_after
             t = self.g.length_m[i] / self.vw
             tau += t
@@ -635,7 +666,7 @@ class _Split:
     def _legs(self, gap: int, kind: str, point: int):
         key = (gap, kind, point)
         if key not in self.legs:
-            self.legs[key] = _gap_legs(self.g, self.k, self.route, gap, kind, point)
+            self.legs[key] = _timed_legs(self.g, self.k, self.route, gap, kind, point)
         return self.legs[key]
 
     def _prune(self, labels: list[_Label], gap: int) -> list[_Label]:

@@ -205,7 +205,7 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
     replanning moment for a second phase)."""
     if graph.has_resources:
         return _driven_timeline(graph, plan, start_s)
-    vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
+    vw = graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
     ends_xy = _entrances_xy(graph)
     work_xy = _work_paths_xy(graph)
@@ -218,7 +218,7 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
         t = float(start_s)
         prev = None  # (line, exit entrance)
 
-        def transfer(length, a_node, b_node, a_xy, b_xy, to_line, turn=None):
+        def transfer(length, dur, a_node, b_node, a_xy, b_xy, to_line, turn=None):
             nonlocal t
             if turn is not None:
                 xy, turn = turn
@@ -226,7 +226,7 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
                 xy = graph.paths.path_xy(int(a_node), int(b_node))
             else:
                 xy = np.vstack([a_xy, b_xy])
-            dur = length / vf[k]
+            dur = float(dur)
             segs.append(
                 Segment(
                     k, len(segs), "transfer", to_line, None, xy, float(length), t, t + dur, float(cf[k] * dur), turn
@@ -235,19 +235,7 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
             t += dur
 
         for p, (i, e) in enumerate(route):
-            if prev is None:
-                transfer(graph.O[k, i, e], _start_node(graph, k), _ent_node(graph, i, e), start_xy[k], ends_xy[i, e], i)
-            else:
-                pi, pe = prev
-                transfer(
-                    graph.D[pi, i, pe, e],
-                    _ent_node(graph, pi, pe),
-                    _ent_node(graph, i, e),
-                    ends_xy[pi, pe],
-                    ends_xy[i, e],
-                    i,
-                    graph.turn_path(pi, i, pe, e, ends_xy),
-                )
+            transfer(*_route_leg(graph, k, prev, (i, e), ends_xy, start_xy, end_xy))
             if sched is not None:
                 t = float(sched.start_s[k][p])  # after a wait, if it had to
             dur = graph.length_m[i] / vw[k]
@@ -269,12 +257,27 @@ def build_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeli
             t += dur
             prev = (i, 1 - e)
         if prev is not None:
-            pi, pe = prev
-            transfer(
-                graph.E[k, pi, pe], _ent_node(graph, pi, pe), _end_node(graph, k), ends_xy[pi, pe], end_xy[k], None
-            )
+            transfer(*_route_leg(graph, k, prev, None, ends_xy, start_xy, end_xy))
         all_segs.append(tuple(segs))
     return Timeline(graph.vehicle_names, graph.line_ids, tuple(all_segs), start_xy, end_xy)
+
+
+def _route_leg(graph: TaskGraph, k: int, prev, nxt, ends_xy, start_xy, end_xy) -> tuple:
+    """The transfer of vehicle ``k`` from ``prev`` (line, exit entrance; None: its start) to
+    ``nxt`` (line, entrance; None: its end): (metres, seconds on its speed profile, from node, to
+    node, from xy, to xy, the line it goes to, the drawn turn or None)."""
+    tt = graph.travel
+    if prev is None:
+        i, e = nxt
+        a = (graph.O[k, i, e], tt.O_s[k, i, e], _start_node(graph, k), _ent_node(graph, i, e))
+        return (*a, start_xy[k], ends_xy[i, e], i, None)
+    pi, pe = prev
+    if nxt is None:
+        a = (graph.E[k, pi, pe], tt.E_s[k, pi, pe], _ent_node(graph, pi, pe), _end_node(graph, k))
+        return (*a, ends_xy[pi, pe], end_xy[k], None, None)
+    i, e = nxt
+    a = (graph.D[pi, i, pe, e], tt.D_s[tt.profile[k], pi, i, pe, e], _ent_node(graph, pi, pe), _ent_node(graph, i, e))
+    return (*a, ends_xy[pi, pe], ends_xy[i, e], i, graph.turn_path(pi, i, pe, e, ends_xy))
 
 
 def _driven_timeline(graph: TaskGraph, plan: Plan, start_s: float = 0.0) -> Timeline:

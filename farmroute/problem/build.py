@@ -13,10 +13,11 @@ import numpy as np
 from farmroute.errors import InputError
 from farmroute.geometry.field import FieldModel, build_field_model
 from farmroute.geometry.paths import distance_tables
+from farmroute.geometry.speeds import SpeedProfile, edge_times_s
 from farmroute.geometry.turns import headland_region, plan_turns
 from farmroute.io.fields import FieldInput, read_field_file, read_roads_file
 from farmroute.io.fleet import Fleet, load_fleet
-from farmroute.problem.task_graph import TaskGraph, Vehicle
+from farmroute.problem.task_graph import TaskGraph, TravelTimes, Vehicle
 
 log = logging.getLogger("farmroute")
 
@@ -252,6 +253,7 @@ def task_graph_from_model(
     D = np.where(turns.kind > 0, turns.length_m, D)
     _check_reachable(D, O, E, ids, model)
     lonlat = model.frame.lonlat(ends_xy.reshape(-1, 2)).reshape(-1, 2, 2)
+    profiles, profile_of = speed_profiles(fleet)
     vehicles = tuple(
         Vehicle(
             v.name,
@@ -261,9 +263,14 @@ def task_graph_from_model(
             v.transfer_fuel_lps,
             model.points_lonlat[s],
             model.points_lonlat[e],
+            v.field_speed_mps,
         )
-        for v, s, e in zip(fleet.vehicles, starts, ends)
+        for k, (v, s, e) in enumerate(zip(fleet.vehicles, starts, ends))
     )
+    service_node = net.point_node[np.asarray(list(services), dtype=np.int64)] if len(services) else None
+    times = None  # every leg at the transfer speed: the times are D/O/E over it (TaskGraph.travel)
+    if not all(p.uniform_on(net) for p in profiles):
+        times = travel_times(model, profiles, profile_of, start_node, end_node, service_node, turns)
     return TaskGraph(
         crs=model.frame.epsg,
         line_ids=tuple(ids),
@@ -282,12 +289,62 @@ def task_graph_from_model(
         task_kind=tuple(kinds),
         work_path_lonlat=tuple(None if q is None else model.frame.lonlat(q) for q in work_paths),
         headland=model.headland_mode,
-        resources=_resources(model, fleet, starts, ends, list(services), np.asarray(lengths, dtype=float), ids, O, E),
+        resources=_resources(
+            model, fleet, starts, ends, list(services), np.asarray(lengths, dtype=float), ids, (O, E, times)
+        ),
+        times=times,
         paths=paths,
         start_node=start_node,
         end_node=end_node,
-        service_node=net.point_node[np.asarray(list(services), dtype=np.int64)] if len(services) else None,
+        service_node=service_node,
     )
+
+
+def speed_profiles(fleet: Fleet) -> tuple[list[SpeedProfile], np.ndarray]:
+    """The distinct speed profiles of the fleet's vehicles and each vehicle's (docs/PROBLEM.md
+    "Speeds"): its transfer speed, its field speed (default its working speed) and the road caps."""
+    profiles: list[SpeedProfile] = []
+    out = []
+    for v in fleet.vehicles:
+        field_mps = v.field_speed_mps if v.field_speed_mps is not None else v.transfer_speed_mps
+        prof = SpeedProfile(v.transfer_speed_mps, field_mps, fleet.road_speeds_mps)
+        if prof not in profiles:
+            profiles.append(prof)
+        out.append(profiles.index(prof))
+    return profiles, np.asarray(out, dtype=np.int64)
+
+
+def travel_times(model: FieldModel, profiles, profile_of, start_node, end_node, service_node, turns) -> TravelTimes:
+    """Seconds along the shortest paths of D/O/E (and of the service-point tables) for every
+    speed profile: each edge at its speed (:mod:`farmroute.geometry.speeds`), a turn between
+    lines at the field speed."""
+    net, paths = model.network, model.paths
+    flat = net.entrance_node.reshape(-1)
+    n, m = len(flat) // 2, len(profile_of)
+    snode = np.zeros(0, dtype=np.int64) if service_node is None else np.asarray(service_node)
+    q = len(snode)
+    edge_t = [edge_times_s(net, prof) for prof in profiles]
+    tt = lambda a, b, p: paths.times(a, b, edge_t[p], profiles[p])  # noqa: E731
+    D_s = np.empty((len(profiles), n, n, 2, 2))
+    to_s, from_s = np.zeros((len(profiles), n, 2, q)), np.zeros((len(profiles), q, n, 2))
+    idx = np.arange(n)
+    for p, prof in enumerate(profiles):
+        T = tt(flat, flat, p).reshape(n, 2, n, 2).transpose(0, 2, 1, 3)
+        T[idx, idx, 0, 0] = 0.0
+        T[idx, idx, 1, 1] = 0.0
+        D_s[p] = np.where(turns.kind > 0, turns.length_m / prof.field_mps, T)
+        if q:
+            to_s[p] = tt(flat, snode, p).reshape(n, 2, q)
+            from_s[p] = tt(snode, flat, p).reshape(q, n, 2)
+    O_s, E_s = np.empty((m, n, 2)), np.empty((m, n, 2))
+    start_to, to_end = np.zeros((m, q)), np.zeros((m, q))
+    for k, p in enumerate(profile_of):
+        O_s[k] = tt(start_node[k : k + 1], flat, p).reshape(n, 2)
+        E_s[k] = tt(end_node[k : k + 1], flat, p).reshape(n, 2)
+        if q:
+            start_to[k] = tt(start_node[k : k + 1], snode, p)[0]
+            to_end[k] = tt(snode, end_node[k : k + 1], p)[:, 0]
+    return TravelTimes(profile_of, D_s, O_s, E_s, to_s, from_s, start_to, to_end)
 
 
 def _check_reachable(D, O, E, ids, model: FieldModel) -> None:
@@ -346,7 +403,7 @@ def _check_service_points(model: FieldModel, services: list[int], labels) -> Non
             )
 
 
-def _resources(model: FieldModel, fleet: Fleet, starts, ends, services: list[int], lengths, ids, O, E):
+def _resources(model: FieldModel, fleet: Fleet, starts, ends, services: list[int], lengths, ids, tables):
     """The task graph's tanks and shifts (None without either); checks that every task fits a
     tank and a day."""
     if not fleet.has_resources:
@@ -385,18 +442,30 @@ def _resources(model: FieldModel, fleet: Fleet, starts, ends, services: list[int
         point_to_end_m=to_end,
     )
     _check_fits(res, fleet, ids)
-    _check_shifts(res, fleet, ids, lengths, O, E)
+    O, E, times = tables
+    if times is None:  # every leg at the vehicle's transfer speed
+        vf = np.array([v.transfer_speed_mps for v in vs])
+        times = TravelTimes(
+            np.arange(m),
+            np.zeros((m, 0, 0, 2, 2)),
+            O / vf[:, None, None],
+            E / vf[:, None, None],
+            np.stack([res.to_point_m / x for x in vf]),
+            np.stack([res.from_point_m / x for x in vf]),
+        )
+    _check_shifts(res, fleet, ids, lengths, times)
     return res
 
 
-def _check_shifts(res, fleet: Fleet, ids, lengths, O, E) -> None:
+def _check_shifts(res, fleet: Fleet, ids, lengths, times: TravelTimes) -> None:
     """Every vehicle's day fits the drive from its start to every task, a refill (with tanks),
     the task and back, in either direction: then every sequence has stops and breaks that work."""
     for k, v in enumerate(fleet.vehicles):
         if v.shift_s is None:
             continue
-        trip = (O[k] + E[k][:, ::-1]) / v.transfer_speed_mps + (lengths / v.work_speed_mps)[:, None]
-        trip = trip + _inner_s(res, k, lengths, v.transfer_speed_mps)
+        trip = times.O_s[k] + times.E_s[k][:, ::-1] + (lengths / v.work_speed_mps)[:, None]
+        field_mps = v.field_speed_mps if v.field_speed_mps is not None else v.transfer_speed_mps
+        trip = trip + _inner_s(res, times, k, lengths, field_mps)
         # per task, in either direction (a plan may work it either way), with a refill before it
         need = trip.max(axis=1) + (res.service_s if res.has_tanks else 0.0)
         i = int(np.argmax(need))
@@ -415,7 +484,7 @@ def _check_shifts(res, fleet: Fleet, ids, lengths, O, E) -> None:
             )
 
 
-def _inner_s(res, k: int, lengths, speed_mps: float) -> np.ndarray:
+def _inner_s(res, times: TravelTimes, k: int, lengths, field_mps: float) -> np.ndarray:
     """(N, 2): the time of the stops inside each task larger than vehicle ``k``'s tank, entered
     full at either entrance (0 for the others)."""
     from farmroute.problem.tanks import inner_sums
@@ -423,11 +492,14 @@ def _inner_s(res, k: int, lengths, speed_mps: float) -> np.ndarray:
     out = np.zeros((len(lengths), 2))
     if not res.has_tanks:
         return out
+    p = int(times.profile[k])
+    assert times.to_point_s is not None and times.from_point_s is not None
     for i in np.flatnonzero(res.demand > res.capacity[k] + 1e-9):
         n, sum_x, _ = inner_sums(float(res.capacity[k]), float(res.demand[i]), float(lengths[i]), 0.0)
         for e in (0, 1):
-            trip = float(np.min(res.to_point_m[i, e] + res.from_point_m[:, i, e]))
-            out[i, e] = (2 * sum_x + n * trip) / speed_mps + n * res.service_s
+            q = int(np.argmin(res.to_point_m[i, e] + res.from_point_m[:, i, e]))  # as the plan chooses it
+            trip = float(times.to_point_s[p, i, e, q] + times.from_point_s[p, q, i, e])
+            out[i, e] = 2 * sum_x / field_mps + n * trip + n * res.service_s
     return out
 
 

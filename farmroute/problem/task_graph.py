@@ -38,6 +38,11 @@ class Vehicle:
     transfer_fuel_lps: float
     start_lonlat: tuple[float, float]
     end_lonlat: tuple[float, float]
+    field_speed_mps: float | None = None  # inside plots; None: the transfer speed (a graph without speeds)
+
+    @property
+    def field_mps(self) -> float:
+        return self.transfer_speed_mps if self.field_speed_mps is None else self.field_speed_mps
 
 
 def _frozen(a, dtype=float) -> np.ndarray:
@@ -255,6 +260,124 @@ class Resources:
 
 
 @dataclass(frozen=True, eq=False)
+class TravelTimes:
+    """Seconds along the same shortest paths as D/O/E (docs/PROBLEM.md "Speeds"): each edge at
+    its speed for the vehicle's speed profile (roads capped per class and by maxspeed, the
+    field speed inside plots, the transfer speed elsewhere; a turn between lines at the field
+    speed). ``profile[k]``: vehicle ``k``'s profile; ``D_s[p]`` like D for profile ``p``;
+    ``O_s``/``E_s`` like O/E, each vehicle at its own profile. With tanks the service-point
+    tables: ``to_point_s[p]`` like Resources.to_point_m, ``from_point_s[p]``,
+    ``start_to_point_s``/``point_to_end_s`` per vehicle; in a replan ``out_s``/``here_to_point_s``
+    like Resume's (None without them)."""
+
+    profile: np.ndarray  # (M,) int
+    D_s: np.ndarray  # (P, N, N, 2, 2)
+    O_s: np.ndarray  # (M, N, 2)
+    E_s: np.ndarray  # (M, N, 2)
+    to_point_s: np.ndarray | None = None  # (P, N, 2, Q)
+    from_point_s: np.ndarray | None = None  # (P, Q, N, 2)
+    start_to_point_s: np.ndarray | None = None  # (M, Q)
+    point_to_end_s: np.ndarray | None = None  # (M, Q)
+    out_s: np.ndarray | None = None  # (M, N, 2)
+    here_to_point_s: np.ndarray | None = None  # (M, Q)
+    rounded: bool = True  # kept at the millisecond, as task_graph.json writes them (derived ones: exact)
+
+    _TABLES = (
+        "D_s",
+        "O_s",
+        "E_s",
+        "to_point_s",
+        "from_point_s",
+        "start_to_point_s",
+        "point_to_end_s",
+        "out_s",
+        "here_to_point_s",
+    )
+
+    def __post_init__(self):
+        object.__setattr__(self, "profile", _frozen(self.profile, np.int64))
+        for name in self._TABLES:
+            a = getattr(self, name)
+            if a is not None:
+                a = np.asarray(a, dtype=float)
+                object.__setattr__(self, name, _frozen(np.round(a, 3) if self.rounded else a))
+
+    @property
+    def n_profiles(self) -> int:
+        return len(self.D_s)
+
+    def replace(self, **changes) -> TravelTimes:
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+    def subset(self, li: np.ndarray, vi: np.ndarray) -> TravelTimes:
+        """Restricted to lines ``li`` and vehicles ``vi`` (the profiles kept as they are)."""
+        opt = lambda a, f: None if a is None else f(a)  # noqa: E731
+        return TravelTimes(
+            self.profile[vi],
+            self.D_s[:, li][:, :, li],
+            self.O_s[np.ix_(vi, li)],
+            self.E_s[np.ix_(vi, li)],
+            opt(self.to_point_s, lambda a: a[:, li]),
+            opt(self.from_point_s, lambda a: a[:, :, li]),
+            opt(self.start_to_point_s, lambda a: a[vi]),
+            opt(self.point_to_end_s, lambda a: a[vi]),
+            opt(self.out_s, lambda a: a[np.ix_(vi, li)]),
+            opt(self.here_to_point_s, lambda a: a[vi]),
+            rounded=self.rounded,
+        )
+
+    def to_json_dict(self) -> dict:
+        doc: dict = {"profile": [int(p) for p in self.profile]}
+        for name in self._TABLES:
+            a = getattr(self, name)
+            if a is not None:
+                doc[name] = [[None if not np.isfinite(x) else float(x) for x in row] for row in a.reshape(len(a), -1)]
+                doc[name + "_shape"] = list(a.shape)
+        return doc
+
+    @classmethod
+    def from_json_dict(cls, doc: dict) -> TravelTimes:
+        def table(name):
+            if name not in doc:
+                return None
+            rows = [[np.inf if x is None else x for x in row] for row in doc[name]]
+            return np.array(rows, dtype=float).reshape(doc[name + "_shape"])
+
+        return cls(np.asarray(doc["profile"], dtype=np.int64), *(table(n) for n in cls._TABLES))
+
+
+def derived_times(g: TaskGraph) -> TravelTimes:
+    """The travel times of a graph that gives none: every metre at the vehicle's transfer speed
+    (one profile per distinct speed)."""
+    vf = g.transfer_speed_mps
+    speeds, profile = np.unique(vf, return_inverse=True)
+    r = g.resources
+    rs = None if r is None else r.resume
+
+    def per_k(a: np.ndarray) -> np.ndarray:
+        return a / vf.reshape((-1,) + (1,) * (a.ndim - 1))
+
+    def shared(a: np.ndarray) -> np.ndarray:
+        return np.stack([a / v for v in speeds])
+
+    return TravelTimes(
+        profile,
+        shared(g.D),
+        per_k(g.O),
+        per_k(g.E),
+        None if r is None else shared(r.to_point_m),
+        None if r is None else shared(r.from_point_m),
+        None if r is None else per_k(r.start_to_point_m),
+        None if r is None else per_k(r.point_to_end_m),
+        None if rs is None else per_k(rs.out_m),
+        None if rs is None else per_k(rs.here_to_point_m),
+        rounded=False,
+    )
+
+
+@dataclass(frozen=True, eq=False)
 class TaskGraph:
     crs: str
     line_ids: tuple[str, ...]
@@ -274,6 +397,7 @@ class TaskGraph:
     work_path_lonlat: tuple = ()  # per task its worked path (k, 2) lon/lat when not straight (rounds)
     headland: str = "skip"  # when rounds are worked: last | first | any (after/before/with the lines)
     resources: Resources | None = None  # tanks and working days; None: neither
+    times: TravelTimes | None = None  # seconds per speed profile; None: every metre at the transfer speed
     # in-memory only: the network paths and node ids, for drawing routes along the network
     paths: Any = field(default=None, repr=False, compare=False)
     start_node: np.ndarray | None = field(default=None, repr=False, compare=False)
@@ -343,6 +467,48 @@ class TaskGraph:
 
         return replace(self, resources=None)
 
+    @cached_property
+    def travel(self) -> TravelTimes:
+        """The travel times (seconds) of every table: the graph's own, or derived at the
+        transfer speeds."""
+        return self.times if self.times is not None else derived_times(self)
+
+    @cached_property
+    def _twins(self) -> dict:
+        return {}
+
+    def timed(self, k: int) -> TaskGraph:
+        """The graph in seconds for vehicle ``k``: its D is ``D_s`` of ``k``'s profile, O/E and the
+        service-point tables likewise (each vehicle's row at its own profile), and every vehicle's
+        transfer speed 1, so that a leg's "metres" there are its seconds. Only vehicle ``k``'s
+        rows (and those of vehicles with its profile) mean anything."""
+        from dataclasses import replace
+
+        tt = self.travel
+        p = int(tt.profile[k])
+        if p not in self._twins:
+            r = self.resources
+            if r is not None:
+                rs = r.resume
+                if rs is not None:
+                    assert tt.out_s is not None and tt.here_to_point_s is not None
+                    rs = replace(rs, out_m=tt.out_s, here_to_point_m=tt.here_to_point_s)
+                assert tt.to_point_s is not None and tt.from_point_s is not None
+                assert tt.start_to_point_s is not None and tt.point_to_end_s is not None
+                r = replace(
+                    r,
+                    to_point_m=tt.to_point_s[p],
+                    from_point_m=tt.from_point_s[p],
+                    start_to_point_m=tt.start_to_point_s,
+                    point_to_end_m=tt.point_to_end_s,
+                    resume=rs,
+                )
+            vehicles = tuple(replace(v, transfer_speed_mps=1.0, field_speed_mps=None) for v in self.vehicles)
+            self._twins[p] = replace(
+                self, D=tt.D_s[p], O=tt.O_s, E=tt.E_s, vehicles=vehicles, resources=r, times=None, paths=None
+            )
+        return self._twins[p]
+
     @property
     def has_resources(self) -> bool:
         """Tanks or shifts: routes get service stops and day breaks (farmroute.plan.stops)."""
@@ -401,6 +567,7 @@ class TaskGraph:
             work_path_lonlat=tuple(self.work_path_lonlat[i] for i in li),
             headland=self.headland,
             resources=None if self.resources is None else self.resources.subset(li, vi),
+            times=None if self.times is None else self.times.subset(li, vi),
         )
 
     def turn_of(self, i: int, j: int, a: int, b: int) -> int:
@@ -464,6 +631,7 @@ class TaskGraph:
                     "transfer_fuel_lps": v.transfer_fuel_lps,
                     "start_lonlat": [round(x, 7) for x in v.start_lonlat],
                     "end_lonlat": [round(x, 7) for x in v.end_lonlat],
+                    **({} if v.field_speed_mps is None else {"field_speed_mps": v.field_speed_mps}),
                 }
                 for v in self.vehicles
             ],
@@ -476,6 +644,7 @@ class TaskGraph:
                 "kind": [] if self.turn_kind is None else self.turn_kind[self.turn_kind > 0].tolist(),
             },
             **({} if self.resources is None else {"resources": self.resources.to_json_dict()}),
+            **({} if self.times is None else {"times": self.times.to_json_dict()}),
         }
 
     @classmethod
@@ -500,6 +669,7 @@ class TaskGraph:
                     v["transfer_fuel_lps"],
                     tuple(v["start_lonlat"]),
                     tuple(v["end_lonlat"]),
+                    v.get("field_speed_mps"),
                 )
                 for v in vehicles
             ),
@@ -517,6 +687,7 @@ class TaskGraph:
             ),
             headland=doc.get("headland", "skip"),
             resources=None if doc.get("resources") is None else Resources.from_json_dict(doc["resources"], n, m),
+            times=None if doc.get("times") is None else TravelTimes.from_json_dict(doc["times"]),
         )
 
 

@@ -25,7 +25,11 @@ log = logging.getLogger("farmroute")
 FIXED_FIRST = "fixed_first"
 PRECEDENCE = "precedence"
 RESOURCES = "resources"
+SPEEDS = "speeds"
 CAPABILITIES = {
+    SPEEDS: "road and field speeds (legs timed on each vehicle's speed profile, docs/PROBLEM.md "
+    "'Speeds'; needed when a fleet gives field_speed_kmh or a road's cap or maxspeed is below a "
+    "vehicle's transfer speed)",
     RESOURCES: "tanks and working days planned by the solver itself (others plan the task sequence "
     "and get the best stops for it, farmroute.plan.stops)",
     FIXED_FIRST: "keeping given (line, entrance) tasks as vehicles' first tasks (needed to replan)",
@@ -94,7 +98,7 @@ def register(
     (keys of CAPABILITIES) say what it supports; each is passed as the keyword of the same name
     (``fixed_first=``, ``params=``, ``progress=``), which the function must accept (checked here,
     once); ``resources`` instead hands it the task graph with its tanks and shifts (others get
-    ``graph.base``)."""
+    ``graph.base``); ``speeds`` says it plans on the graph's travel-time tables (``graph.travel``)."""
     caps = frozenset(capabilities)
 
     def deco(fn: SolveFn) -> SolveFn:
@@ -103,7 +107,7 @@ def register(
         unknown = caps - CAPABILITIES.keys()
         if unknown:
             raise ValueError(f"solver {name}: unknown capabilities {sorted(unknown)}")
-        missing = sorted(c for c in caps - {RESOURCES} if c not in inspect.signature(fn).parameters)
+        missing = sorted(c for c in caps - {RESOURCES, SPEEDS} if c not in inspect.signature(fn).parameters)
         if missing:
             raise ValueError(f"solver {name} declares {missing} but its function takes no such keyword")
         SOLVERS[name] = SolverInfo(name, fn, description, prepare, caps)
@@ -185,6 +189,7 @@ def solve(
     precedence = Precedence.of(graph)
     needed = ({"params"} if params else set()) | ({FIXED_FIRST} if fixed_first else set())
     needed |= {PRECEDENCE} if precedence.any else set()
+    needed |= {SPEEDS} if graph.times is not None else set()
     require(solver, needed)
     if info.prepare is not None:
         info.prepare(objective)  # e.g. import torch and load the network: once per process

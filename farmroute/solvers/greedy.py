@@ -26,7 +26,9 @@ class GreedyBuild:
         n, m = graph.n_lines, graph.n_vehicles
         self.m = m
         self.D, self.O, self.E, self.length = graph.D, graph.O, graph.E, graph.length_m
-        self.vf, self.vw = graph.transfer_speed_mps, graph.work_speed_mps
+        tt = graph.travel  # the same legs in seconds, per speed profile
+        self.D_s, self.O_s, self.E_s, self.profile = tt.D_s, tt.O_s, tt.E_s, tt.profile
+        self.vw = graph.work_speed_mps
         self.cf, self.cw = graph.transfer_fuel_lps, graph.work_fuel_lps
         self.routes: list[list[tuple[int, int]]] = [[] for _ in range(m)]
         self.free = np.ones(n, dtype=bool)
@@ -34,43 +36,50 @@ class GreedyBuild:
         self.exit_e = np.zeros(m, dtype=np.int64)
         self.time_k = np.zeros(m)  # including the drive back to the end
 
-    def append_transfer(self, k: int, j: int, b: int):
-        """Change of vehicle k's transfer (end leg included) when line j entered at b is appended."""
+    def append_transfer(self, k: int, j: int, b: int, timed: bool = False):
+        """Change of vehicle k's transfer (end leg included) when line j entered at b is appended
+        (in seconds with ``timed``)."""
+        D, O, E = (self.D_s[self.profile[k]], self.O_s, self.E_s) if timed else (self.D, self.O, self.E)
         if self.last[k] < 0:
-            return self.O[k, j, b] + end_legs(self.E, k, j, b)
+            return O[k, j, b] + end_legs(E, k, j, b)
         last, x = self.last[k], self.exit_e[k]
-        return self.D[last, j, x, b] + end_legs(self.E, k, j, b) - self.E[k, last, x]
+        return D[last, j, x, b] + end_legs(E, k, j, b) - E[k, last, x]
 
     def append(self, k: int, j: int, b: int) -> None:
-        ds = self.append_transfer(k, j, b)
-        self.time_k[k] += vehicle_time_s(ds, self.length[j], self.vf[k], self.vw[k])
+        dts = self.append_transfer(k, j, b, timed=True)
+        self.time_k[k] += vehicle_time_s(dts, self.length[j], self.vw[k])
         self.routes[k].append((int(j), int(b)))
         self.free[j] = False
         self.last[k], self.exit_e[k] = j, 1 - b
 
-    def step_transfer(self, cand: np.ndarray) -> np.ndarray:
+    def step_transfer(self, cand: np.ndarray, timed: bool = False) -> np.ndarray:
         """(M, C, 2): :meth:`append_transfer` of every vehicle, line ``cand[c]`` and entrance."""
         ks = np.arange(self.m)
         has = self.last >= 0
         li = np.where(has, self.last, 0)
-        from_last = self.D[li[:, None], cand[None, :], self.exit_e[:, None], :]  # (M, C, 2)
-        leg = np.where(has[:, None, None], from_last, self.O[:, cand, :])
-        back_old = np.where(has, self.E[ks, li, self.exit_e], 0.0)
-        back_new = end_legs(self.E, ks[:, None, None], cand[None, :, None], np.arange(2)[None, None, :])
+        O, E = (self.O_s, self.E_s) if timed else (self.O, self.E)
+        if timed:
+            from_last = self.D_s[self.profile[:, None], li[:, None], cand[None, :], self.exit_e[:, None], :]
+        else:
+            from_last = self.D[li[:, None], cand[None, :], self.exit_e[:, None], :]  # (M, C, 2)
+        leg = np.where(has[:, None, None], from_last, O[:, cand, :])
+        back_old = np.where(has, E[ks, li, self.exit_e], 0.0)
+        back_new = end_legs(E, ks[:, None, None], cand[None, :, None], np.arange(2)[None, None, :])
         return leg + back_new - back_old[:, None, None]
 
     def step_scores(self, objective: str, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(primary, secondary) score (M, C, 2) of every candidate step: the added transfer
         (distance), the added fuel (fuel), or the makespan after the step (time)."""
-        vf, vw = self.vf[:, None, None], self.vw[:, None, None]
+        vw = self.vw[:, None, None]
         ds = self.step_transfer(cand)
+        dts = self.step_transfer(cand, timed=True)
         work = self.length[cand][None, :, None]
-        dt = vehicle_time_s(ds, work, vf, vw)
+        dt = vehicle_time_s(dts, work, vw)
         obj = Objective.of(objective)
         if obj is Objective.DISTANCE:
             return ds, dt
-        if obj is Objective.FUEL:  # not plan.costs.vehicle_fuel_l: kept as it was, bit for bit
-            return self.cf[:, None, None] * ds / vf + self.cw[:, None, None] * work / vw, ds
+        if obj is Objective.FUEL:
+            return self.cf[:, None, None] * dts + self.cw[:, None, None] * work / vw, ds
         # time: the makespan after the step, then the added time
         m, time_k = self.m, self.time_k
         others = np.array([np.max(np.delete(time_k, k)) if m > 1 else 0.0 for k in range(m)])
@@ -91,7 +100,11 @@ def greedy_routes(graph: TaskGraph, objective: str, fixed_first: dict | None = N
     return build.routes
 
 
-@register("greedy", "cheapest insertion at the route ends (quick default)", capabilities=("fixed_first", "precedence"))
+@register(
+    "greedy",
+    "cheapest insertion at the route ends (quick default)",
+    capabilities=("fixed_first", "precedence", "speeds"),
+)
 def solve_greedy(
     graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None, precedence=None
 ) -> SolveResult:

@@ -186,7 +186,7 @@ def _solve_network(
     "jpds",
     "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint",
     _prepare,
-    capabilities=("fixed_first", "progress", "precedence", "resources"),
+    capabilities=("fixed_first", "progress", "precedence", "resources", "speeds"),
 )
 def solve_jpds(
     graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
@@ -214,7 +214,7 @@ def _with_resources(graph: TaskGraph, objective: str, precedence):
     "jpds-greedy",
     "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga",
     _prepare,
-    capabilities=("fixed_first", "progress", "precedence", "resources"),
+    capabilities=("fixed_first", "progress", "precedence", "resources", "speeds"),
 )
 def solve_jpds_greedy(
     graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None
@@ -232,7 +232,7 @@ def solve_jpds_greedy(
     "auto",
     "jpds + local search from both jpds's plan and the greedy start; falls back to ls",
     _prepare,
-    capabilities=("fixed_first", "progress", "precedence", "resources"),
+    capabilities=("fixed_first", "progress", "precedence", "resources", "speeds"),
 )
 def solve_auto(
     graph: TaskGraph, objective: str, stop, seed: int, progress=None, fixed_first=None, precedence=None

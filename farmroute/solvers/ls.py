@@ -10,7 +10,10 @@ Neighbourhoods (every candidate of a neighbourhood is scored at once in numpy):
 - **exchange**: two lines of different vehicles swap places, each with its best entrance.
 
 The objective is the plan's (distance, time or fuel); for time the makespan with ties broken by
-the total transfer distance, so moves that shorten the longest route win and the others tidy up.
+the total transfer time, so moves that shorten the longest route win and the others tidy up.
+Each vehicle's legs are costed in the objective's unit on its own tables: metres (D/O/E) for
+distance, seconds of its speed profile (``graph.travel``) for time and fuel, so that a stretch
+moved to another vehicle is re-priced on that vehicle's tables.
 The ILS perturbs by ruin and recreate (a random stretch or plot of lines is taken out and put
 back by cheapest insertion) and keeps the best plan until the stop criterion says stop.
 """
@@ -41,12 +44,19 @@ class RouteSearch:
     def __init__(self, graph: TaskGraph, objective: str, routes, fixed_first: dict | None = None):
         self.g, self.objective = graph, Objective.of(objective)
         self.m = graph.n_vehicles
-        self.D, self.O, self.E, self.length = graph.D, graph.O, graph.E, graph.length_m
-        vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
-        self.inv_vf, self.inv_vw = 1.0 / vf, 1.0 / vw
-        self.a = graph.transfer_fuel_lps / vf  # L per transfer metre
+        self.length = graph.length_m
+        if self.objective is Objective.DISTANCE:  # transfer s in metres
+            self.Dk = [graph.D] * self.m
+            self.O, self.E = graph.O, graph.E
+        else:  # transfer s in seconds, each vehicle on its speed profile's tables
+            tt = graph.travel
+            self.Dk = [tt.D_s[int(p)] for p in tt.profile]
+            self.O, self.E = tt.O_s, tt.E_s
+        vw = graph.work_speed_mps
+        self.inv_vw = 1.0 / vw
+        self.a = graph.transfer_fuel_lps  # L per transfer second
         self.b = graph.work_fuel_lps / vw  # L per work metre
-        self.tie = 1e-4 / float(vf.min())  # time: ties broken by total transfer distance
+        self.tie = 1e-4  # time: ties broken by total transfer time
         # vehicle -> (line, entrance) that must stay its first task, in that direction
         self.fixed_first = {k: int(v[0]) for k, v in (fixed_first or {}).items()}
         self.lines = [np.array([i for i, _ in r], dtype=np.int64) for r in routes]
@@ -61,7 +71,7 @@ class RouteSearch:
             return 0.0
         s = self.O[k, li[0], en[0]] + end_legs(self.E, k, li[-1], en[-1])
         if len(li) > 1:
-            s += between_legs(self.D, li, en).sum()
+            s += between_legs(self.Dk[k], li, en).sum()
         return float(s)
 
     def cost(self, s=None, W=None) -> float:
@@ -71,7 +81,7 @@ class RouteSearch:
             return float(s.sum())
         if self.objective is Objective.FUEL:
             return float((self.a * s + self.b * W).sum())
-        return float((s * self.inv_vf + W * self.inv_vw).max() + self.tie * s.sum())
+        return float((s + W * self.inv_vw).max() + self.tie * s.sum())
 
     def cost_two(self, k1, ds1, dw1, k2, ds2, dw2) -> np.ndarray:
         """Objective after changing vehicle k1 by (ds1, dw1) and k2 by (ds2, dw2) (arrays);
@@ -81,16 +91,16 @@ class RouteSearch:
         if self.objective is Objective.FUEL:
             base = (self.a * self.s + self.b * self.W).sum()
             return base + self.a[k1] * ds1 + self.b[k1] * dw1 + self.a[k2] * ds2 + self.b[k2] * dw2
-        t = self.s * self.inv_vf + self.W * self.inv_vw
+        t = self.s + self.W * self.inv_vw
         if k1 == k2:  # one vehicle changes: add the two changes up
             others = np.delete(t, [k1])
             rest = others.max() if len(others) else 0.0
-            t1 = t[k1] + (ds1 + ds2) * self.inv_vf[k1] + (dw1 + dw2) * self.inv_vw[k1]
+            t1 = t[k1] + (ds1 + ds2) + (dw1 + dw2) * self.inv_vw[k1]
             return np.maximum(t1, rest) + self.tie * (self.s.sum() + ds1 + ds2)
         others = np.delete(t, [k1, k2])
         rest = others.max() if len(others) else 0.0
-        t1 = t[k1] + ds1 * self.inv_vf[k1] + dw1 * self.inv_vw[k1]
-        t2 = t[k2] + ds2 * self.inv_vf[k2] + dw2 * self.inv_vw[k2]
+        t1 = t[k1] + ds1 + dw1 * self.inv_vw[k1]
+        t2 = t[k2] + ds2 + dw2 * self.inv_vw[k2]
         return np.maximum(np.maximum(t1, t2), rest) + self.tie * (self.s.sum() + ds1 + ds2)
 
     # ---- leg helpers on one route ----
@@ -99,14 +109,14 @@ class RouteSearch:
         li, en = self.lines[k], self.ents[k]
         out = np.empty(len(li))
         out[0] = self.O[k, li[0], en[0]]
-        out[1:] = between_legs(self.D, li, en)
+        out[1:] = between_legs(self.Dk[k], li, en)
         return out
 
     def _out_old(self, k):
         li, en = self.lines[k], self.ents[k]
         out = np.empty(len(li))
         out[-1] = end_legs(self.E, k, li[-1], en[-1])
-        out[:-1] = between_legs(self.D, li, en)
+        out[:-1] = between_legs(self.Dk[k], li, en)
         return out
 
     def insertion_deltas(self, k, li, en, entry_line, entry_ent, exit_line, exit_ent) -> np.ndarray:
@@ -115,16 +125,17 @@ class RouteSearch:
         n = len(li)
         if n == 0:
             return np.array([self.O[k, entry_line, entry_ent] + self.E[k, exit_line, exit_ent]])
+        D = self.Dk[k]
         into = np.empty(n + 1)
         into[0] = self.O[k, entry_line, entry_ent]
-        into[1:] = self.D[li, entry_line, 1 - en, entry_ent]
+        into[1:] = D[li, entry_line, 1 - en, entry_ent]
         outof = np.empty(n + 1)
-        outof[:n] = self.D[exit_line, li, exit_ent, en]
+        outof[:n] = D[exit_line, li, exit_ent, en]
         outof[n] = self.E[k, exit_line, exit_ent]
         old = np.empty(n + 1)
         old[0] = self.O[k, li[0], en[0]]
         old[n] = end_legs(self.E, k, li[-1], en[-1])
-        old[1:n] = between_legs(self.D, li, en)
+        old[1:n] = between_legs(D, li, en)
         return into + outof - old
 
     def _lock(self, k) -> int:
@@ -147,12 +158,13 @@ class RouteSearch:
         # new leg into position p: from the exit before p to line q entered at 1 - e_q
         prev_l = np.concatenate([[0], li[:-1]])
         prev_x = np.concatenate([[0], 1 - en[:-1]])
-        into = self.D[prev_l[:, None], li[None, :], prev_x[:, None], (1 - en)[None, :]]
+        D = self.Dk[k]
+        into = D[prev_l[:, None], li[None, :], prev_x[:, None], (1 - en)[None, :]]
         into[0, :] = self.O[k, li, 1 - en]
         # new leg out of position q: from line p (now left at e_p) to the line after q
         nxt_l = np.concatenate([li[1:], [0]])
         nxt_e = np.concatenate([en[1:], [0]])
-        outof = self.D[li[:, None], nxt_l[None, :], en[:, None], nxt_e[None, :]]
+        outof = D[li[:, None], nxt_l[None, :], en[:, None], nxt_e[None, :]]
         outof[:, -1] = self.E[k, li, en]
         delta = into + outof - inn[:, None] - out[None, :]
         return np.where((q >= p) & (p >= lock), delta, np.inf)
@@ -182,14 +194,14 @@ class RouteSearch:
         seg_l, seg_e = la[p : p + L], ea[p : p + L]
         rest_l = np.concatenate([la[:p], la[p + L :]])
         rest_e = np.concatenate([ea[:p], ea[p + L :]])
-        internal = between_legs(self.D, seg_l, seg_e).sum() if L > 1 else 0.0
+        internal = between_legs(self.Dk[ka], seg_l, seg_e).sum() if L > 1 else 0.0
         if not len(rest_l):
             return -self.s[ka], internal, rest_l, rest_e
         if p == 0:
             bridge = self.O[ka, rest_l[0], rest_e[0]] if p < len(rest_l) else 0.0
         else:
             bridge = (
-                self.D[la[p - 1], rest_l[p], 1 - ea[p - 1], rest_e[p]]
+                self.Dk[ka][la[p - 1], rest_l[p], 1 - ea[p - 1], rest_e[p]]
                 if p < len(rest_l)
                 else end_legs(self.E, ka, la[p - 1], ea[p - 1])
             )
@@ -226,7 +238,10 @@ class RouteSearch:
                         else:
                             tgt_l, tgt_e = self.lines[kb], self.ents[kb]
                         lock_b = self._lock(kb) if kb != ka else min(lock, p)
-                        fw, bw = self.stretch_insertions(kb, tgt_l, tgt_e, seg_l, seg_e, internal, lock_b)
+                        own = internal  # the stretch's own legs on kb's tables
+                        if L > 1 and self.Dk[kb] is not self.Dk[ka]:
+                            own = between_legs(self.Dk[kb], seg_l, seg_e).sum()
+                        fw, bw = self.stretch_insertions(kb, tgt_l, tgt_e, seg_l, seg_e, own, lock_b)
                         if kb == ka:
                             cand = self.cost_two(ka, rem + np.minimum(fw, bw), 0.0, ka, 0.0, 0.0)
                         else:
@@ -293,15 +308,18 @@ class RouteSearch:
         self._refresh(ka, kb)
         return True
 
-    def _head_tail(self, k):
+    def _head_tail(self, k, other):
         """Per cut point c (0..n): transfer of the head r[:c] up to its last line (no return),
-        internal transfer of the tail r[c:], work lengths of both."""
+        internal transfer of the tail r[c:] (on the tables of vehicle ``other``, which takes it),
+        work lengths of both."""
         li, en = self.lines[k], self.ents[k]
         n = len(li)
-        legs = between_legs(self.D, li, en) if n > 1 else np.zeros(0)
+        legs = between_legs(self.Dk[k], li, en) if n > 1 else np.zeros(0)
         head = np.zeros(n + 1)
         if n:
             head[1:] = self.O[k, li[0], en[0]] + np.concatenate([[0.0], np.cumsum(legs)])
+        if self.Dk[other] is not self.Dk[k] and n > 1:
+            legs = between_legs(self.Dk[other], li, en)
         tail = np.zeros(n + 1)
         if n > 1:
             tail[: n - 1] = np.cumsum(legs[::-1])[::-1]
@@ -314,8 +332,8 @@ class RouteSearch:
         if na + nb == 0:
             return None, None, None, None
         lock_a, lock_b = self._lock(ka), self._lock(kb)
-        ha, ta, wa = self._head_tail(ka)
-        hb, tb, wb = self._head_tail(kb)
+        ha, ta, wa = self._head_tail(ka, kb)
+        hb, tb, wb = self._head_tail(kb, ka)
 
         def new_cost(k, h, l_h, e_h, t, l_t, e_t, n_h, n_t):
             """Transfer of vehicle k doing head (cut p of its own route) then tail (from q of the other)."""
@@ -327,7 +345,7 @@ class RouteSearch:
             xh = np.concatenate([[0], 1 - e_h])[:, None]
             lt = np.concatenate([l_t, [0]])[None, :]
             et = np.concatenate([e_t, [0]])[None, :]
-            join = np.where(has_head, self.D[lh, lt, xh, et], self.O[k, lt, et])
+            join = np.where(has_head, self.Dk[k][lh, lt, xh, et], self.O[k, lt, et])
             total += np.where(has_tail, join + t[None, :], 0.0)
             last_l = np.where(has_tail, l_t[-1] if n_t else 0, lh)  # the tail ends where its route ended
             last_x = np.where(has_tail, (1 - e_t[-1]) if n_t else 0, xh)
@@ -356,11 +374,12 @@ class RouteSearch:
         b = np.arange(2)[None, None, :]
         prev_l = np.concatenate([[0], li[:-1]])[:, None, None]
         prev_x = np.concatenate([[0], 1 - en[:-1]])[:, None, None]
-        into = self.D[prev_l, y, prev_x, b]
+        D = self.Dk[k]
+        into = D[prev_l, y, prev_x, b]
         into[0] = self.O[k, new_lines[:, None], np.arange(2)[None, :]]
         nxt_l = np.concatenate([li[1:], [0]])[:, None, None]
         nxt_e = np.concatenate([en[1:], [0]])[:, None, None]
-        outof = self.D[y, nxt_l, 1 - b, nxt_e]
+        outof = D[y, nxt_l, 1 - b, nxt_e]
         outof[-1] = self.E[k, new_lines[:, None], 1 - np.arange(2)[None, :]]
         total = into + outof - (inn + out)[:, None, None]
         e_best = np.argmin(total, axis=2)
@@ -562,7 +581,7 @@ def portfolio_search(
 @register(
     "ls",
     "greedy construction + local search (2-opt, or-opt, relocate, exchange) in an ILS",
-    capabilities=("fixed_first", "progress", "precedence", "resources"),
+    capabilities=("fixed_first", "progress", "precedence", "resources", "speeds"),
 )
 def solve_ls(
     graph: TaskGraph,

@@ -278,7 +278,7 @@ def _params(params: dict | None, ordered: bool) -> OGAParams:
 @register(
     "oga",
     "ordered genetic algorithm (the papers' baseline), 200 x 200",
-    capabilities=("fixed_first", "params", "progress", "precedence"),
+    capabilities=("fixed_first", "params", "progress", "precedence", "speeds"),
 )
 def solve_oga(
     graph: TaskGraph,
@@ -301,7 +301,7 @@ def solve_oga(
 @register(
     "ga",
     "genetic algorithm without ordering operators (the OGA paper's ablation)",
-    capabilities=("fixed_first", "params", "progress", "precedence"),
+    capabilities=("fixed_first", "params", "progress", "precedence", "speeds"),
 )
 def solve_ga(
     graph: TaskGraph,

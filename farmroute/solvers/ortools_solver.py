@@ -64,7 +64,10 @@ def solve_ortools(
     deadline = deadline_of(stop)  # the model building below counts against the time limit
     n, m = graph.n_lines, graph.n_vehicles
     T, work = arc_matrices(graph)
-    vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
+    # the same arcs in seconds, each vehicle on its speed profile's tables (graph.travel)
+    twins: dict = {}
+    Ts = [twins.setdefault(id(graph.timed(k)), arc_matrices(graph.timed(k))[0])[k] for k in range(m)]
+    vw = graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
     starts = [2 * n + k for k in range(m)]
     ends = [2 * n + m + k for k in range(m)]
@@ -75,12 +78,12 @@ def solve_ortools(
         rows = np.rint(mat).astype(np.int64).tolist()
         return routing.RegisterTransitCallback(lambda a, b: rows[manager.IndexToNode(a)][manager.IndexToNode(b)])
 
-    times = [(T[k] / vf[k] + work / vw[k]) * SCALE["time"] for k in range(m)]
+    times = [(Ts[k] + work / vw[k]) * SCALE["time"] for k in range(m)]
     obj = Objective.of(objective)
     if obj is Objective.DISTANCE:
         costs = [T[k] * SCALE["distance"] for k in range(m)]
     elif obj is Objective.FUEL:
-        costs = [(cf[k] * T[k] / vf[k] + cw[k] * work / vw[k]) * SCALE["fuel"] for k in range(m)]
+        costs = [(cf[k] * Ts[k] + cw[k] * work / vw[k]) * SCALE["fuel"] for k in range(m)]
     else:  # makespan through the span cost; transfer distance breaks ties
         costs = [T[k] * SCALE["distance"] * 0.01 for k in range(m)]
     for k in range(m):
@@ -136,5 +139,5 @@ def _search(routing, warm_routes, params):
 register(
     "ortools",
     "OR-Tools routing with guided local search (reference; extra farmroute[ortools])",
-    capabilities=("fixed_first", "progress", "precedence"),
+    capabilities=("fixed_first", "progress", "precedence", "speeds"),
 )(solve_ortools)

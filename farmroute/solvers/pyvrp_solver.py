@@ -62,7 +62,8 @@ def _days_needed(graph: TaskGraph, k: int) -> int:
     if r is None or not math.isfinite(r.shift_s[k]):
         return 1
     work = graph.length_m.sum() / graph.work_speed_mps[k]
-    far = (graph.O[k].max() + graph.E[k].max()) / graph.transfer_speed_mps[k]
+    tt = graph.travel
+    far = tt.O_s[k].max() + tt.E_s[k].max()
     return int(min(graph.n_lines, math.ceil(work / max(r.shift_s[k] - far, 1.0)) + 1))
 
 
@@ -74,32 +75,21 @@ def _matrices(graph: TaskGraph, objective: str):
     p = 0 if r is None or not r.has_tanks else r.n_points
     size = 2 * m + p + 2 * n
     c0 = 2 * m + p
-    vf, vw = graph.transfer_speed_mps, graph.work_speed_mps
+    vw = graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
     obj = Objective.of(objective)
     costs, durations = [], []
-    lines = graph.D[:, :, ::-1, :].transpose(0, 2, 1, 3).reshape(2 * n, 2 * n)  # (i,e) -> (j,f)
     work = np.repeat(graph.length_m, 2)
     for k in range(m):
-        T = np.full((size, size), np.inf)
-        T[c0:, c0:] = lines
-        T[k, c0:] = graph.O[k].reshape(-1)
-        T[c0:, m + k] = graph.E[k][:, ::-1].reshape(-1)
-        if p:
-            T[c0:, 2 * m : c0] = r.to_point_m[:, ::-1, :].reshape(2 * n, p)  # leaving (i, e) at 1 - e
-            T[2 * m : c0, c0:] = r.from_point_m.reshape(p, 2 * n)
-            T[k, 2 * m : c0] = r.start_to_point_m[k]
-            T[2 * m : c0, m + k] = r.point_to_end_m[k]
-            T[2 * m : c0, 2 * m : c0] = np.inf  # no drive from one service point straight to another
-        T[k, m + k] = 0.0  # an unused vehicle (or day)
-        np.fill_diagonal(T, 0.0)
+        T = _arcs(graph, k, p, size, c0)  # metres
+        Ts = _arcs(graph.timed(k), k, p, size, c0)  # seconds on the vehicle's speed profile
         W = np.zeros(size)
         W[c0:] = work
-        dur = T / vf[k] + W[:, None] / vw[k]
+        dur = Ts + W[:, None] / vw[k]
         if obj is Objective.DISTANCE:
             cost = T * SCALE["distance"]
         elif obj is Objective.FUEL:
-            cost = (cf[k] * T / vf[k] + cw[k] * W[:, None] / vw[k]) * SCALE["fuel"]
+            cost = (cf[k] * Ts + cw[k] * W[:, None] / vw[k]) * SCALE["fuel"]
         else:
             cost = dur * SCALE["time"]
         np.fill_diagonal(cost, 0.0)
@@ -107,6 +97,26 @@ def _matrices(graph: TaskGraph, objective: str):
         costs.append(np.where(np.isfinite(cost), np.rint(cost), BIG).astype(np.int64))
         durations.append(np.where(np.isfinite(dur), np.rint(dur * SCALE["time"]), BIG).astype(np.int64))
     return costs, durations, c0, p
+
+
+def _arcs(g: TaskGraph, k: int, p: int, size: int, c0: int) -> np.ndarray:
+    """Vehicle ``k``'s arc matrix (size × size) from ``g``'s tables (metres, or seconds on a
+    timed graph): its start and end, the service depots, the clients 2i + e."""
+    n, m = g.n_lines, g.n_vehicles
+    r = g.resources
+    T = np.full((size, size), np.inf)
+    T[c0:, c0:] = g.D[:, :, ::-1, :].transpose(0, 2, 1, 3).reshape(2 * n, 2 * n)  # (i,e) -> (j,f)
+    T[k, c0:] = g.O[k].reshape(-1)
+    T[c0:, m + k] = g.E[k][:, ::-1].reshape(-1)
+    if p and r is not None:
+        T[c0:, 2 * m : c0] = r.to_point_m[:, ::-1, :].reshape(2 * n, p)  # leaving (i, e) at 1 - e
+        T[2 * m : c0, c0:] = r.from_point_m.reshape(p, 2 * n)
+        T[k, 2 * m : c0] = r.start_to_point_m[k]
+        T[2 * m : c0, m + k] = r.point_to_end_m[k]
+        T[2 * m : c0, 2 * m : c0] = np.inf  # no drive from one service point straight to another
+    T[k, m + k] = 0.0  # an unused vehicle (or day)
+    np.fill_diagonal(T, 0.0)
+    return T
 
 
 def _data(pyvrp, graph: TaskGraph, objective: str):
@@ -171,5 +181,5 @@ def solve_pyvrp(graph: TaskGraph, objective: str, stop, seed: int, precedence=No
 register(
     "pyvrp",
     "PyVRP hybrid genetic search with reloads and shifts (reference; extra farmroute[pyvrp])",
-    capabilities=("precedence", "resources"),
+    capabilities=("precedence", "resources", "speeds"),
 )(solve_pyvrp)

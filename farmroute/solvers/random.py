@@ -24,7 +24,9 @@ def random_arrays(graph: TaskGraph, rng: np.random.Generator, size: int, lines: 
 
 
 @register(
-    "random", "random order, entrances and split (the papers' RA baseline)", capabilities=("fixed_first", "precedence")
+    "random",
+    "random order, entrances and split (the papers' RA baseline)",
+    capabilities=("fixed_first", "precedence", "speeds"),
 )
 def solve_random(
     graph: TaskGraph, objective: str, stop, seed: int, fixed_first: dict | None = None, precedence=None

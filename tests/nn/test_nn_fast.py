@@ -53,6 +53,16 @@ def test_same_plan_as_the_batched_greedy(net, case):
             assert got.routes[k][0] == task
 
 
+def test_same_plan_as_the_batched_greedy_with_road_and_field_speeds(net, timed_problem):
+    """The synthetic farm with three speed profiles: both decoders time the legs on the tables."""
+    g = timed_problem.graph
+    assert g.times is not None
+    for obj in OBJECTIVES:
+        got, want = both_greedy(net, g, None, obj)
+        validate(g, got)
+        assert _routes(got) == _routes(want)
+
+
 def test_relabelled_entrances_map_back(net):
     g = random_graph(20, 3, seed=8)
     base = from_graphs([g])

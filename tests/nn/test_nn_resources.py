@@ -31,7 +31,7 @@ FIELD = SAMPLES / "dk_farm" / "fields.geojson"
 SPRAYERS = SAMPLES / "dk_farm" / "sprayers.yaml"
 
 
-def _graph(tmp_path_factory, material: str | None, capacity, shift_h, headland: str):
+def _graph(tmp_path_factory, material: str | None, capacity, shift_h, headland: str, speeds: bool = False):
     logging.getLogger("farmroute").setLevel(logging.ERROR)
     doc = yaml.safe_load(SPRAYERS.read_text())
     if material is None:
@@ -42,6 +42,9 @@ def _graph(tmp_path_factory, material: str | None, capacity, shift_h, headland: 
     for v in doc["vehicles"]:
         v.pop("capacity", None) if capacity is None else v.__setitem__("capacity", capacity)
         v["shift_h"] = shift_h
+    if speeds:  # inside plots at 60 % of the transfer speed: every leg on the travel-time tables
+        for v in doc["vehicles"]:
+            v["field_speed_kmh"] = round(0.6 * v["transfer_speed_kmh"], 1)
     d = tmp_path_factory.mktemp("fleet")
     (d / "fleet.yaml").write_text(yaml.safe_dump(doc))
     fleet = dataclasses.replace(load_fleet(d / "fleet.yaml"), headland=headland)
@@ -53,6 +56,8 @@ CASES = {
     "collect": ("collect", 1500.0, 1.5, "skip"),
     "shifts only": (None, None, 0.8, "skip"),
     "tanks smaller than some tasks": ("apply", 400.0, 2.0, "skip"),
+    "tanks and days with field speeds": ("apply", 1200.0, 1.2, "last", True),
+    "collect with field speeds": ("collect", 400.0, 1.5, "skip", True),
 }
 
 
@@ -199,7 +204,8 @@ def test_jpds_uses_a_tank_checkpoint_for_graphs_with_tanks_and_decodes_in_their_
 
 def test_a_graph_without_tanks_costs_the_same_in_a_batch_with_tanks(graph, net):
     """The environment's arithmetic for a row without tanks or shifts is the old one, bit for
-    bit, even beside rows with them."""
+    bit, even beside rows with them; beside a graph with road and field speeds its legs take the
+    derived travel-time tables (metres / transfer speed, equal to rounding)."""
     from tests.plan.test_plan import random_graph
 
     plain = random_graph(len(graph.line_ids) // 2, graph.n_vehicles, seed=3)
@@ -208,4 +214,7 @@ def test_a_graph_without_tanks_costs_the_same_in_a_batch_with_tanks(graph, net):
         both = Greedy(need_logp=False).run(net, from_graphs([plain, graph]), "time").record
     t = alone.steps
     assert torch.equal(both.node[0, :t], alone.node[0]) and not both.alive[0, t:].any()
-    assert torch.equal(both.costs[0, :t], alone.costs[0])
+    if graph.times is None:
+        assert torch.equal(both.costs[0, :t], alone.costs[0])
+    else:
+        torch.testing.assert_close(both.costs[0, :t], alone.costs[0], rtol=1e-12, atol=1e-9)

@@ -24,13 +24,14 @@ from hypothesis import strategies as st
 from farmroute.nn.env import EDVRPEnv, plan_actions, plans_from_record, replay
 from farmroute.nn.fast import _State, _Tables
 from farmroute.nn.instance import from_graphs
+from farmroute.plan.costs import between_legs
 from farmroute.plan.evaluate import Evaluation, evaluate
 from farmroute.plan.plan import OBJECTIVES, Plan
 from farmroute.problem.task_graph import TaskGraph, Vehicle
 from farmroute.scenarios.generator import sample_vehicle
 from farmroute.solvers.greedy import GreedyBuild
 from farmroute.solvers.ls import RouteSearch
-from tests.conftest import plane_graph
+from tests.conftest import plane_graph, timed_problem_once
 
 REL = 1e-9
 SEEDS = st.integers(0, 2**32 - 1)
@@ -52,9 +53,12 @@ def random_plane_graph(rng: np.random.Generator, n: int, m: int) -> TaskGraph:
 
 
 def instance(sample: TaskGraph, seed: int, n: int, m: int, real: bool):
-    """A random graph of ``n`` lines and ``m`` vehicles (from the sample if ``real``), a random
+    """A random graph of ``n`` lines and ``m`` vehicles (from the sample if ``real``; for odd
+    seeds from the sample with road and field speeds, conftest.timed_problem_once), a random
     plan on it (each line to a random vehicle, random order and entrances) and the generator."""
     rng = np.random.default_rng(seed)
+    if real and seed % 2:  # every other one with road and field speeds: legs on the travel-time tables
+        sample = timed_problem_once().graph
     if real:
         m = min(m, sample.n_vehicles)
         g = sample.subset(rng.choice(sample.n_lines, n, replace=False), rng.choice(sample.n_vehicles, m, replace=False))
@@ -86,10 +90,16 @@ def change(predicted, before, after) -> None:
 
 def ls_objective(rs: RouteSearch, e: Evaluation) -> float:
     """What ls minimises, from the evaluator's figures: the objective; for time the makespan with
-    ties broken by the total transfer (its ``tie`` weight)."""
+    ties broken by the total transfer time (its ``tie`` weight)."""
     if rs.objective == "time":
-        return e.makespan_s + rs.tie * e.distance_m
+        return e.makespan_s + rs.tie * float(e.transfer_s.sum())
     return e.objective(rs.objective)
+
+
+def ls_transfer(o: str, e: Evaluation) -> np.ndarray:
+    """ls's per-vehicle transfer ``s`` from the evaluator: metres for distance, seconds (each
+    vehicle's speed profile) for time and fuel."""
+    return e.transfer_m if o == "distance" else e.transfer_s
 
 
 def searches(g: TaskGraph, routes) -> dict[str, RouteSearch]:
@@ -115,13 +125,13 @@ def test_ls_route_costs_equal_the_evaluator(synthetic_problem, seed, n, m, real)
     g, routes, _ = instance(synthetic_problem.graph, seed, n, m, real)
     e = ev(g, routes)
     for o, rs in searches(g, routes).items():
-        close(rs.s, e.transfer_m)
+        close(rs.s, ls_transfer(o, e))
         close(rs.W, e.work_m)
         close(rs.cost(), ls_objective(rs, e))
         for k in range(g.n_vehicles):  # one vehicle at a time: its own figure
             one = np.arange(g.n_vehicles) == k
             got = rs.cost(s=rs.s * one, W=rs.W * one)
-            want = {"distance": e.transfer_m[k], "fuel": e.fuel_l[k], "time": e.time_s[k] + rs.tie * e.transfer_m[k]}
+            want = {"distance": e.transfer_m[k], "fuel": e.fuel_l[k], "time": e.time_s[k] + rs.tie * e.transfer_s[k]}
             close(got, want[o])
 
 
@@ -130,19 +140,19 @@ def test_ls_route_costs_equal_the_evaluator(synthetic_problem, seed, n, m, real)
 def test_ls_two_opt_deltas_equal_the_evaluator(synthetic_problem, seed, n, m, real):
     g, routes, _ = instance(synthetic_problem.graph, seed, n, m, real)
     before, rss = ev(g, routes), searches(g, routes)
-    for k in range(g.n_vehicles):
-        delta = rss["distance"].two_opt_deltas(k)
-        if delta is None:
-            continue
-        preds = {o: rs.cost_two(k, delta, 0.0, k, 0.0, 0.0) for o, rs in rss.items()}
-        for p, q in zip(*np.nonzero(np.isfinite(delta))):
-            after = ev(g, edit(routes, k, slice(p, q + 1), flipped(routes[k][p : q + 1])))
-            change(delta[p, q], before.transfer_m[k], after.transfer_m[k])
-            for o, rs in rss.items():
-                close(preds[o][p, q], ls_objective(rs, after))
+    for o, rs in rss.items():
+        for k in range(g.n_vehicles):
+            delta = rs.two_opt_deltas(k)
+            if delta is None:
+                continue
+            pred = rs.cost_two(k, delta, 0.0, k, 0.0, 0.0)
+            for p, q in zip(*np.nonzero(np.isfinite(delta))):
+                after = ev(g, edit(routes, k, slice(p, q + 1), flipped(routes[k][p : q + 1])))
+                change(delta[p, q], ls_transfer(o, before)[k], ls_transfer(o, after)[k])
+                close(pred[p, q], ls_objective(rs, after))
 
 
-def _check_insertions(rss, g, mid, ka, kb, seg, fw, bw, rem, w_seg):
+def _check_insertions(o, rs, g, mid, ka, kb, seg, fw, bw, rem, w_seg):
     """Each insertion of ``seg`` into ``mid`` (route ka without it) at position u of route kb,
     forwards (``fw``) and reversed (``bw``), and the objective ls predicts for the better one."""
     e_mid = ev(g, mid)
@@ -150,40 +160,44 @@ def _check_insertions(rss, g, mid, ka, kb, seg, fw, bw, rem, w_seg):
     for u in range(len(mid[kb]) + 1):
         for d, s in ((fw[u], seg), (bw[u], flipped(seg))):
             after = ev(g, edit(mid, kb, slice(u, u), s))
-            change(d, e_mid.transfer_m[kb], after.transfer_m[kb])
+            change(d, ls_transfer(o, e_mid)[kb], ls_transfer(o, after)[kb])
             if d == min(fw[u], bw[u]):
                 best[u] = after
-    for rs in rss.values():
-        if kb == ka:
-            cand = rs.cost_two(ka, rem + np.minimum(fw, bw), 0.0, ka, 0.0, 0.0)
-        else:
-            cand = rs.cost_two(ka, rem, -w_seg, kb, np.minimum(fw, bw), w_seg)
-        for u, after in best.items():
-            close(cand[u], ls_objective(rs, after))
+    if kb == ka:
+        cand = rs.cost_two(ka, rem + np.minimum(fw, bw), 0.0, ka, 0.0, 0.0)
+    else:
+        cand = rs.cost_two(ka, rem, -w_seg, kb, np.minimum(fw, bw), w_seg)
+    for u, after in best.items():
+        close(cand[u], ls_objective(rs, after))
 
 
 @FEW
 @given(seed=SEEDS, n=st.integers(1, 6), m=st.integers(1, 3), real=st.booleans())
 def test_ls_relocate_deltas_equal_the_evaluator(synthetic_problem, seed, n, m, real):
+    """A stretch taken out of one route and put into another is priced on each vehicle's own
+    tables (its own legs too: seconds differ between speed profiles)."""
     g, routes, _ = instance(synthetic_problem.graph, seed, n, m, real)
     before, rss = ev(g, routes), searches(g, routes)
-    rs = rss["distance"]
-    for ka in range(g.n_vehicles):
-        na = len(routes[ka])
-        inn, out = (rs._in_old(ka), rs._out_old(ka)) if na else (None, None)
-        for L in range(1, min(3, na) + 1):
-            for p in range(na - L + 1):
-                rem, internal, rest_l, rest_e = rs.removal_delta(ka, p, L, inn, out)
-                seg = routes[ka][p : p + L]
-                mid = edit(routes, ka, slice(p, p + L), [])
-                assert list(zip(rest_l.tolist(), rest_e.tolist())) == mid[ka]
-                change(rem, before.transfer_m[ka], ev(g, mid).transfer_m[ka])
-                seg_l, seg_e = np.array([i for i, _ in seg]), np.array([e for _, e in seg])
-                w_seg = float(g.length_m[seg_l].sum())
-                for kb in range(g.n_vehicles):
-                    tgt_l, tgt_e = (rest_l, rest_e) if kb == ka else (rs.lines[kb], rs.ents[kb])
-                    fw, bw = rs.stretch_insertions(kb, tgt_l, tgt_e, seg_l, seg_e, internal, 0)
-                    _check_insertions(rss, g, mid, ka, kb, seg, fw, bw, rem, w_seg)
+    for o, rs in rss.items():
+        for ka in range(g.n_vehicles):
+            na = len(routes[ka])
+            inn, out = (rs._in_old(ka), rs._out_old(ka)) if na else (None, None)
+            for L in range(1, min(3, na) + 1):
+                for p in range(na - L + 1):
+                    rem, internal, rest_l, rest_e = rs.removal_delta(ka, p, L, inn, out)
+                    seg = routes[ka][p : p + L]
+                    mid = edit(routes, ka, slice(p, p + L), [])
+                    assert list(zip(rest_l.tolist(), rest_e.tolist())) == mid[ka]
+                    change(rem, ls_transfer(o, before)[ka], ls_transfer(o, ev(g, mid))[ka])
+                    seg_l, seg_e = np.array([i for i, _ in seg]), np.array([e for _, e in seg])
+                    w_seg = float(g.length_m[seg_l].sum())
+                    for kb in range(g.n_vehicles):
+                        tgt_l, tgt_e = (rest_l, rest_e) if kb == ka else (rs.lines[kb], rs.ents[kb])
+                        own = internal
+                        if L > 1 and kb != ka:
+                            own = between_legs(rs.Dk[kb], seg_l, seg_e).sum()
+                        fw, bw = rs.stretch_insertions(kb, tgt_l, tgt_e, seg_l, seg_e, own, 0)
+                        _check_insertions(o, rs, g, mid, ka, kb, seg, fw, bw, rem, w_seg)
 
 
 @FEW
@@ -191,26 +205,25 @@ def test_ls_relocate_deltas_equal_the_evaluator(synthetic_problem, seed, n, m, r
 def test_ls_exchange_deltas_equal_the_evaluator(synthetic_problem, seed, n, m, real):
     g, routes, _ = instance(synthetic_problem.graph, seed, n, m, real)
     before, rss = ev(g, routes), searches(g, routes)
-    rs = rss["distance"]
-    for ka in range(g.n_vehicles):
-        for kb in range(ka + 1, g.n_vehicles):
-            la, lb = rs.lines[ka], rs.lines[kb]
-            if len(la) == 0 or len(lb) == 0:
-                continue
-            dA, eA = rs._replace_deltas(ka, lb)
-            dB, eB = rs._replace_deltas(kb, la)
-            dw = g.length_m[lb][None, :] - g.length_m[la][:, None]
-            preds = {o: r.cost_two(ka, dA, dw, kb, dB.T, -dw) for o, r in rss.items()}
-            for p in range(len(la)):
-                for q in range(len(lb)):
-                    r = edit(routes, ka, slice(p, p + 1), [(int(lb[q]), int(eA[p, q]))])
-                    r = edit(r, kb, slice(q, q + 1), [(int(la[p]), int(eB[q, p]))])
-                    after = ev(g, r)
-                    change(dA[p, q], before.transfer_m[ka], after.transfer_m[ka])
-                    change(dB[q, p], before.transfer_m[kb], after.transfer_m[kb])
-                    change(dw[p, q], before.work_m[ka], after.work_m[ka])
-                    for o, x in rss.items():
-                        close(preds[o][p, q], ls_objective(x, after))
+    for o, rs in rss.items():
+        for ka in range(g.n_vehicles):
+            for kb in range(ka + 1, g.n_vehicles):
+                la, lb = rs.lines[ka], rs.lines[kb]
+                if len(la) == 0 or len(lb) == 0:
+                    continue
+                dA, eA = rs._replace_deltas(ka, lb)
+                dB, eB = rs._replace_deltas(kb, la)
+                dw = g.length_m[lb][None, :] - g.length_m[la][:, None]
+                pred = rs.cost_two(ka, dA, dw, kb, dB.T, -dw)
+                for p in range(len(la)):
+                    for q in range(len(lb)):
+                        r = edit(routes, ka, slice(p, p + 1), [(int(lb[q]), int(eA[p, q]))])
+                        r = edit(r, kb, slice(q, q + 1), [(int(la[p]), int(eB[q, p]))])
+                        after = ev(g, r)
+                        change(dA[p, q], ls_transfer(o, before)[ka], ls_transfer(o, after)[ka])
+                        change(dB[q, p], ls_transfer(o, before)[kb], ls_transfer(o, after)[kb])
+                        change(dw[p, q], before.work_m[ka], after.work_m[ka])
+                        close(pred[p, q], ls_objective(rs, after))
 
 
 @FEW
@@ -218,23 +231,22 @@ def test_ls_exchange_deltas_equal_the_evaluator(synthetic_problem, seed, n, m, r
 def test_ls_cross_deltas_equal_the_evaluator(synthetic_problem, seed, n, m, real):
     g, routes, _ = instance(synthetic_problem.graph, seed, n, m, real)
     before, rss = ev(g, routes), searches(g, routes)
-    rs = rss["distance"]
-    for ka in range(g.n_vehicles):
-        for kb in range(ka + 1, g.n_vehicles):
-            da, dwa, db, dwb = rs._cross_deltas(ka, kb)
-            if da is None:
-                continue
-            preds = {o: r.cost_two(ka, da, dwa, kb, db, dwb) for o, r in rss.items()}
-            ra, rb = routes[ka], routes[kb]
-            for p, q in zip(*np.nonzero(np.isfinite(da))):
-                r = edit(routes, ka, slice(None), ra[:p] + rb[q:])
-                r = edit(r, kb, slice(None), rb[:q] + ra[p:])
-                after = ev(g, r)
-                for k, ds, dw in ((ka, da, dwa), (kb, db, dwb)):
-                    change(ds[p, q], before.transfer_m[k], after.transfer_m[k])
-                    change(dw[p, q], before.work_m[k], after.work_m[k])
-                for o, x in rss.items():
-                    close(preds[o][p, q], ls_objective(x, after))
+    for o, rs in rss.items():
+        for ka in range(g.n_vehicles):
+            for kb in range(ka + 1, g.n_vehicles):
+                da, dwa, db, dwb = rs._cross_deltas(ka, kb)
+                if da is None:
+                    continue
+                pred = rs.cost_two(ka, da, dwa, kb, db, dwb)
+                ra, rb = routes[ka], routes[kb]
+                for p, q in zip(*np.nonzero(np.isfinite(da))):
+                    r = edit(routes, ka, slice(None), ra[:p] + rb[q:])
+                    r = edit(r, kb, slice(None), rb[:q] + ra[p:])
+                    after = ev(g, r)
+                    for k, ds, dw in ((ka, da, dwa), (kb, db, dwb)):
+                        change(ds[p, q], ls_transfer(o, before)[k], ls_transfer(o, after)[k])
+                        change(dw[p, q], before.work_m[k], after.work_m[k])
+                    close(pred[p, q], ls_objective(rs, after))
 
 
 @FEW
@@ -246,18 +258,17 @@ def test_ls_insertion_deltas_equal_the_evaluator(synthetic_problem, seed, n, m, 
     without = [[t for t in r if t[0] != x] for r in routes]
     before, rss = ev(g, without), searches(g, without)
     w = float(g.length_m[x])
-    for k in range(g.n_vehicles):
-        rs = rss["distance"]
-        d0 = rs.insertion_deltas(k, rs.lines[k], rs.ents[k], x, 0, x, 1)
-        d1 = rs.insertion_deltas(k, rs.lines[k], rs.ents[k], x, 1, x, 0)
-        preds = {o: r.cost_two(k, np.minimum(d0, d1), w, k, 0.0, 0.0) for o, r in rss.items()}
-        for u in range(len(without[k]) + 1):
-            afters = [ev(g, edit(without, k, slice(u, u), [(x, e)])) for e in (0, 1)]
-            for d, after in zip((d0[u], d1[u]), afters):
-                change(d, before.transfer_m[k], after.transfer_m[k])
-            chosen = afters[0 if d0[u] <= d1[u] else 1]
-            for o, r in rss.items():
-                close(preds[o][u], ls_objective(r, chosen))
+    for o, rs in rss.items():
+        for k in range(g.n_vehicles):
+            d0 = rs.insertion_deltas(k, rs.lines[k], rs.ents[k], x, 0, x, 1)
+            d1 = rs.insertion_deltas(k, rs.lines[k], rs.ents[k], x, 1, x, 0)
+            pred = rs.cost_two(k, np.minimum(d0, d1), w, k, 0.0, 0.0)
+            for u in range(len(without[k]) + 1):
+                afters = [ev(g, edit(without, k, slice(u, u), [(x, e)])) for e in (0, 1)]
+                for d, after in zip((d0[u], d1[u]), afters):
+                    change(d, ls_transfer(o, before)[k], ls_transfer(o, after)[k])
+                chosen = afters[0 if d0[u] <= d1[u] else 1]
+                close(pred[u], ls_objective(rs, chosen))
 
 
 # ------------------------------------------------------------------ greedy
