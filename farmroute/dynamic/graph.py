@@ -14,7 +14,7 @@ from farmroute.errors import InputError
 from farmroute.geometry.paths import NetworkPaths
 from farmroute.io.projection import FarmFrame
 from farmroute.plan.timeline import Timeline, format_duration, remaining_of, remaining_xy
-from farmroute.problem.task_graph import Resources, Resume, TaskGraph
+from farmroute.problem.task_graph import Resources, Resume, TaskGraph, TravelTimes
 
 SUFFIX = "@T"
 
@@ -37,6 +37,7 @@ class GraphInputs:
     net: object  # the rebuilt network, the points of the vehicles on a transfer joined
     stub_node: dict  # vehicle on a transfer -> its network node
     paths: NetworkPaths  # shortest paths over ``net``
+    road_caps_mps: tuple = ()  # the fleet's caps per road class (the speed profiles, with the vehicles')
 
 
 @dataclass
@@ -59,14 +60,6 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
     """The phase-2 task graph, the forced first tasks (vehicle -> (phase-2 line, entrance 0)) and
     the kind of each phase-2 line; ``x.states`` gets each moving vehicle's forced task."""
     g1, gf = x.g1, x.gf
-    if g1.times is not None or gf.times is not None:
-        raise InputError(
-            "replanning does not re-time the legs with road and field speeds yet (the plan's fleet gives "
-            "field_speed_kmh, or a road's cap or maxspeed is below a vehicle's transfer speed)",
-            item="the plan's fleet (field_speed_kmh, road_speeds_kmh)",
-            fix="plan again from the start with the changed fleet or plots ('farmroute plan'), or replan a plan "
-            "made without field_speed_kmh and road_speeds_kmh",
-        )
     an = _anchors(x)
     ids, plots, length, heading, ent_ll, kind, opt_a, opt_x, fixed_first, task_kind, work_path = _lines(x, an)
     n2 = len(ids)
@@ -84,6 +77,7 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
     drawing = _drawing(x.paths, x.net, an, opt_a, opt_x, x.states, fixed_first, gf)
     drawing.fixed.update(rests)
     res = _resources(x, an, opt_a, opt_x, ids, kind, length) if gf.resources is not None else None
+    times = _times(x, an, opt_a, opt_x, fixed_first, ids) if gf.times is not None else None
     g2 = TaskGraph(
         crs=g1.crs,
         line_ids=tuple(ids),
@@ -106,6 +100,7 @@ def phase2_graph(x: GraphInputs) -> tuple[TaskGraph, dict, tuple[str, ...]]:
         start_node=drawing.start_ids,
         end_node=drawing.end_ids,
         resources=res,
+        times=times,
         service_node=drawing.point_ids if res is not None and res.n_points else None,
         yard_node=drawing.yard_ids,
     )
@@ -270,6 +265,115 @@ def _between(A, a1, x1, a2, x2):
     return out
 
 
+def _between_s(A, A_s, a1, x1, a2, x2, inv_field: float):
+    """:func:`_between` and the seconds of the option it chooses: ``A_s`` the anchors' seconds,
+    the extra metres along a line at the field speed (``inv_field`` s/m)."""
+    out = np.full((len(a1), len(a2)), np.inf)
+    out_s = np.full((len(a1), len(a2)), np.inf)
+    for o in range(a1.shape[1]):
+        for p in range(a2.shape[1]):
+            x = x1[:, o, None] + x2[None, :, p]
+            d = x + A[a1[:, o, None], a2[None, :, p]]
+            better = d < out
+            out = np.where(better, d, out)
+            out_s = np.where(better, x * inv_field + A_s[a1[:, o, None], a2[None, :, p]], out_s)
+    return out, out_s
+
+
+def _profiles(x: GraphInputs) -> list:
+    """The speed profile of each of the rebuilt graph's profiles (from a vehicle that has it)."""
+    from farmroute.geometry.speeds import SpeedProfile
+
+    tt = x.gf.travel
+    out = []
+    for p in range(tt.n_profiles):
+        v = x.gf.vehicles[int(np.flatnonzero(tt.profile == p)[0])]
+        out.append(SpeedProfile(v.transfer_speed_mps, v.field_mps, x.road_caps_mps))
+    return out
+
+
+def _times(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, ids) -> TravelTimes:
+    """The phase-2 travel-time tables (the plan has road and field speeds): the anchors' seconds
+    on each profile, each phase-2 leg through the option its metres chose; a vehicle finishing
+    the leg it drives at T takes what is left of that leg's time."""
+    from farmroute.geometry.speeds import edge_times_s
+
+    gf, tt_f, m, n2 = x.gf, x.gf.travel, x.gf.n_vehicles, len(ids)
+    profiles = _profiles(x)
+    A_s = []
+    for p, prof in enumerate(profiles):
+        et = edge_times_s(x.net, prof)
+        A_s.append(_anchor_table(tt_f.D_s[p], lambda a, b: x.paths.times(a, b, et, ("phase2", p)), an, x.net))
+    P = len(profiles)
+    inv = [1.0 / prof.field_mps for prof in profiles]
+    D_s = np.empty((P, n2, n2, 2, 2))
+    for p in range(P):
+        flat = _between_s(an.A, A_s[p], opt_a, opt_x, opt_a, opt_x, inv[p])[1]
+        D_s[p] = flat.reshape(n2, 2, n2, 2).transpose(0, 2, 1, 3)
+        idx = np.arange(n2)
+        D_s[p, idx, idx, 0, 0] = D_s[p, idx, idx, 1, 1] = 0.0
+    g2_index = {lid: i for i, lid in enumerate(ids)}
+    # a vehicle on its way to a line (a plain transfer, or out from the yard after a night) finishes
+    # that leg in the time it was priced: its position at T is cut from the drawn leg by the time's
+    # share, which is the distance's only at one speed (a leg to a service point or home is re-timed
+    # from that position: exact where the leg runs at one speed)
+    for s in x.states:
+        if (
+            s.status == "transfer"
+            and s.leg in ("", None, "out")
+            and s.line is not None
+            and x.g1.line_ids[s.line] in g2_index
+        ):
+            j, b = g2_index[x.g1.line_ids[s.line]], target_entrance(x.tl, s.vehicle, x.t_s)
+            D_s[:, s.forced, j, :, b] = _segment_left_s(x.tl, s.vehicle, x.t_s)
+    profile = tt_f.profile
+    O_s, E_s = np.zeros((m, n2, 2)), np.zeros((m, n2, 2))
+    ends = np.array([[an.ppos[int(q)]] * 2 for q in gf.end_node], dtype=np.int64)
+    for k in range(m):
+        p = int(profile[k])
+        a = an.ppos[int(gf.end_node[k] if x.states[k].status in ("finished", "resting") else gf.start_node[k])]
+        O_s[k] = _between_s(an.A, A_s[p], np.array([[a, a]]), np.zeros((1, 2)), opt_a, opt_x, inv[p])[1].reshape(n2, 2)
+        if k in fixed_first:  # the vehicle stands at its forced task's entrance 0
+            O_s[k] = D_s[p, fixed_first[k][0], :, 0, :]
+        E_s[k] = _between_s(an.A, A_s[p], opt_a, opt_x, ends[k : k + 1], np.zeros((1, 2)), inv[p])[1].reshape(n2, 2)
+    return TravelTimes(profile, D_s, O_s, E_s, **_point_times(x, an, opt_a, opt_x, A_s, inv, n2))
+
+
+def _segment_left_s(tl: Timeline, k: int, t_s: float) -> float:
+    """What is left at ``t_s`` of the transfer vehicle ``k`` drives then (its end − t_s)."""
+    seg = next(x for x in tl.segments[k] if x.kind == "transfer" and x.start_s <= t_s < x.end_s)
+    return float(seg.end_s - t_s)
+
+
+def _point_times(x: GraphInputs, an: _Anchors, opt_a, opt_x, A_s, inv, n2: int) -> dict:
+    """The service-point legs in seconds, like :func:`_resources`' metres (none without tanks)."""
+    gf, r = x.gf, x.gf.resources
+    if r is None:
+        return {}
+    m, q, P = gf.n_vehicles, r.n_points, len(A_s)
+    sp = np.array([[an.ppos[int(v)]] * 2 for v in an.snodes], dtype=np.int64).reshape(q, 2)
+    yards = np.array([[an.ppos[int(v)]] * 2 for v in gf.start_node], dtype=np.int64)
+    ends = np.array([an.ppos[int(v)] for v in gf.end_node], dtype=np.int64)
+    zq = np.zeros((q, 2))
+    to = np.stack([_between_s(an.A, A_s[p], opt_a, opt_x, sp, zq, inv[p])[1].reshape(n2, 2, q) for p in range(P)])
+    frm = np.stack([_between_s(an.A, A_s[p], sp, zq, opt_a, opt_x, inv[p])[1].reshape(q, n2, 2) for p in range(P)])
+    prof = gf.travel.profile
+    out_s = np.zeros((m, n2, 2))
+    here = np.zeros((m, q))
+    for k in range(m):
+        p = int(prof[k])
+        out_s[k] = _between_s(an.A, A_s[p], yards[k : k + 1], np.zeros((1, 2)), opt_a, opt_x, inv[p])[1].reshape(n2, 2)
+        here[k] = _here_to_points(SimpleNamespace(A=A_s[p], ppos=an.ppos), gf, x.states[k], sp[:, 0])
+    return {
+        "to_point_s": to,
+        "from_point_s": frm,
+        "start_to_point_s": np.array([A_s[int(prof[k])][yards[k, 0], sp[:, 0]] for k in range(m)]).reshape(m, q),
+        "point_to_end_s": np.array([A_s[int(prof[k])][sp[:, 0], ends[k]] for k in range(m)]).reshape(m, q),
+        "out_s": out_s,
+        "here_to_point_s": here,
+    }
+
+
 def _turn_table(gf: TaskGraph, an: _Anchors, opt_a, opt_x) -> np.ndarray | None:
     """The turn of each phase-2 leg between ends that are ends of the plan's lines (a rest line's
     exit, a line's entrances): the plan's turn there, since D holds the plan's length there."""
@@ -334,11 +438,21 @@ def _start_end_tables(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, D
 def _anchor_distances(gf: TaskGraph, paths: NetworkPaths, net, needed: list[int], pnodes: list[int]) -> np.ndarray:
     """Distances between the anchors: the entrances of the needed lines (2 each, the plan's D with
     its turning model) and the network points (start/end points, vehicles' points)."""
+    return _anchor_block(gf.D, paths.distances, net, needed, pnodes)
+
+
+def _anchor_table(D_like, between, an: _Anchors, net) -> np.ndarray:
+    """:func:`_anchor_distances` on other tables: ``D_like`` between lines, ``between(a, b)``
+    between network nodes (seconds on a speed profile)."""
+    return _anchor_block(D_like, between, net, an.needed, an.pnodes)
+
+
+def _anchor_block(D_like, between, net, needed: list[int], pnodes: list[int]) -> np.ndarray:
     nl = len(needed)
-    ent = gf.D[np.ix_(needed, needed)].transpose(0, 2, 1, 3).reshape(2 * nl, 2 * nl)
+    ent = D_like[np.ix_(needed, needed)].transpose(0, 2, 1, 3).reshape(2 * nl, 2 * nl)
     ent_nodes = net.entrance_node[needed].reshape(-1)
-    pe = paths.distances(np.asarray(pnodes), ent_nodes) if nl else np.zeros((len(pnodes), 0))
-    pp = paths.distances(np.asarray(pnodes), np.asarray(pnodes))
+    pe = between(np.asarray(pnodes), ent_nodes) if nl else np.zeros((len(pnodes), 0))
+    pp = between(np.asarray(pnodes), np.asarray(pnodes))
     return np.block([[ent, pe.T], [pe, pp]])
 
 

@@ -212,6 +212,7 @@ def build_phase2(phase1: Phase1, t_s: float, remove: tuple[str, ...] = (), added
             net,
             stub_node,
             paths,
+            phase1.fleet.road_speeds_mps,
         )
     )
     m = g1.n_vehicles

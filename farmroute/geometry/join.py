@@ -79,8 +79,15 @@ def _split(net: Network, e: int, offset_m: float, foot: np.ndarray, node: int | 
     def cat(arr, x, y):
         return np.concatenate([arr[keep], np.asarray([x, y], dtype=arr.dtype)])
 
+    per_edge = {}  # the metres inside plots and cross-country, shared between the two pieces pro rata
+    for name in ("edge_inside_m", "edge_free_m"):
+        arr = getattr(net, name)
+        if len(arr) == len(net.edge_u):
+            share = float(arr[e]) / length if length > 0 else 0.0
+            per_edge[name] = cat(arr, share * offset_m, share * (length - offset_m))
     net2 = replace(
         net,
+        **per_edge,
         node_xy=np.vstack([net.node_xy, foot[None]]) if node is None else net.node_xy,
         edge_u=cat(net.edge_u, u, q),
         edge_v=cat(net.edge_v, q, v),
@@ -107,6 +114,11 @@ def _connect(net: Network, xy: np.ndarray, q: int) -> tuple[Network, int]:
         edge_chain=np.append(net.edge_chain, -1),
         edge_s0=np.append(net.edge_s0, 0.0),
         edge_s1=np.append(net.edge_s1, 0.0),
+        **{
+            name: np.append(getattr(net, name), 0.0)  # a connector from a vehicle on a transfer: outside plots
+            for name in ("edge_inside_m", "edge_free_m")
+            if len(getattr(net, name)) == len(net.edge_u)
+        },
     ), p
 
 

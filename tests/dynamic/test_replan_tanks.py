@@ -32,11 +32,13 @@ FIELD = SAMPLES / "dk_farm" / "fields.geojson"
 SPRAYERS = SAMPLES / "dk_farm" / "sprayers.yaml"
 
 
-def _fleet(tmp_path, material: str, capacity: float, shift_h: float | None):
+def _fleet(tmp_path, material: str, capacity: float, shift_h: float | None, speeds: bool = False):
     doc = yaml.safe_load(SPRAYERS.read_text())
     doc["operation"]["material"] = material
     for v in doc["vehicles"]:
         v["capacity"] = capacity
+        if speeds:  # inside plots at half the transfer speed: the legs on the travel-time tables
+            v["field_speed_kmh"] = 0.5 * v["transfer_speed_kmh"]
         if shift_h is None:
             v.pop("shift_h", None)
         else:
@@ -118,13 +120,14 @@ CASES = {
     "collect, tanks and days": ("collect", 1800.0, 1.5),
     "apply, tanks only": ("apply", 1500.0, None),
     "days only": (None, None, 1.0),
+    "apply, tanks and days, field speeds": ("apply", 1500.0, 1.5, True),
 }
 
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_continuing_a_plan_with_tanks_and_days_costs_what_was_planned(case, tmp_path):
     logging.getLogger("farmroute").setLevel(logging.ERROR)
-    material, capacity, shift_h = CASES[case]
+    material, capacity, shift_h, *speeds = CASES[case]
     if material is None:
         doc = yaml.safe_load(SPRAYERS.read_text())
         for key in ("material", "rate_per_ha", "unit", "service_time_min", "service_points"):
@@ -135,10 +138,11 @@ def test_continuing_a_plan_with_tanks_and_days_costs_what_was_planned(case, tmp_
         (tmp_path / "fleet.yaml").write_text(yaml.safe_dump(doc))
         fleet = load_fleet(tmp_path / "fleet.yaml")
     else:
-        fleet = _fleet(tmp_path, material, capacity, shift_h)
+        fleet = _fleet(tmp_path, material, capacity, shift_h, bool(speeds))
     fleet = dataclasses.replace(fleet, headland="any")  # no waits: the continuation is the plan's exactly
     field = read_field_file(FIELD)
     g = problem_from(field, fleet).graph
+    assert (g.times is not None) == bool(speeds)
     plan = solve(g, "distance", solver="greedy").plan
     tl = build_timeline(g, plan)
     planned = simulate(g, plan)
