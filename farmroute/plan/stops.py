@@ -148,18 +148,15 @@ def inner_stops(g: TaskGraph, k: int, task, used: float) -> Inner | None:
     trip = r.to_point_m[i, e, :] + r.from_point_m[:, i, e]
     p = int(np.argmin(trip))
     after = (length - cuts[-1]) * float(r.demand[i]) / length
-    rt = g.timed(k).resources
-    assert rt is not None
-    return Inner(
-        cuts,
-        p,
-        float(r.to_point_m[i, e, p]),
-        float(r.from_point_m[p, i, e]),
-        after,
-        float(rt.to_point_m[i, e, p]),
-        float(rt.from_point_m[p, i, e]),
-        g.vehicles[k].field_mps,
-    )
+    to_m, from_m = float(r.to_point_m[i, e, p]), float(r.from_point_m[p, i, e])
+    if g.times is None:  # every leg at the transfer speed
+        vf = float(g.vehicles[k].transfer_speed_mps)
+        to_s, from_s = to_m / vf, from_m / vf
+    else:
+        rt = g.timed(k).resources
+        assert rt is not None
+        to_s, from_s = float(rt.to_point_m[i, e, p]), float(rt.from_point_m[p, i, e])
+    return Inner(cuts, p, to_m, from_m, after, to_s, from_s, g.vehicles[k].field_mps)
 
 
 def _inner_s(g: TaskGraph, k: int, task, used: float) -> float:
@@ -187,6 +184,10 @@ def _timed_legs(g: TaskGraph, k: int, route, gap: int, kind: str, point: int):
     """:func:`_gap_legs` with each leg's seconds: (kind, distance, seconds, frm, to, serve_here),
     the seconds from the same legs on vehicle ``k``'s travel-time tables (TaskGraph.timed)."""
     before, after = _gap_legs(g, k, route, gap, kind, point)
+    if g.times is None:  # every leg at the transfer speed: its metres over it (as before the tables)
+        vf = float(g.vehicles[k].transfer_speed_mps)
+        timed = lambda legs: None if legs is None else [(a[0], a[1], a[1] / vf, *a[2:]) for a in legs]  # noqa: E731
+        return timed(before), timed(after)
     tb, ta = _gap_legs(g.timed(k), k, route, gap, kind, point)
 
     def join(legs, secs):

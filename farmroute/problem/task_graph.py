@@ -504,9 +504,12 @@ class TaskGraph:
                     resume=rs,
                 )
             vehicles = tuple(replace(v, transfer_speed_mps=1.0, field_speed_mps=None) for v in self.vehicles)
-            self._twins[p] = replace(
+            twin = replace(
                 self, D=tt.D_s[p], O=tt.O_s, E=tt.E_s, vehicles=vehicles, resources=r, times=None, paths=None
             )
+            for name, a in (("D", tt.D_s[p]), ("O", tt.O_s), ("E", tt.E_s)):  # the seconds as they are, not
+                object.__setattr__(twin, name, _frozen(a))  # rounded again (derived ones are exact)
+            self._twins[p] = twin
         return self._twins[p]
 
     @property

@@ -14,7 +14,7 @@ from farmroute.plan.plan import Plan, PlanError
 from farmroute.plan.stops import Infeasible, _options, place_stops, simulate, split_route
 from farmroute.problem.task_graph import Resources, TaskGraph, Vehicle
 from farmroute.solvers import solve
-from farmroute.solvers.stop import MaxRuntime
+from farmroute.solvers.stop import MaxIterations, MaxRuntime
 from tests.conftest import plane_graph
 
 
@@ -184,7 +184,9 @@ def test_ls_with_tanks_and_days_equals_brute_force(seed):
     g = tank_graph(4, 2, 40 + seed, cap=200.0, shift=[None, 2400.0, 1800.0][seed])
     for objective in ("distance", "time", "fuel"):
         want = best_by_brute_force(g, objective)
-        res = solve(g, objective, MaxRuntime(0.6), seed=seed, solver="ls")
+        # a count of iterations, not seconds: the same search on a loaded machine (0.6 s missed
+        # the optimum of seed 2 under load)
+        res = solve(g, objective, MaxIterations(10), seed=seed, solver="ls")
         got = evaluate(g, res.plan).objective(objective)
         assert got == pytest.approx(want, rel=1e-6), (objective, got, want)
 
