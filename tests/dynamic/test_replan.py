@@ -40,10 +40,11 @@ def load(folder: Path, name: str):
 
 def by_formula(tg: dict, summary: dict) -> dict:
     """docs/PROBLEM.md's formulas in plain Python on task_graph.json + summary.json (not the evaluator)."""
-    from tests.plan.test_plan import _waits_by_hand
+    from tests.plan.test_plan import _waits_by_hand, json_times, leg_s_by_hand
 
     idx = {x["id"]: k for k, x in enumerate(tg["lines"])}
     D, O, E = tg["D"], tg["O"], tg["E"]
+    times = json_times(tg)
     rounds = tg.get("headland") == "last" and any(x.get("kind") == "headland" for x in tg["lines"])
     waits = _waits_by_hand(tg, summary) if rounds else [0.0] * len(tg["vehicles"])
     out = {}
@@ -53,12 +54,14 @@ def by_formula(tg: dict, summary: dict) -> dict:
         if route:
             s += O[k][route[0][0]][route[0][1]] + E[k][route[-1][0]][1 - route[-1][1]]
         work = sum(tg["lines"][i]["length_m"] for i, _ in route)
-        vf, vw = vt["transfer_speed_mps"], vt["work_speed_mps"]
+        vw = vt["work_speed_mps"]
+        legs = list(itertools.pairwise([None, *route, None])) if route else []
+        s_t = sum(leg_s_by_hand(tg, times, k, a, b) for a, b in legs)  # the transfer's seconds
         out[v["name"]] = {
             "transfer": s,
             "work": work,
-            "time": s / vf + work / vw + waits[k],  # a round waits for its plot's last line
-            "fuel": vt["transfer_fuel_lps"] * s / vf + vt["work_fuel_lps"] * work / vw,
+            "time": s_t + work / vw + waits[k],  # a round waits for its plot's last line
+            "fuel": vt["transfer_fuel_lps"] * s_t + vt["work_fuel_lps"] * work / vw,
         }
     return out
 

@@ -37,6 +37,37 @@ def random_graph(n: int, m: int, seed: int = 0) -> TaskGraph:
     return plane_graph(ends, starts, stops, vehicles)
 
 
+def json_times(tg: dict) -> dict | None:
+    """task_graph.json's travel-time tables (docs/PROBLEM.md "Speeds") as arrays, or None when
+    the graph has none (every leg at the transfer speed)."""
+    t = tg.get("times")
+    if t is None:
+        return None
+
+    def table(name):
+        rows = [[np.inf if x is None else x for x in row] for row in t[name]]
+        return np.array(rows, dtype=float).reshape(t[name + "_shape"])
+
+    return {"profile": t["profile"], **{n: table(n) for n in ("D_s", "O_s", "E_s")}}
+
+
+def leg_s_by_hand(tg: dict, times: dict | None, k: int, prev, nxt) -> float:
+    """Seconds of vehicle ``k``'s leg from ``prev`` (line, entrance it was entered at; None: its
+    start) to ``nxt`` (line, entrance; None: its end), read from task_graph.json: the
+    travel-time tables where it has them, else metres over the transfer speed."""
+    vf = tg["vehicles"][k]["transfer_speed_mps"]
+    if prev is None:
+        i, e = nxt
+        return tg["O"][k][i][e] / vf if times is None else float(times["O_s"][k, i, e])
+    a, ea = prev
+    if nxt is None:
+        return tg["E"][k][a][1 - ea] / vf if times is None else float(times["E_s"][k, a, 1 - ea])
+    i, e = nxt
+    if times is None:
+        return tg["D"][a][i][1 - ea][e] / vf
+    return float(times["D_s"][times["profile"][k], a, i, 1 - ea, e])
+
+
 def by_hand(g: TaskGraph, routes) -> tuple[list, list, list, list]:
     """The formulas of docs/PROBLEM.md written out with plain loops (independent of the evaluator)."""
     S, L, T, C = [], [], [], []
@@ -228,6 +259,7 @@ def _waits_by_hand(tg: dict, summary: dict) -> list[float]:
     left = {p: sum(1 for i in range(len(kind)) if plot[i] == p and kind[i] == "line") for p in set(plot)}
     last_end = dict.fromkeys(left, 0.0)
     clock, pos, wait = [0.0] * len(routes), [0] * len(routes), [0.0] * len(routes)
+    times = json_times(tg)
     while any(pos[k] < len(r) for k, r in enumerate(routes)):
         moved = False
         for k, r in enumerate(routes):
@@ -237,8 +269,7 @@ def _waits_by_hand(tg: dict, summary: dict) -> list[float]:
                 if kind[i] == "headland" and left[plot[i]] > 0:
                     break
                 prev = r[pos[k] - 1] if pos[k] else None
-                leg = tg["O"][k][i][e] if prev is None else tg["D"][prev[0]][i][1 - prev[1]][e]
-                arrive = clock[k] + leg / vt["transfer_speed_mps"]
+                arrive = clock[k] + leg_s_by_hand(tg, times, k, prev, (i, e))
                 start = max(arrive, last_end[plot[i]]) if kind[i] == "headland" else arrive
                 wait[k] += start - arrive
                 clock[k] = start + tg["lines"][i]["length_m"] / vt["work_speed_mps"]
@@ -284,6 +315,7 @@ def test_plan_cli_files_recomputed_independently(objective, tmp_path):
     lines = {x["id"]: (k, x["length_m"]) for k, x in enumerate(tg["lines"])}
     D, O, E = tg["D"], tg["O"], tg["E"]
     waits = _waits_by_hand(tg, summary)
+    times = json_times(tg)
     assert tg["headland"] == "last" and any(x["kind"] == "headland" for x in tg["lines"])
     seen = []
     tot_s = tot_c = makespan = 0.0
@@ -297,8 +329,10 @@ def test_plan_cli_files_recomputed_independently(objective, tmp_path):
             work += tg["lines"][i]["length_m"]
         if route:
             s += E[k][route[-1][0]][1 - route[-1][1]]
-        t = s / vt["transfer_speed_mps"] + work / vt["work_speed_mps"] + waits[k]
-        c = vt["transfer_fuel_lps"] * s / vt["transfer_speed_mps"] + vt["work_fuel_lps"] * work / vt["work_speed_mps"]
+        legs = list(itertools.pairwise([None, *route, None])) if route else []
+        s_t = sum(leg_s_by_hand(tg, times, k, a, b) for a, b in legs)  # the transfer's seconds
+        t = s_t + work / vt["work_speed_mps"] + waits[k]
+        c = vt["transfer_fuel_lps"] * s_t + vt["work_fuel_lps"] * work / vt["work_speed_mps"]
         assert v["wait_s"] == pytest.approx(waits[k], abs=1e-3)
         assert v["transfer_distance_m"] == pytest.approx(s, abs=1e-3)
         assert v["work_distance_m"] == pytest.approx(work, abs=1e-3)
