@@ -3,9 +3,10 @@
 Usage: python benchmarks/speeds.py [--seconds 2] [--out runs/bench-speeds]
 
 On the Danish sample farm with its roads (``samples/dk_farm`` + ``roads.osm``, 4 tractors), three
-fleets: the sample's (every leg at the transfer speed), the same with each tractor driving
-inside plots at its working speed (``field_speed_kmh``), and that with tracks capped at 15 km/h
-(``road_speeds_kmh``). For each: the field model's build time (travel-time tables included),
+fleets: the sample's with ``field_speed_kmh`` set to each tractor's transfer speed (every leg at
+the transfer speed, the model before issue 18), the sample's as it is (inside plots at the
+working speed, the default), and that with tracks capped at 15 km/h (``road_speeds_kmh``).
+For each: the field model's build time (travel-time tables included),
 and per objective the plans of greedy, ls, jpds and auto (``--seconds`` each): their objective,
 and for the default plan (auto) its makespan as the tables price it against what the same plan
 costs at the transfer speeds (how far off the old figures are). The ratios to ls show whether
@@ -39,13 +40,17 @@ SOLVERS = ("greedy", "ls", "jpds", "auto")
 
 def fleets(tmp: Path) -> dict[str, Path]:
     doc = yaml.safe_load((SAMPLE / "fleet.yaml").read_text())
-    field = yaml.safe_load((SAMPLE / "fleet.yaml").read_text())
-    for v in field["vehicles"]:
-        v["field_speed_kmh"] = v["work_speed_kmh"]
+    for v in doc["vehicles"]:
+        v["field_speed_kmh"] = v["transfer_speed_kmh"]
+    field = yaml.safe_load((SAMPLE / "fleet.yaml").read_text())  # the default: the working speed
     capped = yaml.safe_load(yaml.safe_dump(field))
     capped["operation"]["road_speeds_kmh"] = {"track": 15}
     out = {}
-    for name, d in (("sample", doc), ("field at working speed", field), ("+ tracks 15 km/h", capped)):
+    for name, d in (
+        ("transfer speed everywhere", doc),
+        ("field at working speed", field),
+        ("+ tracks 15 km/h", capped),
+    ):
         p = tmp / f"{len(out)}.yaml"
         p.write_text(yaml.safe_dump(d, sort_keys=False))
         out[name] = p

@@ -177,14 +177,14 @@ def dk_plan_dir(tmp_path_factory) -> Path:
     return out
 
 
-TIMED_FIELD_KMH = (10.0, 8.0, None)  # field_speed_kmh of the synthetic fleet's T1, T2, T3 (None: its transfer speed)
+TIMED_FIELD_KMH = (10.0, 8.0, None)  # field_speed_kmh of the synthetic fleet's T1, T2, T3 (None: its working speed)
 TIMED_FARM_ROAD_KMH = 15.0  # the cap on the synthetic farm's roads (they have no class)
 
 
 @functools.lru_cache(maxsize=1)
 def timed_problem_once():
     """The synthetic farm with road and field speeds: T1 and T2 drive inside plots at 10 and 8
-    km/h, T3 at its transfer speed, and every farm road is capped at 15 km/h (below T1's and
+    km/h, T3 at its working speed, and every farm road is capped at 15 km/h (below T1's and
     T2's transfer speeds): three speed profiles, every table timed edge by edge."""
     import tempfile
 

@@ -1,8 +1,9 @@
 """Refactors keep behaviour: the deterministic solvers (greedy, random, oga/ga with an iteration
 limit, jpds-greedy with the shipped checkpoints) give the same routes on both samples as the
 recorded ones (tests/data/golden_routes.json, made with
-`python tests/test_behaviour_unchanged.py --write`; last rewritten when head-on turns were priced
-as drawn, stagger included, issue 16). A deliberate change of a solver rewrites the
+`python tests/test_behaviour_unchanged.py --write`; last rewritten when the vehicles began to
+drive inside plots at their working speed by default, issue 18: the time and fuel routes
+changed, the distance routes did not). A deliberate change of a solver rewrites the
 file in the same commit, saying why."""
 
 from __future__ import annotations

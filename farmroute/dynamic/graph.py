@@ -312,20 +312,8 @@ def _times(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, ids) -> Trav
         D_s[p] = flat.reshape(n2, 2, n2, 2).transpose(0, 2, 1, 3)
         idx = np.arange(n2)
         D_s[p, idx, idx, 0, 0] = D_s[p, idx, idx, 1, 1] = 0.0
-    g2_index = {lid: i for i, lid in enumerate(ids)}
-    # a vehicle on its way to a line (a plain transfer, or out from the yard after a night) finishes
-    # that leg in the time it was priced: its position at T is cut from the drawn leg by the time's
-    # share, which is the distance's only at one speed (a leg to a service point or home is re-timed
-    # from that position: exact where the leg runs at one speed)
-    for s in x.states:
-        if (
-            s.status == "transfer"
-            and s.leg in ("", None, "out")
-            and s.line is not None
-            and x.g1.line_ids[s.line] in g2_index
-        ):
-            j, b = g2_index[x.g1.line_ids[s.line]], target_entrance(x.tl, s.vehicle, x.t_s)
-            D_s[:, s.forced, j, :, b] = _segment_left_s(x.tl, s.vehicle, x.t_s)
+    pt = _point_times(x, an, opt_a, opt_x, A_s, inv, n2)
+    home = _finish_as_priced(x, D_s, pt, {lid: i for i, lid in enumerate(ids)})
     profile = tt_f.profile
     O_s, E_s = np.zeros((m, n2, 2)), np.zeros((m, n2, 2))
     ends = np.array([[an.ppos[int(q)]] * 2 for q in gf.end_node], dtype=np.int64)
@@ -336,7 +324,35 @@ def _times(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, ids) -> Trav
         if k in fixed_first:  # the vehicle stands at its forced task's entrance 0
             O_s[k] = D_s[p, fixed_first[k][0], :, 0, :]
         E_s[k] = _between_s(an.A, A_s[p], opt_a, opt_x, ends[k : k + 1], np.zeros((1, 2)), inv[p])[1].reshape(n2, 2)
-    return TravelTimes(profile, D_s, O_s, E_s, **_point_times(x, an, opt_a, opt_x, A_s, inv, n2))
+        if k in home:  # on its drive home at T: as it was priced
+            E_s[k, x.states[k].forced, :] = home[k]
+    return TravelTimes(profile, D_s, O_s, E_s, **pt)
+
+
+def _finish_as_priced(x: GraphInputs, D_s: np.ndarray, pt: dict, g2_index: dict) -> dict:
+    """A vehicle on a drive at T finishes it in the seconds it was priced (its position at T is
+    cut from the drawn leg by the time's share, which is the distance's only at one speed): to
+    a line (a plain transfer, out from the yard, from a service point) in ``D_s``, to a service
+    point in ``pt["to_point_s"]``; returns the vehicles driving home and their seconds left."""
+    home = {}
+    r = x.gf.resources
+    for s in x.states:
+        if s.status != "transfer" or s.forced is None:
+            continue
+        k = s.vehicle
+        segs = x.tl.segments[k]
+        q = next(i for i, g in enumerate(segs) if g.kind == "transfer" and g.start_s <= x.t_s < g.end_s)
+        left = float(segs[q].end_s - x.t_s)
+        nxt = segs[q + 1] if q + 1 < len(segs) else None
+        if nxt is not None and nxt.leg == "serve" and r is not None and "to_point_s" in pt:
+            p = int(np.argmin(np.linalg.norm(x.frame.xy(r.points_lonlat) - nxt.xy[0][None], axis=1)))
+            pt["to_point_s"][:, s.forced, :, p] = left
+        elif s.leg == "home" or (nxt is None or nxt.kind != "work") and s.line is None:
+            home[k] = left
+        elif s.line is not None and x.g1.line_ids[s.line] in g2_index and nxt is not None and nxt.kind == "work":
+            j, b = g2_index[x.g1.line_ids[s.line]], target_entrance(x.tl, k, x.t_s)
+            D_s[:, s.forced, j, :, b] = left
+    return home
 
 
 def _segment_left_s(tl: Timeline, k: int, t_s: float) -> float:

@@ -95,7 +95,7 @@ class VehicleSpec(BaseModel):
     work_speed_mps: float | None = Field(default=None, gt=0)
     transfer_speed_kmh: float | None = Field(default=None, gt=0)
     transfer_speed_mps: float | None = Field(default=None, gt=0)
-    # driving inside a plot (headland turns, along the headland); default the transfer speed
+    # driving inside a plot (headland turns, along the headland); default the working speed
     field_speed_kmh: float | None = Field(default=None, gt=0)
     field_speed_mps: float | None = Field(default=None, gt=0)
     work_fuel_lph: float | None = Field(default=None, ge=0)
@@ -222,7 +222,7 @@ class VehicleParams:
     capacity: float | None = None  # in the operation's unit; None: no tank
     shift_s: float | None = None  # longest working day; None: no limit
     idle_fuel_lps: float = DEFAULT_IDLE_FUEL_LPH * LPH_TO_LPS
-    field_speed_mps: float | None = None  # inside plots; None: the transfer speed
+    field_speed_mps: float | None = None  # inside plots; None: the working speed
 
 
 @dataclass(frozen=True)

@@ -147,6 +147,9 @@ def _check_routes_match(plan: Plan, timeline: Timeline, graph: TaskGraph, path: 
             legs += sum(
                 {"service": 2, "break": 1, "service_break": 3, "break_service": 3}[s.kind] for s in plan.stops[k]
             )
+        rs = graph.resources.resume if graph.resources is not None else None
+        if rs is not None and rs.serving_s[k] > 0:  # a replan: the rest of a service stop under way at T
+            legs += 1
         if worked != list(plan.routes[k]) or (segs and len(segs) != legs):
             raise InputError(
                 f"routes.geojson does not match summary.json for vehicle {graph.vehicle_names[k]}",

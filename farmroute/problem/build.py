@@ -263,7 +263,7 @@ def task_graph_from_model(
             v.transfer_fuel_lps,
             model.points_lonlat[s],
             model.points_lonlat[e],
-            v.field_speed_mps,
+            profiles[profile_of[k]].field_mps,
         )
         for k, (v, s, e) in enumerate(zip(fleet.vehicles, starts, ends))
     )
@@ -306,7 +306,7 @@ def speed_profiles(fleet: Fleet) -> tuple[list[SpeedProfile], np.ndarray]:
     profiles: list[SpeedProfile] = []
     out = []
     for v in fleet.vehicles:
-        field_mps = v.field_speed_mps if v.field_speed_mps is not None else v.transfer_speed_mps
+        field_mps = v.field_speed_mps if v.field_speed_mps is not None else v.work_speed_mps
         prof = SpeedProfile(v.transfer_speed_mps, field_mps, fleet.road_speeds_mps)
         if prof not in profiles:
             profiles.append(prof)
@@ -464,7 +464,7 @@ def _check_shifts(res, fleet: Fleet, ids, lengths, times: TravelTimes) -> None:
         if v.shift_s is None:
             continue
         trip = times.O_s[k] + times.E_s[k][:, ::-1] + (lengths / v.work_speed_mps)[:, None]
-        field_mps = v.field_speed_mps if v.field_speed_mps is not None else v.transfer_speed_mps
+        field_mps = v.field_speed_mps if v.field_speed_mps is not None else v.work_speed_mps
         trip = trip + _inner_s(res, times, k, lengths, field_mps)
         # per task, in either direction (a plan may work it either way), with a refill before it
         need = trip.max(axis=1) + (res.service_s if res.has_tanks else 0.0)

@@ -77,6 +77,8 @@ def _fleet_doc(rng: np.random.Generator, n_vehicles: int, width: float, starts, 
             "transfer_speed_mps": round(vf, 4),
             "work_fuel_lps": round(cw, 6),
             "transfer_fuel_lps": round(cf, 6),
+            # the papers' model: one transfer speed everywhere, inside the plots too
+            "field_speed_mps": round(vf, 4),
         }
         if starts is not None:
             v["start"] = starts[k]

@@ -142,7 +142,7 @@ def test_continuing_a_plan_with_tanks_and_days_costs_what_was_planned(case, tmp_
     fleet = dataclasses.replace(fleet, headland="any")  # no waits: the continuation is the plan's exactly
     field = read_field_file(FIELD)
     g = problem_from(field, fleet).graph
-    assert (g.times is not None) == bool(speeds)
+    assert g.times is not None  # inside plots at the working speed (the default) or at half the transfer speed
     plan = solve(g, "distance", solver="greedy").plan
     tl = build_timeline(g, plan)
     planned = simulate(g, plan)
@@ -279,3 +279,27 @@ def test_a_vehicle_home_between_days_at_t_is_resting_and_back_when_it_came_home(
         assert v["total"]["completion_s"] == pytest.approx(came_home, abs=0.01)
     else:
         assert v["total"]["completion_s"] > at
+
+
+def test_a_withdrawn_vehicle_serving_at_t_reads_back(sprayed, tmp_path):
+    """A vehicle withdrawn while it stands at a service point: its phase-2 route is the rest of
+    the stop, then its position; the replan folder reads back (simulate) with that extra piece."""
+    feats = json.loads((sprayed / "routes.geojson").read_text())["features"]
+    serve = [
+        f["properties"]
+        for f in feats
+        if f["properties"].get("leg") == "serve" and f["properties"]["end_s"] > f["properties"]["start_s"] + 2
+    ]
+    if not serve:
+        pytest.skip("the plan has no service stop")
+    p = serve[0]
+    t = (p["day"] - 1) * 1.5 * 3600 + 0.5 * (p["start_s"] + p["end_s"])
+    out = tmp_path / "r"
+    args = ["replan", str(sprayed), "--at", f"{t:.0f}s", "--remove-vehicle", p["vehicle"], "--out", str(out)]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    legs = [f["properties"] for f in json.loads((out / "routes.geojson").read_text())["features"]]
+    mine = [q for q in legs if q["vehicle"] == p["vehicle"]]
+    assert mine[0].get("leg") == "serve"
+    r = runner.invoke(app, ["simulate", str(out), "--at", "90%"])
+    assert r.exit_code == 0, r.output

@@ -111,15 +111,17 @@ def test_a_legs_time_is_its_pieces_over_their_speeds(timed_problem, tmp_path):
     role = src["role"] if "role" in src else None
     plots = shapely.union_all(src[role.isna() | (role == "")].geometry if role is not None else src.geometry)
     roads = shapely.union_all(src[role == "road"].geometry)
-    speeds = {
-        v["name"]: (v.get("field_speed_kmh"), v.get("transfer_speed_kmh"), v.get("transfer_speed_mps"))
+
+    def mps(v, key):
+        return v[key + "_mps"] if key + "_mps" in v else v[key + "_kmh"] * KMH_TO_MPS
+
+    speeds = {  # transfer speed, field speed (default: the working speed)
+        v["name"]: (mps(v, "transfer_speed"), mps(v, "field_speed" if "field_speed_kmh" in v else "work_speed"))
         for v in yaml.safe_load(open(timed_problem.fleet.path))["vehicles"]
     }
     checked = 0
     for _, f in routes[routes["kind"] == "transfer"].iterrows():
-        fk, vk, vm = speeds[f["vehicle"]]
-        vf = vm if vm is not None else vk * KMH_TO_MPS
-        field_mps = vf if fk is None else fk * KMH_TO_MPS
+        vf, field_mps = speeds[f["vehicle"]]
         road_mps = min(vf, TIMED_FARM_ROAD_KMH * KMH_TO_MPS)
         want = _pieces_time_s(np.asarray(f.geometry.coords), plots, roads, field_mps, road_mps, vf)
         got = f["end_s"] - f["start_s"]
