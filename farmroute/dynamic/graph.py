@@ -303,7 +303,7 @@ def _times(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, ids) -> Trav
     A_s = []
     for p, prof in enumerate(profiles):
         et = edge_times_s(x.net, prof)
-        A_s.append(_anchor_table(tt_f.D_s[p], lambda a, b: x.paths.times(a, b, et, ("phase2", p)), an, x.net))
+        A_s.append(_anchor_block(tt_f.D_s[p], lambda a, b: x.paths.times(a, b, et, ("phase2", p)), x.net, an))
     P = len(profiles)
     inv = [1.0 / prof.field_mps for prof in profiles]
     D_s = np.empty((P, n2, n2, 2, 2))
@@ -454,16 +454,13 @@ def _start_end_tables(x: GraphInputs, an: _Anchors, opt_a, opt_x, fixed_first, D
 def _anchor_distances(gf: TaskGraph, paths: NetworkPaths, net, needed: list[int], pnodes: list[int]) -> np.ndarray:
     """Distances between the anchors: the entrances of the needed lines (2 each, the plan's D with
     its turning model) and the network points (start/end points, vehicles' points)."""
-    return _anchor_block(gf.D, paths.distances, net, needed, pnodes)
+    return _anchor_block(gf.D, paths.distances, net, SimpleNamespace(needed=needed, pnodes=pnodes))
 
 
-def _anchor_table(D_like, between, an: _Anchors, net) -> np.ndarray:
-    """:func:`_anchor_distances` on other tables: ``D_like`` between lines, ``between(a, b)``
-    between network nodes (seconds on a speed profile)."""
-    return _anchor_block(D_like, between, net, an.needed, an.pnodes)
-
-
-def _anchor_block(D_like, between, net, needed: list[int], pnodes: list[int]) -> np.ndarray:
+def _anchor_block(D_like, between, net, an) -> np.ndarray:
+    """The anchors' table from ``D_like`` between the needed lines' entrances and ``between(a,
+    b)`` between network nodes: metres (D, distances) or a profile's seconds (D_s, times)."""
+    needed, pnodes = an.needed, an.pnodes
     nl = len(needed)
     ent = D_like[np.ix_(needed, needed)].transpose(0, 2, 1, 3).reshape(2 * nl, 2 * nl)
     ent_nodes = net.entrance_node[needed].reshape(-1)

@@ -87,12 +87,15 @@ def evaluate_population(
     last[:, :-1] = ~same
     per_pos = graph.O[v, o, e] * first + end_legs(graph.E, v, o, e) * last
     per_pos[:, :-1] += legs
-    tt = graph.travel
-    per_pos_s = tt.O_s[v, o, e] * first + end_legs(tt.E_s, v, o, e) * last
-    per_pos_s[:, :-1] += timed_between_legs(tt.D_s, tt.profile[v[:, :-1]], o, e) * same
     idx = (np.arange(p)[:, None] * m + v).ravel()
     transfer = np.bincount(idx, weights=per_pos.ravel(), minlength=p * m).reshape(p, m)
-    transfer_s = np.bincount(idx, weights=per_pos_s.ravel(), minlength=p * m).reshape(p, m)
+    if graph.times is None:  # every leg at the transfer speed: no tables to gather
+        transfer_s = transfer / graph.transfer_speed_mps
+    else:
+        tt = graph.times
+        per_pos_s = tt.O_s[v, o, e] * first + end_legs(tt.E_s, v, o, e) * last
+        per_pos_s[:, :-1] += timed_between_legs(tt.D_s, tt.profile[v[:, :-1]], o, e) * same
+        transfer_s = np.bincount(idx, weights=per_pos_s.ravel(), minlength=p * m).reshape(p, m)
     work = np.bincount(idx, weights=graph.length_m[o].ravel(), minlength=p * m).reshape(p, m)
     vw = graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps

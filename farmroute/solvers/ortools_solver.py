@@ -65,8 +65,11 @@ def solve_ortools(
     n, m = graph.n_lines, graph.n_vehicles
     T, work = arc_matrices(graph)
     # the same arcs in seconds, each vehicle on its speed profile's tables (graph.travel)
-    twins: dict = {}
-    Ts = [twins.setdefault(id(graph.timed(k)), arc_matrices(graph.timed(k))[0])[k] for k in range(m)]
+    by_profile: dict = {}  # one arc table per speed profile (vehicles with one profile share it)
+    for p in graph.travel.profile:
+        if int(p) not in by_profile:
+            by_profile[int(p)] = arc_matrices(graph.timed(int(np.flatnonzero(graph.travel.profile == p)[0])))[0]
+    Ts = [by_profile[int(p)][k] for k, p in enumerate(graph.travel.profile)]
     vw = graph.work_speed_mps
     cf, cw = graph.transfer_fuel_lps, graph.work_fuel_lps
     starts = [2 * n + k for k in range(m)]
