@@ -217,7 +217,7 @@ def test_the_plan_folder_lists_every_file_plan_writes(tmp_path):
     assert r.exit_code == 0, r.output
     written = {p.name for p in out.iterdir()}
     assert written <= set(FILES), written - set(FILES)
-    assert written >= set(FILES) - {"replan.json"}
+    assert written >= set(FILES) - {"replan.json", "task_graph.npz"}  # the tables file: large farms only
     folder = PlanFolder.read(out)
     assert folder.plots()["features"] and folder.document("routes.geojson")["features"]
 

@@ -32,11 +32,12 @@ def check_plan_options(objective: str, solver: str, time_limit_s: float | None) 
         )
 
 
-def default_time_limit(solver: str) -> float:
-    """Without a time limit: the table in farmroute.solvers.budgets (auto 2 s, the others 10 s)."""
+def default_time_limit(solver: str, n_tasks: int = 0) -> float:
+    """Without a time limit: the table in farmroute.solvers.budgets (auto 2 s, growing on farms of
+    more than 300 tasks; the others 10 s)."""
     from farmroute.solvers.budgets import plan_time_limit
 
-    return plan_time_limit(solver)
+    return plan_time_limit(solver, n_tasks)
 
 
 def run_solver(
@@ -56,7 +57,7 @@ def run_solver(
     from farmroute.solvers import UnsupportedSolver
     from farmroute.solvers.base import OptionalSolverMissing
 
-    stop = MaxRuntime(time_limit_s if time_limit_s is not None else default_time_limit(solver))
+    stop = MaxRuntime(time_limit_s if time_limit_s is not None else default_time_limit(solver, graph.n_lines))
     try:
         return solve(
             graph,

@@ -26,6 +26,7 @@ def write_lines(
 
     from farmroute.outputs.atomic import atomic_output_dir, check_output_dir, write_json
     from farmroute.outputs.lines_geojson import lines_feature_collection, plot_summary_rows
+    from farmroute.outputs.plan_folder import write_task_graph
     from farmroute.plotting.field_map import save_field_map
 
     check_output_dir(out, force, (field, fleet))
@@ -41,6 +42,6 @@ def write_lines(
         )
     with atomic_output_dir(out, force, (field, fleet)) as tmp:
         write_json(tmp / "lines.geojson", lines_feature_collection(problem.model, problem.graph))
-        write_json(tmp / "task_graph.json", problem.graph.to_json_dict(), compact=True)
+        write_task_graph(tmp, problem.graph)
         save_field_map(problem.model, tmp / "lines.png")
     return problem, plot_summary_rows(problem.model)

@@ -174,7 +174,11 @@ ObjectiveOpt = Annotated[
 ]
 TimeLimitOpt = Annotated[
     Optional[float],
-    typer.Option("--time-limit", help="Solver time limit in seconds (default 2 for auto, 10 for the others)."),
+    typer.Option(
+        "--time-limit",
+        help="Solver time limit in seconds (default: auto 2, plus 6 per 1,000 tasks beyond 300, at most 30; "
+        "the others 10).",
+    ),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON instead of the table.")]
 NoFallbackOpt = Annotated[
@@ -182,7 +186,7 @@ NoFallbackOpt = Annotated[
     typer.Option(
         "--no-fallback",
         help="Fail (exit 1) instead of letting another solver plan when the one asked for cannot "
-        "(jpds → oga, auto → ls, ortools → greedy).",
+        "(jpds → oga, or ls on a farm larger than the network takes; auto → ls; ortools → greedy).",
     ),
 ]
 BasemapOpt = Annotated[

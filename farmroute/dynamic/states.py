@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from farmroute.errors import InputError
+from farmroute.geometry.block_paths import shortest_paths
 from farmroute.geometry.field import FieldModel, obstacle_holes
 from farmroute.geometry.join import join_point
 from farmroute.geometry.network import Blocker
@@ -157,7 +158,7 @@ def join_transfers(model: FieldModel, states: list[VehicleAtT]) -> tuple[object,
             net, q, conn = join_point(net, s.xy, blocker, f"vehicle {s.name}")
             stub_node[s.vehicle] = q
             states[s.vehicle] = replace(s, connector_m=conn)
-    paths = NetworkPaths.compute(net) if stub_node else model.paths
+    paths = shortest_paths(net) if stub_node else model.paths
     return net, stub_node, paths
 
 

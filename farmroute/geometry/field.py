@@ -12,6 +12,7 @@ import shapely
 from shapely.geometry import LinearRing, MultiPolygon, Polygon
 
 from farmroute.errors import InputError
+from farmroute.geometry.block_paths import shortest_paths
 from farmroute.geometry.headland import Rounds, headland_rounds
 from farmroute.geometry.lines import SweepLines, best_direction, extend_to_swaths, polygon_pieces, sweep
 from farmroute.geometry.network import Gates, Network, build_network, outline
@@ -22,7 +23,7 @@ from farmroute.io.projection import FarmFrame
 log = logging.getLogger("farmroute")
 
 MAX_REPAIR_AREA_CHANGE = 0.01
-MAX_LINES = 3000
+MAX_LINES = 5000
 MIN_PIECE_AREA_M2 = 1.0
 
 
@@ -187,7 +188,7 @@ def build_field_model(
     )
     net.entrance_node = _task_entrances(active, net.entrance_node, net.task_point_node)
     t2 = time.perf_counter()
-    paths = NetworkPaths.compute(net)
+    paths = shortest_paths(net)
     t3 = time.perf_counter()
     return FieldModel(
         frame=frame,

@@ -85,6 +85,9 @@ def _split(net: Network, e: int, offset_m: float, foot: np.ndarray, node: int | 
         if len(arr) == len(net.edge_u):
             share = float(arr[e]) / length if length > 0 else 0.0
             per_edge[name] = cat(arr, share * offset_m, share * (length - offset_m))
+    if node is None and len(net.node_group) == net.n_nodes:  # a new node inside its edge's plot
+        g = net.node_group
+        per_edge["node_group"] = np.append(g, g[u] if g[u] == g[v] else -1)
     net2 = replace(
         net,
         **per_edge,
@@ -119,6 +122,7 @@ def _connect(net: Network, xy: np.ndarray, q: int) -> tuple[Network, int]:
             for name in ("edge_inside_m", "edge_free_m")
             if len(getattr(net, name)) == len(net.edge_u)
         },
+        **({"node_group": np.append(net.node_group, -1)} if len(net.node_group) == net.n_nodes else {}),
     ), p
 
 

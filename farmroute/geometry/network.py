@@ -25,6 +25,7 @@ from functools import cached_property
 
 import numpy as np
 import shapely
+from scipy.spatial import cKDTree
 from shapely.geometry import LineString, MultiLineString, Polygon
 from shapely.ops import substring
 
@@ -61,6 +62,9 @@ class Network:
     # per edge: the metres of it inside a plot (driven at the field speed; straight edges only:
     # rings and corridors lie in their plot, roads outside, docs/PROBLEM.md "Speeds")
     edge_inside_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # per node: the index of the plot it lies in (-1 outside every plot, and the depot/start/end
+    # points): the blocks of the shortest paths on large farms (geometry.block_paths)
+    node_group: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     free_travel_max_m: float = float("inf")  # longer cross-country edges are warned about
     free_travel_allowed: bool = True  # False: edges longer cross-country than the limit were dropped
 
@@ -113,6 +117,17 @@ class _Builder:
         a, b = np.asarray(self.node_xy[u]), np.asarray(self.node_xy[v])
         self.edges.append((u, v, float(np.hypot(*(b - a))), kind, -1, 0.0, 0.0))
 
+    def add_straights(self, u: np.ndarray, v: np.ndarray, kind: int = EDGE_STRAIGHT) -> None:
+        """:meth:`add_straight` for many pairs at once."""
+        xy = np.asarray(self.node_xy, dtype=float)
+        u, v = np.asarray(u, dtype=np.int64), np.asarray(v, dtype=np.int64)
+        keep = u != v
+        u, v = u[keep], v[keep]
+        length = np.hypot(*(xy[v] - xy[u]).T)
+        self.edges.extend(
+            zip(u.tolist(), v.tolist(), length.tolist(), [kind] * len(u), [-1] * len(u), [0.0] * len(u), [0.0] * len(u))
+        )
+
     def add_chain(
         self, geom: LineString, closed: bool, pos: np.ndarray, nodes: np.ndarray, road: Road | None = None
     ) -> None:
@@ -147,11 +162,11 @@ class _Builder:
     def build(self, entrance_node, point_node, mode, free: FreeTravel) -> Network:
         e = np.array(self.edges, dtype=float).reshape(-1, 7)
         node_xy = np.asarray(self.node_xy, dtype=float).reshape(-1, 2)
-        free_m = free.outside_m(node_xy, e)
+        inside_m = free.inside_m(node_xy, e)
+        free_m = free.outside_m(node_xy, e, inside_m)
         if not free.allowed:  # --no-free-travel: no edge drives further cross-country than the limit
             keep = free_m <= free.max_m + 1e-6
-            e, free_m = e[keep], free_m[keep]
-        inside_m = free.inside_m(node_xy, e)
+            e, free_m, inside_m = e[keep], free_m[keep], inside_m[keep]
         return Network(
             node_xy=np.asarray(self.node_xy, dtype=float).reshape(-1, 2),
             edge_u=e[:, 0].astype(np.int64),
@@ -200,21 +215,19 @@ class FreeTravel:
     max_m: float = float("inf")
     allowed: bool = True
 
-    def outside_m(self, node_xy: np.ndarray, e: np.ndarray) -> np.ndarray:
+    def outside_m(self, node_xy: np.ndarray, e: np.ndarray, inside_m: np.ndarray | None = None) -> np.ndarray:
         """Per edge row of ``e`` (the builder's), its metres outside every plot: straight edges
-        only (roads and rings are not cross-country; a corridor is a working line)."""
+        only (roads and rings are not cross-country; a corridor is a working line). The rest of
+        the edge's length once its metres inside the plots (``inside_m``, measured when not
+        given) are taken off."""
         out = np.zeros(len(e))
         straight = np.isin(e[:, 3].astype(int), STRAIGHT_KINDS) if len(e) else np.zeros(0, bool)
         # a straight edge no longer than the limit cannot exceed it: measured only when longer
         todo = np.flatnonzero(straight & (e[:, 2] > min(self.max_m, 1e12))) if len(e) else np.zeros(0, int)
         if len(todo) == 0:
             return out
-        if not self.plots:
-            out[todo] = e[todo, 2]
-            return out
-        u, v = e[todo, 0].astype(int), e[todo, 1].astype(int)
-        segs = shapely.linestrings(np.stack([node_xy[u], node_xy[v]], axis=1))
-        out[todo] = shapely.length(shapely.difference(segs, self.cover))
+        inside = self.inside_m(node_xy, e[todo]) if inside_m is None else inside_m[todo]
+        out[todo] = np.maximum(e[todo, 2] - inside, 0.0)
         return out
 
     def inside_m(self, node_xy: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -223,22 +236,50 @@ class FreeTravel:
         if not len(e) or not self.plots:
             return out
         todo = np.flatnonzero(np.isin(e[:, 3].astype(int), STRAIGHT_KINDS) & (e[:, 2] > 0))
-        if not len(todo):
-            return out
-        u, v = e[todo, 0].astype(int), e[todo, 1].astype(int)
-        segs = shapely.linestrings(np.stack([node_xy[u], node_xy[v]], axis=1))
-        cover = self.cover
-        inside = shapely.contains(cover, segs)  # most lie wholly in or out: measured only when crossing
-        out[todo[inside]] = e[todo[inside], 2]
-        cross = ~inside & shapely.intersects(cover, segs)
-        out[todo[cross]] = np.minimum(shapely.length(shapely.intersection(segs[cross], cover)), e[todo[cross], 2])
+        if len(todo):
+            u, v = e[todo, 0].astype(int), e[todo, 1].astype(int)
+            out[todo] = np.minimum(self._inside_share(node_xy[u], node_xy[v]) * e[todo, 2], e[todo, 2])
         return out
 
+    def _inside_share(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Per segment a[k]→b[k], the share of its length inside the plots: the segment is cut
+        where it crosses a plot's boundary (an STR tree over the boundaries' sides finds the
+        crossings, solved all at once), and each piece counts whole or not at all by its
+        midpoint. A segment against the union of many plots is slow on large farms."""
+        d = b - a
+        sides_a, sides_b, sides = self.sides
+        k, j = sides.query(shapely.linestrings(np.stack([a, b], axis=1)), predicate="intersects")
+        p, r = sides_a[j], sides_b[j] - sides_a[j]
+        den = d[k, 0] * r[:, 1] - d[k, 1] * r[:, 0]
+        ok = np.abs(den) > 1e-12  # a side along the segment: no crossing point (its ends are cut)
+        w = p[ok] - a[k[ok]]
+        t = (w[:, 0] * r[ok, 1] - w[:, 1] * r[ok, 0]) / den[ok]
+        seg = np.concatenate([k[ok], np.arange(len(a)), np.arange(len(a))])
+        cut = np.concatenate([np.clip(t, 0.0, 1.0), np.zeros(len(a)), np.ones(len(a))])
+        order = np.lexsort((cut, seg))
+        seg, cut = seg[order], cut[order]
+        same = seg[1:] == seg[:-1]
+        lo, hi, owner = cut[:-1][same], cut[1:][same], seg[:-1][same]
+        mid = a[owner] + d[owner] * ((lo + hi) / 2)[:, None]
+        inside = np.zeros(len(mid), dtype=bool)
+        hit = self.tree.query(shapely.points(mid), predicate="intersects")[0]
+        inside[hit] = True
+        return np.bincount(owner, weights=(hi - lo) * inside, minlength=len(a))
+
     @cached_property
-    def cover(self):
-        cover = shapely.union_all(self.plots)
-        shapely.prepare(cover)
-        return cover
+    def sides(self) -> tuple[np.ndarray, np.ndarray, shapely.STRtree]:
+        """The plots' boundary sides: their start and end points and an STR tree over them."""
+        rings = [r for p in self.plots for g in shapely.get_parts(p) for r in oriented_rings(g)]
+        xy = [np.asarray(r.coords) for r in rings]
+        a = np.vstack([c[:-1] for c in xy]) if xy else np.zeros((0, 2))
+        b = np.vstack([c[1:] for c in xy]) if xy else np.zeros((0, 2))
+        return a, b, shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
+
+    @cached_property
+    def tree(self) -> shapely.STRtree:
+        for p in self.plots:
+            shapely.prepare(p)
+        return shapely.STRtree(self.plots)
 
 
 def oriented_rings(piece: Polygon) -> list[LineString]:
@@ -407,7 +448,19 @@ def build_network(
         b.add_straight(int(entrance_node[i, 0]), int(entrance_node[i, 1]), kind=EDGE_CORRIDOR)
     net = b.build(entrance_node, point_node, mode, FreeTravel(list(plot_polygons), free_travel_max_m, free_travel))
     net.task_point_node = np.asarray(task_node, dtype=np.int64)
+    net.node_group = _node_groups(net.node_xy, plot_polygons, point_node)
     return net
+
+
+def _node_groups(node_xy: np.ndarray, plot_polygons: list[Polygon], point_node: np.ndarray) -> np.ndarray:
+    """Per node, the first plot it lies in or on (-1 for none and for the points)."""
+    out = np.full(len(node_xy), -1, dtype=np.int64)
+    if len(node_xy) and plot_polygons:
+        node, plot = shapely.STRtree(list(plot_polygons)).query(shapely.points(node_xy), predicate="intersects")
+        first = np.unique(node, return_index=True)[1]
+        out[node[first]] = plot[first]
+    out[np.asarray(point_node, dtype=np.int64)] = -1
+    return out
 
 
 def _join_own_rings(b: _Builder, rings: _Rings, own) -> None:
@@ -518,12 +571,41 @@ def through_gates(a: np.ndarray, c: np.ndarray, gated: list, tol_m: float = 0.05
     return ok
 
 
+VISIBILITY_ALL_PAIRS_MAX = 1000  # up to this many nodes every pair is tried; beyond, the near ones
+NEAR_ENTRANCES, NEAR_HUBS, NEAR_HUBS_OF_HUB = 48, 16, 96
+
+
+def _visibility_candidates(xy: np.ndarray, hub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (i < j) of nodes to test for a straight edge. Up to VISIBILITY_ALL_PAIRS_MAX nodes:
+    every pair (the exact visibility graph). Beyond (large farms, issue 19), the reduced graph:
+    each entrance with its NEAR_ENTRANCES nearest entrances and NEAR_HUBS nearest hubs (the
+    corners, the points, the gates: ``hub``), each hub with its NEAR_HUBS_OF_HUB nearest hubs.
+    Transfers across a gap stay straight; longer ones run round the corners, and every entrance
+    reaches its working area's corners along its edge, so the network stays joined."""
+    n = len(xy)
+    if n <= VISIBILITY_ALL_PAIRS_MAX:
+        return np.triu_indices(n, k=1)
+    ent, hubs = np.flatnonzero(~hub), np.flatnonzero(hub)
+    pairs = []
+    for src, dst, k in ((ent, ent, NEAR_ENTRANCES + 1), (ent, hubs, NEAR_HUBS), (hubs, hubs, NEAR_HUBS_OF_HUB + 1)):
+        k = min(k, len(dst))
+        if k == 0 or not len(src):
+            continue
+        _, nb = cKDTree(xy[dst]).query(xy[src], k=k)
+        nb = np.asarray(nb).reshape(len(src), k)
+        pairs.append(np.stack([np.repeat(src, k), dst[nb.reshape(-1)]], axis=1))
+    pq = np.vstack(pairs)
+    pq = np.unique(np.sort(pq, axis=1), axis=0)
+    pq = pq[pq[:, 0] != pq[:, 1]]
+    return pq[:, 0], pq[:, 1]
+
+
 def _add_visibility(b: _Builder, nodes: np.ndarray, normals: np.ndarray, blocker: Blocker, gated=()) -> None:
-    """Straight edges between every pair of nodes that see each other (and, into and out of a
-    plot with gates, only through them)."""
+    """Straight edges between the pairs of nodes that see each other (every pair up to
+    VISIBILITY_ALL_PAIRS_MAX nodes, else the near ones: :func:`_visibility_candidates`), and,
+    into and out of a plot with gates, only through them."""
     xy = np.asarray(b.node_xy, dtype=float)[nodes]
-    n = len(nodes)
-    iu, ju = np.triu_indices(n, k=1)
+    iu, ju = _visibility_candidates(xy, np.isnan(normals[:, 0]))
     d = xy[ju] - xy[iu]
     keep = np.ones(len(iu), dtype=bool)
     # a segment leaving an entrance must leave its working area's edge outward
@@ -536,8 +618,7 @@ def _add_visibility(b: _Builder, nodes: np.ndarray, normals: np.ndarray, blocker
     if gated:  # only the pairs that see each other are checked against the gated fences
         free = np.flatnonzero(~blocked)
         blocked[free[~through_gates(xy[iu[free]], xy[ju[free]], list(gated))]] = True
-    for a, c in zip(nodes[iu[~blocked]], nodes[ju[~blocked]]):
-        b.add_straight(int(a), int(c), kind=EDGE_VISIBILITY)
+    b.add_straights(nodes[iu[~blocked]], nodes[ju[~blocked]], kind=EDGE_VISIBILITY)
 
 
 @dataclass

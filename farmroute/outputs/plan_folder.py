@@ -17,7 +17,7 @@ from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult
 from farmroute.plan.timeline import Timeline, timeline_from_routes
 from farmroute.problem.task_graph import SCHEMA as TASK_GRAPH_SCHEMA
-from farmroute.problem.task_graph import TaskGraph
+from farmroute.problem.task_graph import TABLES_FILE, TaskGraph
 
 # Every file a plan folder may hold, and what it is.
 DOCUMENTS = {
@@ -37,6 +37,7 @@ OPTIONAL = {
     "taskdata.zip": "ISOXML TaskData (--format isoxml, export)",
     "routes.kml": "KML (--format kml, export)",
     "replan.json": "both phases of a replan (replan)",
+    TABLES_FILE: "the task graph's tables on a farm of more than 1,000 tasks (read back)",
 }
 FILES = {**DOCUMENTS, **MAPS, **OPTIONAL}
 READ_BACK = ("summary.json", "task_graph.json", "routes.geojson")
@@ -67,7 +68,7 @@ class PlanFolder:
         from farmroute.outputs.atomic import write_json
 
         write_json(folder / "summary.json", summary)
-        write_json(folder / "task_graph.json", graph.to_json_dict(), compact=True)
+        write_task_graph(folder, graph)
         write_json(folder / "routes.geojson", routes_fc, compact=True)
         write_json(folder / "plots.geojson", plots_fc, compact=True)
         write_plan_csv(folder / "plan.csv", graph, timeline)
@@ -123,6 +124,18 @@ def _read_json(f: Path):
         raise InputError(f"not JSON ({exc.msg})", path=f, fix="the plan folder is damaged; plan again") from None
 
 
+def write_task_graph(folder: Path, graph: TaskGraph) -> None:
+    """task_graph.json, and on a large farm its tables file beside it (TaskGraph.tables_external)."""
+    import numpy as np
+
+    from farmroute.outputs.atomic import write_json
+
+    write_json(folder / "task_graph.json", graph.to_json_dict(), compact=True)
+    if graph.tables_external:
+        with open(folder / TABLES_FILE, "wb") as f:
+            np.savez(f, **graph.table_arrays())
+
+
 def _graph(doc: dict, path: Path) -> TaskGraph:
     if doc.get("schema") != TASK_GRAPH_SCHEMA:
         raise InputError(
@@ -130,10 +143,28 @@ def _graph(doc: dict, path: Path) -> TaskGraph:
             path=path,
             fix="plan again with this version of farmroute",
         )
+    tables = None
+    if isinstance(doc.get("tables_file"), str):
+        tables = _tables(path.parent / Path(doc["tables_file"]).name)
     try:
-        return TaskGraph.from_json_dict(doc)
+        return TaskGraph.from_json_dict(doc, tables)
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"damaged task graph ({type(exc).__name__}: {exc})", path=path, fix="plan again") from None
+
+
+def _tables(path: Path) -> dict:
+    """The arrays of a task graph's tables file."""
+    import numpy as np
+
+    if not path.exists():
+        raise InputError(
+            f"{path.name} is missing (task_graph.json keeps its tables there)", path=path.parent, fix="plan again"
+        )
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"damaged tables file ({type(exc).__name__}: {exc})", path=path, fix="plan again") from None
 
 
 def _check_routes_match(plan: Plan, timeline: Timeline, graph: TaskGraph, path: Path) -> None:

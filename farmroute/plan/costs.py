@@ -46,3 +46,19 @@ def vehicle_time_s(transfer_s, work_m, vw):
 def vehicle_fuel_l(transfer_s, work_m, vw, cf, cw):
     """Fuel of transfer taking ``transfer_s`` and work ``work_m``: rate × time, ``cf · S + cw · (W / vw)``."""
     return cf * transfer_s + cw * (work_m / vw)
+
+
+def leg_s(graph, k: int, prev, nxt) -> float:
+    """Seconds of vehicle ``k``'s leg from ``prev`` (line, the entrance it leaves by; None: its
+    start) to ``nxt`` (line, entrance; None: its end), on its speed profile's tables: the graph's
+    own (``graph.times``), or, without them, the leg's metres over its transfer speed (the
+    derived tables' entry, without building them: a table per speed is gigabytes on a large farm)."""
+    tt, vf = graph.times, graph.transfer_speed_mps
+    if prev is None:
+        i, e = nxt
+        return float(tt.O_s[k, i, e] if tt is not None else graph.O[k, i, e] / vf[k])
+    pi, pe = prev
+    if nxt is None:
+        return float(tt.E_s[k, pi, pe] if tt is not None else graph.E[k, pi, pe] / vf[k])
+    i, e = nxt
+    return float(tt.D_s[tt.profile[k], pi, i, pe, e] if tt is not None else graph.D[pi, i, pe, e] / vf[k])

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from farmroute.plan.costs import leg_s
 from farmroute.plan.plan import Plan, PlanError
 from farmroute.problem.task_graph import TaskGraph
 
@@ -269,7 +270,6 @@ def schedule(graph: TaskGraph, plan: Plan, start_s: float = 0.0, precedence: Pre
     ``start_s``); :class:`Deadlock` when the routes wait on each other in a circle."""
     prec = precedence if precedence is not None else Precedence.of(graph)
     vw = graph.work_speed_mps
-    tt = graph.travel
     m = graph.n_vehicles
     routes = plan.routes
     starts = [np.zeros(len(r)) for r in routes]
@@ -288,8 +288,7 @@ def schedule(graph: TaskGraph, plan: Plan, start_s: float = 0.0, precedence: Pre
                 g = prec.waits_on[i]
                 if g >= 0 and left[g] > 0:
                     break
-                leg_s = tt.O_s[k, i, e] if p == 0 else tt.D_s[tt.profile[k], r[p - 1][0], i, 1 - r[p - 1][1], e]
-                arrive = clock[k] + leg_s
+                arrive = clock[k] + leg_s(graph, k, (r[p - 1][0], 1 - r[p - 1][1]) if p else None, (i, e))
                 begin = max(arrive, done_s[g]) if g >= 0 else arrive
                 starts[k][p], waits[k][p] = begin, begin - arrive
                 clock[k] = begin + graph.length_m[i] / vw[k]

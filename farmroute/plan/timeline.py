@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from farmroute.plan.costs import leg_s
 from farmroute.plan.plan import Plan
 from farmroute.plan.precedence import schedule
 from farmroute.problem.task_graph import TaskGraph
@@ -266,17 +267,17 @@ def _route_leg(graph: TaskGraph, k: int, prev, nxt, ends_xy, start_xy, end_xy) -
     """The transfer of vehicle ``k`` from ``prev`` (line, exit entrance; None: its start) to
     ``nxt`` (line, entrance; None: its end): (metres, seconds on its speed profile, from node, to
     node, from xy, to xy, the line it goes to, the drawn turn or None)."""
-    tt = graph.travel
+    t = leg_s(graph, k, prev, nxt)
     if prev is None:
         i, e = nxt
-        a = (graph.O[k, i, e], tt.O_s[k, i, e], _start_node(graph, k), _ent_node(graph, i, e))
+        a = (graph.O[k, i, e], t, _start_node(graph, k), _ent_node(graph, i, e))
         return (*a, start_xy[k], ends_xy[i, e], i, None)
     pi, pe = prev
     if nxt is None:
-        a = (graph.E[k, pi, pe], tt.E_s[k, pi, pe], _ent_node(graph, pi, pe), _end_node(graph, k))
+        a = (graph.E[k, pi, pe], t, _ent_node(graph, pi, pe), _end_node(graph, k))
         return (*a, ends_xy[pi, pe], end_xy[k], None, None)
     i, e = nxt
-    a = (graph.D[pi, i, pe, e], tt.D_s[tt.profile[k], pi, i, pe, e], _ent_node(graph, pi, pe), _ent_node(graph, i, e))
+    a = (graph.D[pi, i, pe, e], t, _ent_node(graph, pi, pe), _ent_node(graph, i, e))
     return (*a, ends_xy[pi, pe], ends_xy[i, e], i, graph.turn_path(pi, i, pe, e, ends_xy))
 
 

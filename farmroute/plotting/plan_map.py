@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 from matplotlib import patheffects  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
@@ -114,21 +115,23 @@ def draw_routes(
         n_lines = len(firsts)
         n_rounds = sum(1 for s in firsts if kinds is not None and kinds[s.line] == "headland")
         what = f"{n_lines - n_rounds} lines" + (f" + {n_rounds} rounds" if n_rounds else "")
-        for s in segs:
-            if s.kind == "work":
-                ax.plot(s.xy[:, 0], s.xy[:, 1], color=c, lw=1.1, alpha=alpha, zorder=5, solid_capstyle="butt")
-                if arrows and s.length_m > 0:
-                    mid, d = path_middle(s.xy)
-                    size = min(0.18 * s.length_m, 25.0)
-                    ax.annotate(
-                        "",
-                        xy=mid + d * size / 2,
-                        xytext=mid - d * size / 2,
-                        zorder=6,
-                        arrowprops=dict(arrowstyle="-|>", color=c, lw=0.8, alpha=alpha, mutation_scale=7),
-                    )
-            else:
-                ax.plot(s.xy[:, 0], s.xy[:, 1], color=c, lw=0.9, ls=(0, (3, 2)), alpha=alpha, zorder=4)
+        work = [s for s in segs if s.kind == "work"]
+        # one collection per vehicle and kind: a large farm's thousands of segments draw at once
+        ax.add_collection(
+            LineCollection([s.xy for s in work], colors=c, lw=1.1, alpha=alpha, zorder=5, capstyle="butt")
+        )
+        ax.add_collection(
+            LineCollection(
+                [s.xy for s in segs if s.kind != "work"],
+                colors=c,
+                lw=0.9,
+                linestyles=[(0, (3, 2))],
+                alpha=alpha,
+                zorder=4,
+            )
+        )
+        if arrows:
+            _arrows(ax, [s for s in work if s.length_m > 0], c, alpha, many=len(timeline.line_ids) > ARROWS_ONE_BY_ONE)
         if not label:
             continue
         name = timeline.vehicle_names[k]
@@ -142,7 +145,44 @@ def draw_routes(
         else:
             text = f"{name}: " + ("unused" if not n_lines else what)
         handles.append(Line2D([], [], color=c, lw=2, label=text))
+    ax.autoscale_view()  # collections extend the data limits but not the view
     return handles
+
+
+ARROWS_ONE_BY_ONE = 600  # up to this many tasks each arrow is its own annotation; more: one quiver
+
+
+def _arrows(ax, work: list, c, alpha: float, many: bool) -> None:
+    """An arrow at the middle of each working segment, in its working direction."""
+    if not work:
+        return
+    mids, dirs = zip(*(path_middle(s.xy) for s in work))
+    size = np.minimum(0.18 * np.array([s.length_m for s in work]), 25.0)
+    mid, d = np.array(mids), np.array(dirs) * size[:, None]
+    if many:  # one artist for thousands of arrows
+        ax.quiver(
+            *(mid - d / 2).T,
+            *d.T,
+            color=c,
+            alpha=alpha,
+            zorder=6,
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            width=0.0015,
+            headwidth=4,
+            headlength=5,
+            headaxislength=4.5,
+        )
+        return
+    for m, v in zip(mid, d):
+        ax.annotate(
+            "",
+            xy=m + v / 2,
+            xytext=m - v / 2,
+            zorder=6,
+            arrowprops=dict(arrowstyle="-|>", color=c, lw=0.8, alpha=alpha, mutation_scale=7),
+        )
 
 
 def left_out_handles(plots) -> list:

@@ -111,6 +111,12 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
             f'<span style="color:{c}">&#9632;</span> {html.escape(label)}{html.escape(v["name"])} — {html.escape(info)}'
         )
         group = folium.FeatureGroup(name=name, show=True)
+        if len(routes_fc["features"]) > WEB_DETAIL_MAX:
+            _summary_lines(
+                group, feats, c, f"{label}{v['name']}", f"fr-v{k}" + (" fr-phase1" if phase1 else ""), phase1
+            )
+            group.add_to(m)
+            continue
         n = stops = 0
         for f in feats:
             p = f["properties"]
@@ -161,6 +167,32 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
             line.add_child(_popup(text))
             line.add_to(group)
         group.add_to(m)
+
+
+WEB_DETAIL_MAX = 3000  # route segments drawn one by one (popups, arrows); more: one line per vehicle and kind
+
+
+def _summary_lines(group, feats: list, c: str, who: str, base: str, phase1: bool) -> None:
+    """A large plan's vehicle: its work as one multi-line and its transfers as another, each
+    with the vehicle's tooltip (thousands of elements, each with its popup, make a page that
+    takes minutes to write and to open); service stops as markers."""
+    work = [_latlngs(f["geometry"]["coordinates"]) for f in feats if f["properties"]["kind"] == "work"]
+    moves = [
+        _latlngs(f["geometry"]["coordinates"])
+        for f in feats
+        if f["properties"]["kind"] != "work" and f["properties"].get("leg") != "serve"
+    ]
+    if work:
+        folium.PolyLine(work, color=c, weight=3 if phase1 else 4, opacity=0.9, class_name=f"fr-work {base}").add_child(
+            _tooltip(f"{who}: {len(work)} working segments")
+        ).add_to(group)
+    if moves:
+        folium.PolyLine(
+            moves, color=c, weight=2, opacity=0.8, dash_array="6 5", class_name=f"fr-transfer {base}"
+        ).add_child(_tooltip(f"{who}: {len(moves)} transfers")).add_to(group)
+    for n, f in enumerate((f for f in feats if f["properties"].get("leg") == "serve"), start=1):
+        pts = _latlngs(f["geometry"]["coordinates"])
+        _service_marker(pts[0], c, base, who, n, f["properties"]).add_to(group)
 
 
 def _layer_info(feats: list, v: dict) -> str:
@@ -386,8 +418,11 @@ def build_web_map(
     if phase1_routes_fc is not None:
         _route_layers(m, phase1_routes_fc, vehicles, "phase 1: ", phase1=True)
     _route_layers(m, routes_fc, vehicles, "phase 2: " if phase1_routes_fc is not None else "", phase1=False)
-    ent = _entrance_layer(entrances, lats, lons)
-    ent.add_to(m)
+    if len(entrances) <= WEB_DETAIL_MAX:  # a large farm's entrances: too many markers to be of use
+        _entrance_layer(entrances, lats, lons).add_to(m)
+    else:
+        lats += [lat for *_, lat in entrances]
+        lons += [lon for _, _, lon, _ in entrances]
     points.add_to(m)
     if lats:
         m.fit_bounds([[min(lats), min(lons)], [max(lats), max(lons)]], padding=(30, 30))

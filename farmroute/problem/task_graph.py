@@ -27,6 +27,8 @@ import numpy as np
 from farmroute.geometry.turns import KINDS, turn_xy
 
 SCHEMA = "farmroute.task_graph/1"
+INLINE_TABLES_MAX_LINES = 1000  # beyond, the tables go to TABLES_FILE beside task_graph.json
+TABLES_FILE = "task_graph.npz"
 
 
 @dataclass(frozen=True)
@@ -328,20 +330,30 @@ class TravelTimes:
             rounded=self.rounded,
         )
 
-    def to_json_dict(self) -> dict:
+    def to_json_dict(self, external: bool = False) -> dict:
+        """The tables inline, or with ``external`` only their shapes (the arrays are
+        :meth:`arrays`', in the tables file)."""
         doc: dict = {"profile": [int(p) for p in self.profile]}
         for name in self._TABLES:
             a = getattr(self, name)
             if a is not None:
-                doc[name] = [[None if not np.isfinite(x) else float(x) for x in row] for row in a.reshape(len(a), -1)]
+                if not external:
+                    doc[name] = [
+                        [None if not np.isfinite(x) else float(x) for x in row] for row in a.reshape(len(a), -1)
+                    ]
                 doc[name + "_shape"] = list(a.shape)
         return doc
 
+    def arrays(self) -> dict:
+        return {"times_" + n: getattr(self, n) for n in self._TABLES if getattr(self, n) is not None}
+
     @classmethod
-    def from_json_dict(cls, doc: dict) -> TravelTimes:
+    def from_json_dict(cls, doc: dict, tables: dict | None = None) -> TravelTimes:
         def table(name):
-            if name not in doc:
+            if name + "_shape" not in doc:
                 return None
+            if tables is not None:
+                return np.asarray(tables["times_" + name], dtype=float).reshape(doc[name + "_shape"])
             rows = [[np.inf if x is None else x for x in row] for row in doc[name]]
             return np.array(rows, dtype=float).reshape(doc[name + "_shape"])
 
@@ -596,8 +608,27 @@ class TaskGraph:
         return out
 
     # ---- JSON (schema farmroute.task_graph/1) ----
+    @property
+    def tables_external(self) -> bool:
+        """True on a farm of more than INLINE_TABLES_MAX_LINES tasks: task_graph.json names its
+        tables file (TABLES_FILE, numpy's .npz) instead of holding D, O, E, the turns and the
+        travel times (as JSON they would take gigabytes of memory and minutes)."""
+        return self.n_lines > INLINE_TABLES_MAX_LINES
+
+    def table_arrays(self) -> dict:
+        """The arrays of the tables file (:attr:`tables_external`)."""
+        turns = np.zeros((self.n_lines,) * 2 + (2, 2), np.int8) if self.turn_kind is None else self.turn_kind
+        return {
+            "D": self.D,
+            "O": self.O,
+            "E": self.E,
+            "turn_kind": turns,
+            **(self.times.arrays() if self.times else {}),
+        }
+
     def to_json_dict(self) -> dict:
         r = lambda a, d: np.round(np.asarray(a, dtype=float), d).tolist()  # noqa: E731
+        ext = self.tables_external
         return {
             "schema": SCHEMA,
             "crs": self.crs,
@@ -638,24 +669,37 @@ class TaskGraph:
                 }
                 for v in self.vehicles
             ],
-            "D": r(self.D, 3),
-            "O": r(self.O, 3),
-            "E": r(self.E, 3),
-            "turns": {
-                "kinds": list(KINDS),
-                "legs": [] if self.turn_kind is None else np.argwhere(self.turn_kind > 0).tolist(),
-                "kind": [] if self.turn_kind is None else self.turn_kind[self.turn_kind > 0].tolist(),
-            },
+            **(
+                {"tables_file": TABLES_FILE, "turns": {"kinds": list(KINDS)}}
+                if ext
+                else {
+                    "D": r(self.D, 3),
+                    "O": r(self.O, 3),
+                    "E": r(self.E, 3),
+                    "turns": {
+                        "kinds": list(KINDS),
+                        "legs": [] if self.turn_kind is None else np.argwhere(self.turn_kind > 0).tolist(),
+                        "kind": [] if self.turn_kind is None else self.turn_kind[self.turn_kind > 0].tolist(),
+                    },
+                }
+            ),
             **({} if self.resources is None else {"resources": self.resources.to_json_dict()}),
-            **({} if self.times is None else {"times": self.times.to_json_dict()}),
+            **({} if self.times is None else {"times": self.times.to_json_dict(external=ext)}),
         }
 
     @classmethod
-    def from_json_dict(cls, doc: dict) -> TaskGraph:
+    def from_json_dict(cls, doc: dict, tables: dict | None = None) -> TaskGraph:
+        """The graph of a task_graph.json document; ``tables``: the arrays of the tables file
+        it names (``tables_file``), if it names one."""
         if doc.get("schema") != SCHEMA:
             raise ValueError(f"not a {SCHEMA} document (schema {doc.get('schema')!r})")
         lines, vehicles = doc["lines"], doc["vehicles"]
         n, m = len(lines), len(vehicles)
+        if "tables_file" in doc and tables is None:
+            raise ValueError(f"its tables are in {doc['tables_file']}, which was not read")
+        if "tables_file" not in doc:
+            tables = None
+        src = tables if tables is not None else doc
         return cls(
             crs=doc["crs"],
             line_ids=tuple(x["id"] for x in lines),
@@ -676,13 +720,13 @@ class TaskGraph:
                 )
                 for v in vehicles
             ),
-            D=np.array(doc["D"], dtype=float).reshape(n, n, 2, 2),
-            O=np.array(doc["O"], dtype=float).reshape(m, n, 2),
-            E=np.array(doc["E"], dtype=float).reshape(m, n, 2),
+            D=np.asarray(src["D"], dtype=float).reshape(n, n, 2, 2),
+            O=np.asarray(src["O"], dtype=float).reshape(m, n, 2),
+            E=np.asarray(src["E"], dtype=float).reshape(m, n, 2),
             working_width_m=doc.get("working_width_m", 0.0),
             turning_radius_m=doc.get("turning_radius_m", 0.0),
             plots=tuple(doc.get("plots", ())),
-            turn_kind=_turn_kind(doc.get("turns"), n),
+            turn_kind=_turn_kind(doc.get("turns"), n) if tables is None else _turn_table(tables["turn_kind"], n),
             task_kind=tuple(x.get("kind", "line") for x in lines),
             work_path_lonlat=tuple(
                 None if "path_lonlat" not in x else np.asarray(x["path_lonlat"], dtype=float).reshape(-1, 2)
@@ -690,8 +734,13 @@ class TaskGraph:
             ),
             headland=doc.get("headland", "skip"),
             resources=None if doc.get("resources") is None else Resources.from_json_dict(doc["resources"], n, m),
-            times=None if doc.get("times") is None else TravelTimes.from_json_dict(doc["times"]),
+            times=None if doc.get("times") is None else TravelTimes.from_json_dict(doc["times"], tables),
         )
+
+
+def _turn_table(a, n: int) -> np.ndarray | None:
+    a = np.asarray(a, dtype=np.int8).reshape(n, n, 2, 2)
+    return a if a.any() else None
 
 
 def _turn_kind(doc: dict | None, n: int) -> np.ndarray | None:

@@ -6,9 +6,10 @@ checkpoints installed with farmroute (the repository's ``models/``, shipped in t
 ``farmroute/models``) or from the folder named by ``FARMROUTE_MODELS``, decodes greedily and
 then, while the time limit allows, with 8 forced starts, (for time) 7 split thresholds and 8
 symmetric copies of the instance, and returns the evaluator's best. A checkpoint that is missing,
-damaged, of another format, or an instance outside what the model supports falls back to OGA
-through :func:`farmroute.solvers.base.fall_back` (a warning, ``fallback`` in the plan, refused
-with ``allow_fallback=False``).
+damaged or of another format falls back to OGA, an instance larger than the model supports
+(more than ``MAX_LINES`` lines or ``MAX_VEHICLES`` vehicles) to ls, the strongest solver at that
+scale, through :func:`farmroute.solvers.base.fall_back` (a warning, ``fallback`` in the plan,
+refused with ``allow_fallback=False``).
 
 ``auto`` (the default of ``farmroute plan``) is jpds + two local-search chains sharing the time,
 one from the network's plan and one from ls's greedy start; without a usable network it falls
@@ -33,13 +34,22 @@ from farmroute.solvers.stop import deadline_of
 
 log = logging.getLogger("farmroute")
 
-MAX_LINES = 1000  # the environment keeps O(N²) tables; beyond this use ls/oga
+MAX_LINES = 1000  # the environment keeps O(N²) tables; beyond this jpds falls back to ls (JpdsTooLarge)
 MAX_VEHICLES = 32
 MULTI_STARTS = 8
 
 
 class JpdsUnavailable(RuntimeError):
     """No usable network for this objective or instance (the reason is the message)."""
+
+    fallback = "oga"  # the papers' fallback when there is no network to run
+
+
+class JpdsTooLarge(JpdsUnavailable):
+    """More lines or vehicles than the network takes: a large farm, planned by the strongest
+    solver that takes it (ls), not by oga (issue 19: oga is far behind ls at scale)."""
+
+    fallback = "ls"
 
 
 _PACKAGE = Path(__file__).resolve().parents[1]  # the farmroute package folder
@@ -127,9 +137,9 @@ def _load_checked(objective: str, resources: bool = False):
 
 def check_supported(graph: TaskGraph) -> None:
     if graph.n_lines > MAX_LINES:
-        raise JpdsUnavailable(f"{graph.n_lines} lines is more than the network supports ({MAX_LINES})")
+        raise JpdsTooLarge(f"{graph.n_lines} lines is more than the network supports ({MAX_LINES})")
     if graph.n_vehicles > MAX_VEHICLES:
-        raise JpdsUnavailable(f"{graph.n_vehicles} vehicles is more than the network supports ({MAX_VEHICLES})")
+        raise JpdsTooLarge(f"{graph.n_vehicles} vehicles is more than the network supports ({MAX_VEHICLES})")
 
 
 def _decode(
@@ -147,10 +157,18 @@ def _decode(
         return pipeline.decode(graph, objective, model, deadline, starts=starts, fixed_first=fixed_first)
 
 
-def _fallback(asked: str, graph, objective, stop, seed, reason: str, progress=None, fixed_first=None) -> SolveResult:
+def _fallback(
+    asked: str, graph, objective, stop, seed, exc: JpdsUnavailable, progress=None, fixed_first=None
+) -> SolveResult:
+    """oga without a usable network; ls on a farm too large for it (``exc.fallback``)."""
+    record = fall_back(asked, exc.fallback, str(exc))
+    if exc.fallback == "ls":
+        from farmroute.solvers.ls import solve_ls
+
+        res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first)
+        return res.replace(fallback=record)
     from farmroute.solvers.oga import run_oga
 
-    record = fall_back(asked, "oga", reason)
     return run_oga(graph, objective, stop, seed, progress=progress, fixed_first=fixed_first).replace(fallback=record)
 
 
@@ -177,14 +195,15 @@ def _solve_network(
     try:
         model, card, ckpt = network_for(graph, objective)
     except JpdsUnavailable as exc:
-        return _fallback(name, graph, objective, stop, seed, str(exc), progress, fixed_first)
+        return _fallback(name, graph, objective, stop, seed, exc, progress, fixed_first)
     plan, stats = _decode(graph, objective, model, deadline_of(stop), starts=starts, fixed_first=fixed_first)
     return SolveResult(plan, stats=SolveStats(checkpoint=ckpt, details={"jpds": {**stats, "model": ckpt["name"]}}))
 
 
 @register(
     "jpds",
-    "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint",
+    "JPDS-NN network (greedy, multi-start, augmentation); falls back to oga without a checkpoint, "
+    "to ls beyond 1,000 lines",
     _prepare,
     capabilities=("fixed_first", "progress", "precedence", "resources", "speeds"),
 )
@@ -212,7 +231,7 @@ def _with_resources(graph: TaskGraph, objective: str, precedence):
 
 @register(
     "jpds-greedy",
-    "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back to oga",
+    "JPDS-NN greedy decoding only: the fastest plan (no multi-start); falls back as jpds",
     _prepare,
     capabilities=("fixed_first", "progress", "precedence", "resources", "speeds"),
 )
@@ -268,13 +287,13 @@ def _auto(
         res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first, precedence=precedence)
         stats = replace(res.stats, details={**res.stats.details, "auto": "ls"})
         return res.replace(stats=stats, fallback=record)
-    from farmroute.solvers.greedy import greedy_routes
+    from farmroute.solvers.ls import large_farm_start
 
     first, stats = _decode(net_graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
     if net_graph is not graph:  # decoded with tanks: its sequences, on the graph the chains search
         first = Plan.from_lists([list(r) for r in first.routes])
     jpds_val = stats["objective"]
-    greedy = [list(r) for r in greedy_routes(graph, objective, fixed_first)]
+    greedy = [list(r) for r in large_farm_start(graph, objective, fixed_first)]  # ls's own start
     greedy_val = evaluate(graph, Precedence.of(graph).repair(Plan.from_lists(greedy)), objective).objective(objective)
     mine = [list(r) for r in first.routes]
     # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed)

@@ -32,10 +32,11 @@ from farmroute.plan.plan import Plan
 from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import ordered, register
-from farmroute.solvers.greedy import greedy_routes
+from farmroute.solvers.greedy import GRANULAR_MIN_LINES, greedy_routes, plot_greedy_routes
 from farmroute.solvers.stop import deadline_of
 
 EPS = 1e-9
+METRES_MIN_LINES = 1000  # beyond, a graph without travel-time tables is searched in metres
 
 
 class RouteSearch:
@@ -45,16 +46,24 @@ class RouteSearch:
         self.g, self.objective = graph, Objective.of(objective)
         self.m = graph.n_vehicles
         self.length = graph.length_m
+        # seconds per unit of s, per vehicle: 1 where s is in seconds (or metres for distance)
+        self.unit = np.ones(self.m)
         if self.objective is Objective.DISTANCE:  # transfer s in metres
             self.Dk = [graph.D] * self.m
             self.O, self.E = graph.O, graph.E
+        elif graph.times is None and graph.n_lines > METRES_MIN_LINES:
+            # a large farm without travel-time tables: s in metres, each vehicle's seconds at its
+            # transfer speed (no table per speed: gigabytes at 4,000 lines)
+            self.Dk = [graph.D] * self.m
+            self.O, self.E = graph.O, graph.E
+            self.unit = 1.0 / graph.transfer_speed_mps
         else:  # transfer s in seconds, each vehicle on its speed profile's tables
             tt = graph.travel
             self.Dk = [tt.D_s[int(p)] for p in tt.profile]
             self.O, self.E = tt.O_s, tt.E_s
         vw = graph.work_speed_mps
         self.inv_vw = 1.0 / vw
-        self.a = graph.transfer_fuel_lps  # L per transfer second
+        self.a = graph.transfer_fuel_lps * self.unit  # L per unit of s (per transfer second: ×1)
         self.b = graph.work_fuel_lps / vw  # L per work metre
         self.tie = 1e-4  # time: ties broken by total transfer time
         # vehicle -> (line, entrance) that must stay its first task, in that direction
@@ -81,7 +90,8 @@ class RouteSearch:
             return float(s.sum())
         if self.objective is Objective.FUEL:
             return float((self.a * s + self.b * W).sum())
-        return float((s + W * self.inv_vw).max() + self.tie * s.sum())
+        su = s * self.unit
+        return float((su + W * self.inv_vw).max() + self.tie * su.sum())
 
     def cost_two(self, k1, ds1, dw1, k2, ds2, dw2) -> np.ndarray:
         """Objective after changing vehicle k1 by (ds1, dw1) and k2 by (ds2, dw2) (arrays);
@@ -91,17 +101,20 @@ class RouteSearch:
         if self.objective is Objective.FUEL:
             base = (self.a * self.s + self.b * self.W).sum()
             return base + self.a[k1] * ds1 + self.b[k1] * dw1 + self.a[k2] * ds2 + self.b[k2] * dw2
-        t = self.s + self.W * self.inv_vw
+        u = self.unit
+        su = self.s * u
+        t = su + self.W * self.inv_vw
+        ds1, ds2 = ds1 * u[k1], ds2 * u[k2]  # in seconds (×1 where s is)
         if k1 == k2:  # one vehicle changes: add the two changes up
             others = np.delete(t, [k1])
             rest = others.max() if len(others) else 0.0
             t1 = t[k1] + (ds1 + ds2) + (dw1 + dw2) * self.inv_vw[k1]
-            return np.maximum(t1, rest) + self.tie * (self.s.sum() + ds1 + ds2)
+            return np.maximum(t1, rest) + self.tie * (su.sum() + ds1 + ds2)
         others = np.delete(t, [k1, k2])
         rest = others.max() if len(others) else 0.0
         t1 = t[k1] + ds1 + dw1 * self.inv_vw[k1]
         t2 = t[k2] + ds2 + dw2 * self.inv_vw[k2]
-        return np.maximum(np.maximum(t1, t2), rest) + self.tie * (self.s.sum() + ds1 + ds2)
+        return np.maximum(np.maximum(t1, t2), rest) + self.tie * (su.sum() + ds1 + ds2)
 
     # ---- leg helpers on one route ----
     def _in_old(self, k):
@@ -594,12 +607,26 @@ def solve_ls(
 ) -> SolveResult:
     if graph.has_resources:
         return _solve_ls_resources(graph, objective, stop, seed, progress, fixed_first)
-    start = greedy_routes(graph, objective, fixed_first)
+    start = large_farm_start(graph, objective, fixed_first)
     routes, stats = iterated_local_search(
         graph, objective, [list(r) for r in start], stop, seed, progress, fixed_first=fixed_first
     )
     result = SolveResult(Plan.from_lists(routes), stats=search_stats(stats))
     return ordered(result, precedence, objective, fixed_first, alternatives=(Plan.from_lists(start),))
+
+
+def large_farm_start(graph: TaskGraph, objective: str, fixed_first: dict | None = None) -> list:
+    """ls's start: the greedy construction, and on a large farm (GRANULAR_MIN_LINES lines or more)
+    the better of it and the greedy by whole plots, which keeps each vehicle in one region of
+    the farm (on 4,000 lines less than half the transfer of line by line)."""
+    start = greedy_routes(graph, objective, fixed_first)
+    if graph.n_lines < GRANULAR_MIN_LINES:
+        return start
+    from farmroute.plan.evaluate import evaluate
+
+    by_plot = plot_greedy_routes(graph, objective, fixed_first)
+    value = [evaluate(graph, Plan.from_lists(r), objective).objective(objective) for r in (start, by_plot)]
+    return by_plot if value[1] < value[0] else start
 
 
 RESOURCE_SHARE = 0.5  # of the time limit for the moves scored with stops (tanks and shifts)

@@ -251,7 +251,7 @@ def test_jpds_with_a_checkpoint(models, net):
 
 
 @pytest.mark.parametrize("case", ["missing", "corrupt", "version", "objective", "too-big"])
-def test_jpds_falls_back_to_oga(models, net, case, monkeypatch, caplog):
+def test_jpds_falls_back_to_oga_or_ls_on_a_farm_too_large(models, net, case, monkeypatch, caplog):
     path = models / "jpds-distance.pt"
     if case == "corrupt":
         path.write_bytes(b"\x00" * 100)
@@ -266,7 +266,8 @@ def test_jpds_falls_back_to_oga(models, net, case, monkeypatch, caplog):
     with caplog.at_level("WARNING", logger="farmroute"):
         plan = _solve("jpds", g, "distance", 0.3)
     validate(g, plan.plan)
-    assert plan.fallback.asked == "jpds" and plan.fallback.to == "oga" and plan.planned_by == "oga"
+    to = "ls" if case == "too-big" else "oga"  # a farm too large for the network: the strongest solver
+    assert plan.fallback.asked == "jpds" and plan.fallback.to == to and plan.planned_by == to
     assert plan.fallback.reason in caplog.text and "solver jpds did not plan" in caplog.text
     assert plan.stats.checkpoint is None  # no network planned
     caplog.clear()
