@@ -1,6 +1,7 @@
 """Imitation fine-tuning of JPDS-NN on local-search plans (an experiment beside PPO).
 
-    python benchmarks/imitate.py plans --data SET [--data SET …] --objective distance --seconds 1 --out PLANS.jsonl
+    python benchmarks/imitate.py plans --data SET [--data SET …] --objective distance --seconds 1 --out PLANS.jsonl \
+        [--workers 16] [--scheduler tcp://HOST:8786]
     python benchmarks/imitate.py train --plans PLANS.jsonl [--plans …] --data SET [--data SET …] --objective distance \
         --init models/jpds.pt --val SET [--val SET …] --minutes 30 --out DIR
 
@@ -52,6 +53,8 @@ def make_plans(args) -> None:
         seed=args.seed,
         limit=args.limit,
         report=lambda made, rate: print(f"{made} plans, {rate:.2f}/s", flush=True),
+        workers=args.workers,
+        scheduler=args.scheduler,
     )
 
 
@@ -108,6 +111,8 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=1.0)
     p.add_argument("--limit", type=int, default=0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="processes (or, with --scheduler local, cluster workers)")
+    p.add_argument("--scheduler", default=None, help="a Dask scheduler (tcp://HOST:8786) or local (a LocalCluster)")
     p.add_argument("--out", required=True)
     t = sub.add_parser("train")
     t.add_argument("--plans", action="append", required=True)

@@ -2,9 +2,10 @@
 Table (means over the set), breakdowns by plot and vehicle count, win rates against OGA and the
 gap of each solver to the best plan found on each scenario.
 
-Solvers run in a process pool. ``random``, ``greedy``, ``ga`` and ``oga`` (100 × 100, the papers'
-comparison) give the same plans whatever the pool; ``ls`` (1 s per run) and ``ortools`` (30 s)
-are time-limited, so their plans depend a little on how busy the machine is.
+Solvers run in a process pool, or on a Dask cluster (``scheduler``). ``random``, ``greedy``,
+``ga`` and ``oga`` (100 × 100, the papers' comparison) give the same plans whatever the pool;
+``ls`` (1 s per run) and ``ortools`` (30 s) are time-limited, so their plans depend a little on
+how busy the machine is.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from farmroute import __version__
-from farmroute.parallel import worker_pool
+from farmroute.parallel import task_pool
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.objective import Objective
 from farmroute.plan.result import SolveResult
@@ -30,7 +31,7 @@ TEST_SEED = 20_250_302  # the test set's seed (the JPDS-NN paper's arXiv month)
 SUFFIX = {"distance": "s", "time": "t", "fuel": "c"}
 
 
-def make_test_set(out: Path, size: str, workers: int) -> Path:
+def make_test_set(out: Path, size: str, workers: int, scheduler: str | None = None) -> Path:
     """The test set: ``SIZES[size]`` scenarios for each of the 25 plots × vehicles combinations."""
     per = SIZES[size]
     out.mkdir(parents=True, exist_ok=True)
@@ -38,17 +39,16 @@ def make_test_set(out: Path, size: str, workers: int) -> Path:
     for p in range(2, 7):
         for v in range(2, 7):
             d = out / f"p{p}v{v}"
-            generate_set(d, per, TEST_SEED + 10 * p + v, ScenarioSpec(plots=(p, p), vehicles=(v, v)), workers)
+            generate_set(
+                d,
+                per,
+                TEST_SEED + 10 * p + v,
+                ScenarioSpec(plots=(p, p), vehicles=(v, v)),
+                workers,
+                scheduler=scheduler,
+            )
             parts.append(d)
     return out
-
-
-_DATA: list = []
-
-
-def _init(paths):
-    _DATA.clear()
-    _DATA.extend(Dataset(p / "dataset.npz") for p in paths)
 
 
 DEFAULT_SOLVERS = ("random", "ga", "oga", "ls")  # the README's default
@@ -99,9 +99,9 @@ class collect_warnings:
         return False
 
 
-def _run(task):
+def _run(task, sets: list[Dataset]):
     part, index, objective, solver, seed = task
-    g = _DATA[part].graph(index)
+    g = sets[part].graph(index)
     with collect_warnings() as warnings:
         t0 = time.perf_counter()
         result = run_solver(g, objective, solver, seed)
@@ -125,12 +125,20 @@ def _run(task):
 
 
 def run_benchmark(
-    set_dirs: list[Path], solvers: list[str], objectives: list[str], seed: int = 0, workers: int = 2, progress=None
+    set_dirs: list[Path],
+    solvers: list[str],
+    objectives: list[str],
+    seed: int = 0,
+    workers: int = 2,
+    progress=None,
+    scheduler: str | None = None,
 ) -> list[dict]:
-    sizes = [len(Dataset(d / "dataset.npz")) for d in set_dirs]
-    tasks = [(k, i, o, s, seed) for k, n in enumerate(sizes) for i in range(n) for o in objectives for s in solvers]
+    """Every (scenario, objective, solver) of the sets, in a pool (``scheduler``: see
+    :func:`farmroute.parallel.task_pool`; the sets travel to the workers once)."""
+    sets = [Dataset(d / "dataset.npz") for d in set_dirs]
+    tasks = [(k, i, o, s, seed) for k, d in enumerate(sets) for i in range(len(d)) for o in objectives for s in solvers]
     rows = []
-    with worker_pool(max_workers=workers, initializer=_init, initargs=(set_dirs,)) as pool:
+    with task_pool(workers, scheduler, shared=sets) as pool:
         for r in pool.map(_run, tasks, chunksize=1):
             rows.append(r)
             if progress:

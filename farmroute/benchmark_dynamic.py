@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from farmroute.parallel import worker_pool
+from farmroute.parallel import task_pool
 
 MODES = ("field-increase", "vehicle-decrease")
 DEFAULT_AT = {"field-increase": (0.5,), "vehicle-decrease": (0.5, 0.25)}
@@ -56,19 +56,27 @@ def dynamic_case(field, fleet, mode: str, name: str, seed: int):
     return first, added, ()
 
 
-def _run(task) -> list[dict]:
+def _run(task, files: dict) -> list[dict]:
+    """One (scenario, objective, solver) in a worker: the scenario's two files (``files``: name →
+    field and fleet text, sent once to each worker) are read from a folder of the worker's own."""
+    import tempfile
+
     from farmroute.benchmark import collect_warnings
 
-    with collect_warnings() as warnings:
-        rows = _run_case(task)
+    with collect_warnings() as warnings, tempfile.TemporaryDirectory(prefix="farmroute-dyn-") as tmp:
+        folder = Path(tmp)
+        field_text, fleet_text = files[task[0]]
+        (folder / "fields.geojson").write_text(field_text, encoding="utf-8")
+        (folder / "fleet.yaml").write_text(fleet_text, encoding="utf-8")
+        rows = _run_case(task, folder)
     for r in rows:  # the field model's and the solvers' warnings (fallbacks included) stay in the rows
         r["warnings"] = list(dict.fromkeys(warnings))
     return rows
 
 
-def _run_case(task) -> list[dict]:
+def _run_case(task, scen_dir: Path) -> list[dict]:
     """One (scenario, objective, solver): phase 1, then a row for the replan at each fraction."""
-    scen_dir, name, objective, solver, mode, fractions, seed = task
+    name, objective, solver, mode, fractions, seed = task
     from farmroute.benchmark import run_solver
     from farmroute.dynamic import Phase1
     from farmroute.io.fields import read_field_file
@@ -77,7 +85,6 @@ def _run_case(task) -> list[dict]:
     from farmroute.plan.timeline import build_timeline
     from farmroute.problem.build import problem_from
 
-    scen_dir = Path(scen_dir)
     field = read_field_file(scen_dir / "fields.geojson")
     fleet = load_fleet(scen_dir / "fleet.yaml")
     case = dynamic_case(field, fleet, mode, name, seed)
@@ -107,7 +114,7 @@ def _phase1_row(task, frac: float, field, fleet, case, g, res1, ev1) -> dict:
     """A row's scenario and setting columns and its phase-1 figures, for the replan at ``frac``."""
     from farmroute.benchmark import run_record
 
-    _, name, objective, solver, mode, _, _ = task
+    name, objective, solver, mode, _, _ = task
     _, added, removed = case
     return {
         "scenario": name,
@@ -141,7 +148,7 @@ def _replan(phase1, t_s: float, removed, added, objective: str, solver: str, see
 
 def _error_row(row: dict, exc: Exception, scen_dir: Path) -> dict:
     """The row of a replan that failed: phase 1's solver and checkpoint, and the error."""
-    where = str(scen_dir.parents[2]) + "/"  # name files from the set's folder, not this machine's
+    where = str(scen_dir) + "/"  # name files as in the scenario's folder, not by a worker's temporary one
     fb1 = row["fallback_phase1"]
     return {
         **row,
@@ -200,16 +207,19 @@ def run_dynamic(
     seed: int = 0,
     workers: int = 2,
     progress=None,
+    scheduler: str | None = None,
 ) -> list[dict]:
-    """Every (scenario, objective, solver): phase 1, then a replan at each fraction."""
+    """Every (scenario, objective, solver): phase 1, then a replan at each fraction; in a pool
+    (``scheduler``: see :func:`farmroute.parallel.task_pool`)."""
     tasks = [
-        (str(d), name, o, s, mode, tuple(fractions), seed)
-        for d, name in scenario_dirs
-        for o in objectives
-        for s in solvers
+        (name, o, s, mode, tuple(fractions), seed) for _, name in scenario_dirs for o in objectives for s in solvers
     ]
+    files = {
+        name: ((d / "fields.geojson").read_text(encoding="utf-8"), (d / "fleet.yaml").read_text(encoding="utf-8"))
+        for d, name in scenario_dirs
+    }
     rows: list[dict] = []
-    with worker_pool(max_workers=workers) as pool:
+    with task_pool(workers, scheduler, shared=files) as pool:
         for done, r in enumerate(pool.map(_run, tasks, chunksize=1), 1):
             rows.extend(r)
             if progress:

@@ -16,6 +16,7 @@ workers terminated at once instead of finishing their current tasks first.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -112,3 +113,140 @@ def worker_pool(
         initargs=(os.getpid(), initializer, tuple(initargs)),
         **kwargs,
     )
+
+
+# --- where embarrassingly parallel work runs: this machine's processes, or a Dask cluster -------
+
+SCHEDULER_LOCAL = "local"  # a Dask LocalCluster on the loopback address, ``workers`` processes
+_SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://", "ws://", "wss://")
+CONNECT_TIMEOUT_S = 20.0
+
+
+def check_scheduler(scheduler: str | None) -> str | None:
+    """``scheduler`` checked: None or "" (this machine's process pool), ``local`` (a Dask
+    LocalCluster) or a Dask scheduler address (``tcp://HOST:PORT``; a bare ``HOST:PORT`` means tcp)."""
+    from farmroute.errors import InputError
+
+    if not scheduler:
+        return None
+    s = scheduler.strip()
+    if s == SCHEDULER_LOCAL or s.startswith(_SCHEMES):
+        return s
+    host, _, port = s.rpartition(":")
+    if host and port.isdigit() and "/" not in s:
+        return f"tcp://{s}"
+    raise InputError(
+        f"{scheduler!r} is not a Dask scheduler address",
+        param="scheduler",
+        fix="give tcp://HOST:PORT (the address 'dask scheduler' prints) or local",
+    )
+
+
+def _with_shared(item, fn, shared):
+    return fn(item, shared)
+
+
+class _ProcessTasks:
+    """:func:`task_pool` on this machine: a :func:`worker_pool` whose workers hold ``shared``
+    (inherited at the fork, or sent once to each worker at its start)."""
+
+    def __init__(self, workers: int, shared):
+        self.pool = worker_pool(max_workers=workers, initializer=_hold_shared, initargs=(shared,))
+
+    def map(self, fn, items, chunksize: int = 1):
+        import functools
+
+        return self.pool.map(functools.partial(_call_held, fn), items, chunksize=chunksize)
+
+
+_HELD: list = [None]  # in a process-pool worker: the pool's shared objects
+
+
+def _hold_shared(shared) -> None:
+    _HELD[0] = shared
+
+
+def _call_held(fn, item):
+    return fn(item, _HELD[0])
+
+
+class _DaskTasks:
+    """:func:`task_pool` on a Dask cluster: ``shared`` is scattered once (each worker fetches it
+    once and keeps it); results come back in the order of the items."""
+
+    def __init__(self, client, shared):
+        self.client = client
+        self.shared = client.scatter(shared, broadcast=True, hash=False) if shared is not None else None
+
+    def map(self, fn, items, chunksize: int = 1):  # chunksize: Dask batches by itself
+        futures = self.client.map(_with_shared, list(items), fn=fn, shared=self.shared, pure=False)
+
+        def results():
+            try:
+                for f in futures:
+                    yield f.result()
+            finally:
+                self.client.cancel([f for f in futures if not f.done()])
+
+        return results()
+
+
+@contextlib.contextmanager
+def task_pool(workers: int, scheduler: str | None = None, shared=None):
+    """A pool for independent tasks: ``pool.map(fn, items)`` yields ``fn(item, shared)`` for each
+    item, in the items' order. ``scheduler`` None: ``workers`` processes of this machine (the
+    default); ``local``: a Dask LocalCluster of ``workers`` processes on 127.0.0.1; an address
+    (``tcp://HOST:8786``): the Dask cluster of that scheduler, whose workers must have farmroute
+    installed (the same version). ``fn`` must be a module-level function; ``shared`` (read-only,
+    picklable) is sent to each worker once, not with every task."""
+    scheduler = check_scheduler(scheduler)
+    if scheduler is None:
+        tasks = _ProcessTasks(workers, shared)
+        with tasks.pool:
+            yield tasks
+        return
+    with _dask_client(scheduler, workers) as client:
+        yield _DaskTasks(client, shared)
+
+
+@contextlib.contextmanager
+def _dask_client(scheduler: str, workers: int):
+    """A Dask client of a new LocalCluster (``local``) or of the scheduler at ``scheduler``."""
+    from farmroute.errors import InputError
+
+    try:
+        import distributed
+    except ImportError:
+        raise InputError(
+            "Dask distributed is not installed",
+            param="scheduler",
+            fix="install it with pip install 'farmroute[cluster]', or leave the setting out (process pool)",
+        ) from None
+    import logging
+
+    quiet = logging.ERROR
+    if scheduler == SCHEDULER_LOCAL:
+        cluster = distributed.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=quiet,
+        )
+        with cluster, distributed.Client(cluster) as client:
+            yield client
+        return
+    for name in ("distributed", "distributed.client", "distributed.comm"):
+        logging.getLogger(name).setLevel(quiet)
+    try:
+        client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InputError(
+            f"cannot reach the Dask scheduler at {scheduler} ({type(exc).__name__}: {exc})",
+            param="scheduler",
+            fix="start one with 'dask scheduler' (and workers with 'dask worker ADDRESS'), "
+            "check the address, or give local",
+        ) from None
+    with client:
+        yield client

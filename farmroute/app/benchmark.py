@@ -29,6 +29,7 @@ class BenchmarkSpec:
     fractions: tuple[float, ...] = ()
     seed: int = 0
     workers: int = 2
+    scheduler: str | None = None  # None: this machine's process pool; else see farmroute.parallel.task_pool
 
     def inputs(self) -> tuple:
         """Files the output folder must never replace (the set being read)."""
@@ -54,6 +55,8 @@ class BenchmarkSpec:
             "--out",
             str(out_dir),
         ]
+        if self.scheduler:
+            cmd[-2:-2] = ["--scheduler", self.scheduler]
         if self.dynamic:
             cmd[2:2] = ["--dynamic", self.dynamic, "--at", ",".join(f"{100 * f:g}%" for f in self.fractions)]
         return shlex.join(cmd)
@@ -68,12 +71,14 @@ def make_spec(
     at: str | None = None,
     seed: int = 0,
     workers: int = 2,
+    scheduler: str | None = None,
 ) -> BenchmarkSpec:
     """The run's settings checked: known solvers (able to replan with ``dynamic``), objectives,
-    size, dynamic mode; ``at`` (``"50%,25%"``) only with ``dynamic``. ``solvers`` None: the
-    defaults of the protocol."""
+    size, dynamic mode; ``at`` (``"50%,25%"``) only with ``dynamic``; the scheduler's address.
+    ``solvers`` None: the defaults of the protocol."""
     from farmroute import benchmark as bm
     from farmroute import benchmark_dynamic as bd
+    from farmroute.parallel import check_scheduler
     from farmroute.plan.objective import OBJECTIVES
     from farmroute.solvers import available, supports_fixed_first
     from farmroute.solvers.base import FIXED_FIRST, able
@@ -108,7 +113,17 @@ def make_spec(
     if size not in bm.SIZES:
         raise InputError(f"unknown size {size!r}", param="size", fix=f"choose {', '.join(bm.SIZES)}")
     fractions = () if not dynamic else (bd.DEFAULT_AT[dynamic] if at is None else parse_fractions(at))
-    return BenchmarkSpec(set_, size, tuple(names), tuple(objectives), dynamic, tuple(fractions), seed, workers)
+    return BenchmarkSpec(
+        set_,
+        size,
+        tuple(names),
+        tuple(objectives),
+        dynamic,
+        tuple(fractions),
+        seed,
+        workers,
+        check_scheduler(scheduler),
+    )
 
 
 def parse_fractions(text: str) -> tuple[float, ...]:
@@ -156,7 +171,7 @@ def run(
     with tempfile.TemporaryDirectory(prefix="farmroute-bench-") as tmp:
         if spec.set_ == "test":
             with status(f"generating the {spec.size} test set…") if status else contextlib.nullcontext():
-                root = bm.make_test_set(Path(tmp) / "test", spec.size, spec.workers)
+                root = bm.make_test_set(Path(tmp) / "test", spec.size, spec.workers, spec.scheduler)
             dirs = sorted(p for p in root.iterdir() if p.is_dir())
             set_name = f"test/{spec.size}"
         else:
@@ -179,9 +194,12 @@ def run(
                 seed=spec.seed,
                 workers=spec.workers,
                 progress=progress,
+                scheduler=spec.scheduler,
             )
         else:
-            rows = bm.run_benchmark(dirs, names, objs, seed=spec.seed, workers=spec.workers, progress=progress)
+            rows = bm.run_benchmark(
+                dirs, names, objs, seed=spec.seed, workers=spec.workers, progress=progress, scheduler=spec.scheduler
+            )
     wall = time.perf_counter() - t0
     meta = bm.metadata(
         set_name, len({r["scenario"] for r in rows}), spec.seed, wall, names, objs, command=spec.command(out_dir)

@@ -49,12 +49,17 @@ class GenerateResult:
         return [s["lines"] for s in self.manifest["scenarios"]]
 
 
-def generate(out: str | Path, count: int, seed: int, spec: ScenarioSpec, workers: int, force: bool) -> GenerateResult:
-    """``count`` scenarios into ``out`` (checked first; an old folder survives a failure)."""
+def generate(
+    out: str | Path, count: int, seed: int, spec: ScenarioSpec, workers: int, force: bool, scheduler: str | None = None
+) -> GenerateResult:
+    """``count`` scenarios into ``out`` (checked first; an old folder survives a failure), made in
+    ``workers`` processes here or on a Dask cluster (``scheduler``: farmroute.parallel.task_pool)."""
     from farmroute.outputs.atomic import atomic_output_dir
+    from farmroute.parallel import check_scheduler
     from farmroute.scenarios.dataset import generate_set
 
+    scheduler = check_scheduler(scheduler)
     t0 = time.perf_counter()
     with atomic_output_dir(out, force) as tmp:
-        manifest = generate_set(tmp, count, seed, spec, workers=workers)
+        manifest = generate_set(tmp, count, seed, spec, workers=workers, scheduler=scheduler)
     return GenerateResult(manifest, time.perf_counter() - t0)

@@ -17,6 +17,7 @@ from farmroute.cli.options import (
     FieldArg,
     ForceOpt,
     Headland,
+    SchedulerOpt,
     SeedOpt,
     Size,
     Source,
@@ -62,6 +63,7 @@ def generate(
         ),
     ] = Capacity.NONE,
     workers: WorkersOpt = 2,
+    scheduler: SchedulerOpt = None,
     force: ForceOpt = False,
 ):
     """Generate a scenario set with the papers' distribution (or real-shaped farms).
@@ -73,6 +75,7 @@ def generate(
     Example:
       farmroute generate --plots 2-6 --vehicles 2-6 --count 100 --seed 1 --out runs/set-a
       farmroute generate --capacity apply --headland-rounds last --count 20 --out runs/set-tanks
+      farmroute generate --count 7500 --scheduler tcp://10.0.0.5:8786 --out runs/set-paper
     """
     from farmroute.app.generate import generate as generate_fn
     from farmroute.app.generate import scenario_spec
@@ -80,7 +83,7 @@ def generate(
     spec = scenario_spec(plots, vehicles, width, depot.value, source.value, headland.value)
     if capacity is not Capacity.NONE:
         spec = dataclasses.replace(spec, capacity=capacity.value)
-    result = generate_fn(out_dir, count, seed, spec, workers, force)
+    result = generate_fn(out_dir, count, seed, spec, workers, force, scheduler)
     lines = result.lines
     log.info(
         "wrote %s: %d scenarios (%d–%d lines) in %.1f s (%.1f scenarios/s)",
@@ -129,6 +132,7 @@ def benchmark(
     ] = None,
     seed: SeedOpt = 0,
     workers: WorkersOpt = 2,
+    scheduler: SchedulerOpt = None,
     force: ForceOpt = False,
 ):
     """Every solver optimises every objective on a scenario set: the papers' Table and more.
@@ -141,6 +145,7 @@ def benchmark(
     Example:
       farmroute benchmark --size quick --solvers random,oga,ls --out runs/bench-quick
       farmroute benchmark --size quick --dynamic vehicle-decrease --out runs/bench-dyn
+      farmroute benchmark --size paper --scheduler tcp://10.0.0.5:8786 --out runs/bench-paper
     """
     from farmroute import benchmark as bm
     from farmroute.app import benchmark as app_bench
@@ -148,7 +153,7 @@ def benchmark(
 
     solvers = None if solver_names is None else names(solver_names)[0]
     objs = names(objectives)[0]
-    spec = app_bench.make_spec(set_, size.value, solvers, objs, value(dynamic), at, seed, workers)
+    spec = app_bench.make_spec(set_, size.value, solvers, objs, value(dynamic), at, seed, workers, scheduler)
     check_output_dir(out_dir, force, spec.inputs())  # never replace the scenario set being benchmarked
     with solver_progress("benchmark") as update:
         tick = (lambda done, total: update(done, total, float("nan"))) if update else None

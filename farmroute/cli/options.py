@@ -54,6 +54,7 @@ FLAGS = {
     "roads_from": "--from",
     "roads": "--roads",
     "no_free_travel": "--no-free-travel",
+    "scheduler": "--scheduler",
 }
 
 
@@ -176,7 +177,7 @@ TimeLimitOpt = Annotated[
     Optional[float],
     typer.Option(
         "--time-limit",
-        help="Solver time limit in seconds (default: auto 2, plus 6 per 1,000 tasks beyond 300, at most 30; "
+        help="Solver time limit in seconds (default: auto 2, plus 5 per 1,000 tasks beyond 300, at most 30; "
         "the others 10).",
     ),
 ]
@@ -193,7 +194,17 @@ BasemapOpt = Annotated[
     Optional[Basemap],
     typer.Option("--basemap", help="Tiles under map.html, fetched when it is viewed. Default none."),
 ]
-WorkersOpt = Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")]
+WorkersOpt = Annotated[
+    int, typer.Option("--workers", min=1, help="Worker processes (with --scheduler local: the cluster's).")
+]
+SchedulerOpt = Annotated[
+    Optional[str],
+    typer.Option(
+        "--scheduler",
+        help="Run on a Dask cluster: tcp://HOST:8786 (a running 'dask scheduler') or local (a LocalCluster "
+        "of --workers processes). Default: this machine's process pool. Needs farmroute[cluster].",
+    ),
+]
 RoadsOpt = Annotated[
     Optional[Path],
     typer.Option(

@@ -11,6 +11,7 @@ this model's own figures and whose ``init_from`` holds the parent's.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -72,6 +73,14 @@ class ImitationConfig:
         return objs[0] if len(objs) == 1 else "all" if set(objs) == set(OBJECTIVE_INDEX) else ",".join(objs)
 
 
+def _teacher_plan(k: int, shared) -> tuple[int, float, list]:
+    """One teacher plan (in a pool worker): scenario ``k`` of the data, its value and routes."""
+    data, teacher, objective = shared
+    g = data.graph(int(k))
+    plan = teacher(g, objective)
+    return int(k), evaluate(g, plan, objective).objective(objective), [[list(t) for t in r] for r in plan.routes]
+
+
 def make_plans(
     data: TrainData,
     names: list[str],
@@ -81,9 +90,16 @@ def make_plans(
     seed: int = 0,
     limit: int = 0,
     report: Callable[[int, float], None] | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
 ) -> int:
     """The teacher's plan of each scenario in a seeded random order, one JSON line each appended
-    to ``out`` (resumable: scenarios already there for this objective are skipped); the number made."""
+    to ``out`` in that order (resumable: scenarios already there for this objective are skipped);
+    the number made. ``workers`` > 1 or ``scheduler`` (farmroute.parallel.task_pool): the plans
+    are made in a pool (a Dask cluster), the same lines in the same order as one by one for a
+    deterministic teacher."""
+    from farmroute.parallel import task_pool
+
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     done = set()
@@ -92,31 +108,21 @@ def make_plans(
             d = json.loads(line)
             done.add((d["set"], d["index"], d["objective"]))
     order = np.random.default_rng(seed).permutation(len(data))
+    todo = [int(k) for k in order if (names[data.items[int(k)][0]], data.items[int(k)][1], objective) not in done]
+    todo = todo[:limit] if limit else todo
+    shared = (data, teacher, objective)
     t0, made = time.perf_counter(), 0
-    with out.open("a") as f:
-        for k in order:
-            s, i = data.items[int(k)]
-            if (names[s], i, objective) in done:
-                continue
-            g = data.graph(int(k))
-            plan = teacher(g, objective)
-            v = evaluate(g, plan, objective).objective(objective)
-            f.write(
-                json.dumps(
-                    {
-                        "set": names[s],
-                        "index": i,
-                        "objective": objective,
-                        "value": v,
-                        "routes": [[list(t) for t in r] for r in plan.routes],
-                    }
-                )
-                + "\n"
-            )
+    with contextlib.ExitStack() as stack, out.open("a") as f:
+        if workers > 1 or scheduler:
+            results = stack.enter_context(task_pool(workers, scheduler, shared)).map(_teacher_plan, todo)
+        else:
+            results = (_teacher_plan(k, shared) for k in todo)
+        for k, v, routes in results:
+            s, i = data.items[k]
+            f.write(json.dumps({"set": names[s], "index": i, "objective": objective, "value": v, "routes": routes}))
+            f.write("\n")
             f.flush()
             made += 1
-            if limit and made >= limit:
-                break
             if report and made % 50 == 0:
                 report(made, made / (time.perf_counter() - t0))
     return made

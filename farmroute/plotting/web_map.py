@@ -169,7 +169,7 @@ def _route_layers(m, routes_fc: dict, vehicles: list[dict], label: str, phase1: 
         group.add_to(m)
 
 
-WEB_DETAIL_MAX = 3000  # route segments drawn one by one (popups, arrows); more: one line per vehicle and kind
+WEB_DETAIL_MAX = 1000  # route segments drawn one by one (popups, arrows); more: one line per vehicle and kind
 
 
 def _summary_lines(group, feats: list, c: str, who: str, base: str, phase1: bool) -> None:

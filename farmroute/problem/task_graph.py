@@ -27,7 +27,7 @@ import numpy as np
 from farmroute.geometry.turns import KINDS, turn_xy
 
 SCHEMA = "farmroute.task_graph/1"
-INLINE_TABLES_MAX_LINES = 1000  # beyond, the tables go to TABLES_FILE beside task_graph.json
+INLINE_TABLES_MAX_LINES = 400  # beyond, the tables go to TABLES_FILE beside task_graph.json
 TABLES_FILE = "task_graph.npz"
 
 

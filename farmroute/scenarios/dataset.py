@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from farmroute.io.fleet import HEADLAND_MODES
-from farmroute.parallel import worker_pool
+from farmroute.parallel import task_pool
 from farmroute.problem.task_graph import Resources, TaskGraph, Vehicle
 from farmroute.scenarios.generator import ScenarioSpec, scenario_texts
 
@@ -65,13 +65,21 @@ def _one(args):
     )
 
 
-def generate_set(out: Path, count: int, seed: int, spec: ScenarioSpec, workers: int = 2, progress=None) -> dict:
-    """Write ``count`` scenarios into ``out`` (which must be new or empty) and return the manifest."""
+def _one_task(job, _shared):
+    return _one(job)
+
+
+def generate_set(
+    out: Path, count: int, seed: int, spec: ScenarioSpec, workers: int = 2, progress=None, scheduler: str | None = None
+) -> dict:
+    """Write ``count`` scenarios into ``out`` (which must be new or empty) and return the manifest.
+    ``scheduler``: where they are made (:func:`farmroute.parallel.task_pool`); the same files
+    wherever they are made."""
     jobs = [(seed, i, spec) for i in range(count)]
     results = [None] * count
-    if workers > 1 and count > 1:
-        with worker_pool(max_workers=workers) as pool:
-            for r in pool.map(_one, jobs, chunksize=max(1, min(32, count // (4 * workers) or 1))):
+    if scheduler or (workers > 1 and count > 1):
+        with task_pool(workers, scheduler) as pool:
+            for r in pool.map(_one_task, jobs, chunksize=max(1, min(32, count // (4 * workers) or 1))):
                 results[r[0]] = r
                 if progress:
                     progress()

@@ -30,6 +30,7 @@ from farmroute.plan.precedence import Precedence
 from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import fall_back, ordered, register, summarise_error
+from farmroute.solvers.greedy import GRANULAR_MIN_LINES
 from farmroute.solvers.stop import deadline_of
 
 log = logging.getLogger("farmroute")
@@ -155,6 +156,21 @@ def _decode(
 
     with pipeline.single_thread():
         return pipeline.decode(graph, objective, model, deadline, starts=starts, fixed_first=fixed_first)
+
+
+DECODE_SHARE_LARGE = 0.3  # of auto's time for the network's decoding on a large farm
+
+
+def _decode_deadline(stop, large: bool) -> float | None:
+    """When auto's decoding stops: the time limit, or on a large farm (GRANULAR_MIN_LINES lines
+    or more, where the search needs the time) ``DECODE_SHARE_LARGE`` of what is left of it."""
+    import time
+
+    deadline = deadline_of(stop)
+    if deadline is None or not large:
+        return deadline
+    now = time.perf_counter()
+    return now + DECODE_SHARE_LARGE * max(deadline - now, 0.0)
 
 
 def _fallback(
@@ -289,17 +305,21 @@ def _auto(
         return res.replace(stats=stats, fallback=record)
     from farmroute.solvers.ls import large_farm_start
 
-    first, stats = _decode(net_graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
+    large = graph.n_lines >= GRANULAR_MIN_LINES
+    first, stats = _decode(net_graph, objective, model, _decode_deadline(stop, large), fixed_first=fixed_first)
     if net_graph is not graph:  # decoded with tanks: its sequences, on the graph the chains search
         first = Plan.from_lists([list(r) for r in first.routes])
     jpds_val = stats["objective"]
     greedy = [list(r) for r in large_farm_start(graph, objective, fixed_first)]  # ls's own start
     greedy_val = evaluate(graph, Precedence.of(graph).repair(Plan.from_lists(greedy)), objective).objective(objective)
     mine = [list(r) for r in first.routes]
-    # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed)
+    # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed);
+    # on a large farm a descent takes seconds: the chains race (portfolio_search)
     starts, seeds = ([mine, greedy], [seed + 1, seed]) if mine != greedy else ([greedy], [seed])
-    routes, ls_stats = portfolio_search(graph, objective, starts, seeds, stop, progress, fixed_first=fixed_first)
-    won = "jpds+ls" if len(starts) == 2 and ls_stats["winner"] == 0 else "ls (the greedy start's chain won)"
+    routes, ls_stats = portfolio_search(
+        graph, objective, starts, seeds, stop, progress, fixed_first=fixed_first, race=large
+    )
+    won = "jpds+ls" if starts[ls_stats["winner"]] is mine else "ls (the greedy start's chain won)"
     search = search_stats(ls_stats)
     details = {
         "auto": won,

@@ -33,10 +33,13 @@ from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import ordered, register
 from farmroute.solvers.greedy import GRANULAR_MIN_LINES, greedy_routes, plot_greedy_routes
+from farmroute.solvers.ls_granular import exchange_moves, flat_routes, near_table, relocation_moves
 from farmroute.solvers.stop import deadline_of
 
 EPS = 1e-9
-METRES_MIN_LINES = 1000  # beyond, a graph without travel-time tables is searched in metres
+METRES_MIN_LINES = GRANULAR_MIN_LINES  # from here a graph without travel-time tables is searched in metres
+RUIN_MAX_LINES = 40  # lines ruined at most in one ILS step on a large farm (GRANULAR_MIN_LINES)
+BATCH_MIN_LINES = 400  # from here a descent step also applies the best moves on untouched routes
 
 
 class RouteSearch:
@@ -48,24 +51,32 @@ class RouteSearch:
         self.length = graph.length_m
         # seconds per unit of s, per vehicle: 1 where s is in seconds (or metres for distance)
         self.unit = np.ones(self.m)
+        # Dk[k] = Dp[prof[k]]: the transfer table of vehicle k (one per speed profile)
+        self.Dp, self.prof = graph.D[None], np.zeros(self.m, dtype=np.int64)
         if self.objective is Objective.DISTANCE:  # transfer s in metres
-            self.Dk = [graph.D] * self.m
             self.O, self.E = graph.O, graph.E
-        elif graph.times is None and graph.n_lines > METRES_MIN_LINES:
+        elif graph.times is None and graph.n_lines >= METRES_MIN_LINES:
             # a large farm without travel-time tables: s in metres, each vehicle's seconds at its
             # transfer speed (no table per speed: gigabytes at 4,000 lines)
-            self.Dk = [graph.D] * self.m
             self.O, self.E = graph.O, graph.E
             self.unit = 1.0 / graph.transfer_speed_mps
         else:  # transfer s in seconds, each vehicle on its speed profile's tables
             tt = graph.travel
-            self.Dk = [tt.D_s[int(p)] for p in tt.profile]
+            self.Dp, self.prof = tt.D_s, np.asarray(tt.profile, dtype=np.int64)
             self.O, self.E = tt.O_s, tt.E_s
+        views = [self.Dp[q] for q in range(len(self.Dp))]  # one object per profile: ``is`` tells them apart
+        self.Dk = [views[int(p)] for p in self.prof]
         vw = graph.work_speed_mps
         self.inv_vw = 1.0 / vw
         self.a = graph.transfer_fuel_lps * self.unit  # L per unit of s (per transfer second: ×1)
         self.b = graph.work_fuel_lps / vw  # L per work metre
         self.tie = 1e-4  # time: ties broken by total transfer time
+        self.batch = graph.n_lines >= BATCH_MIN_LINES  # several moves per scan (large farms)
+        # relocations beside each line's nearest (large farms): ls_granular
+        self.near = near_table(graph.D) if graph.n_lines >= GRANULAR_MIN_LINES else None
+        self.plot_index = (
+            np.unique(np.asarray(graph.line_plot), return_inverse=True)[1] if self.near is not None else None
+        )
         # vehicle -> (line, entrance) that must stay its first task, in that direction
         self.fixed_first = {k: int(v[0]) for k, v in (fixed_first or {}).items()}
         self.lines = [np.array([i for i, _ in r], dtype=np.int64) for r in routes]
@@ -183,88 +194,159 @@ class RouteSearch:
         return np.where((q >= p) & (p >= lock), delta, np.inf)
 
     def two_opt(self) -> bool:
-        best: tuple[float, Any] = (self.cost() - EPS, None)
+        best: tuple[float, Any, Any] = (self.cost() - EPS, None, None)
+        extra = []
         for k in range(self.m):
             delta = self.two_opt_deltas(k)
             if delta is None:
                 continue
             cand = self.cost_two(k, delta, 0.0, k, 0.0, 0.0)
             idx = np.unravel_index(int(np.argmin(cand)), cand.shape)
-            if cand[idx] < best[0]:
-                best = (float(cand[idx]), (k, int(idx[0]), int(idx[1]), float(delta[idx])))
-        if best[1] is None:
-            return False
-        k, p, q, d = best[1]
+            found = (float(cand[idx]), (k, int(idx[0]), int(idx[1])), (k, float(delta[idx]), 0.0, k, 0.0, 0.0))
+            if found[0] < best[0]:
+                best = found
+            if self.batch and found[0] < self.cost() - EPS:
+                extra.append(found)
+        return self._commit(best, extra, self._apply_two_opt)
+
+    def _apply_two_opt(self, action) -> None:
+        k, p, q = action
         self.lines[k][p : q + 1] = self.lines[k][p : q + 1][::-1].copy()
         self.ents[k][p : q + 1] = 1 - self.ents[k][p : q + 1][::-1]
         self._refresh(k)  # recomputed, not s += d: the delta assumes a symmetric D
-        return True
 
-    def removal_delta(self, ka, p, L, inn, out):
-        """Taking the stretch p..p+L-1 out of route ka: (transfer change of ka, the stretch's own
-        legs, the lines and entrances left). ``inn``, ``out``: :meth:`_in_old`, :meth:`_out_old`."""
-        la, ea = self.lines[ka], self.ents[ka]
-        seg_l, seg_e = la[p : p + L], ea[p : p + L]
-        rest_l = np.concatenate([la[:p], la[p + L :]])
-        rest_e = np.concatenate([ea[:p], ea[p + L :]])
-        internal = between_legs(self.Dk[ka], seg_l, seg_e).sum() if L > 1 else 0.0
-        if not len(rest_l):
-            return -self.s[ka], internal, rest_l, rest_e
-        if p == 0:
-            bridge = self.O[ka, rest_l[0], rest_e[0]] if p < len(rest_l) else 0.0
-        else:
-            bridge = (
-                self.Dk[ka][la[p - 1], rest_l[p], 1 - ea[p - 1], rest_e[p]]
-                if p < len(rest_l)
-                else end_legs(self.E, ka, la[p - 1], ea[p - 1])
-            )
-        return bridge - inn[p] - out[p + L - 1] - internal, internal, rest_l, rest_e
-
-    def stretch_insertions(self, kb, tgt_l, tgt_e, seg_l, seg_e, internal, lock_b):
-        """Transfer change of vehicle kb on route (tgt_l, tgt_e) when the stretch (seg_l, seg_e),
-        whose own legs are ``internal``, goes in at each position 0..n: (forwards, reversed with
-        its entrances flipped — exact for a symmetric D); inf before ``lock_b``."""
-        f_l, f_e, t_l, t_x = seg_l[0], seg_e[0], seg_l[-1], 1 - seg_e[-1]
-        fw = self.insertion_deltas(kb, tgt_l, tgt_e, f_l, f_e, t_l, t_x) + internal
-        bw = self.insertion_deltas(kb, tgt_l, tgt_e, t_l, t_x, f_l, f_e) + internal  # reversed, flipped
-        fw[:lock_b] = np.inf
-        bw[:lock_b] = np.inf
-        return fw, bw
-
-    def relocate(self, max_len: int = 3) -> bool:
-        """Move a stretch of 1..max_len lines to the best position of any route."""
-        base = self.cost()
-        best: tuple[float, Any] = (base - EPS, None)
-        for ka in range(self.m):
-            la, ea = self.lines[ka], self.ents[ka]
-            na = len(la)
-            lock = self._lock(ka)
-            for L in range(1, min(max_len, na - lock) + 1):
-                inn, out = self._in_old(ka), self._out_old(ka)
-                for p in range(lock, na - L + 1):
-                    seg_l, seg_e = la[p : p + L], ea[p : p + L]
-                    rem, internal, rest_l, rest_e = self.removal_delta(ka, p, L, inn, out)
-                    w_seg = float(self.length[seg_l].sum())
-                    for kb in range(self.m):
-                        if kb == ka:
-                            tgt_l, tgt_e = rest_l, rest_e
-                        else:
-                            tgt_l, tgt_e = self.lines[kb], self.ents[kb]
-                        lock_b = self._lock(kb) if kb != ka else min(lock, p)
-                        own = internal  # the stretch's own legs on kb's tables
-                        if L > 1 and self.Dk[kb] is not self.Dk[ka]:
-                            own = between_legs(self.Dk[kb], seg_l, seg_e).sum()
-                        fw, bw = self.stretch_insertions(kb, tgt_l, tgt_e, seg_l, seg_e, own, lock_b)
-                        if kb == ka:
-                            cand = self.cost_two(ka, rem + np.minimum(fw, bw), 0.0, ka, 0.0, 0.0)
-                        else:
-                            cand = self.cost_two(ka, rem, -w_seg, kb, np.minimum(fw, bw), w_seg)
-                        u = int(np.argmin(cand))
-                        if cand[u] < best[0]:
-                            best = (float(cand[u]), (ka, p, L, kb, u, bool(bw[u] < fw[u])))
+    def _commit(self, best, extra: list, apply) -> bool:
+        """Apply ``best`` (value, action, deltas as :meth:`cost_two`'s arguments); from
+        ``BATCH_MIN_LINES`` lines on, then each move of ``extra`` (best first) on routes no
+        applied move has touched, while it still improves the objective (checked after it)."""
         if best[1] is None:
             return False
-        ka, p, L, kb, u, rev = best[1]
+        apply(best[1])
+        if not self.batch:
+            return True
+        used = {best[2][0], best[2][3]}
+        for _, action, deltas in sorted(extra, key=lambda c: c[0]):
+            ks = {deltas[0], deltas[3]}
+            now = self.cost()
+            if ks & used or not self.cost_two(*deltas) < now - EPS:
+                continue
+            snap = self.snapshot()
+            apply(action)
+            if self.cost() < now - EPS:
+                used |= ks
+            else:
+                self.restore(snap)
+        return True
+
+    def relocate(self, max_len: int = 3) -> bool:
+        """Move a stretch of 1..max_len lines to the best position of any route: every start p
+        of every stretch length at once per target route (the first best in (p, route, position)
+        order wins, as one move at a time would pick it). From ``GRANULAR_MIN_LINES`` lines on,
+        only beside each stretch's nearest lines (:mod:`farmroute.solvers.ls_granular`)."""
+        if self.near is not None:
+            return self._granular_relocate(max_len)
+        base = self.cost()
+        best: tuple[float, Any, Any] = (base - EPS, None, None)
+        per_pair: dict = {}  # (from, to) -> its best move (batched descents)
+        for ka in range(self.m):
+            na = len(self.lines[ka])
+            lock = self._lock(ka)
+            for L in range(1, min(max_len, na - lock) + 1):
+                st = self._stretches(ka, L, lock)
+                mins, args, revs = [], [], []
+                for kb in range(self.m):
+                    fw, bw, cand = self._relocation_costs(ka, kb, L, st)
+                    u = np.argmin(cand, axis=1)
+                    rows = np.arange(len(u))
+                    mins.append(cand[rows, u])
+                    args.append(u)
+                    revs.append(bw[rows, u] < fw[rows, u])
+                    if self.batch:
+                        self._pair_move(per_pair, ka, kb, L, st, np.minimum(fw, bw)[rows, u], mins[-1], u, revs[-1])
+                flat = np.stack(mins, axis=1)  # (starts, routes): (p, kb) in the order of a loop
+                i = int(np.argmin(flat))
+                pi, kb = divmod(i, self.m)
+                if flat[pi, kb] < best[0]:
+                    action = (ka, int(st["p"][pi]), L, kb, int(args[kb][pi]), bool(revs[kb][pi]))
+                    best = (float(flat[pi, kb]), action, (ka, 0.0, 0.0, kb, 0.0, 0.0))
+        extra = [c for c in per_pair.values() if c[0] < base - EPS]
+        return self._commit(best, extra, self._apply_relocate)
+
+    def _granular_relocate(self, max_len: int) -> bool:
+        """Relocations beside the nearest lines; for time, first out of the longest route only
+        (the makespan falls only by moves that touch it), then, if none helps, out of all."""
+        if self.objective is Objective.TIME and self.m > 1:
+            t = self.s * self.unit + self.W * self.inv_vw
+            if self._granular_relocate_from([int(np.argmax(t))], max_len):
+                return True
+        return self._granular_relocate_from(range(self.m), max_len)
+
+    def _granular_relocate_from(self, sources, max_len: int) -> bool:
+        base = self.cost()
+        flat = flat_routes(self)
+        moves = []
+        for ka in sources:
+            na = len(self.lines[ka])
+            lock = self._lock(ka)
+            for L in range(1, min(max_len, na - lock) + 1):
+                moves += relocation_moves(self, ka, L, self._stretches(ka, L, lock), flat, base)
+        return self._apply_moves(moves, self._relocate_lines)
+
+    def _apply_moves(self, moves: list, apply) -> bool:
+        """Apply the moves best first, each only while none of the lines it touches has moved
+        (its change is then still exact) and it still improves the objective (checked again
+        after it); one move only below ``BATCH_MIN_LINES`` lines."""
+        touched = np.zeros(self.g.n_lines + 2 * self.m, dtype=bool)
+        applied = 0
+        for _, action, deltas, lines in sorted(moves, key=lambda mv: mv[0]):
+            now = self.cost()
+            if touched[lines].any() or not self.cost_two(*deltas) < now - EPS:
+                continue
+            snap = self.snapshot()
+            if apply(action) and self.cost() < now - EPS:
+                touched[lines] = True
+                applied += 1
+                if not self.batch:
+                    break
+            else:
+                self.restore(snap)
+        return applied > 0
+
+    def _relocate_lines(self, action) -> bool:
+        """Move the stretch ``seg`` (line ids) of route ka before line ``before`` of route kb
+        (at its end where ``before`` is kb's end), reversed if ``rev``; False if it is not there."""
+        ka, seg, kb, before, rev = action
+        p = int(np.flatnonzero(self.lines[ka] == seg[0])[0])
+        L = len(seg)
+        if tuple(self.lines[ka][p : p + L].tolist()) != seg:
+            return False
+        seg_l, seg_e = self.lines[ka][p : p + L].copy(), self.ents[ka][p : p + L].copy()
+        if rev:
+            seg_l, seg_e = seg_l[::-1].copy(), 1 - seg_e[::-1]
+        self.lines[ka] = np.concatenate([self.lines[ka][:p], self.lines[ka][p + L :]])
+        self.ents[ka] = np.concatenate([self.ents[ka][:p], self.ents[ka][p + L :]])
+        at = np.flatnonzero(self.lines[kb] == before)
+        u = int(at[0]) if len(at) else len(self.lines[kb])
+        self.lines[kb] = np.concatenate([self.lines[kb][:u], seg_l, self.lines[kb][u:]])
+        self.ents[kb] = np.concatenate([self.ents[kb][:u], seg_e, self.ents[kb][u:]])
+        self._refresh(ka, kb)
+        return True
+
+    def _pair_move(self, per_pair: dict, ka, kb, L, st, ins, mins, u, revs) -> None:
+        """Keep in ``per_pair[(ka, kb)]`` the best relocation from ka to kb (value, action, deltas)."""
+        pi = int(np.argmin(mins))
+        value = float(mins[pi])
+        if (ka, kb) in per_pair and per_pair[(ka, kb)][0] <= value:
+            return
+        rem, w = float(st["rem"][pi]), float(st["w_seg"][pi])
+        if kb == ka:
+            deltas = (ka, rem + float(ins[pi]), 0.0, ka, 0.0, 0.0)
+        else:
+            deltas = (ka, rem, -w, kb, float(ins[pi]), w)
+        per_pair[(ka, kb)] = (value, (ka, int(st["p"][pi]), L, kb, int(u[pi]), bool(revs[pi])), deltas)
+
+    def _apply_relocate(self, action) -> None:
+        ka, p, L, kb, u, rev = action
         seg_l, seg_e = self.lines[ka][p : p + L].copy(), self.ents[ka][p : p + L].copy()
         if rev:
             seg_l, seg_e = seg_l[::-1].copy(), 1 - seg_e[::-1]
@@ -273,11 +355,100 @@ class RouteSearch:
         self.lines[kb] = np.concatenate([self.lines[kb][:u], seg_l, self.lines[kb][u:]])
         self.ents[kb] = np.concatenate([self.ents[kb][:u], seg_e, self.ents[kb][u:]])
         self._refresh(ka, kb)
-        return True
+
+    def _stretches(self, ka: int, L: int, lock: int) -> dict:
+        """Every stretch of L lines of route ka that may move (starts p = lock..n-L): its first
+        line and entrance, last line and exit, own legs on ka's tables, work length, and the
+        transfer change of taking it out (the route bridged over it)."""
+        la, ea = self.lines[ka], self.ents[ka]
+        na = len(la)
+        p = np.arange(lock, na - L + 1)
+        legs = between_legs(self.Dk[ka], la, ea)  # leg j: line j to line j + 1
+        internal = np.zeros(len(p))
+        w_seg = self.length[la[p]]
+        for i in range(L - 1):
+            internal = internal + legs[p + i]
+            w_seg = w_seg + self.length[la[p + i + 1]]
+        inn, out = self._in_old(ka), self._out_old(ka)
+        if na == L:
+            rem = np.array([-self.s[ka]])
+        else:
+            q = np.minimum(p + L, na - 1)  # the line after the stretch (where there is one)
+            prev = np.maximum(p - 1, 0)
+            bridge = np.where(
+                p == 0,
+                self.O[ka, la[q], ea[q]],
+                np.where(
+                    p < na - L,
+                    self.Dk[ka][la[prev], la[q], 1 - ea[prev], ea[q]],
+                    end_legs(self.E, ka, la[prev], ea[prev]),
+                ),
+            )
+            rem = bridge - inn[p] - out[p + L - 1] - internal
+        return {
+            "p": p,
+            "first": (la[p], ea[p]),
+            "last": (la[p + L - 1], 1 - ea[p + L - 1]),
+            "internal": internal,
+            "w_seg": w_seg,
+            "rem": rem,
+        }
+
+    def _relocation_costs(self, ka: int, kb: int, L: int, st: dict):
+        """(forwards, reversed, objective) of putting each stretch of ``st`` at each position of
+        route kb (of ka's rest where kb is ka): (starts, positions) arrays, inf before a lock."""
+        la, ea = self.lines[ka], self.ents[ka]
+        p = st["p"]
+        own = st["internal"]  # the stretch's own legs on kb's tables
+        if L > 1 and self.Dk[kb] is not self.Dk[ka]:
+            legs = between_legs(self.Dk[kb], la, ea)
+            own = np.zeros(len(p))
+            for i in range(L - 1):
+                own = own + legs[p + i]
+        if kb == ka:  # into the rest of its own route: one target per start
+            j = np.arange(len(la) - L)[None, :]
+            idx = np.where(j < p[:, None], j, j + L)
+            tgt_l, tgt_e, lock_b = la[idx], ea[idx], self._lock(ka)
+        else:
+            tgt_l, tgt_e, lock_b = self.lines[kb][None, :], self.ents[kb][None, :], self._lock(kb)
+        (f_l, f_e), (t_l, t_x) = st["first"], st["last"]
+        fw = self._insertions(kb, tgt_l, tgt_e, f_l, f_e, t_l, t_x) + own[:, None]
+        bw = self._insertions(kb, tgt_l, tgt_e, t_l, t_x, f_l, f_e) + own[:, None]  # reversed, flipped
+        fw[:, :lock_b] = np.inf
+        bw[:, :lock_b] = np.inf
+        rem, w_seg = st["rem"][:, None], st["w_seg"][:, None]
+        if kb == ka:
+            return fw, bw, self.cost_two(ka, rem + np.minimum(fw, bw), 0.0, ka, 0.0, 0.0)
+        return fw, bw, self.cost_two(ka, rem, -w_seg, kb, np.minimum(fw, bw), w_seg)
+
+    def _insertions(self, k, tgt_l, tgt_e, entry_line, entry_ent, exit_line, exit_ent) -> np.ndarray:
+        """:meth:`insertion_deltas` for many stretches (entry and exit arrays, one per row) into
+        targets ``tgt_l``/``tgt_e`` (one row per stretch, or one row for all): (rows, n + 1)."""
+        rows, n = len(entry_line), tgt_l.shape[1]
+        if n == 0:
+            return (self.O[k, entry_line, entry_ent] + self.E[k, exit_line, exit_ent])[:, None]
+        D = self.Dk[k]
+        el, ee = entry_line[:, None], entry_ent[:, None]
+        xl, xe = exit_line[:, None], exit_ent[:, None]
+        into = np.empty((rows, n + 1))
+        into[:, 0] = self.O[k, entry_line, entry_ent]
+        into[:, 1:] = D[tgt_l, el, 1 - tgt_e, ee]
+        outof = np.empty((rows, n + 1))
+        outof[:, :n] = D[xl, tgt_l, xe, tgt_e]
+        outof[:, n] = self.E[k, exit_line, exit_ent]
+        old = np.empty((tgt_l.shape[0], n + 1))
+        old[:, 0] = self.O[k, tgt_l[:, 0], tgt_e[:, 0]]
+        old[:, n] = end_legs(self.E, k, tgt_l[:, -1], tgt_e[:, -1])
+        old[:, 1:n] = between_legs(D, tgt_l, tgt_e)
+        return into + outof - old
 
     def exchange(self) -> bool:
-        """Swap one line of vehicle A with one of vehicle B, each with its best entrance."""
-        best: tuple[float, Any] = (self.cost() - EPS, None)
+        """Swap one line of vehicle A with one of vehicle B, each with its best entrance (from
+        ``GRANULAR_MIN_LINES`` lines on, B's line among the nearest to A's)."""
+        if self.near is not None:
+            return self._granular_exchange()
+        best: tuple[float, Any, Any] = (self.cost() - EPS, None, None)
+        extra = []
         for ka in range(self.m):
             for kb in range(ka + 1, self.m):
                 la, lb = self.lines[ka], self.lines[kb]
@@ -288,21 +459,41 @@ class RouteSearch:
                 dw = self.length[lb][None, :] - self.length[la][:, None]
                 cand = self.cost_two(ka, dA, dw, kb, dB.T, -dw)
                 p, q = np.unravel_index(int(np.argmin(cand)), cand.shape)
-                if cand[p, q] < best[0]:
-                    best = (float(cand[p, q]), (ka, kb, int(p), int(q), int(eA[p, q]), int(eB[q, p])))
-        if best[1] is None:
-            return False
-        ka, kb, p, q, ea, eb = best[1]
+                action = (ka, kb, int(p), int(q), int(eA[p, q]), int(eB[q, p]))
+                found = (
+                    float(cand[p, q]),
+                    action,
+                    (ka, float(dA[p, q]), float(dw[p, q]), kb, float(dB[q, p]), -float(dw[p, q])),
+                )
+                if found[0] < best[0]:
+                    best = found
+                if self.batch and found[0] < self.cost() - EPS:
+                    extra.append(found)
+        return self._commit(best, extra, self._apply_exchange)
+
+    def _granular_exchange(self) -> bool:
+        return self._apply_moves(exchange_moves(self, flat_routes(self), self.cost()), self._exchange_lines)
+
+    def _exchange_lines(self, action) -> bool:
+        ka, kb, x, y, ex, ey = action
+        p, q = int(np.flatnonzero(self.lines[ka] == x)[0]), int(np.flatnonzero(self.lines[kb] == y)[0])
+        self.lines[ka][p], self.ents[ka][p] = y, ex
+        self.lines[kb][q], self.ents[kb][q] = x, ey
+        self._refresh(ka, kb)
+        return True
+
+    def _apply_exchange(self, action) -> None:
+        ka, kb, p, q, ea, eb = action
         xa, xb = self.lines[ka][p], self.lines[kb][q]
         self.lines[ka][p], self.ents[ka][p] = xb, ea
         self.lines[kb][q], self.ents[kb][q] = xa, eb
         self._refresh(ka, kb)
-        return True
 
     def cross(self) -> bool:
         """2-opt* between two vehicles: A keeps a[:p] and takes b[q:], B keeps b[:q] and takes a[p:]
         (p = 0 and q = 0 swap whole routes)."""
-        best: tuple[float, Any] = (self.cost() - EPS, None)
+        best: tuple[float, Any, Any] = (self.cost() - EPS, None, None)
+        extra = []
         for ka in range(self.m):
             for kb in range(ka + 1, self.m):
                 da, dwa, db, dwb = self._cross_deltas(ka, kb)
@@ -310,16 +501,20 @@ class RouteSearch:
                     continue
                 cand = self.cost_two(ka, da, dwa, kb, db, dwb)
                 p, q = np.unravel_index(int(np.argmin(cand)), cand.shape)
-                if cand[p, q] < best[0]:
-                    best = (float(cand[p, q]), (ka, kb, int(p), int(q)))
-        if best[1] is None:
-            return False
-        ka, kb, p, q = best[1]
+                deltas = (ka, float(da[p, q]), float(dwa[p, q]), kb, float(db[p, q]), float(dwb[p, q]))
+                found = (float(cand[p, q]), (ka, kb, int(p), int(q)), deltas)
+                if found[0] < best[0]:
+                    best = found
+                if self.batch and found[0] < self.cost() - EPS:
+                    extra.append(found)
+        return self._commit(best, extra, self._apply_cross)
+
+    def _apply_cross(self, action) -> None:
+        ka, kb, p, q = action
         la, ea, lb, eb = self.lines[ka], self.ents[ka], self.lines[kb], self.ents[kb]
         self.lines[ka], self.lines[kb] = np.concatenate([la[:p], lb[q:]]), np.concatenate([lb[:q], la[p:]])
         self.ents[ka], self.ents[kb] = np.concatenate([ea[:p], eb[q:]]), np.concatenate([eb[:q], ea[p:]])
         self._refresh(ka, kb)
-        return True
 
     def _head_tail(self, k, other):
         """Per cut point c (0..n): transfer of the head r[:c] up to its last line (no return),
@@ -405,14 +600,14 @@ class RouteSearch:
             self.s[k] = self.route_transfer(k, self.lines[k], self.ents[k])
             self.W[k] = float(self.length[self.lines[k]].sum())
 
-    def descend(self, stop=None) -> None:
-        """Local search to a local optimum (or until ``stop``)."""
+    def descend(self, stop=None) -> bool:
+        """Local search to a local optimum (True), or until ``stop`` (False: it may go on from here)."""
         moves = (
             (self.two_opt, self.relocate, self.exchange, self.cross) if self.m > 1 else (self.two_opt, self.relocate)
         )
         while True:
             if stop is not None and stop():
-                return
+                return False
             before = self.cost()
             for move in moves:
                 snap = self.snapshot()
@@ -421,12 +616,14 @@ class RouteSearch:
                         break
                     self.restore(snap)  # a move must really improve (guards against cycling)
             else:
-                return
+                return True
 
     # ---- perturbation ----
     def ruin_recreate(self, rng: np.random.Generator, fraction: float) -> None:
         n = self.g.n_lines
         most = n if n <= 8 else max(2, int(round(fraction * n)))  # small instances: ruin up to all
+        if self.near is not None:  # large farms: a local ruin, repaired by a short descent
+            most = min(most, RUIN_MAX_LINES)
         count = int(rng.integers(1, most + 1))
         removed: list[int] = []
         if rng.random() < 0.5:  # a random stretch of one route
@@ -512,18 +709,29 @@ class ILSChain:
         self.time_s = 0.0
         self.begun = False
 
-    def begin(self) -> float:
+    def begin(self, until: float | None = None) -> float:
+        """The descent from the start; with ``until`` (a ``perf_counter`` time) only that far,
+        to go on at the next call (the chain has begun once its descent has ended)."""
         t0 = time.perf_counter()
-        self.rs.descend(self.out_of_time)
-        self.best_cost, self.best = self.rs.cost(), self.rs.snapshot()
+        stop = self.out_of_time
+        if until is not None:
+            stop = (
+                (lambda: time.perf_counter() > until or self.out_of_time())
+                if self.out_of_time
+                else (lambda: time.perf_counter() > until)
+            )
+        finished = self.rs.descend(stop)
+        c = self.rs.cost()
+        if c <= self.best_cost or not self.curve:
+            self.best_cost, self.best = c, self.rs.snapshot()
         self.curve = [self.best_cost]
-        self.begun = True
+        self.begun = finished or until is None
         self.time_s += time.perf_counter() - t0
         return self.best_cost
 
-    def step(self) -> float:
+    def step(self, until: float | None = None) -> float:
         if not self.begun:
-            return self.begin()
+            return self.begin(until)
         t0 = time.perf_counter()
         rs, rng = self.rs, self.rng
         self.iterations += 1
@@ -559,6 +767,10 @@ def iterated_local_search(
     return chain.routes(), {"iterations": chain.iterations, "convergence": chain.curve}
 
 
+RACE_SLICE_S = 0.25  # a large farm's chains descend in turns of this long
+RACE_MIN_SHARE = 0.25  # and each has at least this share of the time used; the best has the rest
+
+
 def portfolio_search(
     graph: TaskGraph,
     objective: str,
@@ -567,16 +779,26 @@ def portfolio_search(
     stop,
     progress=None,
     fixed_first: dict | None = None,
+    race: bool = False,
 ):
     """ILS chains from several starts sharing the time: the chain that has used the least time
     goes next (ties: the earlier start), its first turn being its descent from the start; the
-    best plan of all wins. A chain with ls's start and seed follows ls's trajectory exactly."""
+    best plan of all wins. A chain with ls's start and seed follows ls's trajectory exactly.
+    ``race`` (large farms, where one descent takes seconds): the chains descend in turns of
+    ``RACE_SLICE_S``, and the time goes to the chain with the best plan so far, except that a
+    chain that has had less than ``RACE_MIN_SHARE`` of the time used goes first."""
     out_of_time = _out_of_time(stop)
     chains = [ILSChain(graph, objective, r, sd, fixed_first, out_of_time) for r, sd in zip(starts, seeds)]
     it = 0
     while not stop(min(c.best_cost for c in chains)):
-        chain = min(chains, key=lambda c: c.time_s)
-        chain.step()
+        if race:
+            used = sum(c.time_s for c in chains)
+            behind = [c for c in chains if c.time_s < RACE_MIN_SHARE * used]
+            chain = behind[0] if behind else min(chains, key=lambda c: c.best_cost)
+            chain.step(time.perf_counter() + RACE_SLICE_S)
+        else:
+            chain = min(chains, key=lambda c: c.time_s)
+            chain.step()
         it += 1
         if progress is not None:
             progress(it, 0, min(c.best_cost for c in chains))
@@ -617,16 +839,22 @@ def solve_ls(
 
 def large_farm_start(graph: TaskGraph, objective: str, fixed_first: dict | None = None) -> list:
     """ls's start: the greedy construction, and on a large farm (GRANULAR_MIN_LINES lines or more)
-    the better of it and the greedy by whole plots, which keeps each vehicle in one region of
-    the farm (on 4,000 lines less than half the transfer of line by line)."""
+    the best of it, the greedy by whole plots, which keeps each vehicle in one region of the farm
+    (on 4,000 lines less than half the transfer of line by line), and for time the plots' tour
+    for distance split into balanced stretches (:mod:`farmroute.solvers.split`)."""
     start = greedy_routes(graph, objective, fixed_first)
     if graph.n_lines < GRANULAR_MIN_LINES:
         return start
     from farmroute.plan.evaluate import evaluate
 
-    by_plot = plot_greedy_routes(graph, objective, fixed_first)
-    value = [evaluate(graph, Plan.from_lists(r), objective).objective(objective) for r in (start, by_plot)]
-    return by_plot if value[1] < value[0] else start
+    starts = [start, plot_greedy_routes(graph, objective, fixed_first)]
+    if objective == "time" and not fixed_first and graph.n_vehicles > 1:
+        from farmroute.solvers.split import balanced_starts
+
+        tour = [t for r in plot_greedy_routes(graph, "distance") for t in r]
+        starts += balanced_starts(graph, tour)
+    value = [evaluate(graph, Plan.from_lists(r), objective).objective(objective) for r in starts]
+    return starts[int(np.argmin(value))]
 
 
 RESOURCE_SHARE = 0.5  # of the time limit for the moves scored with stops (tanks and shifts)

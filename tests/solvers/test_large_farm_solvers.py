@@ -80,7 +80,7 @@ def test_ls_in_metres_costs_its_plans_as_the_evaluator(grid, objective, monkeypa
     g = grid.graph
     monkeypatch.setattr(ls, "METRES_MIN_LINES", 0)
     rs = ls.RouteSearch(g, objective, greedy.greedy_routes(g, objective))
-    assert rs.Dk[0] is g.D and not np.all(rs.unit == 1.0)
+    assert np.shares_memory(rs.Dk[0], g.D) and not np.all(rs.unit == 1.0)
     routes = [list(zip(li.tolist(), en.tolist())) for li, en in zip(rs.lines, rs.ents)]
     want = evaluate(g, Plan.from_lists(routes), objective).objective(objective)
     if objective == "time":  # ls's time: the makespan plus a small tie-break on the transfer time
@@ -104,8 +104,8 @@ def test_leg_seconds_without_tables_are_the_derived_tables_entries(grid):
 
 def test_autos_default_budget_grows_with_the_farm_and_the_others_keep_theirs():
     assert plan_time_limit("auto", 100) == plan_time_limit("auto", 300) == 2.0
-    assert plan_time_limit("auto", 900) == pytest.approx(5.6)
-    assert plan_time_limit("auto", 4000) == pytest.approx(24.2)
+    assert plan_time_limit("auto", 900) == pytest.approx(5.0)
+    assert plan_time_limit("auto", 4000) == pytest.approx(20.5)
     assert plan_time_limit("auto", 50_000) == 30.0
     assert plan_time_limit("ls", 4000) == plan_time_limit("ls") == 10.0
 

@@ -1,0 +1,202 @@
+"""ls on large farms (issue 19): the vectorised relocation against brute force, the granular
+relocations and exchanges against the cost of the plan they make, several moves per scan, the
+descent in slices, the balanced split of a tour against every split, and auto's race. The size
+thresholds are lowered so that small farms take the large farms' paths."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import time
+
+import numpy as np
+import pytest
+
+import farmroute.solvers.jpds as jpds
+import farmroute.solvers.ls as ls
+from farmroute.io.fields import read_field_file
+from farmroute.io.fleet import load_fleet
+from farmroute.plan.evaluate import evaluate
+from farmroute.plan.plan import Plan, validate
+from farmroute.problem.build import problem_from
+from farmroute.problem.task_graph import derived_times
+from farmroute.scenarios.generator import dump_field, dump_fleet
+from farmroute.scenarios.large import large_farm
+from farmroute.solvers.greedy import greedy_routes
+from farmroute.solvers.ls_granular import best_relocations, exchanges, flat_routes
+from farmroute.solvers.split import split_tour
+from farmroute.solvers.stop import MaxRuntime
+
+OBJECTIVES = ("distance", "time", "fuel")
+
+
+@pytest.fixture(scope="module")
+def farm(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("farm")
+    field, fleet = large_farm(6, 24.0, 3, seed=4)
+    (tmp / "f.geojson").write_text(dump_field(field))
+    (tmp / "fleet.yaml").write_text(dump_fleet(fleet))
+    g = problem_from(read_field_file(tmp / "f.geojson"), load_fleet(tmp / "fleet.yaml")).graph
+    timed = dataclasses.replace(g, times=derived_times(g))  # one profile per transfer speed
+    assert timed.travel.n_profiles > 1
+    return g, timed
+
+
+def _random_routes(g, rng, empty_one=False):
+    lines = rng.permutation(g.n_lines)
+    cuts = np.sort(rng.integers(0, g.n_lines + 1, g.n_vehicles - 1))
+    routes = [[(int(x), int(rng.integers(2))) for x in part] for part in np.split(lines, cuts)]
+    if empty_one:
+        routes[0], routes[-1] = [], routes[-1] + routes[0]
+    return routes
+
+
+def _all_relocations(rs):
+    """Every relocation of a stretch of 1-3 lines (either way round) and the cost it leads to."""
+    for ka in range(rs.m):
+        na, lock = len(rs.lines[ka]), rs._lock(ka)
+        for L in range(1, min(3, na - lock) + 1):
+            for p in range(lock, na - L + 1):
+                for kb in range(rs.m):
+                    n_t = len(rs.lines[kb]) - (L if kb == ka else 0)
+                    lock_b = rs._lock(ka) if kb == ka else rs._lock(kb)
+                    for u in range(lock_b, n_t + 1):
+                        for rev in (False, True):
+                            snap = rs.snapshot()
+                            rs._apply_relocate((ka, p, L, kb, u, rev))
+                            yield rs.cost()
+                            rs.restore(snap)
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_relocate_applies_the_best_relocation_there_is(farm, objective):
+    g, timed = farm
+    rng = np.random.default_rng(3)
+    for graph in (g, timed):
+        for trial in range(2):
+            routes = _random_routes(graph, rng, empty_one=trial == 1)
+            fixed = {1: routes[1][0]} if routes[1] else None
+            rs = ls.RouteSearch(graph, objective, routes, fixed)
+            base = rs.cost()
+            best = min(_all_relocations(rs))
+            assert rs.relocate() == (best < base - ls.EPS)
+            assert rs.cost() == pytest.approx(min(best, base), rel=1e-12, abs=1e-9)
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_granular_relocations_and_exchanges_cost_what_they_make(farm, objective, monkeypatch):
+    monkeypatch.setattr(ls, "GRANULAR_MIN_LINES", 0)
+    g, timed = farm
+    rng = np.random.default_rng(5)
+    for graph in (g, timed):
+        routes = _random_routes(graph, rng)
+        rs = ls.RouteSearch(graph, objective, routes, {0: routes[0][0]})
+        assert rs.near is not None
+        flat = flat_routes(rs)
+        for ka in range(rs.m):
+            for L in (1, 2, 3):
+                lock = rs._lock(ka)
+                if L > len(rs.lines[ka]) - lock:
+                    continue
+                st = rs._stretches(ka, L, lock)
+                value, rows, kb, u, rev, *_ = best_relocations(rs, ka, L, st, flat)
+                for j in rng.choice(len(value), 12):
+                    if not np.isfinite(value[j]):
+                        continue
+                    snap = rs.snapshot()
+                    rs._apply_relocate((ka, int(st["p"][rows[j]]), L, int(kb[j]), int(u[j]), bool(rev[j])))
+                    assert rs.cost() == pytest.approx(value[j], rel=1e-12)
+                    rs.restore(snap)
+        value, ka, kb, p, q, eA, eB, *_ = exchanges(rs, flat)
+        assert len(value) and not (p[ka == 0] == 0).any()  # the forced first task stays
+        for j in rng.choice(len(value), 30):
+            snap = rs.snapshot()
+            rs._apply_exchange((int(ka[j]), int(kb[j]), int(p[j]), int(q[j]), int(eA[j]), int(eB[j])))
+            assert rs.cost() == pytest.approx(value[j], rel=1e-12)
+            rs.restore(snap)
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_a_large_farms_descent_applies_many_moves_per_scan_and_ends_at_a_valid_plan(farm, objective, monkeypatch):
+    monkeypatch.setattr(ls, "GRANULAR_MIN_LINES", 0)
+    monkeypatch.setattr(ls, "BATCH_MIN_LINES", 0)
+    g, _ = farm
+    routes = _random_routes(g, np.random.default_rng(8))
+    rs = ls.RouteSearch(g, objective, routes, {2: routes[2][0]})
+    applied = []
+    apply = rs._relocate_lines
+
+    def counting(action):
+        applied.append(action)
+        return apply(action)
+
+    rs._relocate_lines = counting
+    before = rs.cost()
+    assert rs.relocate() and len(applied) > 1  # a random plan: many independent improvements
+    assert rs.cost() < before
+    assert rs.descend()
+    plan = Plan.from_lists(rs.routes())
+    validate(g, plan)
+    assert plan.routes[2][0] == routes[2][0]
+    want = evaluate(g, plan, objective).objective(objective)
+    if objective == "time":
+        want += rs.tie * float((rs.s * rs.unit).sum())
+    assert rs.cost() == pytest.approx(want, rel=1e-9)
+
+
+def test_a_descent_in_slices_ends_where_one_descent_ends(farm, monkeypatch):
+    monkeypatch.setattr(ls, "GRANULAR_MIN_LINES", 0)
+    g, _ = farm
+    start = greedy_routes(g, "time")
+    whole = ls.ILSChain(g, "time", start, seed=0)
+    whole.begin()
+    sliced = ls.ILSChain(g, "time", start, seed=0)
+    turns = 0
+    while not sliced.begun:
+        sliced.begin(until=time.perf_counter() + 0.002)
+        turns += 1
+    assert turns > 1
+    assert sliced.routes() == whole.routes() and sliced.best_cost == whole.best_cost
+
+
+def _brute_split(g, tour, order):
+    """The least makespan over every way to cut the tour into consecutive stretches for the
+    vehicles in ``order`` (a vehicle may take none)."""
+    n, best = len(tour), np.inf
+    for cuts in itertools.combinations_with_replacement(range(n + 1), len(order) - 1):
+        bounds = (0, *cuts, n)
+        routes = [[] for _ in range(g.n_vehicles)]
+        for k, a, b in zip(order, bounds[:-1], bounds[1:]):
+            routes[k] = tour[a:b]
+        best = min(best, evaluate(g, Plan.from_lists(routes), "time").makespan_s)
+    return best
+
+
+@pytest.mark.parametrize("timed", (False, True))
+def test_the_balanced_split_is_the_best_split_of_the_tour(farm, timed):
+    g = farm[1] if timed else farm[0]
+    rng = np.random.default_rng(2)
+    graph = g.subset(np.sort(rng.permutation(g.n_lines)[:9]), np.arange(g.n_vehicles))  # every split can be tried
+    tour = [(int(i), int(rng.integers(2))) for i in rng.permutation(9)]
+    for order in ([0, 1, 2], [2, 0, 1]):
+        routes = split_tour(graph, tour, order)
+        assert [t for k in order for t in routes[k]] == tour
+        got = evaluate(graph, Plan.from_lists(routes), "time").makespan_s
+        assert got == pytest.approx(_brute_split(graph, tour, order), rel=1e-6)
+
+
+def test_auto_on_a_large_farm_races_its_two_chains_within_the_limit(farm, monkeypatch):
+    monkeypatch.setattr(ls, "GRANULAR_MIN_LINES", 0)
+    monkeypatch.setattr(jpds, "GRANULAR_MIN_LINES", 0)
+    g, _ = farm
+    jpds._prepare("time")
+    t0 = time.perf_counter()
+    res = jpds.solve_auto(g, "time", MaxRuntime(1.5), seed=0)
+    assert time.perf_counter() - t0 < 1.5 + 0.8
+    validate(g, res.plan)
+    chains = res.stats.details["polish"]["chains"]
+    assert len(chains) == 2 and all(c["time_s"] > 0 for c in chains)
+    used = sum(c["time_s"] for c in chains)
+    assert min(c["time_s"] for c in chains) >= ls.RACE_MIN_SHARE * used - ls.RACE_SLICE_S - 0.1
+    best = min(c["objective"] for c in chains)
+    assert evaluate(g, res.plan, "time").makespan_s <= best + 1e-6
