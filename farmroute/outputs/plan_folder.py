@@ -37,7 +37,7 @@ OPTIONAL = {
     "taskdata.zip": "ISOXML TaskData (--format isoxml, export)",
     "routes.kml": "KML (--format kml, export)",
     "replan.json": "both phases of a replan (replan)",
-    TABLES_FILE: "the task graph's tables on a farm of more than 1,000 tasks (read back)",
+    TABLES_FILE: "the task graph's tables on a farm of more than 400 tasks (read back)",
 }
 FILES = {**DOCUMENTS, **MAPS, **OPTIONAL}
 READ_BACK = ("summary.json", "task_graph.json", "routes.geojson")

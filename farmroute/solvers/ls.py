@@ -33,11 +33,12 @@ from farmroute.plan.result import SolveResult, SolveStats
 from farmroute.problem.task_graph import TaskGraph
 from farmroute.solvers.base import ordered, register
 from farmroute.solvers.greedy import GRANULAR_MIN_LINES, greedy_routes, plot_greedy_routes
-from farmroute.solvers.ls_granular import exchange_moves, flat_routes, near_table, relocation_moves
+from farmroute.solvers.ls_granular import exchange_moves, flat_routes, near_table, relocation_moves, two_opt_moves
 from farmroute.solvers.stop import deadline_of
 
 EPS = 1e-9
 METRES_MIN_LINES = GRANULAR_MIN_LINES  # from here a graph without travel-time tables is searched in metres
+TWO_OPT_GRANULAR_MIN_LINES = 2000  # below, the full scan finds better local optima (888 lines: 24,843 m, 25,707 m)
 RUIN_MAX_LINES = 40  # lines ruined at most in one ILS step on a large farm (GRANULAR_MIN_LINES)
 BATCH_MIN_LINES = 400  # from here a descent step also applies the best moves on untouched routes
 
@@ -194,6 +195,12 @@ class RouteSearch:
         return np.where((q >= p) & (p >= lock), delta, np.inf)
 
     def two_opt(self) -> bool:
+        """The best reversal of a stretch of one route; from ``TWO_OPT_GRANULAR_MIN_LINES`` lines
+        first the best that joins near lines (a full scan reads O(N²) table entries; 3,997 lines,
+        distance, 20 s: 153,797 m against 171,215 m), then all."""
+        if self.near is not None and self.g.n_lines >= TWO_OPT_GRANULAR_MIN_LINES:
+            if self._apply_moves(two_opt_moves(self, flat_routes(self), self.cost()), self._reverse_lines):
+                return True
         best: tuple[float, Any, Any] = (self.cost() - EPS, None, None)
         extra = []
         for k in range(self.m):
@@ -208,6 +215,15 @@ class RouteSearch:
             if self.batch and found[0] < self.cost() - EPS:
                 extra.append(found)
         return self._commit(best, extra, self._apply_two_opt)
+
+    def _reverse_lines(self, action) -> bool:
+        """Reverse route k from line ``first`` to line ``last`` (entrances flipped)."""
+        k, first, last = action
+        p, q = int(np.flatnonzero(self.lines[k] == first)[0]), int(np.flatnonzero(self.lines[k] == last)[0])
+        if p > q:
+            return False
+        self._apply_two_opt((k, p, q))
+        return True
 
     def _apply_two_opt(self, action) -> None:
         k, p, q = action

@@ -258,3 +258,50 @@ def exchange_moves(rs, flat, base: float) -> list:
         action = (a, b, x, y, int(eA[j]), int(eB[j]))
         out.append((float(value[j]), action, (a, float(dA[j]), float(dw[j]), b, float(dB[j]), -float(dw[j])), touched))
     return out
+
+
+def two_opt_moves(rs, flat, base: float, kept: int = 1) -> list:
+    """The best improving reversals p..q of a stretch of one route (its entrances flipped) whose
+    new leg into p or out of q joins a line to one of its nearest, at most ``kept``: (objective,
+    action, deltas, touched) as :func:`relocation_moves`; exact for a symmetric D, like
+    :meth:`RouteSearch.two_opt_deltas`."""
+    fl, fe, off, lens, route_of, index_of = flat
+    if not len(fl):
+        return []
+    locks = np.array([rs._lock(k) for k in range(rs.m)])
+    k_of, pos = route_of[fl], index_of[fl]
+    inn = np.concatenate([rs._in_old(k) if lens[k] else np.zeros(0) for k in range(rs.m)])
+    out = np.concatenate([rs._out_old(k) if lens[k] else np.zeros(0) for k in range(rs.m)])
+    near = rs.near[fl]  # (N, C): per flat position its line's nearest
+    same = route_of[near] == k_of[:, None]
+    # the line at flat j before p, joined to a near line at q >= p; or after q, joined from one at p <= q
+    j1, c1 = np.nonzero(same & (index_of[near] >= pos[:, None] + 1))
+    j2, c2 = np.nonzero(same & (index_of[near] <= pos[:, None] - 1))
+    k = np.concatenate([k_of[j1], k_of[j2]])
+    p = np.concatenate([pos[j1] + 1, index_of[near[j2, c2]]])
+    q = np.concatenate([index_of[near[j1, c1]], pos[j2] - 1])
+    keep = (p <= q) & (p >= locks[k])
+    k, p, q = k[keep], p[keep], q[keep]
+    if not len(k):
+        return []
+    a, b = off[k] + p, off[k] + q  # flat positions of the stretch's ends
+    prof = rs.prof[k]
+    has_prev, has_next = p > 0, q < lens[k] - 1
+    jp, jn = np.maximum(a - 1, 0), np.minimum(b + 1, len(fl) - 1)
+    into = np.where(has_prev, rs.Dp[prof, fl[jp], fl[b], 1 - fe[jp], 1 - fe[b]], rs.O[k, fl[b], 1 - fe[b]])
+    outof = np.where(has_next, rs.Dp[prof, fl[a], fl[jn], fe[a], fe[jn]], rs.E[k, fl[a], fe[a]])
+    delta = into + outof - inn[a] - out[b]
+    value = pair_costs(rs, k, delta, 0.0, k, 0.0, 0.0)
+    best = np.flatnonzero(value < base - 1e-9)
+    best = best[np.argsort(value[best], kind="stable")][:kept]
+    n, m = rs.g.n_lines, rs.m
+    moves = []
+    for i in best:
+        ki, ai, bi = int(k[i]), int(a[i]), int(b[i])
+        before = int(fl[ai - 1]) if p[i] > 0 else n + ki
+        after = int(fl[bi + 1]) if has_next[i] else n + m + ki
+        touched = np.concatenate([fl[ai : bi + 1], [before, after]]).astype(np.int64)
+        moves.append(
+            (float(value[i]), (ki, int(fl[ai]), int(fl[bi])), (ki, float(delta[i]), 0.0, ki, 0.0, 0.0), touched)
+        )
+    return moves

@@ -23,7 +23,7 @@ from farmroute.problem.task_graph import derived_times
 from farmroute.scenarios.generator import dump_field, dump_fleet
 from farmroute.scenarios.large import large_farm
 from farmroute.solvers.greedy import greedy_routes
-from farmroute.solvers.ls_granular import best_relocations, exchanges, flat_routes
+from farmroute.solvers.ls_granular import best_relocations, exchanges, flat_routes, two_opt_moves
 from farmroute.solvers.split import split_tour
 from farmroute.solvers.stop import MaxRuntime
 
@@ -107,6 +107,11 @@ def test_granular_relocations_and_exchanges_cost_what_they_make(farm, objective,
                     rs._apply_relocate((ka, int(st["p"][rows[j]]), L, int(kb[j]), int(u[j]), bool(rev[j])))
                     assert rs.cost() == pytest.approx(value[j], rel=1e-12)
                     rs.restore(snap)
+        for value_j, action, _, _ in two_opt_moves(rs, flat, np.inf, kept=40):
+            snap = rs.snapshot()
+            assert rs._reverse_lines(action)
+            assert rs.cost() == pytest.approx(value_j, rel=1e-12)
+            rs.restore(snap)
         value, ka, kb, p, q, eA, eB, *_ = exchanges(rs, flat)
         assert len(value) and not (p[ka == 0] == 0).any()  # the forced first task stays
         for j in rng.choice(len(value), 30):
