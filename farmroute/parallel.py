@@ -231,7 +231,7 @@ def _dask_client(scheduler: str, workers: int):
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address=":0",  # its HTTP server on a free port: two LocalClusters do not collide
             silence_logs=quiet,
         )
         with cluster, distributed.Client(cluster) as client:

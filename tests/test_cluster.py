@@ -26,7 +26,7 @@ SPEC = ScenarioSpec(plots=(2, 3), vehicles=(2, 3))
 def scheduler_address():
     """A scheduler with two worker processes on 127.0.0.1, reached as a remote one would be."""
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None, silence_logs=40
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0", silence_logs=40
     ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         yield cluster.scheduler_address
@@ -128,7 +128,10 @@ def test_cli_benchmark_with_a_scheduler_address(tmp_path, small_set, scheduler_a
     assert len(doc["runs"]) == 4
 
 
-def test_unreachable_or_bad_scheduler_is_refused_without_output(tmp_path, small_set):
+def test_unreachable_or_bad_scheduler_is_refused_without_output(tmp_path, small_set, monkeypatch):
+    import farmroute.parallel as parallel
+
+    monkeypatch.setattr(parallel, "CONNECT_TIMEOUT_S", 2.0)  # nothing listens on port 9: no need to wait 20 s
     out = tmp_path / "gen"
     r = runner.invoke(app, ["generate", "--count", "2", "--scheduler", "tcp://127.0.0.1:9", "--out", str(out)])
     assert_refused(r, out, "--scheduler", "cannot reach the Dask scheduler at tcp://127.0.0.1:9", "dask scheduler")

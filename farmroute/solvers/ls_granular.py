@@ -1,12 +1,14 @@
-"""Granular relocation for ls on large farms: a stretch of lines is tried only next to the lines
-nearest to its ends (and at the start and end of every route), not at every position of every
-route — the granular neighbourhoods of vehicle-routing local search (Toth & Vigo's granular tabu
-search). From ``GRANULAR_MIN_LINES`` lines on a full scan costs O(N²) table reads per move; this
-one O(N · k).
+"""Granular moves for ls on large farms: a stretch of lines is tried only next to the lines
+nearest to its ends (and at the start and end of every route), a line is exchanged only with a
+near line, a stretch reversed only where the reversal joins near lines — the granular
+neighbourhoods of vehicle-routing local search (Toth & Vigo's granular tabu search). From
+``GRANULAR_MIN_LINES`` lines on a full scan costs O(N²) table reads per move; these O(N · k).
 
 Every candidate's transfer change is computed exactly as :meth:`RouteSearch.insertion_deltas`
-does (the same legs, the same tables), and its objective as :meth:`RouteSearch.cost_two`, for
-many (stretch, route, position) triples at once.
+and its siblings do (the same legs, the same tables), and its objective as
+:meth:`RouteSearch.cost_two`, for many candidates at once. Each move comes with the lines (and
+route ends) whose legs it changes: while none of them has moved, its change is still exact, so
+one scan can apply many moves (:meth:`RouteSearch._apply_moves`).
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ def near_table(D: np.ndarray) -> np.ndarray:
 
 
 def pair_costs(rs, k1: int, ds1, dw1, k2: np.ndarray, ds2, dw2) -> np.ndarray:
-    """:meth:`RouteSearch.cost_two` for one vehicle ``k1`` and an array of others ``k2`` (each
-    element its own pair; k2 == k1 adds both changes to the one vehicle)."""
+    """:meth:`RouteSearch.cost_two` for arrays of vehicle pairs (``k1`` one vehicle or an array,
+    ``k2`` an array; each element its own pair; k2 == k1 adds both changes to the one vehicle)."""
     from farmroute.plan.objective import Objective
 
     if rs.objective is Objective.DISTANCE:

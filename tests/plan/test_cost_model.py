@@ -24,7 +24,6 @@ from hypothesis import strategies as st
 from farmroute.nn.env import EDVRPEnv, plan_actions, plans_from_record, replay
 from farmroute.nn.fast import _State, _Tables
 from farmroute.nn.instance import from_graphs
-from farmroute.plan.costs import between_legs
 from farmroute.plan.evaluate import Evaluation, evaluate
 from farmroute.plan.plan import OBJECTIVES, Plan
 from farmroute.problem.task_graph import TaskGraph, Vehicle
@@ -183,21 +182,18 @@ def test_ls_relocate_deltas_equal_the_evaluator(synthetic_problem, seed, n, m, r
             na = len(routes[ka])
             inn, out = (rs._in_old(ka), rs._out_old(ka)) if na else (None, None)
             for L in range(1, min(3, na) + 1):
-                for p in range(na - L + 1):
-                    rem, internal, rest_l, rest_e = rs.removal_delta(ka, p, L, inn, out)
+                st_ = rs._stretches(ka, L, 0)  # every start p at once, as relocate scores them
+                costs = [rs._relocation_costs(ka, kb, L, st_) for kb in range(g.n_vehicles)]
+                for row, p in enumerate(st_["p"].tolist()):
+                    rem = float(st_["rem"][row])
                     seg = routes[ka][p : p + L]
                     mid = edit(routes, ka, slice(p, p + L), [])
-                    assert list(zip(rest_l.tolist(), rest_e.tolist())) == mid[ka]
                     change(rem, ls_transfer(o, before)[ka], ls_transfer(o, ev(g, mid))[ka])
-                    seg_l, seg_e = np.array([i for i, _ in seg]), np.array([e for _, e in seg])
-                    w_seg = float(g.length_m[seg_l].sum())
+                    w_seg = float(g.length_m[[i for i, _ in seg]].sum())
+                    assert abs(float(st_["w_seg"][row]) - w_seg) <= 1e-9 * max(1.0, w_seg)
                     for kb in range(g.n_vehicles):
-                        tgt_l, tgt_e = (rest_l, rest_e) if kb == ka else (rs.lines[kb], rs.ents[kb])
-                        own = internal
-                        if L > 1 and kb != ka:
-                            own = between_legs(rs.Dk[kb], seg_l, seg_e).sum()
-                        fw, bw = rs.stretch_insertions(kb, tgt_l, tgt_e, seg_l, seg_e, own, 0)
-                        _check_insertions(o, rs, g, mid, ka, kb, seg, fw, bw, rem, w_seg)
+                        fw, bw, _ = costs[kb]
+                        _check_insertions(o, rs, g, mid, ka, kb, seg, fw[row], bw[row], rem, w_seg)
 
 
 @FEW
