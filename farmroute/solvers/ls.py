@@ -201,7 +201,8 @@ class RouteSearch:
         if self.near is not None and self.g.n_lines >= TWO_OPT_GRANULAR_MIN_LINES:
             if self._apply_moves(two_opt_moves(self, flat_routes(self), self.cost()), self._reverse_lines):
                 return True
-        best: tuple[float, Any, Any] = (self.cost() - EPS, None, None)
+        base = self.cost()
+        best: tuple[float, Any, Any] = (base - EPS, None, None)
         extra = []
         for k in range(self.m):
             delta = self.two_opt_deltas(k)
@@ -210,10 +211,7 @@ class RouteSearch:
             cand = self.cost_two(k, delta, 0.0, k, 0.0, 0.0)
             idx = np.unravel_index(int(np.argmin(cand)), cand.shape)
             found = (float(cand[idx]), (k, int(idx[0]), int(idx[1])), (k, float(delta[idx]), 0.0, k, 0.0, 0.0))
-            if found[0] < best[0]:
-                best = found
-            if self.batch and found[0] < self.cost() - EPS:
-                extra.append(found)
+            best = self._offer(found, best, extra, base)
         return self._commit(best, extra, self._apply_two_opt)
 
     def _reverse_lines(self, action) -> bool:
@@ -230,6 +228,13 @@ class RouteSearch:
         self.lines[k][p : q + 1] = self.lines[k][p : q + 1][::-1].copy()
         self.ents[k][p : q + 1] = 1 - self.ents[k][p : q + 1][::-1]
         self._refresh(k)  # recomputed, not s += d: the delta assumes a symmetric D
+
+    def _offer(self, found, best, extra: list, base: float):
+        """A move scanned (value, action, deltas): the better of it and ``best``; on large graphs
+        also kept in ``extra`` if it improves on ``base``."""
+        if self.batch and found[0] < base - EPS:
+            extra.append(found)
+        return found if found[0] < best[0] else best
 
     def _commit(self, best, extra: list, apply) -> bool:
         """Apply ``best`` (value, action, deltas as :meth:`cost_two`'s arguments); from
@@ -463,7 +468,8 @@ class RouteSearch:
         ``GRANULAR_MIN_LINES`` lines on, B's line among the nearest to A's)."""
         if self.near is not None:
             return self._granular_exchange()
-        best: tuple[float, Any, Any] = (self.cost() - EPS, None, None)
+        base = self.cost()
+        best: tuple[float, Any, Any] = (base - EPS, None, None)
         extra = []
         for ka in range(self.m):
             for kb in range(ka + 1, self.m):
@@ -481,10 +487,7 @@ class RouteSearch:
                     action,
                     (ka, float(dA[p, q]), float(dw[p, q]), kb, float(dB[q, p]), -float(dw[p, q])),
                 )
-                if found[0] < best[0]:
-                    best = found
-                if self.batch and found[0] < self.cost() - EPS:
-                    extra.append(found)
+                best = self._offer(found, best, extra, base)
         return self._commit(best, extra, self._apply_exchange)
 
     def _granular_exchange(self) -> bool:
@@ -508,7 +511,8 @@ class RouteSearch:
     def cross(self) -> bool:
         """2-opt* between two vehicles: A keeps a[:p] and takes b[q:], B keeps b[:q] and takes a[p:]
         (p = 0 and q = 0 swap whole routes)."""
-        best: tuple[float, Any, Any] = (self.cost() - EPS, None, None)
+        base = self.cost()
+        best: tuple[float, Any, Any] = (base - EPS, None, None)
         extra = []
         for ka in range(self.m):
             for kb in range(ka + 1, self.m):
@@ -519,10 +523,7 @@ class RouteSearch:
                 p, q = np.unravel_index(int(np.argmin(cand)), cand.shape)
                 deltas = (ka, float(da[p, q]), float(dwa[p, q]), kb, float(db[p, q]), float(dwb[p, q]))
                 found = (float(cand[p, q]), (ka, kb, int(p), int(q)), deltas)
-                if found[0] < best[0]:
-                    best = found
-                if self.batch and found[0] < self.cost() - EPS:
-                    extra.append(found)
+                best = self._offer(found, best, extra, base)
         return self._commit(best, extra, self._apply_cross)
 
     def _apply_cross(self, action) -> None:
@@ -729,13 +730,9 @@ class ILSChain:
         """The descent from the start; with ``until`` (a ``perf_counter`` time) only that far,
         to go on at the next call (the chain has begun once its descent has ended)."""
         t0 = time.perf_counter()
-        stop = self.out_of_time
+        stop, outer = self.out_of_time, self.out_of_time
         if until is not None:
-            stop = (
-                (lambda: time.perf_counter() > until or self.out_of_time())
-                if self.out_of_time
-                else (lambda: time.perf_counter() > until)
-            )
+            stop = lambda: time.perf_counter() > until or (outer is not None and outer())  # noqa: E731
         finished = self.rs.descend(stop)
         c = self.rs.cost()
         if c <= self.best_cost or not self.curve:

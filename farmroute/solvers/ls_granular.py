@@ -33,11 +33,8 @@ def pair_costs(rs, k1: int, ds1, dw1, k2: np.ndarray, ds2, dw2) -> np.ndarray:
     ``k2`` an array; each element its own pair; k2 == k1 adds both changes to the one vehicle)."""
     from farmroute.plan.objective import Objective
 
-    if rs.objective is Objective.DISTANCE:
-        return rs.s.sum() + ds1 + ds2 + 0.0 * (dw1 + dw2)
-    if rs.objective is Objective.FUEL:
-        base = (rs.a * rs.s + rs.b * rs.W).sum()
-        return base + rs.a[k1] * ds1 + rs.b[k1] * dw1 + rs.a[k2] * ds2 + rs.b[k2] * dw2
+    if rs.objective is not Objective.TIME:  # sums over the vehicles: cost_two takes index arrays
+        return rs.cost_two(k1, ds1, dw1, k2, ds2, dw2)
     u = rs.unit
     su = rs.s * u
     t = su + rs.W * rs.inv_vw
