@@ -177,7 +177,7 @@ TimeLimitOpt = Annotated[
     Optional[float],
     typer.Option(
         "--time-limit",
-        help="Solver time limit in seconds (default: auto 2, plus 5 per 1,000 tasks beyond 300, at most 30; "
+        help="Solver time limit in seconds (default: auto 2, plus 3.5 per 1,000 tasks beyond 300, at most 30; "
         "the others 10).",
     ),
 ]

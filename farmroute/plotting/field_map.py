@@ -17,7 +17,7 @@ from matplotlib.patches import Patch  # noqa: E402
 from farmroute.geometry.field import FieldModel  # noqa: E402
 from farmroute.geometry.network import EDGE_CORRIDOR, EDGE_VISIBILITY  # noqa: E402
 from farmroute.plotting.colours import GATE_STYLE, ROAD_STYLE, gate_handle  # noqa: E402
-from farmroute.plotting.common import file_label, map_frame  # noqa: E402
+from farmroute.plotting.common import file_label, map_frame, save_tight  # noqa: E402
 
 
 def _rings(geom):
@@ -129,5 +129,5 @@ def save_field_map(model: FieldModel, path: Path, title: str = "") -> None:
         fontsize=10,
     )
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-    fig.savefig(path, bbox_inches="tight")
+    save_tight(fig, path)
     plt.close(fig)

@@ -21,7 +21,7 @@ from farmroute.plan.evaluate import Evaluation  # noqa: E402
 from farmroute.plan.objective import Objective
 from farmroute.plan.timeline import Timeline, format_duration  # noqa: E402
 from farmroute.plotting.colours import GATE_STYLE, ROAD_STYLE, gate_handle, vehicle_rgb  # noqa: E402
-from farmroute.plotting.common import map_frame  # noqa: E402
+from farmroute.plotting.common import map_frame, save_tight  # noqa: E402
 
 
 def vehicle_colour(k: int):
@@ -295,7 +295,7 @@ def save_plan_map(
     map_frame(ax)
     ax.set_title(title, fontsize=10)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=2, fontsize=8, frameon=False)
-    fig.savefig(path, bbox_inches="tight")
+    save_tight(fig, path)
     plt.close(fig)
 
 
@@ -325,7 +325,7 @@ def save_compare_map(path: Path, plots, runs: list, objective: str, roads=()) ->
             fontsize=9,
         )
     fig.suptitle(f"objective: {objective}", fontsize=11)
-    fig.savefig(path, bbox_inches="tight")
+    save_tight(fig, path)
     plt.close(fig)
 
 
@@ -337,7 +337,7 @@ def save_convergence(path: Path, curve: list[float], solver: str, objective: str
     ax.set_ylabel(f"best {unit}")
     ax.set_title(f"{solver}: best objective so far")
     ax.grid(alpha=0.3)
-    fig.savefig(path, bbox_inches="tight")
+    save_tight(fig, path)
     plt.close(fig)
 
 
@@ -402,7 +402,7 @@ def save_timeline_chart(path: Path, timeline: Timeline, title: str, colours=None
         fontsize=8,
         frameon=False,
     )
-    fig.savefig(path, bbox_inches="tight")
+    save_tight(fig, path)
     plt.close(fig)
 
 

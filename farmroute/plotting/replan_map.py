@@ -12,7 +12,7 @@ from matplotlib.patches import Patch
 
 from farmroute.plan.timeline import format_duration
 from farmroute.plotting.colours import GATE_STYLE, gate_handle
-from farmroute.plotting.common import map_frame
+from farmroute.plotting.common import map_frame, save_tight
 from farmroute.plotting.plan_map import (  # sets the Agg backend
     draw_background,
     draw_roads,
@@ -151,5 +151,5 @@ def save_replan_map(path: Path, result, report: dict) -> None:
     map_frame(ax)
     ax.set_title(_map_title(result, report, t), fontsize=10)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.01), ncol=1, fontsize=8, frameon=False)
-    fig.savefig(path, bbox_inches="tight")
+    save_tight(fig, path)
     plt.close(fig)

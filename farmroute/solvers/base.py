@@ -44,7 +44,7 @@ class SolverInfo:
     name: str
     fn: SolveFn
     description: str
-    prepare: Callable[[str], None] | None = None  # one-off set-up (loading a model), not timed
+    prepare: Callable[[TaskGraph, str], None] | None = None  # one-off set-up (loading a model), not timed
     capabilities: frozenset[str] = frozenset()  # keys of CAPABILITIES, declared at registration
 
 
@@ -90,7 +90,7 @@ def fall_back(asked: str, to: str, reason: str) -> Fallback:
 def register(
     name: str,
     description: str,
-    prepare: Callable[[str], None] | None = None,
+    prepare: Callable[[TaskGraph, str], None] | None = None,
     capabilities: tuple[str, ...] | frozenset[str] = (),
 ):
     """Register solver ``fn(graph, objective, stop, seed, **kw) -> SolveResult`` under ``name``
@@ -192,7 +192,7 @@ def solve(
     needed |= {SPEEDS} if graph.times is not None else set()
     require(solver, needed)
     if info.prepare is not None:
-        info.prepare(objective)  # e.g. import torch and load the network: once per process
+        info.prepare(graph, objective)  # e.g. import torch and load the network: once per process
     t0 = time.perf_counter()
     stop.start()  # a time limit counts the solver's set-up too
     fn = info.fn

@@ -19,9 +19,9 @@ BENCHMARK_OGA = {"population": 100, "generations": 100}  # ga/oga: the papers' c
 
 
 # auto's default grows with the farm (issue 19): AUTO_BASE_S up to AUTO_BASE_TASKS tasks, then
-# AUTO_PER_1000_TASKS_S more per 1,000 tasks, at most AUTO_MAX_S (900 tasks: 5 s; 4,000: 20.5 s)
+# AUTO_PER_1000_TASKS_S more per 1,000 tasks, at most AUTO_MAX_S (900 tasks: 4.1 s; 4,000: 14.9 s)
 AUTO_BASE_TASKS = 300
-AUTO_PER_1000_TASKS_S = 5.0
+AUTO_PER_1000_TASKS_S = 3.5
 AUTO_MAX_S = 30.0
 
 

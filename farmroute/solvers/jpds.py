@@ -158,21 +158,6 @@ def _decode(
         return pipeline.decode(graph, objective, model, deadline, starts=starts, fixed_first=fixed_first)
 
 
-DECODE_SHARE_LARGE = 0.3  # of auto's time for the network's decoding on a large farm
-
-
-def _decode_deadline(stop, large: bool) -> float | None:
-    """When auto's decoding stops: the time limit, or on a large farm (GRANULAR_MIN_LINES lines
-    or more, where the search needs the time) ``DECODE_SHARE_LARGE`` of what is left of it."""
-    import time
-
-    deadline = deadline_of(stop)
-    if deadline is None or not large:
-        return deadline
-    now = time.perf_counter()
-    return now + DECODE_SHARE_LARGE * max(deadline - now, 0.0)
-
-
 def _fallback(
     asked: str, graph, objective, stop, seed, exc: JpdsUnavailable, progress=None, fixed_first=None
 ) -> SolveResult:
@@ -188,10 +173,11 @@ def _fallback(
     return run_oga(graph, objective, stop, seed, progress=progress, fixed_first=fixed_first).replace(fallback=record)
 
 
-def _prepare(objective: str) -> None:
+def _prepare(graph: TaskGraph, objective: str) -> None:
     """Import torch and load the checkpoint before the clock starts (failures are handled,
-    and reported, by the solver itself)."""
+    and reported, by the solver itself); not for a farm the network does not take."""
     try:
+        check_supported(graph)
         load_for(objective)
         load_for(objective, resources=True)
     except JpdsUnavailable:
@@ -263,10 +249,25 @@ def solve_jpds_greedy(
     )
 
 
+# From this many lines auto plans with ls alone: ls's start from the plots' tour
+# (farmroute.solvers.plot_tour) is far ahead of the network's decoding (888 lines, distance:
+# 23,296 m before any search, the network's 27,699 m) and the network's chain would only take
+# half of ls's time (888 lines, 4.9 s: makespan 16,017 s with it, 15,809 s without).
+AUTO_LS_FROM_LINES = GRANULAR_MIN_LINES
+LARGE_FARM_CHOICE = (
+    f"ls (from {AUTO_LS_FROM_LINES} lines ls, started from the plots' tour, plans better than the network)"
+)
+
+
+def _prepare_auto(graph: TaskGraph, objective: str) -> None:
+    if graph.n_lines < AUTO_LS_FROM_LINES:
+        _prepare(graph, objective)
+
+
 @register(
     "auto",
-    "jpds + local search from both jpds's plan and the greedy start; falls back to ls",
-    _prepare,
+    "jpds + local search from both jpds's plan and the greedy start; ls from 600 lines",
+    _prepare_auto,
     capabilities=("fixed_first", "progress", "precedence", "resources", "speeds"),
 )
 def solve_auto(
@@ -289,6 +290,7 @@ def _auto(
     """The network's plan and ls's greedy start each seed an ILS chain; the chains share the
     time (the one that has used less goes next) and the best plan wins. The greedy chain is
     ls's own (same seed), so auto loses to ls only by what ls gains in the other half of the time.
+    From ``AUTO_LS_FROM_LINES`` lines: ls's plan (``details["auto"]`` says so).
     ``decode_on``: the graph the network decodes (with tanks and shifts: the graph with them, so
     that a network fine-tuned on them sees them; its sequences then seed the chains on ``graph``)."""
     from dataclasses import replace
@@ -296,6 +298,9 @@ def _auto(
     from farmroute.solvers.ls import portfolio_search, search_stats, solve_ls
 
     net_graph = graph if decode_on is None else decode_on
+    if graph.n_lines >= AUTO_LS_FROM_LINES:  # a large farm: ls's (its plan, recorded as auto's choice)
+        res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first, precedence=precedence)
+        return res.replace(stats=replace(res.stats, details={**res.stats.details, "auto": LARGE_FARM_CHOICE}))
     try:
         model, _, ckpt = network_for(net_graph, objective)
     except JpdsUnavailable as exc:
@@ -303,22 +308,18 @@ def _auto(
         res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first, precedence=precedence)
         stats = replace(res.stats, details={**res.stats.details, "auto": "ls"})
         return res.replace(stats=stats, fallback=record)
-    from farmroute.solvers.ls import large_farm_start
-
-    large = graph.n_lines >= GRANULAR_MIN_LINES
-    first, stats = _decode(net_graph, objective, model, _decode_deadline(stop, large), fixed_first=fixed_first)
+    first, stats = _decode(net_graph, objective, model, deadline_of(stop), fixed_first=fixed_first)
     if net_graph is not graph:  # decoded with tanks: its sequences, on the graph the chains search
         first = Plan.from_lists([list(r) for r in first.routes])
     jpds_val = stats["objective"]
+    from farmroute.solvers.ls import large_farm_start
+
     greedy = [list(r) for r in large_farm_start(graph, objective, fixed_first)]  # ls's own start
     greedy_val = evaluate(graph, Precedence.of(graph).repair(Plan.from_lists(greedy)), objective).objective(objective)
     mine = [list(r) for r in first.routes]
-    # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed);
-    # on a large farm a descent takes seconds: the chains race (portfolio_search)
+    # the network's chain first (its descent is short), then ls's own chain (greedy start, ls's seed)
     starts, seeds = ([mine, greedy], [seed + 1, seed]) if mine != greedy else ([greedy], [seed])
-    routes, ls_stats = portfolio_search(
-        graph, objective, starts, seeds, stop, progress, fixed_first=fixed_first, race=large
-    )
+    routes, ls_stats = portfolio_search(graph, objective, starts, seeds, stop, progress, fixed_first=fixed_first)
     won = "jpds+ls" if starts[ls_stats["winner"]] is mine else "ls (the greedy start's chain won)"
     search = search_stats(ls_stats)
     details = {

@@ -726,25 +726,19 @@ class ILSChain:
         self.time_s = 0.0
         self.begun = False
 
-    def begin(self, until: float | None = None) -> float:
-        """The descent from the start; with ``until`` (a ``perf_counter`` time) only that far,
-        to go on at the next call (the chain has begun once its descent has ended)."""
+    def begin(self) -> float:
+        """The descent from the start."""
         t0 = time.perf_counter()
-        stop, outer = self.out_of_time, self.out_of_time
-        if until is not None:
-            stop = lambda: time.perf_counter() > until or (outer is not None and outer())  # noqa: E731
-        finished = self.rs.descend(stop)
-        c = self.rs.cost()
-        if c <= self.best_cost or not self.curve:
-            self.best_cost, self.best = c, self.rs.snapshot()
+        self.rs.descend(self.out_of_time)
+        self.best_cost, self.best = self.rs.cost(), self.rs.snapshot()
         self.curve = [self.best_cost]
-        self.begun = finished or until is None
+        self.begun = True
         self.time_s += time.perf_counter() - t0
         return self.best_cost
 
-    def step(self, until: float | None = None) -> float:
+    def step(self) -> float:
         if not self.begun:
-            return self.begin(until)
+            return self.begin()
         t0 = time.perf_counter()
         rs, rng = self.rs, self.rng
         self.iterations += 1
@@ -780,10 +774,6 @@ def iterated_local_search(
     return chain.routes(), {"iterations": chain.iterations, "convergence": chain.curve}
 
 
-RACE_SLICE_S = 0.25  # a large farm's chains descend in turns of this long
-RACE_MIN_SHARE = 0.25  # and each has at least this share of the time used; the best has the rest
-
-
 def portfolio_search(
     graph: TaskGraph,
     objective: str,
@@ -792,26 +782,16 @@ def portfolio_search(
     stop,
     progress=None,
     fixed_first: dict | None = None,
-    race: bool = False,
 ):
     """ILS chains from several starts sharing the time: the chain that has used the least time
     goes next (ties: the earlier start), its first turn being its descent from the start; the
-    best plan of all wins. A chain with ls's start and seed follows ls's trajectory exactly.
-    ``race`` (large farms, where one descent takes seconds): the chains descend in turns of
-    ``RACE_SLICE_S``, and the time goes to the chain with the best plan so far, except that a
-    chain that has had less than ``RACE_MIN_SHARE`` of the time used goes first."""
+    best plan of all wins. A chain with ls's start and seed follows ls's trajectory exactly."""
     out_of_time = _out_of_time(stop)
     chains = [ILSChain(graph, objective, r, sd, fixed_first, out_of_time) for r, sd in zip(starts, seeds)]
     it = 0
     while not stop(min(c.best_cost for c in chains)):
-        if race:
-            used = sum(c.time_s for c in chains)
-            behind = [c for c in chains if c.time_s < RACE_MIN_SHARE * used]
-            chain = behind[0] if behind else min(chains, key=lambda c: c.best_cost)
-            chain.step(time.perf_counter() + RACE_SLICE_S)
-        else:
-            chain = min(chains, key=lambda c: c.time_s)
-            chain.step()
+        chain = min(chains, key=lambda c: c.time_s)
+        chain.step()
         it += 1
         if progress is not None:
             progress(it, 0, min(c.best_cost for c in chains))
@@ -861,13 +841,35 @@ def large_farm_start(graph: TaskGraph, objective: str, fixed_first: dict | None 
     from farmroute.plan.evaluate import evaluate
 
     starts = [start, plot_greedy_routes(graph, objective, fixed_first)]
-    if objective == "time" and not fixed_first and graph.n_vehicles > 1:
-        from farmroute.solvers.split import balanced_starts
-
-        tour = [t for r in plot_greedy_routes(graph, "distance") for t in r]
-        starts += balanced_starts(graph, tour)
+    if not fixed_first:
+        starts += tour_starts(graph, objective)
     value = [evaluate(graph, Plan.from_lists(r), objective).objective(objective) for r in starts]
     return starts[int(np.argmin(value))]
+
+
+def tour_starts(graph: TaskGraph, objective: str) -> list:
+    """Starts from the plots' tour (:mod:`farmroute.solvers.plot_tour`), one per group of
+    vehicles that share a start and an end: for distance and fuel the whole tour for each
+    vehicle; for time (several vehicles) also the tour, and the greedy by whole plots for
+    distance, split into balanced stretches (:mod:`farmroute.solvers.split`)."""
+    from farmroute.solvers.plot_tour import plot_tour
+
+    m = graph.n_vehicles
+    ends = [(graph.O[k].tobytes(), graph.E[k].tobytes()) for k in range(m)]
+    starts, tours = [], []
+    for pair in dict.fromkeys(ends):
+        group = [k for k in range(m) if ends[k] == pair]
+        tour = plot_tour(graph, group[0])
+        tours.append(tour)
+        for k in group:
+            starts.append([tour if q == k else [] for q in range(m)])
+    if objective == "time" and m > 1:
+        from farmroute.solvers.split import balanced_starts
+
+        tours.append([t for r in plot_greedy_routes(graph, "distance") for t in r])
+        for tour in tours:
+            starts += balanced_starts(graph, tour)
+    return starts
 
 
 RESOURCE_SHARE = 0.5  # of the time limit for the moves scored with stops (tanks and shifts)

@@ -64,13 +64,16 @@ def test_the_greedy_by_whole_plots_gives_each_plot_to_one_vehicle(grid, objectiv
     assert plan.routes[1][0] == forced[1]
 
 
-def test_ls_starts_from_the_better_of_the_two_greedy_plans_on_a_large_farm(grid, monkeypatch):
+def test_ls_starts_from_the_best_of_the_greedy_plans_and_the_plots_tour_on_a_large_farm(grid, monkeypatch):
     g = grid.graph
     monkeypatch.setattr(ls, "GRANULAR_MIN_LINES", 0)
     start = ls.large_farm_start(g, "distance")
     by_line = evaluate(g, Plan.from_lists(greedy.greedy_routes(g, "distance")), "distance").distance_m
     by_plot = evaluate(g, Plan.from_lists(greedy.plot_greedy_routes(g, "distance")), "distance").distance_m
-    assert evaluate(g, Plan.from_lists(start), "distance").distance_m == pytest.approx(min(by_line, by_plot))
+    by_tour = min(evaluate(g, Plan.from_lists(r), "distance").distance_m for r in ls.tour_starts(g, "distance"))
+    got = evaluate(g, Plan.from_lists(start), "distance").distance_m
+    assert got == pytest.approx(min(by_line, by_plot, by_tour))
+    assert got < min(by_line, by_plot)  # the tour of the plots is the best start here
 
 
 @pytest.mark.parametrize("objective", ("time", "fuel"))
@@ -104,8 +107,8 @@ def test_leg_seconds_without_tables_are_the_derived_tables_entries(grid):
 
 def test_autos_default_budget_grows_with_the_farm_and_the_others_keep_theirs():
     assert plan_time_limit("auto", 100) == plan_time_limit("auto", 300) == 2.0
-    assert plan_time_limit("auto", 900) == pytest.approx(5.0)
-    assert plan_time_limit("auto", 4000) == pytest.approx(20.5)
+    assert plan_time_limit("auto", 900) == pytest.approx(4.1)
+    assert plan_time_limit("auto", 4000) == pytest.approx(14.9)
     assert plan_time_limit("auto", 50_000) == 30.0
     assert plan_time_limit("ls", 4000) == plan_time_limit("ls") == 10.0
 

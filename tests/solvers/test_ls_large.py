@@ -1,13 +1,12 @@
 """ls on large farms (issue 19): the vectorised relocation against brute force, the granular
 relocations and exchanges against the cost of the plan they make, several moves per scan, the
-descent in slices, the balanced split of a tour against every split, and auto's race. The size
+the balanced split of a tour against every split, and auto's hand-over to ls. The size
 thresholds are lowered so that small farms take the large farms' paths."""
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
-import time
 
 import numpy as np
 import pytest
@@ -22,7 +21,6 @@ from farmroute.problem.build import problem_from
 from farmroute.problem.task_graph import derived_times
 from farmroute.scenarios.generator import dump_field, dump_fleet
 from farmroute.scenarios.large import large_farm
-from farmroute.solvers.greedy import greedy_routes
 from farmroute.solvers.ls_granular import best_relocations, exchanges, flat_routes, two_opt_moves
 from farmroute.solvers.split import split_tour
 from farmroute.solvers.stop import MaxRuntime
@@ -149,21 +147,6 @@ def test_a_large_farms_descent_applies_many_moves_per_scan_and_ends_at_a_valid_p
     assert rs.cost() == pytest.approx(want, rel=1e-9)
 
 
-def test_a_descent_in_slices_ends_where_one_descent_ends(farm, monkeypatch):
-    monkeypatch.setattr(ls, "GRANULAR_MIN_LINES", 0)
-    g, _ = farm
-    start = greedy_routes(g, "time")
-    whole = ls.ILSChain(g, "time", start, seed=0)
-    whole.begin()
-    sliced = ls.ILSChain(g, "time", start, seed=0)
-    turns = 0
-    while not sliced.begun:
-        sliced.begin(until=time.perf_counter() + 0.002)
-        turns += 1
-    assert turns > 1
-    assert sliced.routes() == whole.routes() and sliced.best_cost == whole.best_cost
-
-
 def _brute_split(g, tour, order):
     """The least makespan over every way to cut the tour into consecutive stretches for the
     vehicles in ``order`` (a vehicle may take none)."""
@@ -190,18 +173,20 @@ def test_the_balanced_split_is_the_best_split_of_the_tour(farm, timed):
         assert got == pytest.approx(_brute_split(graph, tour, order), rel=1e-6)
 
 
-def test_auto_on_a_large_farm_races_its_two_chains_within_the_limit(farm, monkeypatch):
-    monkeypatch.setattr(ls, "GRANULAR_MIN_LINES", 0)
-    monkeypatch.setattr(jpds, "GRANULAR_MIN_LINES", 0)
+def test_auto_plans_a_large_farm_with_ls_records_it_and_loads_no_network(farm, monkeypatch):
+    monkeypatch.setattr(jpds, "AUTO_LS_FROM_LINES", 10)
     g, _ = farm
-    jpds._prepare("time")
-    t0 = time.perf_counter()
-    res = jpds.solve_auto(g, "time", MaxRuntime(1.5), seed=0)
-    assert time.perf_counter() - t0 < 1.5 + 0.8
+
+    def no_network(*args, **kwargs):
+        raise AssertionError("auto loaded the network for a large farm")
+
+    monkeypatch.setattr(jpds, "load_for", no_network)
+    monkeypatch.setattr(jpds, "_load_checked", no_network)
+    jpds._prepare_auto(g, "time")
+    stop = MaxRuntime(0.5)
+    stop.start()
+    res = jpds.solve_auto(g, "time", stop, seed=0)
     validate(g, res.plan)
-    chains = res.stats.details["polish"]["chains"]
-    assert len(chains) == 2 and all(c["time_s"] > 0 for c in chains)
-    used = sum(c["time_s"] for c in chains)
-    assert min(c["time_s"] for c in chains) >= ls.RACE_MIN_SHARE * used - ls.RACE_SLICE_S - 0.1
-    best = min(c["objective"] for c in chains)
-    assert evaluate(g, res.plan, "time").makespan_s <= best + 1e-6
+    assert res.fallback is None and res.stats.details["auto"] == jpds.LARGE_FARM_CHOICE
+    start = Plan.from_lists(ls.large_farm_start(g, "time"))  # ls's search ran from ls's start
+    assert res.stats.convergence and evaluate(g, res.plan, "time").makespan_s < evaluate(g, start, "time").makespan_s
