@@ -115,6 +115,29 @@ def worker_pool(
     )
 
 
+def spare_core() -> bool:
+    """Whether this process may run on more than one core."""
+    try:
+        return len(os.sched_getaffinity(0)) > 1
+    except AttributeError:  # pragma: no cover - not Linux
+        return (os.cpu_count() or 1) > 1
+
+
+@contextlib.contextmanager
+def aside(fn, *args):
+    """``fn(*args)`` in one worker process (:func:`worker_pool`) while the ``with`` block runs;
+    its end waits for it and raises its exception. The block failing (Ctrl-C included) ends the
+    worker at once. Without a second core ``fn`` runs first, in this process."""
+    if not spare_core():
+        fn(*args)
+        yield
+        return
+    with worker_pool(1) as pool:
+        future = pool.submit(fn, *args)
+        yield
+        future.result()
+
+
 # --- where embarrassingly parallel work runs: this machine's processes, or a Dask cluster -------
 
 SCHEDULER_LOCAL = "local"  # a Dask LocalCluster on the loopback address, ``workers`` processes

@@ -131,8 +131,8 @@ def write_plan_dir(
     adds taskdata.zip (``isoxml``) and routes.kml (``kml``). Returns summary.json's content."""
     from farmroute.outputs.exports import write_exports
     from farmroute.outputs.lines_geojson import plots_feature_collection
-    from farmroute.plotting.common import file_label
-    from farmroute.plotting.plan_map import save_plan_map, save_timeline_chart
+    from farmroute.parallel import aside
+    from farmroute.plotting.titles import file_label
 
     graph, ev = result.problem.graph, result.evaluation
     summary = summary_dict(graph, result.result, ev)
@@ -148,18 +148,24 @@ def write_plan_dir(
         f"transfer {ev.distance_m / 1000:.2f} km, makespan {ev.makespan_s / 3600:.2f} h, "
         f"fuel {ev.total_fuel_l:.1f} L"
     )
+    model = result.problem.model
     with atomic_output_dir(out, force, inputs) as tmp:
-        PlanFolder.write_documents(tmp, graph, summary, routes_fc, plots_fc, result.timeline)
-        model = result.problem.model
-        save_plan_map(
-            tmp / "map.png", model.plots, result.timeline, ev, title, graph.task_kind, model.roads, model.gates.xy
-        )
-        save_timeline_chart(tmp / "timeline.png", result.timeline, title)
-        extra = ["html"] + [f for f in formats if f in ("isoxml", "kml")]
-        write_exports(tmp, extra, graph, summary, plots_fc, routes_fc, farm, basemap=basemap)
-        if plot_convergence:
-            _write_convergence(tmp, result.result)
+        pngs = (tmp, model.plots, result.timeline, ev, title, graph.task_kind, model.roads, model.gates.xy)
+        with aside(draw_plan_pngs, *pngs):  # the maps in a second process while the rest is written
+            PlanFolder.write_documents(tmp, graph, summary, routes_fc, plots_fc, result.timeline)
+            extra = ["html"] + [f for f in formats if f in ("isoxml", "kml")]
+            write_exports(tmp, extra, graph, summary, plots_fc, routes_fc, farm, basemap=basemap)
+            if plot_convergence:
+                _write_convergence(tmp, result.result)
     return summary
+
+
+def draw_plan_pngs(folder: Path, plots, timeline, ev, title: str, kinds, roads, gates_xy) -> None:
+    """map.png and timeline.png of a plan into ``folder``."""
+    from farmroute.plotting.plan_map import save_plan_map, save_timeline_chart
+
+    save_plan_map(folder / "map.png", plots, timeline, ev, title, kinds, roads, gates_xy)
+    save_timeline_chart(folder / "timeline.png", timeline, title)
 
 
 def _write_convergence(folder: Path, result: SolveResult) -> None:

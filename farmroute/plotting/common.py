@@ -56,12 +56,3 @@ def map_frame(ax) -> None:
     )
     ax.set_xticks([])
     ax.set_yticks([])
-
-
-def file_label(path) -> str:
-    """How a map's title names an input file: its folder and name (``dk_farm/fields.geojson``),
-    or the name alone for a file in the current folder."""
-    from pathlib import Path
-
-    p = Path(path)
-    return f"{p.parent.name}/{p.name}" if p.parent.name else p.name

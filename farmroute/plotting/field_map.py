@@ -17,7 +17,8 @@ from matplotlib.patches import Patch  # noqa: E402
 from farmroute.geometry.field import FieldModel  # noqa: E402
 from farmroute.geometry.network import EDGE_CORRIDOR, EDGE_VISIBILITY  # noqa: E402
 from farmroute.plotting.colours import GATE_STYLE, ROAD_STYLE, gate_handle  # noqa: E402
-from farmroute.plotting.common import file_label, map_frame, save_tight  # noqa: E402
+from farmroute.plotting.common import map_frame, save_tight  # noqa: E402
+from farmroute.plotting.titles import file_label  # noqa: E402
 
 
 def _rings(geom):
