@@ -269,14 +269,21 @@ class RouteSearch:
         base = self.cost()
         best: tuple[float, Any, Any] = (base - EPS, None, None)
         per_pair: dict = {}  # (from, to) -> its best move (batched descents)
+        # the makespan's cost_two is the dear part: for time every other route at once
+        flat = self.objective is Objective.TIME and not self.batch and self.m > 1
+        slots = self._slots() if flat else None
         for ka in range(self.m):
             na = len(self.lines[ka])
             lock = self._lock(ka)
             for L in range(1, min(max_len, na - lock) + 1):
                 st = self._stretches(ka, L, lock)
+                others = self._other_routes_costs(ka, L, st, slots[ka]) if slots is not None else None
                 mins, args, revs = [], [], []
                 for kb in range(self.m):
-                    fw, bw, cand = self._relocation_costs(ka, kb, L, st)
+                    if others is not None and kb != ka:
+                        fw, bw, cand = others[kb]
+                    else:
+                        fw, bw, cand = self._relocation_costs(ka, kb, L, st)
                     u = np.argmin(cand, axis=1)
                     rows = np.arange(len(u))
                     mins.append(cand[rows, u])
@@ -441,6 +448,101 @@ class RouteSearch:
         if kb == ka:
             return fw, bw, self.cost_two(ka, rem + np.minimum(fw, bw), 0.0, ka, 0.0, 0.0)
         return fw, bw, self.cost_two(ka, rem, -w_seg, kb, np.minimum(fw, bw), w_seg)
+
+    def _other_routes_costs(self, ka: int, L: int, st: dict, slots) -> dict:
+        """:meth:`_relocation_costs` into every other route at once: {kb: (forwards, reversed,
+        objective)}, each a view of one (starts, slots) array whose slots are every route's
+        positions in route order — the same values, bitwise, as route by route (the same sums
+        in the same order), in a few array operations instead of a few per route."""
+        k, pl, px, nl, ne, old, bounds = slots
+        (f_l, f_e), (t_l, t_x) = st["first"], st["last"]
+        own = self._own_legs(ka, L, st, k)
+        fw = self._slot_insertions(slots, f_l, f_e, t_l, t_x) + own
+        bw = self._slot_insertions(slots, t_l, t_x, f_l, f_e) + own
+        locked = np.zeros(len(k), dtype=bool)
+        for kb, (a, _) in bounds.items():
+            locked[a] = self._lock(kb) == 1
+        fw[:, locked] = np.inf
+        bw[:, locked] = np.inf
+        cand = self._cost_two_others(
+            ka, st["rem"][:, None], -st["w_seg"][:, None], k, np.minimum(fw, bw), st["w_seg"][:, None]
+        )
+        return {kb: (fw[:, a:b], bw[:, a:b], cand[:, a:b]) for kb, (a, b) in bounds.items()}
+
+    def _slots(self) -> list:
+        """For each route ka: every insertion position of every other route, in route order —
+        vehicle, the line before (-1: the start) and its exit end, the line after (-1: the end)
+        and its entrance, the leg there now (an empty route: none, 0) — and each route's slot
+        range."""
+        parts = []
+        for kb in range(self.m):
+            li, en = self.lines[kb], self.ents[kb]
+            n = len(li)
+            o = np.zeros(n + 1)
+            if n:
+                o[0] = self.O[kb, li[0], en[0]]
+                o[n] = end_legs(self.E, kb, li[-1], en[-1])
+                o[1:n] = between_legs(self.Dk[kb], li, en)
+            cols = (np.full(n + 1, kb), np.r_[-1, li], np.r_[0, 1 - en], np.r_[li, -1], np.r_[en, 0], o)
+            parts.append(cols)
+        out = []
+        for ka in range(self.m):
+            keep = [kb for kb in range(self.m) if kb != ka]
+            bounds, a = {}, 0
+            for kb in keep:
+                n = len(parts[kb][0])
+                bounds[kb] = (a, a + n)
+                a += n
+            cat = [np.concatenate([parts[kb][c] for kb in keep]) for c in range(6)]
+            out.append((*cat, bounds))
+        return out
+
+    def _slot_insertions(self, slots, entry_line, entry_ent, exit_line, exit_ent) -> np.ndarray:
+        """:meth:`_insertions` at every slot at once: (stretches, slots)."""
+        k, pl, px, nl, ne, old, _ = slots
+        prof = self.prof[k]
+        el, ee, xl, xe = entry_line[:, None], entry_ent[:, None], exit_line[:, None], exit_ent[:, None]
+        start, end = pl < 0, nl < 0
+        into = np.where(start, self.O[k, el, ee], self.Dp[prof, np.maximum(pl, 0), el, px, ee])
+        outof = np.where(end, self.E[k, xl, xe], self.Dp[prof, xl, np.maximum(nl, 0), xe, ne])
+        return into + outof - old
+
+    def _own_legs(self, ka: int, L: int, st: dict, k: np.ndarray) -> np.ndarray:
+        """The stretch's own legs on each slot's vehicle's tables: (stretches, slots)."""
+        own_a = st["internal"]
+        if L == 1 or len(self.Dp) == 1:  # the same legs on every table
+            return own_a[:, None]
+        la, ea, p = self.lines[ka], self.ents[ka], st["p"]
+        by_prof = []
+        for q in range(len(self.Dp)):
+            if self.Dp[q] is self.Dk[ka]:
+                by_prof.append(own_a)
+                continue
+            legs = between_legs(self.Dp[q], la, ea)
+            own = np.zeros(len(p))
+            for i in range(L - 1):
+                own = own + legs[p + i]
+            by_prof.append(own)
+        return np.stack(by_prof)[self.prof[k]].T
+
+    def _cost_two_others(self, k1: int, ds1, dw1, k2: np.ndarray, ds2, dw2) -> np.ndarray:
+        """:meth:`cost_two` with k2 an array (one vehicle per slot, none of them k1)."""
+        if self.objective is Objective.DISTANCE:
+            return self.s.sum() + ds1 + ds2 + 0.0 * (dw1 + dw2)
+        if self.objective is Objective.FUEL:
+            base = (self.a * self.s + self.b * self.W).sum()
+            return base + self.a[k1] * ds1 + self.b[k1] * dw1 + self.a[k2] * ds2 + self.b[k2] * dw2
+        u = self.unit
+        su = self.s * u
+        t = su + self.W * self.inv_vw
+        ds1, ds2 = ds1 * u[k1], ds2 * u[k2]
+        order = np.argsort(-t, kind="stable").tolist()[:3]  # the largest apart from k1 and kb
+        rest_of = np.zeros(self.m)
+        for kb in range(self.m):
+            rest_of[kb] = next((t[j] for j in order if j != k1 and j != kb), 0.0)
+        t1 = t[k1] + ds1 + dw1 * self.inv_vw[k1]
+        t2 = t[k2] + ds2 + dw2 * self.inv_vw[k2]
+        return np.maximum(np.maximum(t1, t2), rest_of[k2]) + self.tie * (su.sum() + ds1 + ds2)
 
     def _insertions(self, k, tgt_l, tgt_e, entry_line, entry_ent, exit_line, exit_ent) -> np.ndarray:
         """:meth:`insertion_deltas` for many stretches (entry and exit arrays, one per row) into

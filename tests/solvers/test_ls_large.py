@@ -82,6 +82,32 @@ def test_relocate_applies_the_best_relocation_there_is(farm, objective):
 
 
 @pytest.mark.parametrize("objective", OBJECTIVES)
+def test_relocations_into_every_other_route_at_once_are_bitwise_those_route_by_route(farm, objective):
+    """The makespan's relocation scan prices every other route in one array
+    (``_other_routes_costs``): the same forwards, reversed and objective values, bit for bit, as
+    one route at a time — untimed and on several speed profiles, with a forced first task and
+    an empty route."""
+    rng = np.random.default_rng(11)
+    checked = 0
+    for g in farm:
+        routes = _random_routes(g, rng, empty_one=True)
+        first = {1: routes[1][0]} if routes[1] else None
+        for fixed in (None, first):
+            rs = ls.RouteSearch(g, objective, routes, fixed)
+            slots = rs._slots()
+            for ka in range(rs.m):
+                lock, na = rs._lock(ka), len(rs.lines[ka])
+                for L in range(1, min(3, na - lock) + 1):
+                    st = rs._stretches(ka, L, lock)
+                    flat = rs._other_routes_costs(ka, L, st, slots[ka])
+                    for kb in set(range(rs.m)) - {ka}:
+                        one = rs._relocation_costs(ka, kb, L, st)
+                        assert all(np.array_equal(a, b) for a, b in zip(flat[kb], one))
+                        checked += 1
+    assert checked >= 30
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
 def test_granular_relocations_and_exchanges_cost_what_they_make(farm, objective, monkeypatch):
     monkeypatch.setattr(ls, "GRANULAR_MIN_LINES", 0)
     g, timed = farm
