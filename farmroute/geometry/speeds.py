@@ -78,3 +78,36 @@ def edge_times_s(net: Network, profile: SpeedProfile) -> np.ndarray:
         )
         t[roads] = length[roads] / chain_mps[net.edge_chain[roads]]
     return t
+
+
+def edge_metres_by_speed(net: Network) -> tuple[np.ndarray, list]:
+    """Each edge's metres split by what sets their speed: (C, E) metres and, per row, the
+    speed's key — ``"field"``, ``"transfer"`` or a road's (class, maxspeed) — so that an edge's
+    time for a profile is the sum over rows of its metres over :func:`speed_of` (with one row
+    per edge it is :func:`edge_times_s`' sum term for term)."""
+    length = net.edge_length_m
+    cls = edge_speed_class(net)
+    inside = net.edge_inside_m if len(net.edge_inside_m) == len(length) else np.zeros(len(length))
+    field = np.where(cls == 0, inside, np.where(cls == 1, length, 0.0))
+    transfer = np.where(cls == 0, length - inside, 0.0)
+    rows, keys = [field, transfer], ["field", "transfer"]
+    roads = np.flatnonzero(cls == 2)
+    if len(roads):
+        chain_key = [None if h is None else (h, ms) for h, ms in zip(net.chain_highway, net.chain_maxspeed_kmh)]
+        per_edge = [chain_key[int(c)] for c in net.edge_chain[roads]]
+        for key in dict.fromkeys(per_edge):
+            row = np.zeros(len(length))
+            on = roads[[k == key for k in per_edge]]
+            row[on] = length[on]
+            rows.append(row)
+            keys.append(key)
+    return np.array(rows), keys
+
+
+def speed_of(profile: SpeedProfile, key) -> float:
+    """The speed of ``profile`` on the metres of row ``key`` of :func:`edge_metres_by_speed`."""
+    if key == "field":
+        return profile.field_mps
+    if key == "transfer":
+        return profile.transfer_mps
+    return np.nan if key is None else profile.road_mps(*key)

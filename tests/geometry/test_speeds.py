@@ -41,6 +41,32 @@ def test_tree_times_equal_the_edges_along_each_shortest_path(timed_problem):
                 assert got[i, j] == pytest.approx(want, rel=1e-9, abs=1e-9)
 
 
+def test_seconds_summed_by_kind_of_metres_are_the_edges_seconds(timed_problem):
+    """Each edge's metres split by what sets their speed (field, transfer, each road class and
+    limit) give its seconds for every profile; the tables summed by kind along the paths (the
+    build's way with more profiles than kinds) are those summed edge by edge."""
+    from farmroute.geometry.speeds import edge_metres_by_speed, speed_of
+    from farmroute.problem.build import _timer
+
+    model, fleet = timed_problem.model, timed_problem.fleet
+    net, paths = model.network, model.paths
+    profiles, _ = speed_profiles(fleet)
+    metres, keys = edge_metres_by_speed(net)
+    assert len(keys) > 2  # field, transfer and at least one road kind
+    np.testing.assert_allclose(metres.sum(0), net.edge_length_m, rtol=1e-12)
+    for prof in profiles:
+        by_kind = sum(metres[c] / speed_of(prof, key) for c, key in enumerate(keys))
+        np.testing.assert_allclose(by_kind, edge_times_s(net, prof), rtol=1e-12)
+    flat = net.entrance_node.reshape(-1)
+    by_edge, by_sum = _timer(net, paths, profiles, by_kind=False), _timer(net, paths, profiles, by_kind=True)
+    for p in range(len(profiles)):
+        want = by_edge(flat, flat, p)
+        got = by_sum(flat, flat, p)
+        assert (np.isfinite(got) == np.isfinite(want)).all()
+        f = np.isfinite(want)
+        np.testing.assert_allclose(got[f], want[f], rtol=1e-9, atol=1e-9)
+
+
 def test_uniform_profile_times_are_distances_over_the_speed(synthetic_problem):
     model = synthetic_problem.model
     prof = SpeedProfile(6.0, 6.0, ())
