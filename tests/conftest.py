@@ -101,6 +101,21 @@ def write_fleet(
     return path
 
 
+def large_farm_problem(tmp: Path, n_fields: int, width_m: float, n_vehicles: int, seed: int):
+    """A generated grid farm (farmroute.scenarios.large) written to ``tmp`` and read back as a
+    problem, the way a user's files would be."""
+    from farmroute.io.fields import read_field_file
+    from farmroute.io.fleet import load_fleet
+    from farmroute.problem.build import problem_from
+    from farmroute.scenarios.generator import dump_field, dump_fleet
+    from farmroute.scenarios.large import large_farm
+
+    field, fleet = large_farm(n_fields, width_m, n_vehicles, seed=seed)
+    (tmp / "f.geojson").write_text(dump_field(field))
+    (tmp / "fleet.yaml").write_text(dump_fleet(fleet))
+    return problem_from(read_field_file(tmp / "f.geojson"), load_fleet(tmp / "fleet.yaml"))
+
+
 def tree(path: Path) -> dict | None:
     """What is at ``path``: every file under it (relative name -> bytes; ``""`` for a file),
     or None where nothing is there. Compare before and after a refused command."""

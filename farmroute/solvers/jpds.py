@@ -266,7 +266,7 @@ def _prepare_auto(graph: TaskGraph, objective: str) -> None:
 
 @register(
     "auto",
-    "jpds + local search from both jpds's plan and the greedy start; ls from 600 lines",
+    f"jpds + local search from both jpds's plan and the greedy start; ls from {AUTO_LS_FROM_LINES} lines",
     _prepare_auto,
     capabilities=("fixed_first", "progress", "precedence", "resources", "speeds"),
 )
@@ -295,12 +295,12 @@ def _auto(
     that a network fine-tuned on them sees them; its sequences then seed the chains on ``graph``)."""
     from dataclasses import replace
 
-    from farmroute.solvers.ls import portfolio_search, search_stats, solve_ls
+    from farmroute.solvers.ls import large_farm_start, portfolio_search, search_stats, solve_ls
 
-    net_graph = graph if decode_on is None else decode_on
     if graph.n_lines >= AUTO_LS_FROM_LINES:  # a large farm: ls's (its plan, recorded as auto's choice)
         res = solve_ls(graph, objective, stop, seed, progress, fixed_first=fixed_first, precedence=precedence)
         return res.replace(stats=replace(res.stats, details={**res.stats.details, "auto": LARGE_FARM_CHOICE}))
+    net_graph = graph if decode_on is None else decode_on
     try:
         model, _, ckpt = network_for(net_graph, objective)
     except JpdsUnavailable as exc:
@@ -312,8 +312,6 @@ def _auto(
     if net_graph is not graph:  # decoded with tanks: its sequences, on the graph the chains search
         first = Plan.from_lists([list(r) for r in first.routes])
     jpds_val = stats["objective"]
-    from farmroute.solvers.ls import large_farm_start
-
     greedy = [list(r) for r in large_farm_start(graph, objective, fixed_first)]  # ls's own start
     greedy_val = evaluate(graph, Precedence.of(graph).repair(Plan.from_lists(greedy)), objective).objective(objective)
     mine = [list(r) for r in first.routes]

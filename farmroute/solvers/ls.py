@@ -450,7 +450,7 @@ class RouteSearch:
         return fw, bw, self.cost_two(ka, rem, -w_seg, kb, np.minimum(fw, bw), w_seg)
 
     def _other_routes_costs(self, ka: int, L: int, st: dict, slots) -> dict:
-        """:meth:`_relocation_costs` into every other route at once: {kb: (forwards, reversed,
+        """For the makespan, :meth:`_relocation_costs` into every other route at once: {kb: (forwards, reversed,
         objective)}, each a view of one (starts, slots) array whose slots are every route's
         positions in route order — the same values, bitwise, as route by route (the same sums
         in the same order), in a few array operations instead of a few per route."""
@@ -526,12 +526,8 @@ class RouteSearch:
         return np.stack(by_prof)[self.prof[k]].T
 
     def _cost_two_others(self, k1: int, ds1, dw1, k2: np.ndarray, ds2, dw2) -> np.ndarray:
-        """:meth:`cost_two` with k2 an array (one vehicle per slot, none of them k1)."""
-        if self.objective is Objective.DISTANCE:
-            return self.s.sum() + ds1 + ds2 + 0.0 * (dw1 + dw2)
-        if self.objective is Objective.FUEL:
-            base = (self.a * self.s + self.b * self.W).sum()
-            return base + self.a[k1] * ds1 + self.b[k1] * dw1 + self.a[k2] * ds2 + self.b[k2] * dw2
+        """The makespan branch of :meth:`cost_two` with k2 an array (one vehicle per slot, none of
+        them k1): the same sums in the same order (only the makespan scan uses it)."""
         u = self.unit
         su = self.s * u
         t = su + self.W * self.inv_vw

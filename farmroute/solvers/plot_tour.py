@@ -74,10 +74,6 @@ def _into(sw: PlotSweeps, prev: np.ndarray | int | None, s):
     return sw.out[s] if prev is None else sw.C[prev, s]
 
 
-def _from(sw: PlotSweeps, s, nxt):
-    return sw.back[s] if nxt is None else sw.C[s, nxt]
-
-
 def nearest_neighbour(sw: PlotSweeps) -> np.ndarray:
     seq: list[int] = []
     free = np.ones(sw.n_plots, dtype=bool)

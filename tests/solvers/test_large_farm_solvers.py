@@ -10,26 +10,20 @@ import pytest
 
 import farmroute.solvers.greedy as greedy
 import farmroute.solvers.ls as ls
-from farmroute.io.fields import read_field_file
-from farmroute.io.fleet import load_fleet
 from farmroute.plan.costs import leg_s
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan, validate
-from farmroute.problem.build import problem_from
 from farmroute.problem.task_graph import derived_times
 from farmroute.scenarios.generator import dump_field, dump_fleet
 from farmroute.scenarios.large import large_farm
 from farmroute.solvers.budgets import plan_time_limit
 from farmroute.solvers.stop import MaxIterations
+from tests.conftest import large_farm_problem
 
 
 @pytest.fixture(scope="module")
 def grid(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("grid")
-    field, fleet = large_farm(9, 24.0, 3, seed=2)
-    (tmp / "f.geojson").write_text(dump_field(field))
-    (tmp / "fleet.yaml").write_text(dump_fleet(fleet))
-    problem = problem_from(read_field_file(tmp / "f.geojson"), load_fleet(tmp / "fleet.yaml"))
+    problem = large_farm_problem(tmp_path_factory.mktemp("grid"), 9, 24.0, 3, seed=2)
     assert problem.graph.times is None  # the papers' fleet: one speed everywhere
     return problem
 

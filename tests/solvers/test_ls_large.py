@@ -13,28 +13,20 @@ import pytest
 
 import farmroute.solvers.jpds as jpds
 import farmroute.solvers.ls as ls
-from farmroute.io.fields import read_field_file
-from farmroute.io.fleet import load_fleet
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan, validate
-from farmroute.problem.build import problem_from
 from farmroute.problem.task_graph import derived_times
-from farmroute.scenarios.generator import dump_field, dump_fleet
-from farmroute.scenarios.large import large_farm
 from farmroute.solvers.ls_granular import best_relocations, exchanges, flat_routes, two_opt_moves
 from farmroute.solvers.split import split_tour
 from farmroute.solvers.stop import MaxRuntime
+from tests.conftest import large_farm_problem
 
 OBJECTIVES = ("distance", "time", "fuel")
 
 
 @pytest.fixture(scope="module")
 def farm(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("farm")
-    field, fleet = large_farm(6, 24.0, 3, seed=4)
-    (tmp / "f.geojson").write_text(dump_field(field))
-    (tmp / "fleet.yaml").write_text(dump_fleet(fleet))
-    g = problem_from(read_field_file(tmp / "f.geojson"), load_fleet(tmp / "fleet.yaml")).graph
+    g = large_farm_problem(tmp_path_factory.mktemp("farm"), 6, 24.0, 3, seed=4).graph
     timed = dataclasses.replace(g, times=derived_times(g))  # one profile per transfer speed
     assert timed.travel.n_profiles > 1
     return g, timed
@@ -81,7 +73,7 @@ def test_relocate_applies_the_best_relocation_there_is(farm, objective):
             assert rs.cost() == pytest.approx(min(best, base), rel=1e-12, abs=1e-9)
 
 
-@pytest.mark.parametrize("objective", OBJECTIVES)
+@pytest.mark.parametrize("objective", ["time"])  # the makespan's scan (distance and fuel go route by route)
 def test_relocations_into_every_other_route_at_once_are_bitwise_those_route_by_route(farm, objective):
     """The makespan's relocation scan prices every other route in one array
     (``_other_routes_costs``): the same forwards, reversed and objective values, bit for bit, as

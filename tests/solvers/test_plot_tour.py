@@ -11,24 +11,16 @@ import numpy as np
 import pytest
 
 import farmroute.solvers.ls as ls
-from farmroute.io.fields import read_field_file
-from farmroute.io.fleet import load_fleet
 from farmroute.plan.evaluate import evaluate
 from farmroute.plan.plan import Plan, validate
-from farmroute.problem.build import problem_from
-from farmroute.scenarios.generator import dump_field, dump_fleet
-from farmroute.scenarios.large import large_farm
 from farmroute.solvers import plot_tour as pt
 from farmroute.solvers.greedy import plot_greedy_routes
+from tests.conftest import large_farm_problem
 
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("farm")
-    field, fleet = large_farm(6, 24.0, 3, seed=5)
-    (tmp / "f.geojson").write_text(dump_field(field))
-    (tmp / "fleet.yaml").write_text(dump_fleet(fleet))
-    return problem_from(read_field_file(tmp / "f.geojson"), load_fleet(tmp / "fleet.yaml")).graph
+    return large_farm_problem(tmp_path_factory.mktemp("farm"), 6, 24.0, 3, seed=5).graph
 
 
 def _sweeps(graph, vehicle=0):
